@@ -1,0 +1,34 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>rps_force_monitor</name>
+  <version>0.1.0</version>
+  <description>
+    Runtime force monitoring of a 3-RPS parallel mechanism: actuator forces and the reaction
+    wrench of every revolute, prismatic and spherical joint, by the screw-theory
+    force-decoupling method of Zhao, Liu and Huang. Live node, rosbag replay and a one-shot
+    solver share one core.
+  </description>
+  <maintainer email="maintainers@rps-force-monitor.invalid">rps_force_monitor maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-scipy</test_depend>
+  <test_depend>python3-mypy</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

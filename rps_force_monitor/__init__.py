@@ -1,0 +1,29 @@
+"""Runtime force monitoring of a 3-RPS parallel mechanism by screw-theory force decoupling."""
+
+from rps_force_monitor.config import MechanismConfig
+from rps_force_monitor.errors import (
+    ConfigError,
+    ForwardKinematicsError,
+    InputError,
+    KinematicsError,
+    RpsForceMonitorError,
+    SingularPoseError,
+    UnreachableLengthsError,
+)
+from rps_force_monitor.mechanism import Mechanism
+from rps_force_monitor.results import BatchSolution, SampleStatus, Solution
+
+__all__ = [
+    'BatchSolution',
+    'ConfigError',
+    'ForwardKinematicsError',
+    'InputError',
+    'KinematicsError',
+    'Mechanism',
+    'MechanismConfig',
+    'RpsForceMonitorError',
+    'SampleStatus',
+    'SingularPoseError',
+    'Solution',
+    'UnreachableLengthsError',
+]

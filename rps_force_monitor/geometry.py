@@ -1,0 +1,72 @@
+"""The mechanism's fixed geometry (SPEC.md section 1), derived once from its configuration."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from rps_force_monitor.config import MechanismConfig
+from rps_force_monitor.screws import FloatArray
+from rps_force_monitor.vectors import Vec
+
+__all__ = ['Geometry']
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Geometry:
+    """Constants of the 3-RPS, limb i at index i - 1, as floats and as arrays.
+
+    ``radial`` n_i = (cos theta_i, sin theta_i, 0); ``revolute_axis`` u_i =
+    (sin theta_i, -cos theta_i, 0); ``base_joints`` A_i = R n_i; ``platform_points``
+    p_i = r n_i in platform coordinates. Side k of the platform joins limb k and
+    limb k + 1 (cyclically): ``side_cos`` cos(theta_k+1 - theta_k), ``side_squared``
+    |p_k - p_k+1|^2.
+    """
+
+    config: MechanismConfig
+    cos_theta: tuple[float, float, float]
+    sin_theta: tuple[float, float, float]
+    side_cos: tuple[float, float, float]
+    side_squared: tuple[float, float, float]
+    side_error_scale: tuple[float, float, float]  # 1 / (2 |p_k - p_k+1|): residual -> metres
+    normal_sign: float  # sign of ((p2 - p1) x (p3 - p1)) . z: the platform's numbering sense
+    radial: FloatArray  # (3, 3)
+    revolute_axis: FloatArray  # (3, 3)
+    base_joints: FloatArray  # (3, 3)
+    platform_points: FloatArray  # (3, 3)
+
+    @classmethod
+    def from_config(cls, config: MechanismConfig) -> Geometry:
+        theta = [math.radians(a) for a in config.limb_angles_deg]
+        cos_t = tuple(math.cos(t) for t in theta)
+        sin_t = tuple(math.sin(t) for t in theta)
+        side_cos = tuple(math.cos(theta[(k + 1) % 3] - theta[k]) for k in range(3))
+        r = config.platform_radius
+        radial = np.array([[c, s, 0.0] for c, s in zip(cos_t, sin_t)])
+        p = r * radial
+        normal_z = float(np.cross(p[1] - p[0], p[2] - p[0])[2])
+        return cls(
+            config=config,
+            cos_theta=cos_t,  # type: ignore[arg-type]
+            sin_theta=sin_t,  # type: ignore[arg-type]
+            side_cos=side_cos,  # type: ignore[arg-type]
+            side_squared=tuple(2.0 * r * r * (1.0 - c) for c in side_cos),  # type: ignore
+            side_error_scale=tuple(0.5 / math.sqrt(2.0 * r * r * (1.0 - c))  # type: ignore
+                                   for c in side_cos),
+            normal_sign=math.copysign(1.0, normal_z),
+            radial=radial,
+            revolute_axis=np.array([[s, -c, 0.0] for c, s in zip(cos_t, sin_t)]),
+            base_joints=config.base_radius * radial,
+            platform_points=p,
+        )
+
+    def revolute_axis_of(self, limb: int) -> Vec:
+        """u_i of one limb as a component tuple."""
+        return (self.sin_theta[limb], -self.cos_theta[limb], 0.0)
+
+    def base_joint_of(self, limb: int) -> Vec:
+        """A_i of one limb as a component tuple."""
+        radius = self.config.base_radius
+        return (radius * self.cos_theta[limb], radius * self.sin_theta[limb], 0.0)

@@ -1,0 +1,150 @@
+"""Loads on the seven moving bodies: applied wrenches and gravity, gathered for the solver.
+
+A load is a wrench ``(force; couple)`` in base axes whose force acts through the
+body's reference point (SPEC.md section 1): its mass centre, by default the
+platform centre c, the middle of link t (a_i - l_t/2 w_i) and the middle of link s
+(A_i + l_s/2 w_i). Per d'Alembert (paper, Sec. 3) gravity and inertia are such
+loads too.
+
+The solver takes them as :class:`BodyLoads`, every wrench in base axes as six
+components: the platform's moment about c, each link's about its limb's A_i.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from rps_force_monitor.errors import InputError
+from rps_force_monitor.geometry import Geometry
+from rps_force_monitor.kinematics import LegState
+from rps_force_monitor.screws import FloatArray
+from rps_force_monitor.vectors import add, cross, scale, sub, Vec
+
+__all__ = ['BODY_NAMES', 'ZERO_WRENCH', 'BodyLoads', 'check_wrenches', 'gather_loads', 'reference_points']
+
+BODY_NAMES = ('platform',) + tuple(f'limb{i}_{link}' for i in (1, 2, 3) for link in ('s', 't'))
+_LINK_BODY = re.compile(r'^limb([123])_([st])$')
+Wrench = tuple[Any, Any, Any, Any, Any, Any]
+ZERO_WRENCH: Wrench = (0.0,) * 6  # type: ignore[assignment]
+
+
+@dataclasses.dataclass(eq=False, slots=True)  # not frozen: built every cycle
+class BodyLoads:
+    """Total known wrench on each moving body: base axes, six components each.
+
+    ``platform`` has its moment about the platform centre c; ``link_t[i]`` and
+    ``link_s[i]`` have theirs about limb i's base joint centre A_i.
+    """
+
+    platform: Wrench
+    link_t: list[Wrench]
+    link_s: list[Wrench]
+
+
+def check_wrenches(name: str, value: ArrayLike, count: int | None) -> FloatArray:
+    """A wrench argument as float array (6,) or, with ``count``, (count, 6); else InputError."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InputError(f'`{name}` must be numbers, got {value!r}') from err
+    if count is None:
+        expected: tuple[int, ...] = (6,)
+    else:
+        expected = (count, 6)
+        if array.shape == (6,):
+            array = np.broadcast_to(array, expected)
+    if array.shape != expected:
+        raise InputError(f'Expected `{name}` to have shape {"(6,)" if count is None else "(N, 6)"}'
+                         f', got {array.shape}.')
+    return array
+
+
+def _offset(state: LegState, geometry: Geometry, limb: int, local: tuple[float, ...]) -> Vec:
+    """A point given in leg-frame axes (u, v, w) of ``limb``, as a base-axes vector."""
+    axes = (geometry.revolute_axis_of(limb), state.leg_normal[limb], state.leg_axis[limb])
+    point: Vec = (0.0, 0.0, 0.0)
+    for component, axis in zip(local, axes):
+        if component != 0.0:  # the default mass centres lie on the leg axis: skip the rest
+            point = add(point, scale(component, axis))
+    return point
+
+
+def reference_point_platform(geometry: Geometry, state: LegState) -> Vec:
+    """The platform's reference point (its mass centre) in the base frame."""
+    pc = geometry.config.platform_mass_centre
+    if not any(pc):
+        return state.position
+    rotation = state.rotation()
+    return tuple(state.position[j] + rotation[j][0] * pc[0] + rotation[j][1] * pc[1]
+                 + rotation[j][2] * pc[2] for j in range(3))  # type: ignore[return-value]
+
+
+def reference_points(geometry: Geometry, state: LegState) -> tuple[Vec, list[Vec], list[Vec]]:
+    """Reference points (= mass centres) of the platform, links t and links s, in the base frame."""
+    cfg = geometry.config
+    link_t = [add(state.sphere_centres[k], _offset(state, geometry, k, cfg.link_t_mass_centre[k]))
+              for k in range(3)]
+    link_s = [add(geometry.base_joint_of(k), _offset(state, geometry, k,
+                                                       cfg.link_s_mass_centre[k]))
+              for k in range(3)]
+    return reference_point_platform(geometry, state), link_t, link_s
+
+
+def _moment_about(wrench: Any, arm: Vec) -> Wrench:
+    """The wrench with its moment about a point ``arm`` behind the force's point of action."""
+    force = wrench[:3]
+    moment = add(wrench[3:], cross(arm, force))  # type: ignore[arg-type]
+    return (force[0], force[1], force[2], moment[0], moment[1], moment[2])
+
+
+def gather_loads(geometry: Geometry, state: LegState, *,
+                 platform_wrench: list[Any] | None = None,
+                 body_wrenches: Mapping[str, list[Any]] | None = None) -> BodyLoads:
+    """Sum applied wrenches and gravity into the solver's :class:`BodyLoads`.
+
+    ``platform_wrench`` (six components) acts with its force through c; each entry
+    of ``body_wrenches``, keyed by a name of :data:`BODY_NAMES`, with its force
+    through that body's reference point. All in base axes. An unloaded link gets
+    the shared :data:`ZERO_WRENCH`, which the solver skips.
+    """
+    cfg = geometry.config
+    g = cfg.gravity
+    gravity_of = (lambda mass: [mass * x for x in g] + [0.0] * 3 if mass else None)
+    # Loads through each body's reference point: gravity, then applied wrenches.
+    platform = gravity_of(cfg.platform_mass)
+    link_t: list[list[Any] | None] = [gravity_of(m) for m in cfg.link_t_mass]
+    link_s: list[list[Any] | None] = [gravity_of(m) for m in cfg.link_s_mass]
+    for name, wrench in (body_wrenches or {}).items():
+        if name == 'platform':
+            platform = [x + y for x, y in zip(platform or [0.0] * 6, wrench)]
+            continue
+        match = _LINK_BODY.match(name)
+        if match is None:
+            raise InputError(f'unknown body {name!r}: expected one of {", ".join(BODY_NAMES)}')
+        links = link_s if match.group(2) == 's' else link_t
+        limb = int(match.group(1)) - 1
+        links[limb] = [x + y for x, y in zip(links[limb] or [0.0] * 6, wrench)]
+
+    total: Wrench = ZERO_WRENCH
+    if platform is not None:
+        total = _moment_about(platform, sub(reference_point_platform(geometry, state),
+                                            state.position))
+    if platform_wrench is not None:
+        total = tuple(total[j] + platform_wrench[j] for j in range(6))  # type: ignore
+    loaded_t: list[Wrench] = []
+    loaded_s: list[Wrench] = []
+    for k in range(3):
+        t_wrench, s_wrench = link_t[k], link_s[k]
+        # Moments about A_i: link t's point is a_i + offset = A_i + L w + offset.
+        loaded_t.append(ZERO_WRENCH if t_wrench is None else _moment_about(t_wrench, add(
+            scale(state.lengths[k], state.leg_axis[k]),
+            _offset(state, geometry, k, cfg.link_t_mass_centre[k]))))
+        loaded_s.append(ZERO_WRENCH if s_wrench is None else _moment_about(
+            s_wrench, _offset(state, geometry, k, cfg.link_s_mass_centre[k])))
+    return BodyLoads(platform=total, link_t=loaded_t, link_s=loaded_s)

@@ -1,0 +1,216 @@
+"""The public facade: a configured 3-RPS that solves one pose or a batch (SPEC.md section 6)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from rps_force_monitor.config import MechanismConfig, NODE_NAME
+from rps_force_monitor.decoupled import Reactions, solve_decoupled
+from rps_force_monitor.errors import InputError, SingularPoseError
+from rps_force_monitor.geometry import Geometry
+from rps_force_monitor.kinematics import (
+    FkStatus, forward_kinematics, forward_kinematics_single, inverse_kinematics,
+    leg_state_from_poses, LegState, Poses, to_poses)
+from rps_force_monitor.loads import BODY_NAMES, check_wrenches, gather_loads
+from rps_force_monitor.results import BatchSolution, SampleStatus, Solution
+from rps_force_monitor.screws import FloatArray
+from rps_force_monitor.vectors import ARRAY
+
+__all__ = ['Mechanism']
+
+_SAMPLE_STATUS = np.array([SampleStatus.OK, SampleStatus.UNREACHABLE,
+                           SampleStatus.OTHER_ASSEMBLY_MODE, SampleStatus.UNREACHABLE],
+                          dtype=np.int8)  # indexed by FkStatus
+
+
+class Mechanism:
+    """A configured 3-RPS: kinematics and the force-decoupling solver.
+
+    :meth:`solve` remembers the last forward-kinematics solution and warm-starts
+    the next one from it, as a monitor following a smooth motion wants; call
+    :meth:`reset` after a jump (a bag restarted, say). An instance is not meant to
+    be shared between threads.
+    """
+
+    def __init__(self, config: MechanismConfig) -> None:
+        self.config = config
+        self.geometry = Geometry.from_config(config)
+        self._warm_leg_angles: list[float] | None = None
+
+    @classmethod
+    def from_params_file(cls, path: str | Path, *, node_name: str = NODE_NAME) -> Mechanism:
+        """Build from a ROS 2 parameters file (SPEC.md section 2 keys)."""
+        return cls(MechanismConfig.from_params_file(path, node_name=node_name))
+
+    def reset(self) -> None:
+        """Forget the warm start: the next :meth:`solve` starts from the home assembly mode."""
+        self._warm_leg_angles = None
+
+    def inverse_kinematics(self, height: ArrayLike, tilt_azimuth: ArrayLike,
+                           tilt: ArrayLike) -> Poses:
+        """Poses, leg lengths included, from height z, tilt azimuth phi and tilt (rad)."""
+        return inverse_kinematics(self.geometry, height, tilt_azimuth, tilt)
+
+    def solve(self, lengths: ArrayLike, platform_wrench: ArrayLike | None = None,
+              body_wrenches: Mapping[str, ArrayLike] | None = None) -> Solution:
+        """Solve one pose from its leg lengths (3,) and its loads.
+
+        ``platform_wrench`` (6,) is in base axes with its force through c;
+        ``body_wrenches`` maps body names (``platform``, ``limb{i}_s``, ``limb{i}_t``)
+        to (6,) wrenches in base axes with their force through the body's reference
+        point. Configured gravity is included. Raises
+        :class:`~rps_force_monitor.errors.InputError` for bad arguments,
+        :class:`~rps_force_monitor.errors.ForwardKinematicsError` when no pose
+        closes, :class:`~rps_force_monitor.errors.SingularPoseError` above
+        ``condition_number_limit``.
+        """
+        lengths_arr = _as_floats('lengths', lengths, (3,))
+        _finite('lengths', lengths_arr)
+        platform = None
+        if platform_wrench is not None:
+            platform = _finite('platform_wrench',
+                               check_wrenches('platform_wrench', platform_wrench, None))
+        bodies = {name: _finite(f'body_wrenches[{name!r}]', wrench)
+                  for name, wrench in _check_bodies(body_wrenches, None).items()}
+        state = forward_kinematics_single(self.geometry, lengths_arr, self._warm_leg_angles)
+        self._warm_leg_angles = state.leg_angles
+        reactions = self._solve_state(state, platform, bodies)
+        condition = float(reactions.condition_number)
+        if not condition <= self.config.condition_number_limit:
+            raise SingularPoseError(
+                f'pose at leg lengths ({", ".join(f"{x:.6g}" for x in lengths_arr)}) m is '
+                f'singular: condition number {condition:.3g} exceeds '
+                f'condition_number_limit {self.config.condition_number_limit:g}', condition)
+        return Solution(
+            lengths=lengths_arr,
+            actuator_forces=reactions.actuator_forces,
+            spherical=reactions.spherical,
+            prismatic=reactions.prismatic,
+            revolute=reactions.revolute,
+            position=np.array(state.position),
+            orientation_xyzw=np.array(state.orientation_xyzw()),
+            condition_number=condition,
+            residual=float(reactions.residual),
+            leg_angles=np.array(state.leg_angles),
+        )
+
+    def solve_batch(self, lengths: ArrayLike, platform_wrench: ArrayLike | None = None,
+                    body_wrenches: Mapping[str, ArrayLike] | None = None) -> BatchSolution:
+        """Solve N poses at once: ``lengths`` (N, 3); wrenches (N, 6), or (6,) for all.
+
+        Every sample starts forward kinematics from the home assembly mode, so a
+        result does not depend on the order of the samples. A sample that cannot be
+        solved never raises: ``ok`` is False, ``status`` says why, its numbers are NaN.
+        """
+        lengths_arr = _as_floats('lengths', lengths, (-1, 3))
+        n = lengths_arr.shape[0]
+        platform = None if platform_wrench is None else check_wrenches(
+            'platform_wrench', platform_wrench, n)
+        bodies = _check_bodies(body_wrenches, n)
+        finite = np.all(np.isfinite(lengths_arr), axis=1)
+        for wrench in ([] if platform is None else [platform]) + list(bodies.values()):
+            finite &= np.all(np.isfinite(wrench), axis=1)
+
+        state, fk_status = forward_kinematics(self.geometry, lengths_arr)
+        status = np.where(finite, _SAMPLE_STATUS[fk_status], SampleStatus.NON_FINITE_INPUT)
+        solved = np.flatnonzero(status == SampleStatus.OK)
+        if solved.size < n:  # solve only what closed: no NaN through the linear algebra
+            state = _take(self.geometry, state, solved)
+        reactions = self._solve_state(
+            state,
+            None if platform is None else _columns(platform[solved]),
+            {name: _columns(wrench[solved]) for name, wrench in bodies.items()})
+        singular = ~(reactions.condition_number <= self.config.condition_number_limit)
+        status[solved[singular]] = SampleStatus.SINGULAR
+        ok = status == SampleStatus.OK
+        poses = to_poses(state)
+
+        def spread(values: FloatArray) -> FloatArray:
+            if solved.size == n and not singular.any():
+                return values
+            out = np.full((n,) + values.shape[1:], np.nan)
+            out[solved] = values
+            out[~ok] = np.nan
+            return out
+
+        return BatchSolution(
+            lengths=lengths_arr,
+            actuator_forces=spread(reactions.actuator_forces),
+            spherical=spread(reactions.spherical),
+            prismatic=spread(reactions.prismatic),
+            revolute=spread(reactions.revolute),
+            position=spread(poses.position),
+            orientation_xyzw=spread(poses.orientation_xyzw),
+            condition_number=spread(reactions.condition_number),
+            residual=spread(reactions.residual),
+            leg_angles=spread(poses.leg_angles),
+            ok=ok,
+            status=status,
+        )
+
+    def solve_poses(self, poses: Poses, platform_wrench: ArrayLike | None = None,
+                    body_wrenches: Mapping[str, ArrayLike] | None = None) -> Reactions:
+        """Solve given poses (from :meth:`inverse_kinematics`, say); no singularity check.
+
+        The returned fields have a leading N; ``condition_number`` tells singular
+        poses apart.
+        """
+        n = len(poses)
+        platform = None if platform_wrench is None else _columns(
+            check_wrenches('platform_wrench', platform_wrench, n))
+        bodies = {name: _columns(w) for name, w in _check_bodies(body_wrenches, n).items()}
+        return self._solve_state(leg_state_from_poses(self.geometry, poses), platform, bodies)
+
+    def _solve_state(self, state: LegState, platform: list[Any] | None,
+                     bodies: Mapping[str, list[Any]]) -> Reactions:
+        loads = gather_loads(self.geometry, state, platform_wrench=platform,
+                             body_wrenches=bodies)
+        return solve_decoupled(self.geometry, state, loads)
+
+
+def _as_floats(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InputError(f'`{name}` must be numbers, got {value!r}') from err
+    if array.ndim != len(shape) or any(s not in (-1, a) for s, a in zip(shape, array.shape)):
+        shown = '(' + ', '.join('N' if s == -1 else str(s) for s in shape) + (
+            ',)' if len(shape) == 1 else ')')
+        raise InputError(f'Expected `{name}` to have shape {shown}, got {array.shape}.')
+    return array
+
+
+def _finite(name: str, array: FloatArray) -> list[float]:
+    """The values as floats (the single-sample path's components), if all are finite."""
+    values = array.tolist()
+    if not all(map(math.isfinite, values)):
+        raise InputError(f'`{name}` must be finite, got {values}')
+    return values  # type: ignore[no-any-return]
+
+
+def _check_bodies(body_wrenches: Mapping[str, ArrayLike] | None,
+                  count: int | None) -> dict[str, FloatArray]:
+    checked = {}
+    for name, wrench in (body_wrenches or {}).items():
+        if name not in BODY_NAMES:
+            raise InputError(f'unknown body {name!r}: expected one of {", ".join(BODY_NAMES)}')
+        checked[name] = check_wrenches(f'body_wrenches[{name!r}]', wrench, count)
+    return checked
+
+
+def _columns(array: FloatArray) -> list[FloatArray]:
+    """(N, k) -> k contiguous (N,) components."""
+    return list(np.ascontiguousarray(np.asarray(array).T))
+
+
+def _take(geometry: Geometry, state: LegState, index: FloatArray) -> LegState:
+    lengths = [x[index] for x in state.lengths]
+    angles = [x[index] for x in state.leg_angles]
+    from rps_force_monitor.kinematics import complete_leg_state
+    return complete_leg_state(geometry, lengths, angles, ARRAY)

@@ -1,0 +1,106 @@
+"""Screws in Plücker coordinates: the one ordering used everywhere in the package.
+
+A screw is a length-6 array ``(s; s0)``. A twist is ``(omega; v_O)``, a wrench is
+``(force; moment about O)`` -- the paper's order (Sec. 2.2, Eq. (3)). A zero-pitch
+screw on a line with unit direction ``s`` through point ``p`` is ``(s; p x s)``:
+a revolute joint's twist, or a pure force along that line. A screw of infinite
+pitch ``(0; s)`` is a prismatic joint's twist, or a couple.
+
+Every function accepts leading batch dimensions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    'cross',
+    'free_screw',
+    'line_screw',
+    'reciprocal_product',
+    'reciprocal_system',
+    'shift_moment',
+]
+
+
+def cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross product over the last axis, faster than ``np.cross`` on small arrays.
+
+    >>> cross(np.array([1.0, 0, 0]), np.array([0.0, 1, 0]))
+    array([0., 0., 1.])
+    """
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
+def line_screw(direction: ArrayLike, point: ArrayLike) -> FloatArray:
+    """Zero-pitch screw ``(s; p x s)`` on the line along ``direction`` through ``point``.
+
+    >>> line_screw([1.0, 0, 0], [0, 0, 1.0])
+    array([1., 0., 0., 0., 1., 0.])
+    """
+    s = np.asarray(direction, dtype=float)
+    p = np.asarray(point, dtype=float)
+    return np.concatenate((s, cross(p, s)), axis=-1)
+
+
+def free_screw(direction: ArrayLike) -> FloatArray:
+    """Screw of infinite pitch ``(0; s)``: a prismatic twist or a couple.
+
+    >>> free_screw([0, 0, 1.0])
+    array([0., 0., 0., 0., 0., 1.])
+    """
+    s = np.asarray(direction, dtype=float)
+    return np.concatenate((np.zeros_like(s), s), axis=-1)
+
+
+def reciprocal_product(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """Reciprocal product ``a . b = a_1 . b_2 + a_2 . b_1``: the power of wrench ``a`` on twist ``b``.
+
+    >>> reciprocal_product(line_screw([1.0, 0, 0], [0, 0, 0]), free_screw([1.0, 0, 0]))
+    array(1.)
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    return np.asarray(
+        np.sum(a[..., :3] * b[..., 3:], axis=-1) + np.sum(a[..., 3:] * b[..., :3], axis=-1)
+    )
+
+
+def reciprocal_system(screws: ArrayLike, *, rank_tolerance: float = 1e-9) -> FloatArray:
+    """Orthonormal basis of the screws reciprocal to every screw in ``screws``.
+
+    ``screws`` has shape (k, 6); the result has shape (6 - rank, 6). The basis is
+    the null space of ``screws @ Delta`` (``Delta`` swaps the two halves), found by
+    SVD; singular values below ``rank_tolerance`` times the largest count as zero.
+    This is how the constraint screws of Eqs. (4), (7) and (13) are computed from
+    the joint screws of Eqs. (3) and (6) rather than typed in.
+
+    >>> basis = reciprocal_system([line_screw([1.0, 0, 0], [0, 0, 0])] * 1)
+    >>> basis.shape
+    (5, 6)
+    """
+    s = np.atleast_2d(np.asarray(screws, dtype=float))
+    if s.ndim != 2 or s.shape[1] != 6:
+        raise ValueError(f'Expected `screws` to have shape (k, 6), got {s.shape}.')
+    swapped = np.concatenate((s[:, 3:], s[:, :3]), axis=1)
+    _, sigma, vt = np.linalg.svd(swapped)
+    rank = int(np.sum(sigma > rank_tolerance * max(float(sigma[0]), 1.0))) if sigma.size else 0
+    return np.asarray(vt[rank:], dtype=float)
+
+
+def shift_moment(wrench: FloatArray, from_point: FloatArray, to_point: FloatArray) -> FloatArray:
+    """Re-express a wrench's moment about ``to_point`` instead of ``from_point``.
+
+    ``m_q = m_p + (p - q) x f``: the same wrench, another moment point.
+
+    >>> shift_moment(np.array([0.0, 0, 1, 0, 0, 0]), np.array([1.0, 0, 0]), np.zeros(3))
+    array([ 0.,  0.,  1.,  0., -1.,  0.])
+    """
+    force = wrench[..., :3]
+    moment = wrench[..., 3:] + cross(from_point - to_point, force)
+    return np.concatenate((force, moment), axis=-1)

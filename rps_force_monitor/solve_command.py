@@ -1,0 +1,169 @@
+"""``rps-force-solve``: solve one pose from the command line (SPEC.md section 4)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+import numpy as np
+
+from rps_force_monitor.errors import (
+    ConfigError, InputError, KinematicsError, RpsForceMonitorError, SingularPoseError)
+from rps_force_monitor.loads import BODY_NAMES
+from rps_force_monitor.mechanism import Mechanism
+from rps_force_monitor.results import Solution
+
+__all__ = ['main', 'solution_to_json']
+
+EXIT_UNSOLVABLE = 1
+EXIT_USAGE = 2
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one ``ERROR:`` line, not usage plus a message."""
+
+    def error(self, message: str) -> NoReturn:
+        raise _UsageError(message)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog='rps-force-solve',
+        description='Actuator forces and joint reactions of a 3-RPS parallel mechanism at one '
+                    'pose, by the screw-theory force-decoupling method (Zhao, Liu and Huang).',
+        epilog='Loads are in base axes (N, N m), each force through its body\'s reference '
+               'point: c for the platform, the link middles for links s and t. Exit status: 0 '
+               'solved, 1 unsolvable or singular pose, 2 bad arguments or parameters file.')
+    parser.add_argument('--params-file', required=True, metavar='FILE',
+                        help='ROS 2 parameters file describing the mechanism')
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument('--lengths', nargs=3, type=float, metavar=('L1', 'L2', 'L3'),
+                       help='leg lengths (m)')
+    where.add_argument('--pose', nargs=3, type=float, metavar=('Z', 'AZIMUTH', 'TILT'),
+                       help='platform height (m), tilt azimuth and tilt (deg) instead of '
+                            'lengths; the leg lengths follow by inverse kinematics')
+    parser.add_argument('--platform-wrench', nargs=6, type=float,
+                        metavar=('FX', 'FY', 'FZ', 'MX', 'MY', 'MZ'),
+                        help='wrench on the platform, force through its centre c')
+    parser.add_argument('--body-wrench', nargs=7, action='append', default=[],
+                        metavar=('BODY', 'FX', 'FY', 'FZ', 'MX', 'MY', 'MZ'),
+                        help=f'wrench on one body ({", ".join(BODY_NAMES)}); repeatable')
+    parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.add_argument('--digits', type=int, default=2, metavar='N',
+                        help='decimals in the table (default 2, as the paper prints)')
+    return parser
+
+
+def _body_wrenches(entries: list[list[str]]) -> dict[str, list[float]]:
+    bodies: dict[str, list[float]] = {}
+    for body, *values in entries:
+        if body not in BODY_NAMES:
+            raise _UsageError(f'--body-wrench: unknown body {body!r}; expected one of '
+                              f'{", ".join(BODY_NAMES)}')
+        try:
+            wrench = [float(x) for x in values]
+        except ValueError as err:
+            raise _UsageError(f'--body-wrench {body}: {err}') from err
+        previous = bodies.get(body, [0.0] * 6)
+        bodies[body] = [a + b for a, b in zip(previous, wrench)]
+    return bodies
+
+
+def solution_to_json(solution: Solution) -> dict[str, Any]:
+    """The SPEC.md section 4 JSON object of one solution."""
+    reactions: dict[str, Any] = {}
+    for k in range(3):
+        limb = f'limb{k + 1}'
+        reactions[f'{limb}_spherical'] = {'frame_id': f'{limb}_leg_top',
+                                          'force': solution.spherical[k].tolist(),
+                                          'torque': [0.0, 0.0, 0.0]}
+        for name, wrench in (('prismatic', solution.prismatic[k]),
+                             ('revolute', solution.revolute[k])):
+            reactions[f'{limb}_{name}'] = {'frame_id': f'{limb}_leg_base',
+                                           'force': wrench[:3].tolist(),
+                                           'torque': wrench[3:].tolist()}
+    return {
+        'pose': {'position': solution.position.tolist(),
+                 'orientation_xyzw': solution.orientation_xyzw.tolist()},
+        'actuator_forces': {f'limb{k + 1}_prismatic': float(solution.actuator_forces[k])
+                            for k in range(3)},
+        'reactions': reactions,
+        'condition_number': solution.condition_number,
+        'residual': solution.residual,
+    }
+
+
+def format_table(solution: Solution, digits: int = 2) -> str:
+    """The solution laid out as the paper's Table I: rows A, S, P, R per limb."""
+    width = max(8, digits + 6)
+    dash = '-'.rjust(width)
+
+    def cell(x: float) -> str:
+        return f'{round(float(x), digits) + 0.0:{width}.{digits}f}'  # + 0.0: no '-0.00'
+
+    header = '    ' + ''.join(h.rjust(width) for h in ('f_u', 'f_v', 'f_w', 'm_u', 'm_v', 'm_w'))
+    lines = [f'leg lengths (m): {"  ".join(f"{x:.6f}" for x in solution.lengths)}',
+             'platform position (m): ' + '  '.join(f'{x:.6f}' for x in solution.position)
+             + '   orientation (x y z w): '
+             + '  '.join(f'{x:.6f}' for x in solution.orientation_xyzw),
+             '', header]
+    for k in range(3):
+        i = k + 1
+        p, r, s = solution.prismatic[k], solution.revolute[k], solution.spherical[k]
+        lines += [
+            f'A{i}  ' + dash + dash + cell(solution.actuator_forces[k]) + dash * 3,
+            f'S{i}  ' + ''.join(cell(x) for x in s) + dash * 3,
+            f'P{i}  ' + cell(p[0]) + cell(p[1]) + dash + ''.join(cell(x) for x in p[3:]),
+            f'R{i}  ' + ''.join(cell(x) for x in r[:3]) + dash + cell(r[4]) + cell(r[5]),
+        ]
+    lines += ['', 'forces in N, moments in N m; S in limb{i}_leg_top axes, P and R in '
+              'limb{i}_leg_base axes about A_i',
+              f'condition number {solution.condition_number:.4g}, '
+              f'equilibrium residual {solution.residual:.2g}']
+    return '\n'.join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command; return its exit status."""
+    try:
+        args = _parser().parse_args(argv)
+        bodies = _body_wrenches(args.body_wrench)
+        if args.digits < 0 or args.digits > 12:
+            raise _UsageError(f'--digits {args.digits}: expected 0 to 12')
+        mechanism = Mechanism.from_params_file(args.params_file)
+        if args.pose is not None:
+            z, azimuth, tilt = args.pose
+            lengths = mechanism.inverse_kinematics(z, math.radians(azimuth),
+                                                   math.radians(tilt)).lengths[0]
+        else:
+            lengths = np.array(args.lengths)
+        solution = mechanism.solve(lengths, args.platform_wrench, bodies)
+    except _UsageError as err:
+        print(f'ERROR: {err}', file=sys.stderr)
+        return EXIT_USAGE
+    except (ConfigError, InputError) as err:
+        print(f'ERROR: {err}', file=sys.stderr)
+        return EXIT_USAGE
+    except (KinematicsError, SingularPoseError) as err:
+        print(f'ERROR: {err}', file=sys.stderr)
+        return EXIT_UNSOLVABLE
+    except RpsForceMonitorError as err:  # any other error of ours: still one line
+        print(f'ERROR: {err}', file=sys.stderr)
+        return EXIT_UNSOLVABLE
+    if args.json:
+        print(json.dumps(solution_to_json(solution)))
+    else:
+        print(format_table(solution, args.digits))
+    return 0
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,21 @@
+# Sourced by scripts/demo and scripts/test: create the project's virtual environment in
+# .venv (or $RPS_VENV) and install the package into it, non-editable -- an editable
+# install would drop the ROS data files (ament index marker, package.xml, config).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${RPS_VENV:-$ROOT/.venv}"
+PYTHON="${PYTHON:-python3}"
+ensure_venv() {  # ensure_venv EXTRAS
+    if [ ! -x "$VENV/bin/python" ]; then
+        echo "creating virtual environment $VENV" >&2
+        "$PYTHON" -m venv "$VENV"
+    fi
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
+        --upgrade-strategy only-if-needed "$ROOT[$1]"
+    # Rebuild from the working tree every time: pip would skip an unchanged version.
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps \
+        --force-reinstall "$ROOT"
+}
+# SPEC.md section 5: every ROS 2 process stays on this host, in a domain of its own run.
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 90) + 10 ))}"

@@ -1,0 +1,46 @@
+"""Shared fixtures: the installed package, its paper configuration and seeded random states."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import rps_force_monitor
+from rps_force_monitor import Mechanism, MechanismConfig
+from rps_force_monitor.config import share_directory
+
+SOURCE_TREE = Path(__file__).resolve().parents[1]
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Refuse to test the source tree by accident: the suite checks the installed package."""
+    package_dir = Path(rps_force_monitor.__file__).resolve().parent
+    if package_dir == SOURCE_TREE / 'rps_force_monitor':
+        raise pytest.UsageError(
+            'rps_force_monitor was imported from the source tree, not the installed package: '
+            'run ./scripts/test (or the venv\'s pytest script, not python -m pytest)')
+
+
+@pytest.fixture(scope='session')
+def paper_params_file() -> Path:
+    path = share_directory() / 'config' / 'paper_3rps.yaml'
+    assert path.is_file(), f'installed config missing: {path}'
+    return path
+
+
+@pytest.fixture()
+def paper(paper_params_file: Path) -> Mechanism:
+    return Mechanism.from_params_file(paper_params_file)
+
+
+@pytest.fixture()
+def heavy() -> Mechanism:
+    """The paper's geometry with masses and off-centre mass centres on every body."""
+    return Mechanism(MechanismConfig(
+        base_radius=0.4, platform_radius=0.3, link_s_length=0.25, link_t_length=0.3,
+        platform_mass=4.2, link_s_mass=(1.1, 1.3, 0.9), link_t_mass=(0.7, 0.8, 0.6),
+        platform_mass_centre=(0.01, -0.02, 0.03),
+        link_s_mass_centre=((0.01, 0.0, 0.12), (0.0, 0.02, 0.1), (-0.01, 0.01, 0.13)),
+        link_t_mass_centre=((0.0, 0.01, -0.14), (0.02, 0.0, -0.15), (0.0, 0.0, -0.16)),
+        gravity=(0.3, -0.2, -9.81)))

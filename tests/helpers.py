@@ -1,0 +1,30 @@
+"""Constants and helpers the tests share (importable: setup.cfg puts tests/ on sys.path)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+# Table I of the paper: the pose and the loads of its numerical example (Sec. 4).
+TABLE1_HEIGHT = 0.35
+TABLE1_PLATFORM_WRENCH = np.array([10.0, 5.0, -78.2, 3.0, 4.0, 2.0])
+TABLE1_LINK_T1_WRENCH = np.array([5.0, 5.0, 6.0, 2.0, 3.0, 2.0])
+
+
+def random_dofs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
+    """Heights, tilt azimuths and tilts spread over the paper mechanism's workspace."""
+    return (rng.uniform(0.22, 0.5, n), rng.uniform(-np.pi, np.pi, n),
+            rng.uniform(0.0, np.radians(22.0), n))
+
+
+def installed_command(name: str) -> str:
+    path = Path(sys.prefix) / 'bin' / name
+    if path.exists():
+        return str(path)
+    found = shutil.which(name)
+    assert found, f'{name} is not installed'
+    return found

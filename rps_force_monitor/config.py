@@ -1,4 +1,5 @@
-"""The mechanism's configuration: declared once, read from a ROS 2 parameters file, validated.
+"""
+The mechanism's configuration: declared once, read from a ROS 2 parameters file, validated.
 
 Every parameter the package reads is declared in :data:`PARAMETERS` with its type,
 default, range and description. The core validates a parameters file against this
@@ -8,17 +9,16 @@ can never disagree about a key or a range.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 import dataclasses
 import difflib
 import math
-from collections.abc import Mapping, Sequence
-import sys
 from pathlib import Path
+import sys
 from typing import Any
 
-import yaml
-
 from rps_force_monitor.errors import ConfigError
+import yaml
 
 __all__ = [
     'PARAMETERS',
@@ -106,7 +106,8 @@ _ROS_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
 
 @dataclasses.dataclass(frozen=True)
 class MechanismConfig:
-    """The 3-RPS mechanism: geometry (SPEC.md section 1), mass properties and tolerances.
+    """
+    The 3-RPS mechanism: geometry (SPEC.md section 1), mass properties and tolerances.
 
     Build it with :meth:`from_params` or :meth:`from_params_file`; the constructor
     validates every field and names the offending key.
@@ -153,12 +154,12 @@ class MechanismConfig:
     def _check_limb_angles(self) -> None:
         angles = self.limb_angles_deg
         if len(angles) != 3:
-            raise ConfigError(f'parameter \'limb_angles_deg\' = {list(angles)}: expected 3 values')
+            raise ConfigError(f"parameter 'limb_angles_deg' = {list(angles)}: expected 3 values")
         for i in range(3):
             gap = (angles[(i + 1) % 3] - angles[i]) % 360.0
             if min(abs(gap - 120.0), abs(gap - 240.0)) > 1e-9:
                 raise ConfigError(
-                    f'parameter \'limb_angles_deg\' = {list(angles)}: the limbs must be 120 deg '
+                    f"parameter 'limb_angles_deg' = {list(angles)}: the limbs must be 120 deg "
                     'apart (a symmetric 3-RPS), for example [0, 240, 120]')
 
     @classmethod
@@ -210,7 +211,8 @@ def share_directory() -> Path:
 
 
 def read_params_file(path: str | Path, *, node_name: str = NODE_NAME) -> dict[str, Any]:
-    """Return the ``ros__parameters`` that apply to ``node_name`` in a ROS 2 parameters file.
+    """
+    Return the ``ros__parameters`` that apply to ``node_name`` in a ROS 2 parameters file.
 
     Sections apply in ROS 2's order: the ``/**`` wildcard first, then the node's own
     name (with or without a leading slash or namespace), each overriding the last.
@@ -236,7 +238,7 @@ def read_params_file(path: str | Path, *, node_name: str = NODE_NAME) -> dict[st
         if name == node_name:
             matched |= _merge_section(document, section, merged, path)
     if not matched:
-        raise ConfigError(f'parameters file {str(path)!r} has no \'/**\' or {node_name!r} section '
+        raise ConfigError(f"parameters file {str(path)!r} has no '/**' or {node_name!r} section "
                           "with 'ros__parameters'")
     return merged
 

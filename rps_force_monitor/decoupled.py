@@ -1,4 +1,5 @@
-"""The screw-theory force-decoupling solver of Zhao, Liu and Huang (paper, Sec. 3).
+"""
+The screw-theory force-decoupling solver of Zhao, Liu and Huang (paper, Sec. 3).
 
 Never more than six simultaneous equations:
 
@@ -38,7 +39,8 @@ __all__ = ['Reactions', 'main_pair_matrix', 'solve_decoupled']
 
 @dataclasses.dataclass(eq=False, slots=True)  # not frozen: built every cycle
 class Reactions:
-    """Actuator forces and joint reactions (SPEC.md section 1 frames), with or without batch N.
+    """
+    Actuator forces and joint reactions (SPEC.md section 1 frames), with or without batch N.
 
     ``actuator_forces`` (3,); ``spherical`` (3, 3) forces on link t from the
     platform; ``prismatic`` and ``revolute`` (3, 6) wrenches on link t from link s
@@ -56,7 +58,8 @@ class Reactions:
 
 
 def main_pair_matrix(geometry: Geometry, state: LegState) -> FloatArray:
-    """The platform's main-pair matrix of Eq. (8): (6, 6), or (N, 6, 6) for a batch.
+    """
+    Build the platform's main-pair matrix of Eq. (8): (6, 6), or (N, 6, 6) for a batch.
 
     Columns, limb by limb: the unit force along u_i through a_i and the unit force
     along w_i through a_i (the reciprocal screws of Eq. (7)), moments about c
@@ -155,7 +158,7 @@ def solve_decoupled(geometry: Geometry, state: LegState, loads: BodyLoads) -> Re
 
 
 def _wrench_to_leg(wrench: Wrench, u: Vec, v: Vec, w: Vec) -> list[Any]:
-    """A base-axes wrench's components along the leg axes (u, v, w)."""
+    """Project a base-axes wrench on the leg axes (u, v, w)."""
     if wrench is ZERO_WRENCH:
         return list(ZERO_WRENCH)
     return _to_leg(wrench[:3], u, v, w) + _to_leg(wrench[3:], u, v, w)  # type: ignore[arg-type]

@@ -1,4 +1,5 @@
-"""The traditional method, kept as the reference: all 42 unknowns in one 42 x 42 solve.
+"""
+The traditional method, kept as the reference: all 42 unknowns in one 42 x 42 solve.
 
 Every joint's reaction is unknown in full (paper, Sec. 3: 3 R x 5 + 3 P x 5 +
 3 S x 3 + 3 actuator forces = 42) and the seven moving bodies give 7 x 6 = 42
@@ -29,19 +30,20 @@ _EYE = np.eye(3)
 
 
 def _lines(directions: FloatArray, point: FloatArray) -> FloatArray:
-    """Unit forces along ``directions`` (N, k, 3) through ``point`` (N, 3): (N, 6, k)."""
+    """Build unit forces along ``directions`` (N, k, 3) through ``point`` (N, 3): (N, 6, k)."""
     moments = cross(np.broadcast_to(point[:, None, :], directions.shape), directions)
     return np.swapaxes(np.concatenate((directions, moments), axis=-1), -1, -2)
 
 
 def _couples(directions: FloatArray) -> FloatArray:
-    """Unit couples along ``directions`` (N, k, 3): (N, 6, k)."""
+    """Build unit couples along ``directions`` (N, k, 3): (N, 6, k)."""
     return np.swapaxes(np.concatenate((np.zeros_like(directions), directions), axis=-1), -1, -2)
 
 
 def _known_loads(geometry: Geometry, poses: Poses, platform_wrench: FloatArray | None,
                  body_wrenches: Mapping[str, FloatArray]) -> FloatArray:
-    """Applied loads plus gravity of each body as wrenches about O: (N, 7, 6).
+    """
+    Sum applied loads and gravity of each body as wrenches about O: (N, 7, 6).
 
     Body order: platform, then limb by limb link t, link s.
     """
@@ -71,8 +73,8 @@ def _known_loads(geometry: Geometry, poses: Poses, platform_wrench: FloatArray |
     wrenches[..., 3:] += cross(points, wrenches[..., :3])
     if platform_wrench is not None:
         wrenches[:, 0, :3] += platform_wrench[:, :3]
-        wrenches[:, 0, 3:] += platform_wrench[:, 3:] + cross(poses.position,
-                                                              platform_wrench[:, :3])
+        wrenches[:, 0, 3:] += (platform_wrench[:, 3:]
+                               + cross(poses.position, platform_wrench[:, :3]))
     return wrenches
 
 
@@ -80,7 +82,7 @@ def assemble_full_system(geometry: Geometry, poses: Poses,
                          platform_wrench: FloatArray | None = None,
                          body_wrenches: Mapping[str, FloatArray] | None = None,
                          ) -> tuple[FloatArray, FloatArray]:
-    """The equilibrium equations ``M x = b`` of all seven bodies: (N, 42, 42) and (N, 42)."""
+    """Assemble the equilibrium equations ``M x = b`` of the seven bodies: (N, 42, 42), (N, 42)."""
     n = len(poses)
     matrix = np.zeros((n, 42, 42))
     u = np.broadcast_to(geometry.revolute_axis, poses.leg_axis.shape)
@@ -110,7 +112,8 @@ def assemble_full_system(geometry: Geometry, poses: Poses,
 def solve_full_system(geometry: Geometry, poses: Poses,
                       platform_wrench: FloatArray | None = None,
                       body_wrenches: Mapping[str, FloatArray] | None = None) -> Reactions:
-    """Solve the 42 x 42 system and report it in SPEC.md section 1's frames.
+    """
+    Solve the 42 x 42 system and report it in SPEC.md section 1's frames.
 
     ``platform_wrench`` (N, 6) acts through c, ``body_wrenches`` (N, 6) through each
     body's reference point, all in base axes. ``residual`` is ``max |M x - b|``;

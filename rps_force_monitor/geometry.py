@@ -16,7 +16,8 @@ __all__ = ['Geometry']
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Geometry:
-    """Constants of the 3-RPS, limb i at index i - 1, as floats and as arrays.
+    """
+    Constants of the 3-RPS, limb i at index i - 1, as floats and as arrays.
 
     ``radial`` n_i = (cos theta_i, sin theta_i, 0); ``revolute_axis`` u_i =
     (sin theta_i, -cos theta_i, 0); ``base_joints`` A_i = R n_i; ``platform_points``

@@ -1,4 +1,5 @@
-"""Position kinematics of the 3-RPS: inverse (tilt -> pose) and forward (leg lengths -> pose).
+"""
+Position kinematics of the 3-RPS: inverse (tilt -> pose) and forward (leg lengths -> pose).
 
 Each sphere centre a_i moves in the plane through A_i normal to the revolute axis
 u_i, so the leg length L_i and the leg angle psi_i, measured from the outward
@@ -20,6 +21,7 @@ array form the API returns.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import dataclasses
 import enum
 from typing import Any
@@ -56,7 +58,8 @@ class FkStatus(enum.IntEnum):
 
 @dataclasses.dataclass(eq=False, slots=True)  # not frozen: built every cycle
 class LegState:
-    """A solved configuration in component form: lists over the three limbs.
+    """
+    A solved configuration in component form: lists over the three limbs.
 
     ``normal`` is the platform z axis in base axes; ``position`` the platform
     centre c; everything in the base frame.
@@ -82,7 +85,7 @@ class LegState:
                 [-nx, -ny, nz]]
 
     def orientation_xyzw(self) -> list[Scalar]:
-        """Unit quaternion of :meth:`rotation`: ``(-n_y, n_x, 0, 1 + n_z) / sqrt(2 (1 + n_z))``."""
+        """Return the quaternion of :meth:`rotation`: ``(-n_y, n_x, 0, 1 + n_z) / |...|``."""
         nx, ny, nz = self.normal
         k = 1.0 / self.backend.sqrt(2.0 * (1.0 + nz))
         return [-ny * k, nx * k, 0.0 * nx, (1.0 + nz) * k]
@@ -90,7 +93,8 @@ class LegState:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Poses:
-    """N poses of the mechanism in the base frame, as arrays.
+    """
+    N poses of the mechanism in the base frame, as arrays.
 
     ``rotation`` is R_base_platform (p_base = position + rotation @ p_platform);
     ``sphere_centres`` a_i, ``leg_axis`` w_i and ``leg_normal`` v_i have one limb a
@@ -138,7 +142,7 @@ def complete_leg_state(geometry: Geometry, lengths: list[Any], leg_angles: list[
 
 
 def to_poses(state: LegState) -> Poses:
-    """The array form of a :class:`LegState`."""
+    """Convert a :class:`LegState` to its array form."""
     b = state.backend
     return Poses(
         lengths=pack(state.lengths, b),
@@ -161,7 +165,8 @@ def leg_state_from_poses(geometry: Geometry, poses: Poses) -> LegState:
 
 def inverse_kinematics(geometry: Geometry, height: ArrayLike, tilt_azimuth: ArrayLike,
                        tilt: ArrayLike) -> Poses:
-    """Full poses (N,) from the three degrees of freedom: height z, tilt azimuth phi, tilt.
+    """
+    Full poses (N,) from the three degrees of freedom: height z, tilt azimuth phi, tilt.
 
     The platform normal is (cos phi sin tilt, sin phi sin tilt, cos tilt) and its
     orientation ``Rz(phi) Ry(tilt) Rz(-phi)``: a rotation by the tilt about
@@ -212,7 +217,8 @@ def home_leg_angles(geometry: Geometry, lengths: list[Any], backend: Backend) ->
 
 def closure_terms(geometry: Geometry, lengths: list[Any], leg_angles: list[Any],
                   backend: Backend) -> tuple[list[Any], list[Any], list[Any]]:
-    """Side residuals f_k = |a_k - a_k+1|^2 - d_k^2 and the Jacobian terms of Newton's method.
+    """
+    Side residuals f_k = |a_k - a_k+1|^2 - d_k^2 and the Jacobian terms of Newton's method.
 
     ``alpha_k = df_k / dpsi_k`` and ``beta_k = df_k / dpsi_k+1``, from
     ``|a_i - a_j|^2 = rho_i^2 + rho_j^2 - 2 rho_i rho_j cos(theta_j - theta_i)
@@ -260,8 +266,9 @@ def _is_home(state: LegState) -> Any:
 
 
 def forward_kinematics_single(geometry: Geometry, lengths: FloatArray,
-                              initial_leg_angles: FloatArray | None = None) -> LegState:
-    """Forward kinematics of one sample (lengths (3,)) in floats; raises on failure.
+                              initial_leg_angles: Sequence[float] | None = None) -> LegState:
+    """
+    Forward kinematics of one sample (lengths (3,)) in floats; raises on failure.
 
     Warm-started from ``initial_leg_angles`` when given; if that start fails, it
     retries from the home assembly mode's guess before giving up.
@@ -279,11 +286,13 @@ def forward_kinematics_single(geometry: Geometry, lengths: FloatArray,
         try:
             for _ in range(geometry.config.fk_max_iterations + 1):
                 residual, alpha, beta = closure_terms(geometry, values, psi, FLOAT)
-                if _closure_error(geometry, residual) <= geometry.config.fk_tolerance:
-                    status = FkStatus.OK
-                    break
                 step = newton_step(residual, alpha, beta, FLOAT)
                 psi = [psi[k] + step[k] for k in range(3)]
+                if _closure_error(geometry, residual) <= geometry.config.fk_tolerance:
+                    # Converged: the step just taken polishes to rounding level, so every
+                    # start (warm or cold, one sample or a batch) ends at the same pose.
+                    status = FkStatus.OK
+                    break
         except (ZeroDivisionError, ValueError, OverflowError):
             continue
         if status == FkStatus.OK:
@@ -295,7 +304,8 @@ def forward_kinematics_single(geometry: Geometry, lengths: FloatArray,
 
 
 def forward_kinematics(geometry: Geometry, lengths: ArrayLike) -> tuple[LegState, FloatArray]:
-    """Forward kinematics of N samples (lengths (N, 3)) from the home guess, vectorised.
+    """
+    Forward kinematics of N samples (lengths (N, 3)) from the home guess, vectorised.
 
     Returns the component-form state and an :class:`FkStatus` code (N,) per sample;
     the state of a failed sample is meaningless. Samples leave the Newton loop as
@@ -315,8 +325,10 @@ def forward_kinematics(geometry: Geometry, lengths: ArrayLike) -> tuple[LegState
     work_lengths = [c[work] for c in columns]
     work_psi = [p[work] for p in psi]
     with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-        for iteration in range(cfg.fk_max_iterations + 1):
+        for _ in range(cfg.fk_max_iterations + 1):
             residual, alpha, beta = closure_terms(geometry, work_lengths, work_psi, ARRAY)
+            step = newton_step(residual, alpha, beta, ARRAY)
+            work_psi = [work_psi[k] + step[k] for k in range(3)]  # for the done ones: a polish
             done = _closure_error(geometry, residual) <= cfg.fk_tolerance
             if done.any():
                 for k in range(3):
@@ -326,11 +338,8 @@ def forward_kinematics(geometry: Geometry, lengths: ArrayLike) -> tuple[LegState
                 work = work[keep]
                 work_lengths = [x[keep] for x in work_lengths]
                 work_psi = [x[keep] for x in work_psi]
-                residual, alpha, beta = ([x[keep] for x in t] for t in (residual, alpha, beta))
-            if work.size == 0 or iteration == cfg.fk_max_iterations:
+            if work.size == 0:
                 break
-            step = newton_step(residual, alpha, beta, ARRAY)
-            work_psi = [work_psi[k] + step[k] for k in range(3)]
         state = complete_leg_state(geometry, columns, psi, ARRAY)
     status = np.full(n, FkStatus.OK, dtype=np.int8)
     status[~_is_home(state)] = FkStatus.OTHER_ASSEMBLY_MODE
@@ -340,7 +349,7 @@ def forward_kinematics(geometry: Geometry, lengths: ArrayLike) -> tuple[LegState
 
 
 def fk_error(geometry: Geometry, lengths: ArrayLike, status: FkStatus) -> ForwardKinematicsError:
-    """The specific exception for a failed forward-kinematics status."""
+    """Build the specific exception for a failed forward-kinematics status."""
     shown = ', '.join(f'{float(x):.6g}' for x in np.asarray(lengths).ravel())
     if status == FkStatus.INVALID_LENGTHS:
         return UnreachableLengthsError(

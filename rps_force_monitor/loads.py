@@ -1,4 +1,5 @@
-"""Loads on the seven moving bodies: applied wrenches and gravity, gathered for the solver.
+"""
+Loads on the seven moving bodies: applied wrenches and gravity, gathered for the solver.
 
 A load is a wrench ``(force; couple)`` in base axes whose force acts through the
 body's reference point (SPEC.md section 1): its mass centre, by default the
@@ -12,9 +13,9 @@ components: the platform's moment about c, each link's about its limb's A_i.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 import dataclasses
 import re
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,8 @@ from rps_force_monitor.kinematics import LegState
 from rps_force_monitor.screws import FloatArray
 from rps_force_monitor.vectors import add, cross, scale, sub, Vec
 
-__all__ = ['BODY_NAMES', 'ZERO_WRENCH', 'BodyLoads', 'check_wrenches', 'gather_loads', 'reference_points']
+__all__ = ['BODY_NAMES', 'ZERO_WRENCH', 'BodyLoads', 'check_wrenches', 'gather_loads',
+           'reference_points']
 
 BODY_NAMES = ('platform',) + tuple(f'limb{i}_{link}' for i in (1, 2, 3) for link in ('s', 't'))
 _LINK_BODY = re.compile(r'^limb([123])_([st])$')
@@ -36,7 +38,8 @@ ZERO_WRENCH: Wrench = (0.0,) * 6  # type: ignore[assignment]
 
 @dataclasses.dataclass(eq=False, slots=True)  # not frozen: built every cycle
 class BodyLoads:
-    """Total known wrench on each moving body: base axes, six components each.
+    """
+    Total known wrench on each moving body: base axes, six components each.
 
     ``platform`` has its moment about the platform centre c; ``link_t[i]`` and
     ``link_s[i]`` have theirs about limb i's base joint centre A_i.
@@ -48,7 +51,7 @@ class BodyLoads:
 
 
 def check_wrenches(name: str, value: ArrayLike, count: int | None) -> FloatArray:
-    """A wrench argument as float array (6,) or, with ``count``, (count, 6); else InputError."""
+    """Check a wrench argument: a float array (6,) or, with ``count``, (count, 6)."""
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as err:
@@ -66,7 +69,7 @@ def check_wrenches(name: str, value: ArrayLike, count: int | None) -> FloatArray
 
 
 def _offset(state: LegState, geometry: Geometry, limb: int, local: tuple[float, ...]) -> Vec:
-    """A point given in leg-frame axes (u, v, w) of ``limb``, as a base-axes vector."""
+    """Turn a point in leg-frame axes (u, v, w) of ``limb`` into base axes."""
     axes = (geometry.revolute_axis_of(limb), state.leg_normal[limb], state.leg_axis[limb])
     point: Vec = (0.0, 0.0, 0.0)
     for component, axis in zip(local, axes):
@@ -76,7 +79,7 @@ def _offset(state: LegState, geometry: Geometry, limb: int, local: tuple[float, 
 
 
 def reference_point_platform(geometry: Geometry, state: LegState) -> Vec:
-    """The platform's reference point (its mass centre) in the base frame."""
+    """Locate the platform's reference point (its mass centre) in the base frame."""
     pc = geometry.config.platform_mass_centre
     if not any(pc):
         return state.position
@@ -86,18 +89,18 @@ def reference_point_platform(geometry: Geometry, state: LegState) -> Vec:
 
 
 def reference_points(geometry: Geometry, state: LegState) -> tuple[Vec, list[Vec], list[Vec]]:
-    """Reference points (= mass centres) of the platform, links t and links s, in the base frame."""
+    """Locate the reference points (mass centres) of platform, links t and s (base)."""
     cfg = geometry.config
     link_t = [add(state.sphere_centres[k], _offset(state, geometry, k, cfg.link_t_mass_centre[k]))
               for k in range(3)]
-    link_s = [add(geometry.base_joint_of(k), _offset(state, geometry, k,
-                                                       cfg.link_s_mass_centre[k]))
+    link_s = [add(geometry.base_joint_of(k),
+                  _offset(state, geometry, k, cfg.link_s_mass_centre[k]))
               for k in range(3)]
     return reference_point_platform(geometry, state), link_t, link_s
 
 
 def _moment_about(wrench: Any, arm: Vec) -> Wrench:
-    """The wrench with its moment about a point ``arm`` behind the force's point of action."""
+    """Move a wrench's moment to a point ``arm`` behind the force's point of action."""
     force = wrench[:3]
     moment = add(wrench[3:], cross(arm, force))  # type: ignore[arg-type]
     return (force[0], force[1], force[2], moment[0], moment[1], moment[2])
@@ -106,7 +109,8 @@ def _moment_about(wrench: Any, arm: Vec) -> Wrench:
 def gather_loads(geometry: Geometry, state: LegState, *,
                  platform_wrench: list[Any] | None = None,
                  body_wrenches: Mapping[str, list[Any]] | None = None) -> BodyLoads:
-    """Sum applied wrenches and gravity into the solver's :class:`BodyLoads`.
+    """
+    Sum applied wrenches and gravity into the solver's :class:`BodyLoads`.
 
     ``platform_wrench`` (six components) acts with its force through c; each entry
     of ``body_wrenches``, keyed by a name of :data:`BODY_NAMES`, with its force
@@ -115,7 +119,10 @@ def gather_loads(geometry: Geometry, state: LegState, *,
     """
     cfg = geometry.config
     g = cfg.gravity
-    gravity_of = (lambda mass: [mass * x for x in g] + [0.0] * 3 if mass else None)
+
+    def gravity_of(mass: float) -> list[Any] | None:
+        return [mass * x for x in g] + [0.0] * 3 if mass else None
+
     # Loads through each body's reference point: gravity, then applied wrenches.
     platform = gravity_of(cfg.platform_mass)
     link_t: list[list[Any] | None] = [gravity_of(m) for m in cfg.link_t_mass]

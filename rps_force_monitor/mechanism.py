@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
+import math
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +15,7 @@ from rps_force_monitor.decoupled import Reactions, solve_decoupled
 from rps_force_monitor.errors import InputError, SingularPoseError
 from rps_force_monitor.geometry import Geometry
 from rps_force_monitor.kinematics import (
-    FkStatus, forward_kinematics, forward_kinematics_single, inverse_kinematics,
+    forward_kinematics, forward_kinematics_single, inverse_kinematics,
     leg_state_from_poses, LegState, Poses, to_poses)
 from rps_force_monitor.loads import BODY_NAMES, check_wrenches, gather_loads
 from rps_force_monitor.results import BatchSolution, SampleStatus, Solution
@@ -30,7 +30,8 @@ _SAMPLE_STATUS = np.array([SampleStatus.OK, SampleStatus.UNREACHABLE,
 
 
 class Mechanism:
-    """A configured 3-RPS: kinematics and the force-decoupling solver.
+    """
+    A configured 3-RPS: kinematics and the force-decoupling solver.
 
     :meth:`solve` remembers the last forward-kinematics solution and warm-starts
     the next one from it, as a monitor following a smooth motion wants; call
@@ -59,7 +60,8 @@ class Mechanism:
 
     def solve(self, lengths: ArrayLike, platform_wrench: ArrayLike | None = None,
               body_wrenches: Mapping[str, ArrayLike] | None = None) -> Solution:
-        """Solve one pose from its leg lengths (3,) and its loads.
+        """
+        Solve one pose from its leg lengths (3,) and its loads.
 
         ``platform_wrench`` (6,) is in base axes with its force through c;
         ``body_wrenches`` maps body names (``platform``, ``limb{i}_s``, ``limb{i}_t``)
@@ -102,7 +104,8 @@ class Mechanism:
 
     def solve_batch(self, lengths: ArrayLike, platform_wrench: ArrayLike | None = None,
                     body_wrenches: Mapping[str, ArrayLike] | None = None) -> BatchSolution:
-        """Solve N poses at once: ``lengths`` (N, 3); wrenches (N, 6), or (6,) for all.
+        """
+        Solve N poses at once: ``lengths`` (N, 3); wrenches (N, 6), or (6,) for all.
 
         Every sample starts forward kinematics from the home assembly mode, so a
         result does not depend on the order of the samples. A sample that cannot be
@@ -156,7 +159,8 @@ class Mechanism:
 
     def solve_poses(self, poses: Poses, platform_wrench: ArrayLike | None = None,
                     body_wrenches: Mapping[str, ArrayLike] | None = None) -> Reactions:
-        """Solve given poses (from :meth:`inverse_kinematics`, say); no singularity check.
+        """
+        Solve given poses (from :meth:`inverse_kinematics`, say); no singularity check.
 
         The returned fields have a leading N; ``condition_number`` tells singular
         poses apart.
@@ -187,7 +191,7 @@ def _as_floats(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArra
 
 
 def _finite(name: str, array: FloatArray) -> list[float]:
-    """The values as floats (the single-sample path's components), if all are finite."""
+    """Return the values as floats (single-sample components), if all are finite."""
     values = array.tolist()
     if not all(map(math.isfinite, values)):
         raise InputError(f'`{name}` must be finite, got {values}')

@@ -1,4 +1,5 @@
-"""Mobility by the modified Grübler-Kutzbach criterion and each limb's constraint screws.
+"""
+Mobility by the modified Grübler-Kutzbach criterion and each limb's constraint screws.
 
 Paper, Sec. 2.2: ``M = d (n - g - 1) + sum f_i + nu`` (Eq. (1)), ``d = 6 - lambda``
 (Eq. (2)). The joint screws of a limb (Eq. (3)) are built at a pose and the
@@ -22,7 +23,8 @@ __all__ = ['MobilityAnalysis', 'analyse_mobility', 'grubler_kutzbach', 'limb_joi
 
 def grubler_kutzbach(links: int, joints: int, freedoms: int, *, common_constraints: int = 0,
                      redundant_constraints: int = 0) -> int:
-    """Modified Grübler-Kutzbach mobility, Eqs. (1)-(2).
+    """
+    Count the mobility by the modified Grübler-Kutzbach criterion, Eqs. (1)-(2).
 
     >>> grubler_kutzbach(8, 9, 15)  # the 3-RPS, Eq. (5)
     3
@@ -35,7 +37,8 @@ def grubler_kutzbach(links: int, joints: int, freedoms: int, *, common_constrain
 
 def limb_joint_screws(geometry: Geometry, poses: Poses, limb: int, sample: int = 0,
                       *, lock_prismatic: bool = False) -> FloatArray:
-    """The unit twists of limb ``limb``'s joints at one pose, in base coordinates (Eq. (3)).
+    """
+    Build the unit twists of one limb's joints at one pose, in base coordinates (Eq. (3)).
 
     R about u_i through A_i; P along w_i; S as three revolutes about u_i, v_i, w_i
     through a_i. With ``lock_prismatic`` the P twist is left out (Eq. (6)).
@@ -65,7 +68,8 @@ class MobilityAnalysis:
 
 
 def analyse_mobility(geometry: Geometry, poses: Poses, sample: int = 0) -> MobilityAnalysis:
-    """Mobility of the 3-RPS at one pose from its joint screws.
+    """
+    Mobility of the 3-RPS at one pose from its joint screws.
 
     lambda counts the screws reciprocal to all 15 joint twists (common
     constraints); nu the limb constraints that are linearly dependent on the others

@@ -22,7 +22,8 @@ class SampleStatus(enum.IntEnum):
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Solution:
-    """One solved pose: actuator forces, joint reactions and the pose they hold at.
+    """
+    One solved pose: actuator forces, joint reactions and the pose they hold at.
 
     Frames follow SPEC.md section 1: ``spherical`` (3, 3) forces in
     ``limb{i}_leg_top`` axes; ``prismatic`` and ``revolute`` (3, 6) as (force;
@@ -44,7 +45,8 @@ class Solution:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class BatchSolution:
-    """N solved poses: the fields of :class:`Solution` with a leading N.
+    """
+    N solved poses: the fields of :class:`Solution` with a leading N.
 
     ``ok`` (N,) marks the samples that solved; ``status`` (N,) says why the others
     did not (:class:`SampleStatus`). A failed sample's numbers are all NaN.

@@ -1,4 +1,5 @@
-"""Screws in Plücker coordinates: the one ordering used everywhere in the package.
+"""
+Screws in Plücker coordinates: the one ordering used everywhere in the package.
 
 A screw is a length-6 array ``(s; s0)``. A twist is ``(omega; v_O)``, a wrench is
 ``(force; moment about O)`` -- the paper's order (Sec. 2.2, Eq. (3)). A zero-pitch
@@ -11,10 +12,14 @@ Every function accepts leading batch dimensions.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-FloatArray = NDArray[np.float64]
+# NumPy's dtype inference is too coarse for float64 annotations to check: arrays of
+# the package are float64 by construction (and int8 for status codes).
+FloatArray = NDArray[Any]
 
 __all__ = [
     'cross',
@@ -27,7 +32,8 @@ __all__ = [
 
 
 def cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Cross product over the last axis, faster than ``np.cross`` on small arrays.
+    """
+    Cross product over the last axis, faster than ``np.cross`` on small arrays.
 
     >>> cross(np.array([1.0, 0, 0]), np.array([0.0, 1, 0]))
     array([0., 0., 1.])
@@ -38,7 +44,8 @@ def cross(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def line_screw(direction: ArrayLike, point: ArrayLike) -> FloatArray:
-    """Zero-pitch screw ``(s; p x s)`` on the line along ``direction`` through ``point``.
+    """
+    Zero-pitch screw ``(s; p x s)`` on the line along ``direction`` through ``point``.
 
     >>> line_screw([1.0, 0, 0], [0, 0, 1.0])
     array([1., 0., 0., 0., 1., 0.])
@@ -49,7 +56,8 @@ def line_screw(direction: ArrayLike, point: ArrayLike) -> FloatArray:
 
 
 def free_screw(direction: ArrayLike) -> FloatArray:
-    """Screw of infinite pitch ``(0; s)``: a prismatic twist or a couple.
+    """
+    Screw of infinite pitch ``(0; s)``: a prismatic twist or a couple.
 
     >>> free_screw([0, 0, 1.0])
     array([0., 0., 0., 0., 0., 1.])
@@ -59,7 +67,8 @@ def free_screw(direction: ArrayLike) -> FloatArray:
 
 
 def reciprocal_product(a: ArrayLike, b: ArrayLike) -> FloatArray:
-    """Reciprocal product ``a . b = a_1 . b_2 + a_2 . b_1``: the power of wrench ``a`` on twist ``b``.
+    """
+    Reciprocal product ``a . b = a_1 . b_2 + a_2 . b_1``: the power of wrench ``a`` on twist ``b``.
 
     >>> reciprocal_product(line_screw([1.0, 0, 0], [0, 0, 0]), free_screw([1.0, 0, 0]))
     array(1.)
@@ -72,7 +81,8 @@ def reciprocal_product(a: ArrayLike, b: ArrayLike) -> FloatArray:
 
 
 def reciprocal_system(screws: ArrayLike, *, rank_tolerance: float = 1e-9) -> FloatArray:
-    """Orthonormal basis of the screws reciprocal to every screw in ``screws``.
+    """
+    Orthonormal basis of the screws reciprocal to every screw in ``screws``.
 
     ``screws`` has shape (k, 6); the result has shape (6 - rank, 6). The basis is
     the null space of ``screws @ Delta`` (``Delta`` swaps the two halves), found by
@@ -94,7 +104,8 @@ def reciprocal_system(screws: ArrayLike, *, rank_tolerance: float = 1e-9) -> Flo
 
 
 def shift_moment(wrench: FloatArray, from_point: FloatArray, to_point: FloatArray) -> FloatArray:
-    """Re-express a wrench's moment about ``to_point`` instead of ``from_point``.
+    """
+    Re-express a wrench's moment about ``to_point`` instead of ``from_point``.
 
     ``m_q = m_p + (p - q) x f``: the same wrench, another moment point.
 

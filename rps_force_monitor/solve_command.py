@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 import json
 import math
 import sys
-from collections.abc import Sequence
 from typing import Any, NoReturn
 
 import numpy as np
@@ -39,7 +39,7 @@ def _parser() -> argparse.ArgumentParser:
         prog='rps-force-solve',
         description='Actuator forces and joint reactions of a 3-RPS parallel mechanism at one '
                     'pose, by the screw-theory force-decoupling method (Zhao, Liu and Huang).',
-        epilog='Loads are in base axes (N, N m), each force through its body\'s reference '
+        epilog="Loads are in base axes (N, N m), each force through its body's reference "
                'point: c for the platform, the link middles for links s and t. Exit status: 0 '
                'solved, 1 unsolvable or singular pose, 2 bad arguments or parameters file.')
     parser.add_argument('--params-file', required=True, metavar='FILE',
@@ -78,7 +78,7 @@ def _body_wrenches(entries: list[list[str]]) -> dict[str, list[float]]:
 
 
 def solution_to_json(solution: Solution) -> dict[str, Any]:
-    """The SPEC.md section 4 JSON object of one solution."""
+    """Build the SPEC.md section 4 JSON object of one solution."""
     reactions: dict[str, Any] = {}
     for k in range(3):
         limb = f'limb{k + 1}'
@@ -102,7 +102,7 @@ def solution_to_json(solution: Solution) -> dict[str, Any]:
 
 
 def format_table(solution: Solution, digits: int = 2) -> str:
-    """The solution laid out as the paper's Table I: rows A, S, P, R per limb."""
+    """Lay the solution out as the paper's Table I: rows A, S, P, R per limb."""
     width = max(8, digits + 6)
     dash = '-'.rjust(width)
 

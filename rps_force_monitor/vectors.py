@@ -1,4 +1,5 @@
-"""3-vector arithmetic on component tuples, for one sample or a batch with the same code.
+"""
+3-vector arithmetic on component tuples, for one sample or a batch with the same code.
 
 A component is a Python float (one sample: no NumPy call overhead, which dominates
 a 1 kHz cycle) or an (N,) array (a batch: NumPy speed). The solver and the
@@ -15,8 +16,8 @@ import numpy as np
 
 from rps_force_monitor.screws import FloatArray
 
-__all__ = ['ARRAY', 'FLOAT', 'Backend', 'Scalar', 'Vec', 'add', 'cross', 'dot', 'pack', 'largest_abs',
-           'scale', 'sub', 'unpack']
+__all__ = ['ARRAY', 'FLOAT', 'Backend', 'Scalar', 'Vec', 'add', 'cross', 'dot', 'largest_abs',
+           'pack', 'scale', 'sub', 'unpack']
 
 Scalar = Union[float, FloatArray]
 Vec = tuple[Any, Any, Any]
@@ -56,7 +57,7 @@ def scale(k: Scalar, a: Vec) -> Vec:
     return (k * a[0], k * a[1], k * a[2])
 
 
-def dot(a: Vec, b: Vec) -> Scalar:
+def dot(a: Vec, b: Vec) -> Any:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
@@ -65,7 +66,8 @@ def cross(a: Vec, b: Vec) -> Vec:
 
 
 def pack(nested: Any, backend: Backend) -> FloatArray:
-    """Nested lists of components as one array; a batch's N becomes the leading axis.
+    """
+    Nested lists of components as one array; a batch's N becomes the leading axis.
 
     In a batch, float leaves (constants) broadcast against the (N,) arrays.
     """
@@ -85,7 +87,7 @@ def _shape_and_leaves(nested: Any) -> tuple[tuple[int, ...], list[Any]]:
 
 
 def unpack(array: FloatArray, backend: Backend) -> list[Any]:
-    """The inverse of :func:`pack` for an array (..., k): k components, (N,) arrays or floats."""
+    """Invert :func:`pack` for an array (..., k): k components, (N,) arrays or floats."""
     if backend.batched:
         return list(np.ascontiguousarray(np.moveaxis(array, -1, 0)))
     return array.tolist()  # type: ignore[no-any-return]

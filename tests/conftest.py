@@ -19,7 +19,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     if package_dir == SOURCE_TREE / 'rps_force_monitor':
         raise pytest.UsageError(
             'rps_force_monitor was imported from the source tree, not the installed package: '
-            'run ./scripts/test (or the venv\'s pytest script, not python -m pytest)')
+            "run ./scripts/test (or the venv's pytest script, not python -m pytest)")
 
 
 @pytest.fixture(scope='session')
@@ -36,7 +36,7 @@ def paper(paper_params_file: Path) -> Mechanism:
 
 @pytest.fixture()
 def heavy() -> Mechanism:
-    """The paper's geometry with masses and off-centre mass centres on every body."""
+    """Give the paper's geometry masses and off-centre mass centres on every body."""
     return Mechanism(MechanismConfig(
         base_radius=0.4, platform_radius=0.3, link_s_length=0.25, link_t_length=0.3,
         platform_mass=4.2, link_s_mass=(1.1, 1.3, 0.9), link_t_mass=(0.7, 0.8, 0.6),

@@ -5,11 +5,10 @@ from __future__ import annotations
 import json
 import subprocess
 
+from helpers import (
+    installed_command, TABLE1_HEIGHT, TABLE1_LINK_T1_WRENCH, TABLE1_PLATFORM_WRENCH)
 import numpy as np
 import pytest
-
-from helpers import (installed_command, TABLE1_HEIGHT, TABLE1_LINK_T1_WRENCH,
-                      TABLE1_PLATFORM_WRENCH)
 
 # Paper, Table I: (f_u, f_v, f_w, m_u, m_v, m_w); None where it prints a dash.
 TABLE1 = {

@@ -1,0 +1,129 @@
+"""Inverse and forward kinematics, assembly modes, unreachable lengths and singular poses."""
+
+from __future__ import annotations
+
+from helpers import random_dofs
+import numpy as np
+import pytest
+from rps_force_monitor import ForwardKinematicsError, SampleStatus, SingularPoseError
+from rps_force_monitor import UnreachableLengthsError
+from rps_force_monitor.decoupled import main_pair_matrix
+from rps_force_monitor.kinematics import leg_state_from_poses
+from scipy.optimize import brentq
+from scipy.spatial.transform import Rotation
+
+
+def test_inverse_kinematics_satisfies_the_joint_constraints(paper):
+    rng = np.random.default_rng(1)
+    poses = paper.inverse_kinematics(*random_dofs(rng, 500))
+    g = paper.geometry
+    # Each sphere centre lies in its R joint's plane: u_i . (a_i - A_i) = 0 (SPEC.md sec. 1).
+    legs = poses.sphere_centres - g.base_joints
+    np.testing.assert_allclose(np.sum(legs * g.revolute_axis, axis=-1), 0.0, atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(legs, axis=-1), poses.lengths, atol=1e-15)
+    # The platform is rigid: a_i = c + R p_i, with R a proper rotation.
+    expected = poses.position[:, None, :] + g.platform_points @ np.swapaxes(poses.rotation, 1, 2)
+    np.testing.assert_allclose(poses.sphere_centres, expected, atol=1e-15)
+    np.testing.assert_allclose(np.linalg.det(poses.rotation), 1.0, atol=1e-12)
+    # Leg frames: w along the leg, v = w x u, all orthonormal.
+    np.testing.assert_allclose(poses.leg_axis, legs / poses.lengths[..., None], atol=1e-15)
+    np.testing.assert_allclose(poses.leg_normal, np.cross(poses.leg_axis, g.revolute_axis),
+                               atol=1e-15)
+    quat = Rotation.from_matrix(poses.rotation).as_quat()
+    quat *= np.sign(quat[:, 3:])
+    np.testing.assert_allclose(poses.orientation_xyzw, quat, atol=1e-12)
+
+
+def test_forward_kinematics_returns_the_inverse_kinematics_pose(paper):
+    rng = np.random.default_rng(2)
+    poses = paper.inverse_kinematics(*random_dofs(rng, 400))
+    batch = paper.solve_batch(poses.lengths)
+    assert batch.ok.all()
+    np.testing.assert_allclose(batch.position, poses.position, atol=1e-12)
+    np.testing.assert_allclose(batch.orientation_xyzw, poses.orientation_xyzw, atol=1e-12)
+    np.testing.assert_allclose(batch.leg_angles, poses.leg_angles, atol=1e-12)
+    # The parasitic motions are there and match: x, y and (zero) torsion of a tilted platform.
+    assert np.abs(batch.position[:, :2]).max() > 1e-3
+
+
+def test_warm_start_follows_a_smooth_path(paper):
+    heights = np.linspace(0.25, 0.45, 200)
+    tilts = np.radians(15) * np.sin(np.linspace(0, 4 * np.pi, 200))
+    poses = paper.inverse_kinematics(heights, np.linspace(0, 2 * np.pi, 200), np.abs(tilts))
+    for n in range(200):
+        solution = paper.solve(poses.lengths[n])
+        np.testing.assert_allclose(solution.position, poses.position[n], atol=1e-12)
+    paper.reset()
+    np.testing.assert_allclose(paper.solve(poses.lengths[17]).position, poses.position[17],
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize('lengths', [(0.1, 0.6, 0.6), (0.05, 0.05, 0.05), (2.0, 0.3, 0.3)])
+def test_unreachable_lengths_are_refused_clearly(paper, lengths):
+    with pytest.raises(UnreachableLengthsError, match='not reachable'):
+        paper.solve(lengths)
+    batch = paper.solve_batch([lengths, (0.364, 0.364, 0.364)])
+    assert batch.ok.tolist() == [False, True]
+    assert batch.status[0] == SampleStatus.UNREACHABLE
+    assert np.isnan(batch.actuator_forces[0]).all() and np.isnan(batch.revolute[0]).all()
+
+
+@pytest.mark.parametrize('lengths', [(0.0, 0.36, 0.36), (-0.3, 0.36, 0.36)])
+def test_non_positive_lengths_are_unreachable(paper, lengths):
+    with pytest.raises(UnreachableLengthsError, match='finite and > 0'):
+        paper.solve(lengths)
+
+
+def test_failed_warm_start_does_not_poison_the_next_cycle(paper):
+    good = paper.inverse_kinematics(0.35, 0.3, 0.1).lengths[0]
+    paper.solve(good)
+    with pytest.raises(ForwardKinematicsError):
+        paper.solve((0.1, 0.6, 0.6))
+    assert paper.solve(good).residual < 1e-10
+
+
+def _singular_tilt(mechanism):
+    """Find the tilt at which leg 1 lies in the platform plane: Eq. (8) is singular."""
+    def det(tilt):
+        poses = mechanism.inverse_kinematics([0.35], [0.0], [tilt])
+        state = leg_state_from_poses(mechanism.geometry, poses)
+        return np.linalg.det(main_pair_matrix(mechanism.geometry, state))[0]
+    return brentq(det, 0.5, 0.8, xtol=1e-15)
+
+
+def test_a_pose_built_at_a_singularity_is_refused(paper):
+    tilt = _singular_tilt(paper)
+    poses = paper.inverse_kinematics([0.35], [0.0], [tilt])
+    # Leg 1 lies in the platform plane there: an actuation singularity.
+    normal = poses.rotation[0][:, 2]
+    assert abs(poses.leg_axis[0, 0] @ normal) < 1e-12
+    assert paper.solve_poses(poses).condition_number[0] > 1e12
+    with pytest.raises(SingularPoseError, match='singular: condition number') as info:
+        paper.solve(poses.lengths[0], [0, 0, -50, 0, 0, 0])
+    assert info.value.condition_number > paper.config.condition_number_limit
+    batch = paper.solve_batch(np.vstack((poses.lengths, poses.lengths * 0 + 0.364)))
+    assert batch.status.tolist() == [SampleStatus.SINGULAR, SampleStatus.OK]
+    assert np.isnan(batch.actuator_forces[0]).all()
+    assert np.isnan(batch.condition_number[0])
+    # Close to it, but inside the limit, the pose solves and reports how ill-conditioned it is.
+    near = paper.inverse_kinematics(0.35, 0.0, tilt - 0.05).lengths[0]
+    assert 10 < paper.solve(near).condition_number < paper.config.condition_number_limit
+
+
+def test_batch_statuses_without_raising(paper):
+    good = paper.inverse_kinematics(0.3, 1.0, 0.1).lengths[0]
+    lengths = np.array([good, (np.nan, 0.3, 0.3), (0.1, 0.6, 0.6), good])
+    batch = paper.solve_batch(lengths, np.array([[0, 0, -10, 0, 0, 0]] * 3
+                                                + [[np.inf, 0, 0, 0, 0, 0]]))
+    assert batch.status.tolist() == [SampleStatus.OK, SampleStatus.NON_FINITE_INPUT,
+                                     SampleStatus.UNREACHABLE, SampleStatus.NON_FINITE_INPUT]
+    assert batch.ok.tolist() == [True, False, False, False]
+    for field in ('actuator_forces', 'spherical', 'prismatic', 'revolute', 'position',
+                  'orientation_xyzw', 'condition_number', 'residual'):
+        values = getattr(batch, field)
+        assert np.isfinite(values[0]).all() and np.isnan(values[1:]).all(), field
+
+
+def test_empty_batch(paper):
+    batch = paper.solve_batch(np.empty((0, 3)))
+    assert len(batch) == 0 and batch.actuator_forces.shape == (0, 3)

@@ -32,7 +32,7 @@ from rps_force_monitor.geometry import Geometry
 from rps_force_monitor.kinematics import LegState
 from rps_force_monitor.loads import BodyLoads, Wrench, ZERO_WRENCH
 from rps_force_monitor.screws import FloatArray
-from rps_force_monitor.vectors import add, cross, dot, largest_abs, pack, scale, sub, unpack, Vec
+from rps_force_monitor.vectors import cross, largest_abs, pack, scale, sub, unpack
 
 __all__ = ['Reactions', 'main_pair_matrix', 'solve_decoupled']
 
@@ -71,9 +71,9 @@ def main_pair_matrix(geometry: Geometry, state: LegState) -> FloatArray:
     columns = []
     for k in range(3):
         arm = scale(inv_r, sub(state.sphere_centres[k], state.position))
-        for direction in (geometry.revolute_axis_of(k), state.leg_axis[k]):
-            columns.append(list(direction) + list(cross(arm, direction)))
-    return np.swapaxes(pack(columns, state.backend), -1, -2)
+        for direction in (geometry.revolute_axes[k], state.leg_axis[k]):
+            columns.append(direction + cross(arm, direction))
+    return pack(list(zip(*columns)), state.backend)
 
 
 def _inverse(matrix: FloatArray) -> FloatArray:
@@ -86,22 +86,18 @@ def _inverse(matrix: FloatArray) -> FloatArray:
         return np.stack([_inverse(m) for m in matrix])
 
 
-def _to_leg(vector: Vec, u: Vec, v: Vec, w: Vec) -> list[Any]:
-    return [dot(vector, u), dot(vector, v), dot(vector, w)]
-
-
 def solve_decoupled(geometry: Geometry, state: LegState, loads: BodyLoads) -> Reactions:
     """Actuator forces and all joint reactions by force decoupling (Secs. 3.1 and 3.2)."""
     backend = state.backend
     r = geometry.config.platform_radius
-    u = [geometry.revolute_axis_of(k) for k in range(3)]
-    v, w = state.leg_normal, state.leg_axis
+    v = state.leg_normal
     lengths = state.lengths
     arm = [sub(state.sphere_centres[k], state.position) for k in range(3)]
 
     # Sec. 3.1.2 short cut: limb i's moment balance about its R axis fixes S_i . v_i.
-    s_v = [(dot(u[k], loads.link_t[k][3:]) + dot(u[k], loads.link_s[k][3:]))  # type: ignore
-           / lengths[k] for k in range(3)]
+    load_t = [_wrench_to_leg(state, k, loads.link_t[k]) for k in range(3)]
+    load_s = [_wrench_to_leg(state, k, loads.link_s[k]) for k in range(3)]
+    s_v = [(load_t[k][3] + load_s[k][3]) / lengths[k] for k in range(3)]  # (M_t + M_s) . u / L
 
     # Eq. (8): sum_i (-S_i at a_i) + W_platform = 0, with the v parts moved to the right.
     rhs = list(loads.platform)
@@ -123,7 +119,7 @@ def solve_decoupled(geometry: Geometry, state: LegState, loads: BodyLoads) -> Re
     for k in range(3):
         s_u, s_w = magnitudes[2 * k], magnitudes[2 * k + 1]
         s_leg = [s_u, s_v[k], s_w]
-        s_base = add(add(scale(s_u, u[k]), scale(s_v[k], v[k])), scale(s_w, w[k]))
+        s_base = state.from_leg(k, s_u, s_v[k], s_w)
         s_moment = cross(arm[k], s_base)
         for j in range(3):
             platform_residual[j] = platform_residual[j] - s_base[j]
@@ -131,21 +127,19 @@ def solve_decoupled(geometry: Geometry, state: LegState, loads: BodyLoads) -> Re
 
         # Eq. (20), link t in leg axes about A_i: K = S + W_t; A = -K_w, P = -K, P_fw = 0.
         # S acts at a_i = A_i + L w, so its moment about A_i is L w x S = L (s_u v - s_v u).
-        load_t = _wrench_to_leg(loads.link_t[k], u[k], v[k], w[k])
-        known = [load_t[0] + s_u, load_t[1] + s_v[k], load_t[2] + s_w,
-                 load_t[3] - lengths[k] * s_v[k], load_t[4] + lengths[k] * s_u, load_t[5]]
+        t = load_t[k]
+        known = [t[0] + s_u, t[1] + s_v[k], t[2] + s_w,
+                 t[3] - lengths[k] * s_v[k], t[4] + lengths[k] * s_u, t[5]]
         force_a = -known[2]
         p = [-known[0], -known[1], 0.0 * force_a, -known[3], -known[4], -known[5]]
 
         # Eq. (21), link s: R - (P + A w) + W_s = 0. R transmits no moment about u_i.
-        load_s = _wrench_to_leg(loads.link_s[k], u[k], v[k], w[k])
-        r_full = [p[0] - load_s[0], p[1] - load_s[1], force_a - load_s[2],
-                  p[3] - load_s[3], p[4] - load_s[4], p[5] - load_s[5]]
-        residuals.append(r_full[3])  # the u moment R cannot carry: link s's equilibrium error
+        s = load_s[k]
+        r_full = [p[0] - s[0], p[1] - s[1], force_a - s[2], p[3] - s[3], p[4] - s[4], p[5] - s[5]]
+        # The u moment R cannot carry is link s's equilibrium error: it checks the short
+        # cut above. Link t and the other five equations of link s close exactly (x - x).
+        residuals.append(r_full[3])
         r_full[3] = 0.0 * force_a
-        # Link t closes by construction; its check: K + P + A w, in leg axes.
-        residuals.extend([known[0] + p[0], known[1] + p[1], known[2] + force_a,
-                          known[3] + p[3], known[4] + p[4], known[5] + p[5]])
         actuator.append(force_a)
         spherical.append(s_leg)
         prismatic.append(p)
@@ -157,8 +151,8 @@ def solve_decoupled(geometry: Geometry, state: LegState, loads: BodyLoads) -> Re
                      condition_number=condition, residual=residual)
 
 
-def _wrench_to_leg(wrench: Wrench, u: Vec, v: Vec, w: Vec) -> list[Any]:
-    """Project a base-axes wrench on the leg axes (u, v, w)."""
+def _wrench_to_leg(state: LegState, limb: int, wrench: Wrench) -> list[Any]:
+    """Project a base-axes wrench on one limb's leg axes (u, v, w)."""
     if wrench is ZERO_WRENCH:
         return list(ZERO_WRENCH)
-    return _to_leg(wrench[:3], u, v, w) + _to_leg(wrench[3:], u, v, w)  # type: ignore[arg-type]
+    return state.to_leg(limb, wrench[:3]) + state.to_leg(limb, wrench[3:])

@@ -35,8 +35,13 @@ class Geometry:
     normal_sign: float  # sign of ((p2 - p1) x (p3 - p1)) . z: the platform's numbering sense
     radial: FloatArray  # (3, 3)
     revolute_axis: FloatArray  # (3, 3)
+    revolute_axes: tuple[Vec, Vec, Vec]  # the same rows as component tuples
     base_joints: FloatArray  # (3, 3)
     platform_points: FloatArray  # (3, 3)
+    # Weights (force; zero couple) through each body's mass centre; None for no mass.
+    weight_platform: tuple[float, ...] | None
+    weight_link_t: tuple[tuple[float, ...] | None, ...]
+    weight_link_s: tuple[tuple[float, ...] | None, ...]
 
     @classmethod
     def from_config(cls, config: MechanismConfig) -> Geometry:
@@ -59,8 +64,12 @@ class Geometry:
             normal_sign=math.copysign(1.0, normal_z),
             radial=radial,
             revolute_axis=np.array([[s, -c, 0.0] for c, s in zip(cos_t, sin_t)]),
+            revolute_axes=tuple((s, -c, 0.0) for c, s in zip(cos_t, sin_t)),  # type: ignore
             base_joints=config.base_radius * radial,
             platform_points=p,
+            weight_platform=_weight(config.platform_mass, config.gravity),
+            weight_link_t=tuple(_weight(m, config.gravity) for m in config.link_t_mass),
+            weight_link_s=tuple(_weight(m, config.gravity) for m in config.link_s_mass),
         )
 
     def revolute_axis_of(self, limb: int) -> Vec:
@@ -71,3 +80,7 @@ class Geometry:
         """A_i of one limb as a component tuple."""
         radius = self.config.base_radius
         return (radius * self.cos_theta[limb], radius * self.sin_theta[limb], 0.0)
+
+
+def _weight(mass: float, gravity: tuple[float, float, float]) -> tuple[float, ...] | None:
+    return tuple(mass * g for g in gravity) + (0.0, 0.0, 0.0) if mass else None

@@ -45,6 +45,9 @@ __all__ = [
 ]
 
 _MAX_STEP = 0.3  # rad: Newton steps are clipped so a poor start cannot jump assembly modes
+# rad: how far a warm-started solution may move from its start and still count as the
+# continuation of the previous pose; a 1 kHz cycle moves a leg far less.
+WARM_START_RADIUS = 0.05
 
 
 class FkStatus(enum.IntEnum):
@@ -66,6 +69,8 @@ class LegState:
     """
 
     backend: Backend
+    cos_theta: tuple[float, float, float]
+    sin_theta: tuple[float, float, float]
     lengths: list[Any]
     leg_angles: list[Any]
     cos_psi: list[Any]
@@ -75,6 +80,22 @@ class LegState:
     leg_normal: list[Vec]
     position: Vec
     normal: Vec
+
+    def to_leg(self, limb: int, vector: Any) -> list[Any]:
+        """Project a base-axes vector on limb ``limb``'s leg axes (u, v, w)."""
+        ct, st = self.cos_theta[limb], self.sin_theta[limb]
+        cp, sp = self.cos_psi[limb], self.sin_psi[limb]
+        x, y, z = vector
+        radial = x * ct + y * st  # along n_i; u = (st, -ct, 0), v = sp n - cp z, w = cp n + sp z
+        return [x * st - y * ct, sp * radial - cp * z, cp * radial + sp * z]
+
+    def from_leg(self, limb: int, along_u: Any, along_v: Any, along_w: Any) -> Vec:
+        """Return the base-axes vector ``along_u u + along_v v + along_w w`` of one limb."""
+        ct, st = self.cos_theta[limb], self.sin_theta[limb]
+        cp, sp = self.cos_psi[limb], self.sin_psi[limb]
+        radial = along_v * sp + along_w * cp
+        return (along_u * st + radial * ct, radial * st - along_u * ct,
+                along_w * sp - along_v * cp)
 
     def rotation(self) -> list[list[Scalar]]:
         """R_base_platform: the shortest-arc rotation from z to ``normal`` (zero torsion)."""
@@ -136,7 +157,8 @@ def complete_leg_state(geometry: Geometry, lengths: list[Any], leg_angles: list[
     n = cross(e1, e2)  # type: ignore[arg-type]
     inv_norm = geometry.normal_sign / backend.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
     normal = (n[0] * inv_norm, n[1] * inv_norm, n[2] * inv_norm)
-    return LegState(backend=backend, lengths=list(lengths), leg_angles=list(leg_angles),
+    return LegState(backend=backend, cos_theta=geometry.cos_theta, sin_theta=geometry.sin_theta,
+                    lengths=list(lengths), leg_angles=list(leg_angles),
                     cos_psi=cos_psi, sin_psi=sin_psi, sphere_centres=a, leg_axis=w,
                     leg_normal=v, position=position, normal=normal)  # type: ignore[arg-type]
 
@@ -266,12 +288,17 @@ def _is_home(state: LegState) -> Any:
 
 
 def forward_kinematics_single(geometry: Geometry, lengths: FloatArray,
-                              initial_leg_angles: Sequence[float] | None = None) -> LegState:
+                              initial_leg_angles: Sequence[float] | None = None, *,
+                              warm_start_radius: float = WARM_START_RADIUS) -> LegState:
     """
     Forward kinematics of one sample (lengths (3,)) in floats; raises on failure.
 
-    Warm-started from ``initial_leg_angles`` when given; if that start fails, it
-    retries from the home assembly mode's guess before giving up.
+    Warm-started from ``initial_leg_angles`` when given. A warm start counts only
+    if Newton's method ends within ``warm_start_radius`` (rad, every leg) of it:
+    from farther away it may have crossed to another of the mechanism's assembly
+    modes, several of which have the platform above the base. Otherwise, and when
+    the warm start fails, it solves from the home assembly mode's guess, as the
+    batch does.
     """
     values = [float(x) for x in lengths]
     if not all(x > 0.0 for x in values):  # NaN fails this too
@@ -294,6 +321,10 @@ def forward_kinematics_single(geometry: Geometry, lengths: FloatArray,
                     status = FkStatus.OK
                     break
         except (ZeroDivisionError, ValueError, OverflowError):
+            continue
+        if status == FkStatus.OK and start is not None and max(
+                abs(psi[k] - start[k]) for k in range(3)) > warm_start_radius:
+            status = FkStatus.NOT_CONVERGED  # a jump, not a continuation: start cold
             continue
         if status == FkStatus.OK:
             state = complete_leg_state(geometry, values, psi, FLOAT)

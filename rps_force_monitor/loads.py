@@ -68,14 +68,9 @@ def check_wrenches(name: str, value: ArrayLike, count: int | None) -> FloatArray
     return array
 
 
-def _offset(state: LegState, geometry: Geometry, limb: int, local: tuple[float, ...]) -> Vec:
+def _offset(state: LegState, limb: int, local: tuple[float, ...]) -> Vec:
     """Turn a point in leg-frame axes (u, v, w) of ``limb`` into base axes."""
-    axes = (geometry.revolute_axis_of(limb), state.leg_normal[limb], state.leg_axis[limb])
-    point: Vec = (0.0, 0.0, 0.0)
-    for component, axis in zip(local, axes):
-        if component != 0.0:  # the default mass centres lie on the leg axis: skip the rest
-            point = add(point, scale(component, axis))
-    return point
+    return state.from_leg(limb, local[0], local[1], local[2])
 
 
 def reference_point_platform(geometry: Geometry, state: LegState) -> Vec:
@@ -91,10 +86,10 @@ def reference_point_platform(geometry: Geometry, state: LegState) -> Vec:
 def reference_points(geometry: Geometry, state: LegState) -> tuple[Vec, list[Vec], list[Vec]]:
     """Locate the reference points (mass centres) of platform, links t and s (base)."""
     cfg = geometry.config
-    link_t = [add(state.sphere_centres[k], _offset(state, geometry, k, cfg.link_t_mass_centre[k]))
+    link_t = [add(state.sphere_centres[k], _offset(state, k, cfg.link_t_mass_centre[k]))
               for k in range(3)]
     link_s = [add(geometry.base_joint_of(k),
-                  _offset(state, geometry, k, cfg.link_s_mass_centre[k]))
+                  _offset(state, k, cfg.link_s_mass_centre[k]))
               for k in range(3)]
     return reference_point_platform(geometry, state), link_t, link_s
 
@@ -118,15 +113,10 @@ def gather_loads(geometry: Geometry, state: LegState, *,
     the shared :data:`ZERO_WRENCH`, which the solver skips.
     """
     cfg = geometry.config
-    g = cfg.gravity
-
-    def gravity_of(mass: float) -> list[Any] | None:
-        return [mass * x for x in g] + [0.0] * 3 if mass else None
-
     # Loads through each body's reference point: gravity, then applied wrenches.
-    platform = gravity_of(cfg.platform_mass)
-    link_t: list[list[Any] | None] = [gravity_of(m) for m in cfg.link_t_mass]
-    link_s: list[list[Any] | None] = [gravity_of(m) for m in cfg.link_s_mass]
+    platform: Any = geometry.weight_platform
+    link_t: list[Any] = list(geometry.weight_link_t)
+    link_s: list[Any] = list(geometry.weight_link_s)
     for name, wrench in (body_wrenches or {}).items():
         if name == 'platform':
             platform = [x + y for x, y in zip(platform or [0.0] * 6, wrench)]
@@ -151,7 +141,7 @@ def gather_loads(geometry: Geometry, state: LegState, *,
         # Moments about A_i: link t's point is a_i + offset = A_i + L w + offset.
         loaded_t.append(ZERO_WRENCH if t_wrench is None else _moment_about(t_wrench, add(
             scale(state.lengths[k], state.leg_axis[k]),
-            _offset(state, geometry, k, cfg.link_t_mass_centre[k]))))
+            _offset(state, k, cfg.link_t_mass_centre[k]))))
         loaded_s.append(ZERO_WRENCH if s_wrench is None else _moment_about(
-            s_wrench, _offset(state, geometry, k, cfg.link_s_mass_centre[k])))
+            s_wrench, _offset(state, k, cfg.link_s_mass_centre[k])))
     return BodyLoads(platform=total, link_t=loaded_t, link_s=loaded_s)

@@ -16,7 +16,7 @@ from rps_force_monitor.errors import InputError, SingularPoseError
 from rps_force_monitor.geometry import Geometry
 from rps_force_monitor.kinematics import (
     forward_kinematics, forward_kinematics_single, inverse_kinematics,
-    leg_state_from_poses, LegState, Poses, to_poses)
+    leg_state_from_poses, LegState, Poses, to_poses, WARM_START_RADIUS)
 from rps_force_monitor.loads import BODY_NAMES, check_wrenches, gather_loads
 from rps_force_monitor.results import BatchSolution, SampleStatus, Solution
 from rps_force_monitor.screws import FloatArray
@@ -42,7 +42,9 @@ class Mechanism:
     def __init__(self, config: MechanismConfig) -> None:
         self.config = config
         self.geometry = Geometry.from_config(config)
+        # The last two leg-angle solutions of solve(): the next start extrapolates them.
         self._warm_leg_angles: list[float] | None = None
+        self._previous_leg_angles: list[float] | None = None
 
     @classmethod
     def from_params_file(cls, path: str | Path, *, node_name: str = NODE_NAME) -> Mechanism:
@@ -52,6 +54,7 @@ class Mechanism:
     def reset(self) -> None:
         """Forget the warm start: the next :meth:`solve` starts from the home assembly mode."""
         self._warm_leg_angles = None
+        self._previous_leg_angles = None
 
     def inverse_kinematics(self, height: ArrayLike, tilt_azimuth: ArrayLike,
                            tilt: ArrayLike) -> Poses:
@@ -80,7 +83,15 @@ class Mechanism:
                                check_wrenches('platform_wrench', platform_wrench, None))
         bodies = {name: _finite(f'body_wrenches[{name!r}]', wrench)
                   for name, wrench in _check_bodies(body_wrenches, None).items()}
-        state = forward_kinematics_single(self.geometry, lengths_arr, self._warm_leg_angles)
+        start = self._warm_leg_angles
+        previous = self._previous_leg_angles
+        if start is not None and previous is not None and max(
+                abs(x - y) for x, y in zip(start, previous)) < WARM_START_RADIUS:
+            # At a steady control rate the linear extrapolation of the last two
+            # solutions starts one Newton iteration closer than the last one alone.
+            start = [2.0 * x - y for x, y in zip(start, previous)]
+        state = forward_kinematics_single(self.geometry, lengths_arr, start)
+        self._previous_leg_angles = self._warm_leg_angles
         self._warm_leg_angles = state.leg_angles
         reactions = self._solve_state(state, platform, bodies)
         condition = float(reactions.condition_number)

@@ -96,7 +96,7 @@ def unpack(array: FloatArray, backend: Backend) -> list[Any]:
 def largest_abs(values: list[Any], backend: Backend) -> Any:
     """Largest absolute value over a list of components, sample by sample."""
     if not backend.batched:
-        return max(abs(x) for x in values)
+        return max(map(abs, values))
     size = next(np.shape(x)[0] for x in values if np.ndim(x))
     largest = np.zeros(size)
     for x in values:

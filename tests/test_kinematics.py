@@ -127,3 +127,15 @@ def test_batch_statuses_without_raising(paper):
 def test_empty_batch(paper):
     batch = paper.solve_batch(np.empty((0, 3)))
     assert len(batch) == 0 and batch.actuator_forces.shape == (0, 3)
+
+
+def test_a_jump_between_distant_poses_does_not_change_assembly_mode(paper):
+    """A warm start from far away may converge to another mode: the solver must notice."""
+    rng = np.random.default_rng(11)
+    poses = paper.inverse_kinematics(*random_dofs(rng, 300))
+    for n in range(300):
+        # Alternate pairs of unrelated poses: the extrapolated start is far off each time.
+        solution = paper.solve(poses.lengths[n])
+        np.testing.assert_allclose(solution.position, poses.position[n], atol=1e-12)
+        np.testing.assert_allclose(solution.orientation_xyzw, poses.orientation_xyzw[n],
+                                   atol=1e-12)

@@ -1,0 +1,149 @@
+#!/usr/bin/env python3
+"""
+Benchmark the core: one monitoring cycle, a 100,000-sample batch, decoupled vs 42 unknowns.
+
+Prints medians. Run it with the project's environment: ``.venv/bin/python bench/bench_core.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+
+import numpy as np
+from rps_force_monitor import Mechanism, MechanismConfig
+from rps_force_monitor.decoupled import solve_decoupled
+from rps_force_monitor.full_system import solve_full_system
+from rps_force_monitor.kinematics import forward_kinematics_single, leg_state_from_poses
+from rps_force_monitor.loads import gather_loads
+
+PAPER = {'base_radius': 0.4, 'platform_radius': 0.3, 'link_s_length': 0.3, 'link_t_length': 0.3}
+WITH_MASSES = {**PAPER, 'platform_mass': 4.0, 'link_s_mass': (1.0,) * 3, 'link_t_mass': (0.8,) * 3}
+
+
+def smooth_path(mechanism: Mechanism, n: int) -> np.ndarray:
+    """Leg lengths along a 1 kHz-like motion: heave plus a precessing tilt."""
+    t = np.linspace(0.0, 20.0, n)
+    poses = mechanism.inverse_kinematics(0.35 + 0.05 * np.sin(0.7 * t), 1.3 * t,
+                                         np.radians(12.0) * np.abs(np.sin(0.4 * t)))
+    return poses.lengths
+
+
+def median_us(samples: list[float]) -> float:
+    return statistics.median(samples) * 1e6
+
+
+def bench_cycle(config: MechanismConfig, n: int) -> float:
+    mechanism = Mechanism(config)
+    lengths = smooth_path(mechanism, n)
+    wrench = np.array([10.0, 5.0, -78.2, 3.0, 4.0, 2.0])
+    times = []
+    for row in lengths:
+        start = time.perf_counter()
+        mechanism.solve(row, wrench)
+        times.append(time.perf_counter() - start)
+    return median_us(times)
+
+
+def bench_batch(config: MechanismConfig, n: int, repeats: int) -> float:
+    mechanism = Mechanism(config)
+    lengths = smooth_path(mechanism, n)
+    wrench = np.array([10.0, 5.0, -78.2, 3.0, 4.0, 2.0])
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = mechanism.solve_batch(lengths, wrench)
+        times.append(time.perf_counter() - start)
+        assert result.ok.all()
+    return statistics.median(times)
+
+
+def bench_methods(config: MechanismConfig, n_single: int, n_batch: int,
+                  repeats: int) -> dict[str, float]:
+    """Statics only, at the same poses and loads: decoupled against the 42 x 42 solve."""
+    mechanism = Mechanism(config)
+    geometry = mechanism.geometry
+    rng = np.random.default_rng(3)
+    poses = mechanism.inverse_kinematics(rng.uniform(0.25, 0.45, n_batch),
+                                         rng.uniform(-np.pi, np.pi, n_batch),
+                                         rng.uniform(0.0, 0.3, n_batch))
+    platform_wrench = rng.normal(0.0, 20.0, (n_batch, 6))
+    link_wrench = rng.normal(0.0, 5.0, (n_batch, 6))
+    out: dict[str, float] = {}
+
+    # One sample: the decoupled float path and the reference with N = 1.
+    dec, ref = [], []
+    for k in range(n_single):
+        state = forward_kinematics_single(geometry, poses.lengths[k])
+        pw, lw = platform_wrench[k].tolist(), link_wrench[k].tolist()
+        start = time.perf_counter()
+        loads = gather_loads(geometry, state, platform_wrench=pw, body_wrenches={'limb1_t': lw})
+        solve_decoupled(geometry, state, loads)
+        dec.append(time.perf_counter() - start)
+        one = _take(poses, k)
+        start = time.perf_counter()
+        solve_full_system(geometry, one, platform_wrench[k:k + 1],
+                          {'limb1_t': link_wrench[k:k + 1]})
+        ref.append(time.perf_counter() - start)
+    out['single_decoupled_us'] = median_us(dec)
+    out['single_reference_us'] = median_us(ref)
+
+    state = leg_state_from_poses(geometry, poses)
+    columns = list(np.ascontiguousarray(platform_wrench.T))
+    link_columns = list(np.ascontiguousarray(link_wrench.T))
+    dec, ref = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        loads = gather_loads(geometry, state, platform_wrench=columns,
+                             body_wrenches={'limb1_t': link_columns})
+        solve_decoupled(geometry, state, loads)
+        dec.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        solve_full_system(geometry, poses, platform_wrench, {'limb1_t': link_wrench})
+        ref.append(time.perf_counter() - start)
+    out['batch_decoupled_s'] = statistics.median(dec)
+    out['batch_reference_s'] = statistics.median(ref)
+    return out
+
+
+def _take(poses, k):  # type: ignore[no-untyped-def]
+    import dataclasses
+    return type(poses)(**{f.name: getattr(poses, f.name)[k:k + 1]
+                          for f in dataclasses.fields(poses)})
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument('--cycles', type=int, default=20000)
+    parser.add_argument('--batch', type=int, default=100000)
+    parser.add_argument('--repeats', type=int, default=7)
+    parser.add_argument('--method-batch', type=int, default=10000)
+    args = parser.parse_args()
+    print(f'machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, '
+          f'Python {platform.python_version()}, NumPy {np.__version__}')
+    for name, kwargs in (('paper mechanism, platform wrench only', PAPER),
+                         ('with masses on all seven bodies', WITH_MASSES)):
+        config = MechanismConfig(**kwargs)  # type: ignore[arg-type]
+        cycle = bench_cycle(config, args.cycles)
+        batch = bench_batch(config, args.batch, args.repeats)
+        print(f'[{name}]')
+        print(f'  Mechanism.solve along a smooth path (FK warm start + solve + outputs): '
+              f'median {cycle:.1f} us over {args.cycles} cycles')
+        print(f'  Mechanism.solve_batch N={args.batch}: median {batch * 1e3:.0f} ms '
+              f'= {args.batch / batch:,.0f} samples/s (FK included)')
+    m = bench_methods(MechanismConfig(**WITH_MASSES), 2000, args.method_batch,  # type: ignore
+                      args.repeats)
+    print('[statics at the same poses and loads: decoupled vs the 42-unknown solve]')
+    print(f'  single sample: decoupled {m["single_decoupled_us"]:.1f} us, 42 x 42 '
+          f'{m["single_reference_us"]:.1f} us, ratio '
+          f'{m["single_reference_us"] / m["single_decoupled_us"]:.1f}x')
+    print(f'  batch N={args.method_batch}: decoupled {m["batch_decoupled_s"] * 1e3:.1f} ms, '
+          f'42 x 42 {m["batch_reference_s"] * 1e3:.1f} ms, ratio '
+          f'{m["batch_reference_s"] / m["batch_decoupled_s"]:.1f}x')
+
+
+if __name__ == '__main__':
+    main()

@@ -110,8 +110,9 @@ def format_table(solution: Solution, digits: int = 2) -> str:
         return f'{round(float(x), digits) + 0.0:{width}.{digits}f}'  # + 0.0: no '-0.00'
 
     header = '    ' + ''.join(h.rjust(width) for h in ('f_u', 'f_v', 'f_w', 'm_u', 'm_v', 'm_w'))
+
     def row(values: Any) -> str:
-        return '  '.join(f'{float(x) + 0.0:.6f}' for x in values)
+        return '  '.join(f'{round(float(x), 6) + 0.0:.6f}' for x in values)
 
     lines = [f'leg lengths (m): {row(solution.lengths)}',
              f'platform position (m): {row(solution.position)}   orientation (x y z w): '

@@ -10,11 +10,13 @@ ensure_venv() {  # ensure_venv EXTRAS
         echo "creating virtual environment $VENV" >&2
         "$PYTHON" -m venv "$VENV"
     fi
-    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
-        --upgrade-strategy only-if-needed "$ROOT[$1]"
+    _pip install --upgrade-strategy only-if-needed "$ROOT[$1]"
     # Rebuild from the working tree every time: pip would skip an unchanged version.
-    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps \
-        --force-reinstall "$ROOT"
+    _pip install --no-deps --force-reinstall "$ROOT"
+}
+_pip() {  # quiet pip; drop the warnings about absent local index folders some hosts configure
+    "$VENV/bin/python" -m pip --quiet --disable-pip-version-check "$@" 2>&1 \
+        | { grep -v "^WARNING: Location 'file:" || true; } >&2
 }
 # SPEC.md section 5: every ROS 2 process stays on this host, in a domain of its own run.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST

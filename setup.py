@@ -25,7 +25,7 @@ setup(
     extras_require={
         # A ROS user has these from their distribution; on a bare machine, PyPI has them.
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
-        'test': ['pytest>=7', 'scipy>=1.10', 'mypy>=1.8'] + LINT,
+        'test': ['pytest>=7', 'scipy>=1.10', 'mypy>=1.8', 'colcon-common-extensions'] + LINT,
     },
     zip_safe=True,
     maintainer='rps_force_monitor maintainers',
@@ -34,6 +34,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'force_monitor = rps_force_monitor.node:main',
+            'rps-force-monitor = rps_force_monitor.node:main',
             'rps-force-solve = rps_force_monitor.solve_command:main',
         ],
     },

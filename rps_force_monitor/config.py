@@ -1,15 +1,18 @@
 """
-The mechanism's configuration: declared once, read from a ROS 2 parameters file, validated.
+The package's parameters: declared once, read from a ROS 2 parameters file, validated.
 
-Every parameter the package reads is declared in :data:`PARAMETERS` with its type,
-default, range and description. The core validates a parameters file against this
-table, and the ROS node declares its parameters from the same table, so the two
-can never disagree about a key or a range.
+Every parameter is declared in :data:`PARAMETERS` with its type, default, range and
+description: the mechanism's (:data:`MECHANISM_PARAMETERS`, read into
+:class:`MechanismConfig`) and the monitoring cycle's (:data:`MONITOR_PARAMETERS`,
+read into :class:`MonitorConfig`). The node declares its ROS parameters from the
+same tables and hands their values to the same validation as the offline tools, so
+the live node, the replay tool and the solve tool can never disagree about a key,
+a value or a range.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 import dataclasses
 import difflib
 import math
@@ -21,9 +24,13 @@ from rps_force_monitor.errors import ConfigError
 import yaml
 
 __all__ = [
+    'MECHANISM_PARAMETERS',
+    'MONITOR_PARAMETERS',
     'PARAMETERS',
     'MechanismConfig',
+    'MonitorConfig',
     'ParameterSpec',
+    'SensorFrame',
     'read_params_file',
     'share_directory',
 ]
@@ -37,7 +44,7 @@ class ParameterSpec:
     """One declared parameter: what it means and which values it admits."""
 
     name: str
-    kind: str  # 'double', 'double_array' or 'integer'
+    kind: str  # 'double', 'integer', 'bool', 'string', 'double_array' or 'string_array'
     default: Any  # None: required
     description: str
     minimum: float = -_INF
@@ -47,7 +54,7 @@ class ParameterSpec:
     read_only: bool = True
 
 
-PARAMETERS: dict[str, ParameterSpec] = {
+MECHANISM_PARAMETERS: dict[str, ParameterSpec] = {
     spec.name: spec
     for spec in (
         ParameterSpec('base_radius', 'double', None,
@@ -100,8 +107,70 @@ PARAMETERS: dict[str, ParameterSpec] = {
     )
 }
 
+_RATING = 'Rated load for the diagnostics, 0 for none: '
+MONITOR_PARAMETERS: dict[str, ParameterSpec] = {
+    spec.name: spec
+    for spec in (
+        ParameterSpec('actuator_joints', 'string_array',
+                      ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic'],
+                      'Names in joint_states of the three actuated prismatic joints, limb 1 '
+                      'to 3.', lengths=(3,)),
+        ParameterSpec('length_offsets', 'double_array', [0.0, 0.0, 0.0],
+                      'Leg length L_i = joint position + offset_i (m).', lengths=(3,)),
+        ParameterSpec('wrench_timeout', 'double', 0.05,
+                      'A platform wrench is fresh for a cycle when its stamp is no older than '
+                      "this before the cycle's joint_states stamp (s).", minimum=0.0),
+        ParameterSpec('platform_wrench_required', 'bool', True,
+                      'Refuse cycles without a fresh platform wrench; false: solve with gravity '
+                      'alone until a wrench arrives, and with the last fresh one after.'),
+        ParameterSpec('sensor_frame_names', 'string_array', [],
+                      'Wrench sensor frames fixed on the platform, each given by '
+                      'sensor_frames.<name>.translation (m, platform coordinates) and '
+                      'sensor_frames.<name>.rotation_xyzw (R_platform_sensor).'),
+        ParameterSpec('frame_prefix', 'string', '',
+                      'Prefix of every published frame id (base, limb{i}_leg_top, ...).'),
+        ParameterSpec('actuator_force_rating', 'double', 0.0, _RATING + 'actuators (N).',
+                      minimum=0.0),
+        ParameterSpec('spherical_force_rating', 'double', 0.0, _RATING + 'S joints (N).',
+                      minimum=0.0),
+        ParameterSpec('prismatic_force_rating', 'double', 0.0, _RATING + 'P joint forces (N).',
+                      minimum=0.0),
+        ParameterSpec('prismatic_moment_rating', 'double', 0.0,
+                      _RATING + 'P joint moments about A_i (N m).', minimum=0.0),
+        ParameterSpec('revolute_force_rating', 'double', 0.0, _RATING + 'R joint forces (N).',
+                      minimum=0.0),
+        ParameterSpec('revolute_moment_rating', 'double', 0.0,
+                      _RATING + 'R joint moments (N m).', minimum=0.0),
+        ParameterSpec('load_warn_fraction', 'double', 0.8,
+                      'Diagnostics warn when a load exceeds this fraction of its rating.',
+                      minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('load_error_fraction', 'double', 1.0,
+                      'Diagnostics report an error above this fraction of a rating.',
+                      minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('condition_number_warn', 'double', 100.0,
+                      'Diagnostics warn above this condition number (near a singularity).',
+                      minimum=1.0),
+        ParameterSpec('diagnostics_period', 'double', 1.0,
+                      'Seconds between two /diagnostics messages.', minimum=0.01,
+                      maximum=3600.0),
+        ParameterSpec('input_timeout', 'double', 0.5,
+                      'joint_states older than this (node clock, s) are reported stale.',
+                      minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('hardware_id', 'string', '3rps',
+                      'hardware_id of the diagnostic statuses.'),
+        ParameterSpec('publish_markers', 'bool', False,
+                      'Publish reaction forces as arrows (visualization_msgs/MarkerArray).'),
+        ParameterSpec('marker_scale', 'double', 0.002,
+                      'Arrow length per newton of the reaction markers (m/N).',
+                      minimum=0.0, exclusive_minimum=True),
+    )
+}
+
+PARAMETERS: dict[str, ParameterSpec] = {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}
+
 # Parameters every ROS node has; a shared parameters file may set them.
 _ROS_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
+_SENSOR_FRAME_KEYS = ('translation', 'rotation_xyzw')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,14 +199,7 @@ class MechanismConfig:
     fk_max_iterations: int = 50
 
     def __post_init__(self) -> None:
-        for spec in PARAMETERS.values():
-            value = getattr(self, spec.name)
-            if spec.kind == 'double_array':
-                flat = _flatten(value)
-                for item in flat:
-                    _check_range(spec, item, value)
-            else:
-                _check_range(spec, value, value)
+        _check_fields(self, MECHANISM_PARAMETERS)
         self._check_limb_angles()
         # Fill the link mass-centre defaults (SPEC.md section 1: mid-link).
         if not self.link_s_mass_centre:
@@ -165,21 +227,8 @@ class MechanismConfig:
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> MechanismConfig:
         """Build from a ``ros__parameters`` mapping; unknown keys near a known one are errors."""
-        values: dict[str, Any] = {}
-        for key, raw in params.items():
-            if key in PARAMETERS:
-                values[key] = _coerce(PARAMETERS[key], raw)
-            elif key not in _ROS_PARAMETERS and not key.startswith('qos_overrides'):
-                close = difflib.get_close_matches(key, PARAMETERS, n=1, cutoff=0.8)
-                if close:
-                    raise ConfigError(
-                        f'parameter {key!r} is not known: did you mean {close[0]!r}?')
-        missing = [s.name for s in PARAMETERS.values()
-                   if s.default is None and s.name not in values]
-        if missing:
-            raise ConfigError(f'missing required parameter(s): {", ".join(missing)}')
         kwargs: dict[str, Any] = {}
-        for name, value in values.items():
+        for name, value in _values(params, MECHANISM_PARAMETERS).items():
             if name in ('link_s_mass', 'link_t_mass'):
                 value = tuple(value) * 3 if len(value) == 1 else tuple(value)
             elif name in ('link_s_mass_centre', 'link_t_mass_centre'):
@@ -194,6 +243,146 @@ class MechanismConfig:
     def from_params_file(cls, path: str | Path, *, node_name: str = NODE_NAME) -> MechanismConfig:
         """Read a standard ROS 2 parameters file (``/**:`` -> ``ros__parameters:``)."""
         return cls.from_params(read_params_file(path, node_name=node_name))
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorFrame:
+    """A wrench sensor frame fixed on the platform: p_platform = translation + R p_sensor."""
+
+    translation: tuple[float, float, float]
+    rotation_xyzw: tuple[float, float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class MonitorConfig:
+    """
+    The monitoring cycle's settings, shared by the live node and the replay tool.
+
+    The fields are the keys of :data:`MONITOR_PARAMETERS`, plus ``sensor_frames``
+    built from ``sensor_frame_names`` and the ``sensor_frames.<name>.*`` keys.
+    """
+
+    actuator_joints: tuple[str, str, str] = ('limb1_prismatic', 'limb2_prismatic',
+                                             'limb3_prismatic')
+    length_offsets: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wrench_timeout: float = 0.05
+    platform_wrench_required: bool = True
+    sensor_frame_names: tuple[str, ...] = ()
+    frame_prefix: str = ''
+    actuator_force_rating: float = 0.0
+    spherical_force_rating: float = 0.0
+    prismatic_force_rating: float = 0.0
+    prismatic_moment_rating: float = 0.0
+    revolute_force_rating: float = 0.0
+    revolute_moment_rating: float = 0.0
+    load_warn_fraction: float = 0.8
+    load_error_fraction: float = 1.0
+    condition_number_warn: float = 100.0
+    diagnostics_period: float = 1.0
+    input_timeout: float = 0.5
+    hardware_id: str = '3rps'
+    publish_markers: bool = False
+    marker_scale: float = 0.002
+    sensor_frames: Mapping[str, SensorFrame] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _check_fields(self, MONITOR_PARAMETERS)
+        if len(set(self.actuator_joints)) != 3 or not all(self.actuator_joints):
+            raise ConfigError(f"parameter 'actuator_joints' = {list(self.actuator_joints)}: "
+                              'expected three distinct, non-empty joint names')
+        if self.load_error_fraction < self.load_warn_fraction:
+            raise ConfigError(f"parameter 'load_error_fraction' = {self.load_error_fraction}: "
+                              f"must not be below 'load_warn_fraction' = "
+                              f'{self.load_warn_fraction}')
+        for name in self.sensor_frame_names:
+            if name in ('platform', 'base', ''):
+                raise ConfigError(f"parameter 'sensor_frame_names': {name!r} is built in and "
+                                  'cannot be redefined')
+            if name not in self.sensor_frames:
+                raise ConfigError(f"parameter 'sensor_frames.{name}.translation' is missing "
+                                  f"for the sensor frame {name!r} of 'sensor_frame_names'")
+        for name, frame in self.sensor_frames.items():
+            q = frame.rotation_xyzw
+            if len(frame.translation) != 3 or len(q) != 4 or not all(
+                    map(math.isfinite, tuple(frame.translation) + tuple(q))):
+                raise ConfigError(f'sensor frame {name!r}: translation needs 3 finite values, '
+                                  'rotation_xyzw 4')
+            norm = math.sqrt(sum(x * x for x in q))
+            if abs(norm - 1.0) > 1e-6:
+                raise ConfigError(f"parameter 'sensor_frames.{name}.rotation_xyzw' = "
+                                  f'{list(q)}: not a unit quaternion (norm {norm:.6g})')
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> MonitorConfig:
+        """Build from a ``ros__parameters`` mapping (flattened: ``a.b`` keys)."""
+        kwargs: dict[str, Any] = {}
+        for name, value in _values(params, MONITOR_PARAMETERS).items():
+            kwargs[name] = tuple(value) if isinstance(value, list) else value
+        frames = {}
+        for name in kwargs.get('sensor_frame_names', ()):
+            prefix = f'sensor_frames.{name}.'
+            if prefix + 'translation' not in params:
+                continue  # __post_init__ names the missing key
+            translation = _coerce(_FRAME_SPECS['translation'], params[prefix + 'translation'],
+                                  prefix + 'translation')
+            rotation = _coerce(_FRAME_SPECS['rotation_xyzw'],
+                               params.get(prefix + 'rotation_xyzw', [0.0, 0.0, 0.0, 1.0]),
+                               prefix + 'rotation_xyzw')
+            frames[name] = SensorFrame(tuple(translation), tuple(rotation))  # type: ignore
+        return cls(sensor_frames=frames, **kwargs)
+
+    @classmethod
+    def from_params_file(cls, path: str | Path, *, node_name: str = NODE_NAME) -> MonitorConfig:
+        """Read a standard ROS 2 parameters file (``/**:`` -> ``ros__parameters:``)."""
+        return cls.from_params(read_params_file(path, node_name=node_name))
+
+
+_FRAME_SPECS = {
+    'translation': ParameterSpec('translation', 'double_array', [0.0, 0.0, 0.0],
+                                 'Sensor origin in platform coordinates (m).', lengths=(3,)),
+    'rotation_xyzw': ParameterSpec('rotation_xyzw', 'double_array', [0.0, 0.0, 0.0, 1.0],
+                                   'R_platform_sensor as a unit quaternion.', lengths=(4,)),
+}
+
+
+def sensor_frame_parameter_names(name: str) -> tuple[str, str]:
+    """Return the two parameter keys of one sensor frame."""
+    return (f'sensor_frames.{name}.translation', f'sensor_frames.{name}.rotation_xyzw')
+
+
+def _is_known(key: str) -> bool:
+    if key in PARAMETERS or key in _ROS_PARAMETERS or key.startswith('qos_overrides.'):
+        return True
+    parts = key.split('.')
+    return len(parts) == 3 and parts[0] == 'sensor_frames' and parts[2] in _SENSOR_FRAME_KEYS
+
+
+def _values(params: Mapping[str, Any], table: Mapping[str, ParameterSpec]) -> dict[str, Any]:
+    """Coerce the values of ``table``'s keys; near-misses of any known key are errors."""
+    values: dict[str, Any] = {}
+    for key, raw in params.items():
+        if key in table:
+            if raw is not None:  # a ROS parameter declared without a value
+                values[key] = _coerce(table[key], raw)
+        elif not _is_known(key):
+            close = difflib.get_close_matches(key, PARAMETERS, n=1, cutoff=0.8)
+            if close:
+                raise ConfigError(f'parameter {key!r} is not known: did you mean {close[0]!r}?')
+    missing = [s.name for s in table.values() if s.default is None and s.name not in values]
+    if missing:
+        raise ConfigError(f'missing required parameter(s): {", ".join(missing)}')
+    return values
+
+
+def _check_fields(record: Any, table: Mapping[str, ParameterSpec]) -> None:
+    """Range-check every numeric field of a configuration record against its spec."""
+    for spec in table.values():
+        value = getattr(record, spec.name)
+        if spec.kind in ('double', 'integer'):
+            _check_range(spec, value, value)
+        elif spec.kind == 'double_array':
+            for item in _flatten(value):
+                _check_range(spec, item, value)
 
 
 def share_directory() -> Path:
@@ -251,32 +440,57 @@ def _merge_section(document: dict[Any, Any], section: str, merged: dict[str, Any
     if not isinstance(body, dict) or not isinstance(body.get('ros__parameters'), dict):
         raise ConfigError(f'parameters file {str(path)!r}: section {section!r} has no '
                           "'ros__parameters' mapping")
-    merged.update(body['ros__parameters'])
+    merged.update(_flatten_keys(body['ros__parameters']))
     return True
 
 
-def _coerce(spec: ParameterSpec, raw: Any) -> Any:
+def _flatten_keys(mapping: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """Turn nested mappings into dotted names, as ROS 2 reads a parameters file."""
+    flat: dict[str, Any] = {}
+    for key, value in mapping.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            flat.update(_flatten_keys(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _coerce(spec: ParameterSpec, raw: Any, key: str | None = None) -> Any:
+    key = key or spec.name
+
     def number(x: Any) -> float:
         if isinstance(x, bool) or not isinstance(x, (int, float)):
-            raise ConfigError(f'parameter {spec.name!r} = {raw!r}: expected a number')
+            raise ConfigError(f'parameter {key!r} = {raw!r}: expected a number')
         return float(x)
 
     if spec.kind == 'integer':
         if isinstance(raw, bool) or not isinstance(raw, int):
-            raise ConfigError(f'parameter {spec.name!r} = {raw!r}: expected an integer')
+            raise ConfigError(f'parameter {key!r} = {raw!r}: expected an integer')
         return raw
     if spec.kind == 'double':
         return number(raw)
-    if isinstance(raw, (int, float)) and not isinstance(raw, bool):
-        raw_list: Sequence[Any] = [raw]
+    if spec.kind == 'bool':
+        if not isinstance(raw, bool):
+            raise ConfigError(f'parameter {key!r} = {raw!r}: expected true or false')
+        return raw
+    if spec.kind == 'string':
+        if not isinstance(raw, str):
+            raise ConfigError(f'parameter {key!r} = {raw!r}: expected a string')
+        return raw
+    if spec.kind == 'string_array':
+        if not isinstance(raw, (list, tuple)) or not all(isinstance(x, str) for x in raw):
+            raise ConfigError(f'parameter {key!r} = {raw!r}: expected a list of strings')
+        values: list[Any] = list(raw)
+    elif isinstance(raw, (int, float)) and not isinstance(raw, bool):
+        values = [number(raw)]
     elif isinstance(raw, (list, tuple)):
-        raw_list = raw
+        values = [number(x) for x in raw]
     else:
-        raise ConfigError(f'parameter {spec.name!r} = {raw!r}: expected a list of numbers')
-    values = [number(x) for x in raw_list]
+        raise ConfigError(f'parameter {key!r} = {raw!r}: expected a list of numbers')
     if spec.lengths and len(values) not in spec.lengths:
         allowed = ' or '.join(str(n) for n in spec.lengths)
-        raise ConfigError(f'parameter {spec.name!r} = {raw!r}: expected {allowed} values, '
+        raise ConfigError(f'parameter {key!r} = {raw!r}: expected {allowed} values, '
                           f'got {len(values)}')
     return values
 

@@ -27,9 +27,10 @@ from rps_force_monitor.kinematics import LegState
 from rps_force_monitor.screws import FloatArray
 from rps_force_monitor.vectors import add, cross, scale, sub, Vec
 
-__all__ = ['BODY_NAMES', 'ZERO_WRENCH', 'BodyLoads', 'check_wrenches', 'gather_loads',
-           'reference_points']
+__all__ = ['BODY_NAMES', 'PLATFORM_WRENCH_FRAMES', 'ZERO_WRENCH', 'BodyLoads', 'check_wrenches',
+           'gather_loads', 'platform_wrench_in_base', 'reference_points']
 
+PLATFORM_WRENCH_FRAMES = ('base_axes_at_c', 'base', 'platform')
 BODY_NAMES = ('platform',) + tuple(f'limb{i}_{link}' for i in (1, 2, 3) for link in ('s', 't'))
 _LINK_BODY = re.compile(r'^limb([123])_([st])$')
 Wrench = tuple[Any, Any, Any, Any, Any, Any]
@@ -101,16 +102,39 @@ def _moment_about(wrench: Any, arm: Vec) -> Wrench:
     return (force[0], force[1], force[2], moment[0], moment[1], moment[2])
 
 
+def platform_wrench_in_base(state: LegState, wrench: list[Any], frame: str) -> list[Any]:
+    """
+    Express a platform wrench in base axes with its moment about c.
+
+    ``frame`` is one of :data:`PLATFORM_WRENCH_FRAMES`: ``base_axes_at_c`` (already
+    so), ``base`` (the ROS base frame: base axes, moment about O) or ``platform``
+    (the ROS platform frame: platform axes, moment about c).
+    """
+    if frame == 'base_axes_at_c':
+        return wrench
+    if frame == 'base':  # m_c = m_O + (O - c) x f
+        shift = cross(state.position, wrench[:3])  # type: ignore[arg-type]
+        return list(wrench[:3]) + [wrench[3 + j] - shift[j] for j in range(3)]
+    if frame == 'platform':
+        rotation = state.rotation()
+        return [sum(rotation[i][j] * wrench[offset + j] for j in range(3))
+                for offset in (0, 3) for i in range(3)]
+    raise InputError(f'unknown platform wrench frame {frame!r}: expected one of '
+                     f'{", ".join(PLATFORM_WRENCH_FRAMES)}')
+
+
 def gather_loads(geometry: Geometry, state: LegState, *,
                  platform_wrench: list[Any] | None = None,
+                 platform_wrench_frame: str = 'base_axes_at_c',
                  body_wrenches: Mapping[str, list[Any]] | None = None) -> BodyLoads:
     """
     Sum applied wrenches and gravity into the solver's :class:`BodyLoads`.
 
-    ``platform_wrench`` (six components) acts with its force through c; each entry
-    of ``body_wrenches``, keyed by a name of :data:`BODY_NAMES`, with its force
-    through that body's reference point. All in base axes. An unloaded link gets
-    the shared :data:`ZERO_WRENCH`, which the solver skips.
+    ``platform_wrench`` (six components) is read as ``platform_wrench_frame`` says
+    (:data:`PLATFORM_WRENCH_FRAMES`); each entry of ``body_wrenches``, keyed by a
+    name of :data:`BODY_NAMES`, is in base axes with its force through that body's
+    reference point. An unloaded link gets the shared :data:`ZERO_WRENCH`, which the
+    solver skips.
     """
     cfg = geometry.config
     # Loads through each body's reference point: gravity, then applied wrenches.
@@ -133,7 +157,8 @@ def gather_loads(geometry: Geometry, state: LegState, *,
         total = _moment_about(platform, sub(reference_point_platform(geometry, state),
                                             state.position))
     if platform_wrench is not None:
-        total = tuple(total[j] + platform_wrench[j] for j in range(6))  # type: ignore
+        applied = platform_wrench_in_base(state, platform_wrench, platform_wrench_frame)
+        total = tuple(total[j] + applied[j] for j in range(6))  # type: ignore
     loaded_t: list[Wrench] = []
     loaded_s: list[Wrench] = []
     for k in range(3):

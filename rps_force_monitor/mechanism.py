@@ -17,7 +17,8 @@ from rps_force_monitor.geometry import Geometry
 from rps_force_monitor.kinematics import (
     forward_kinematics, forward_kinematics_single, inverse_kinematics,
     leg_state_from_poses, LegState, Poses, to_poses, WARM_START_RADIUS)
-from rps_force_monitor.loads import BODY_NAMES, check_wrenches, gather_loads
+from rps_force_monitor.loads import (
+    BODY_NAMES, check_wrenches, gather_loads, PLATFORM_WRENCH_FRAMES)
 from rps_force_monitor.results import BatchSolution, SampleStatus, Solution
 from rps_force_monitor.screws import FloatArray
 from rps_force_monitor.vectors import ARRAY
@@ -62,14 +63,17 @@ class Mechanism:
         return inverse_kinematics(self.geometry, height, tilt_azimuth, tilt)
 
     def solve(self, lengths: ArrayLike, platform_wrench: ArrayLike | None = None,
-              body_wrenches: Mapping[str, ArrayLike] | None = None) -> Solution:
+              body_wrenches: Mapping[str, ArrayLike] | None = None, *,
+              platform_wrench_frame: str = 'base_axes_at_c') -> Solution:
         """
         Solve one pose from its leg lengths (3,) and its loads.
 
         ``platform_wrench`` (6,) is in base axes with its force through c;
         ``body_wrenches`` maps body names (``platform``, ``limb{i}_s``, ``limb{i}_t``)
         to (6,) wrenches in base axes with their force through the body's reference
-        point. Configured gravity is included. Raises
+        point. Configured gravity is included. ``platform_wrench_frame`` ``'base'``
+        reads the platform wrench as the ROS ``base`` frame has it (torque about O),
+        ``'platform'`` in platform axes with torque about c. Raises
         :class:`~rps_force_monitor.errors.InputError` for bad arguments,
         :class:`~rps_force_monitor.errors.ForwardKinematicsError` when no pose
         closes, :class:`~rps_force_monitor.errors.SingularPoseError` above
@@ -93,7 +97,7 @@ class Mechanism:
         state = forward_kinematics_single(self.geometry, lengths_arr, start)
         self._previous_leg_angles = self._warm_leg_angles
         self._warm_leg_angles = state.leg_angles
-        reactions = self._solve_state(state, platform, bodies)
+        reactions = self._solve_state(state, platform, bodies, platform_wrench_frame)
         condition = float(reactions.condition_number)
         if not condition <= self.config.condition_number_limit:
             raise SingularPoseError(
@@ -114,7 +118,8 @@ class Mechanism:
         )
 
     def solve_batch(self, lengths: ArrayLike, platform_wrench: ArrayLike | None = None,
-                    body_wrenches: Mapping[str, ArrayLike] | None = None) -> BatchSolution:
+                    body_wrenches: Mapping[str, ArrayLike] | None = None, *,
+                    platform_wrench_frame: str = 'base_axes_at_c') -> BatchSolution:
         """
         Solve N poses at once: ``lengths`` (N, 3); wrenches (N, 6), or (6,) for all.
 
@@ -139,7 +144,8 @@ class Mechanism:
         reactions = self._solve_state(
             state,
             None if platform is None else _columns(platform[solved]),
-            {name: _columns(wrench[solved]) for name, wrench in bodies.items()})
+            {name: _columns(wrench[solved]) for name, wrench in bodies.items()},
+            platform_wrench_frame)
         singular = ~(reactions.condition_number <= self.config.condition_number_limit)
         status[solved[singular]] = SampleStatus.SINGULAR
         ok = status == SampleStatus.OK
@@ -180,12 +186,16 @@ class Mechanism:
         platform = None if platform_wrench is None else _columns(
             check_wrenches('platform_wrench', platform_wrench, n))
         bodies = {name: _columns(w) for name, w in _check_bodies(body_wrenches, n).items()}
-        return self._solve_state(leg_state_from_poses(self.geometry, poses), platform, bodies)
+        return self._solve_state(leg_state_from_poses(self.geometry, poses), platform, bodies,
+                                 'base_axes_at_c')
 
     def _solve_state(self, state: LegState, platform: list[Any] | None,
-                     bodies: Mapping[str, list[Any]]) -> Reactions:
+                     bodies: Mapping[str, list[Any]], platform_wrench_frame: str) -> Reactions:
+        if platform_wrench_frame not in PLATFORM_WRENCH_FRAMES:
+            raise InputError(f'unknown platform_wrench_frame {platform_wrench_frame!r}: '
+                             f'expected one of {", ".join(PLATFORM_WRENCH_FRAMES)}')
         loads = gather_loads(self.geometry, state, platform_wrench=platform,
-                             body_wrenches=bodies)
+                             platform_wrench_frame=platform_wrench_frame, body_wrenches=bodies)
         return solve_decoupled(self.geometry, state, loads)
 
 

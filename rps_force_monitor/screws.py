@@ -27,7 +27,9 @@ __all__ = [
     'line_screw',
     'reciprocal_product',
     'reciprocal_system',
+    'rotation_from_quaternion',
     'shift_moment',
+    'transform_wrench',
 ]
 
 
@@ -115,3 +117,38 @@ def shift_moment(wrench: FloatArray, from_point: FloatArray, to_point: FloatArra
     force = wrench[..., :3]
     moment = wrench[..., 3:] + cross(from_point - to_point, force)
     return np.concatenate((force, moment), axis=-1)
+
+
+def rotation_from_quaternion(quaternion_xyzw: ArrayLike) -> FloatArray:
+    """
+    Rotation matrix of a unit quaternion (x, y, z, w).
+
+    >>> rotation_from_quaternion([0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)]).round(12)
+    array([[ 0., -1.,  0.],
+           [ 1.,  0.,  0.],
+           [ 0.,  0.,  1.]])
+    """
+    x, y, z, w = (float(c) for c in np.asarray(quaternion_xyzw, dtype=float))
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def transform_wrench(wrench_b: ArrayLike, rotation_a_b: ArrayLike,
+                     origin_b_in_a: ArrayLike) -> FloatArray:
+    """
+    Express a wrench given in frame B (B axes, moment about B's origin) in frame A.
+
+    ``rotation_a_b`` takes B axes to A axes and ``origin_b_in_a`` is B's origin in A;
+    the result has A axes and its moment about A's origin:
+    ``f_A = R f_B``, ``m_A = R m_B + o x f_A``.
+
+    >>> transform_wrench([1.0, 0, 0, 0, 0, 0], np.eye(3), [0, 0, 2.0])
+    array([1., 0., 0., 0., 2., 0.])
+    """
+    w = np.asarray(wrench_b, dtype=float)
+    rotation = np.asarray(rotation_a_b, dtype=float)
+    force = rotation @ w[:3]
+    moment = rotation @ w[3:] + np.cross(np.asarray(origin_b_in_a, dtype=float), force)
+    return np.concatenate((force, moment))

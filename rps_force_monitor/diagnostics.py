@@ -1,0 +1,227 @@
+"""
+Health of the monitor, as diagnostic statuses: inputs, kinematics and loads.
+
+ROS-free: the node (and the replay tool) record every cycle here and turn each
+:class:`StatusReport` into a ``diagnostic_msgs/DiagnosticStatus``. Numbers go into
+the key-value strings so that PlotJuggler and Foxglove can plot them.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+import dataclasses
+import enum
+import math
+
+import numpy as np
+
+from rps_force_monitor.config import MonitorConfig
+from rps_force_monitor.cycle import Outcome, Refusal, Refused, WrenchProblem
+from rps_force_monitor.results import Solution
+
+__all__ = ['JOINT_LOADS', 'Level', 'MonitorDiagnostics', 'StatusReport', 'joint_loads']
+
+_INPUT_REFUSALS = (Refusal.NON_FINITE_INPUT, Refusal.MISSING_JOINT, Refusal.MISMATCHED_ARRAYS,
+                   Refusal.NO_WRENCH, Refusal.STALE_WRENCH)
+_KINEMATIC_REFUSALS = (Refusal.UNREACHABLE, Refusal.OTHER_ASSEMBLY_MODE, Refusal.SINGULAR)
+
+# (load name, rating parameter): the magnitudes the loads status watches, limb by limb.
+JOINT_LOADS = (
+    ('actuator_force', 'actuator_force_rating'),
+    ('spherical_force', 'spherical_force_rating'),
+    ('prismatic_force', 'prismatic_force_rating'),
+    ('prismatic_moment', 'prismatic_moment_rating'),
+    ('revolute_force', 'revolute_force_rating'),
+    ('revolute_moment', 'revolute_moment_rating'),
+)
+
+
+class Level(enum.IntEnum):
+    """diagnostic_msgs/DiagnosticStatus levels."""
+
+    OK = 0
+    WARN = 1
+    ERROR = 2
+    STALE = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class StatusReport:
+    """One diagnostic status, message-free."""
+
+    level: Level
+    name: str
+    message: str
+    hardware_id: str
+    values: tuple[tuple[str, str], ...]
+
+
+def joint_loads(solution: Solution) -> dict[str, float]:
+    """
+    Return the load magnitudes of one cycle: ``limb{i}_<load>`` for each of :data:`JOINT_LOADS`.
+
+    Forces and moments are vector norms (the actuator force its absolute value);
+    the P force has no w component and the R moment no u component.
+    """
+    loads = {}
+    for k in range(3):
+        limb = f'limb{k + 1}_'
+        p, r = solution.prismatic[k], solution.revolute[k]
+        loads[limb + 'actuator_force'] = abs(float(solution.actuator_forces[k]))
+        loads[limb + 'spherical_force'] = float(np.linalg.norm(solution.spherical[k]))
+        loads[limb + 'prismatic_force'] = float(np.linalg.norm(p[:3]))
+        loads[limb + 'prismatic_moment'] = float(np.linalg.norm(p[3:]))
+        loads[limb + 'revolute_force'] = float(np.linalg.norm(r[:3]))
+        loads[limb + 'revolute_moment'] = float(np.linalg.norm(r[3:]))
+    return loads
+
+
+def _number(x: float) -> str:
+    return f'{x:.6g}'
+
+
+class MonitorDiagnostics:
+    """
+    Count what the cycles did since the last report and say how healthy that was.
+
+    Times are nanoseconds of the clock the caller reports with (the node's clock,
+    or the stamps of a replay).
+    """
+
+    def __init__(self, config: MonitorConfig, *, name: str, condition_number_limit: float,
+                 start_ns: int) -> None:
+        self.config = config
+        self.name = name
+        self.condition_number_limit = condition_number_limit
+        self.refused_total: Counter[Refusal] = Counter()
+        self.wrench_problems_total: Counter[WrenchProblem] = Counter()
+        self.solved_total = 0
+        self.time_jumps = 0
+        self.peak_loads: dict[str, tuple[float, int]] = {}  # over the whole run: value, stamp
+        self._ratings = {load: getattr(config, rating) for load, rating in JOINT_LOADS}
+        self._last_joint_ns: int | None = None
+        self._last_wrench_ns: int | None = None
+        self._last_condition = math.nan
+        self._new_period(start_ns)
+
+    def _new_period(self, now_ns: int) -> None:
+        self._period_start = now_ns
+        self._joints = 0
+        self._wrenches = 0
+        self._solved = 0
+        self._refused: Counter[Refusal] = Counter()
+        self._wrench_problems: Counter[WrenchProblem] = Counter()
+        self._max_condition = math.nan
+        self._period_peaks: dict[str, float] = {}
+
+    def record_wrench(self, problem: WrenchProblem | None, now_ns: int) -> None:
+        """Count one platform_wrench message and what the cycle made of it."""
+        self._wrenches += 1
+        self._last_wrench_ns = now_ns
+        if problem is not None:
+            self._wrench_problems[problem] += 1
+            self.wrench_problems_total[problem] += 1
+
+    def record_cycle(self, outcome: Outcome, now_ns: int) -> None:
+        """Count one joint_states message and its outcome."""
+        self._joints += 1
+        self._last_joint_ns = now_ns
+        if isinstance(outcome, Refused):
+            self._refused[outcome.reason] += 1
+            self.refused_total[outcome.reason] += 1
+            return
+        self._solved += 1
+        self.solved_total += 1
+        condition = outcome.solution.condition_number
+        self._last_condition = condition
+        self._max_condition = condition if math.isnan(self._max_condition) else max(
+            self._max_condition, condition)
+        for key, value in joint_loads(outcome.solution).items():
+            if value > self._period_peaks.get(key, -1.0):
+                self._period_peaks[key] = value
+            if value > self.peak_loads.get(key, (-1.0, 0))[0]:
+                self.peak_loads[key] = (value, outcome.stamp_ns)
+
+    def report(self, now_ns: int) -> list[StatusReport]:
+        """Return the three statuses for the period ending now, and start a new period."""
+        span = max((now_ns - self._period_start) * 1e-9, 1e-9)
+        reports = [self._inputs(now_ns, span), self._kinematics(), self._loads()]
+        self._new_period(now_ns)
+        return reports
+
+    def _status(self, level: Level, topic: str, message: str,
+                values: list[tuple[str, str]]) -> StatusReport:
+        return StatusReport(level, f'{self.name}: {topic}', message, self.config.hardware_id,
+                            tuple(values))
+
+    def _inputs(self, now_ns: int, span: float) -> StatusReport:
+        age = (math.inf if self._last_joint_ns is None
+               else (now_ns - self._last_joint_ns) * 1e-9)
+        wrench_age = (math.inf if self._last_wrench_ns is None
+                      else (now_ns - self._last_wrench_ns) * 1e-9)
+        refused = sum(self._refused[r] for r in _INPUT_REFUSALS)
+        values = [('joint_states_rate_hz', _number(self._joints / span)),
+                  ('platform_wrench_rate_hz', _number(self._wrenches / span)),
+                  ('joint_states_age_s', _number(age)),
+                  ('platform_wrench_age_s', _number(wrench_age)),
+                  ('cycles_solved', str(self.solved_total)),
+                  ('cycles_refused', str(sum(self.refused_total.values()))),
+                  ('time_jumps', str(self.time_jumps))]
+        values += [(f'refused_{r.value}', str(self.refused_total[r])) for r in Refusal]
+        values += [(f'wrench_rejected_{p.value}', str(self.wrench_problems_total[p]))
+                   for p in WrenchProblem]
+        if age > self.config.input_timeout:
+            level, message = Level.STALE, (
+                'no joint_states received' if self._last_joint_ns is None
+                else f'no joint_states for {age:.2f} s')
+        elif refused or sum(self._wrench_problems.values()):
+            reasons = [f'{n} {r.value}' for r, n in self._refused.items() if r in _INPUT_REFUSALS]
+            reasons += [f'{n} wrench {p.value}' for p, n in self._wrench_problems.items()]
+            level, message = Level.WARN, 'refused input: ' + ', '.join(reasons)
+        else:
+            level, message = Level.OK, f'{self._solved} cycles solved'
+        return self._status(level, 'inputs', message, values)
+
+    def _kinematics(self) -> StatusReport:
+        failures = self._refused[Refusal.UNREACHABLE] + self._refused[Refusal.OTHER_ASSEMBLY_MODE]
+        singular = self._refused[Refusal.SINGULAR]
+        values = [('condition_number', _number(self._last_condition)),
+                  ('condition_number_max', _number(self._max_condition)),
+                  ('condition_number_limit', _number(self.condition_number_limit)),
+                  ('fk_failures', str(self.refused_total[Refusal.UNREACHABLE]
+                                      + self.refused_total[Refusal.OTHER_ASSEMBLY_MODE])),
+                  ('singular_poses', str(self.refused_total[Refusal.SINGULAR]))]
+        if failures or singular:
+            level, message = Level.ERROR, (f'{failures} forward kinematics failures, '
+                                           f'{singular} singular poses refused')
+        elif self._max_condition > self.config.condition_number_warn:
+            level, message = Level.WARN, (f'near a singularity: condition number '
+                                          f'{self._max_condition:.3g}')
+        else:
+            level, message = Level.OK, 'pose well conditioned'
+        return self._status(level, 'kinematics', message, values)
+
+    def _loads(self) -> StatusReport:
+        values: list[tuple[str, str]] = []
+        worst, worst_key = 0.0, ''
+        for key in sorted(self._period_peaks):
+            value = self._period_peaks[key]
+            values.append((key, _number(value)))
+            rating = self._ratings[key.split('_', 1)[1]]
+            if rating > 0.0:
+                fraction = value / rating
+                values.append((key + '_fraction', _number(fraction)))
+                if fraction > worst:
+                    worst, worst_key = fraction, key
+        if not self._period_peaks:
+            return self._status(Level.OK, 'loads', 'no cycle solved in this period', values)
+        if not any(self._ratings.values()):
+            return self._status(Level.OK, 'loads', 'no load ratings configured', values)
+        if worst > self.config.load_error_fraction:
+            level = Level.ERROR
+        elif worst > self.config.load_warn_fraction:
+            level = Level.WARN
+        else:
+            level = Level.OK
+        return self._status(level, 'loads', f'highest load {worst_key} at {worst:.0%} of rating',
+                            values)

@@ -1,0 +1,221 @@
+"""
+The live node ``force_monitor`` (SPEC.md section 2): runtime force monitoring over ROS 2.
+
+A thin adapter: messages in, :class:`~rps_force_monitor.cycle.MonitorCycle` in the
+middle, messages out. Every parameter comes from the tables of
+:mod:`rps_force_monitor.config` and goes through the same validation as the
+offline tools.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+import sys
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from rps_force_monitor.config import (
+    MECHANISM_PARAMETERS, MechanismConfig, MONITOR_PARAMETERS, MonitorConfig, NODE_NAME,
+    ParameterSpec, sensor_frame_parameter_names)
+from rps_force_monitor.cycle import MonitorCycle, Solved
+from rps_force_monitor.diagnostics import MonitorDiagnostics
+from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
+from rps_force_monitor.mechanism import Mechanism
+from rps_force_monitor.messages import (
+    diagnostics_message, joint_state_input, MessageTypes, output_messages, OUTPUT_TOPICS,
+    reaction_arrows, wrench_input)
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+__all__ = ['ForceMonitorNode', 'RCLPY_TYPES', 'main']
+
+RCLPY_TYPES = MessageTypes(
+    Time=Time, Header=Header, Vector3=Vector3, Wrench=Wrench, WrenchStamped=WrenchStamped,
+    Point=Point, Quaternion=Quaternion, Pose=Pose, PoseStamped=PoseStamped,
+    JointState=JointState, DiagnosticArray=DiagnosticArray, DiagnosticStatus=DiagnosticStatus,
+    KeyValue=KeyValue, floats=lambda values: array.array('d', values),
+    level=lambda level: bytes([level]))
+
+RCLError = rclpy_implementation.RCLError
+
+_ARROW_COLOURS = {'revolute': (0.9, 0.3, 0.1), 'spherical': (0.1, 0.5, 0.9),
+                  'actuator': (0.2, 0.8, 0.2)}
+
+
+def _range_text(spec: ParameterSpec) -> str:
+    if spec.kind not in ('double', 'integer', 'double_array'):
+        return ''
+    if spec.minimum == -math.inf and spec.maximum == math.inf:
+        return 'any finite value'
+    low = '(' if spec.exclusive_minimum else '['
+    high = ']' if math.isfinite(spec.maximum) else ')'
+    return f'range {low}{spec.minimum:g}, {spec.maximum:g}{high}'
+
+
+class ForceMonitorNode(Node):
+    """Solve the 3-RPS statics for every joint_states message and publish the results."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        params = self._declare_parameters()
+        mechanism_config = MechanismConfig.from_params(params)
+        self.config = MonitorConfig.from_params(params)
+        self.mechanism = Mechanism(mechanism_config)
+        self.cycle = MonitorCycle(self.mechanism, self.config)
+        self.diagnostics = MonitorDiagnostics(
+            self.config, name=self.get_name(),
+            condition_number_limit=mechanism_config.condition_number_limit,
+            start_ns=self.get_clock().now().nanoseconds)
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        overrides = QoSOverridingOptions.with_default_policies()
+        self.publishers_by_topic = {
+            topic: self.create_publisher(JointState if topic == 'actuator_forces' else
+                                         PoseStamped if topic == 'platform_pose' else
+                                         WrenchStamped, topic, reliable)
+            for topic in OUTPUT_TOPICS}
+        self.diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                           reliable)
+        self.marker_publisher = (self.create_publisher(MarkerArray, 'reaction_markers', reliable)
+                                 if self.config.publish_markers else None)
+        self.joint_states_subscription = self.create_subscription(
+            JointState, 'joint_states', self.joint_states_callback, qos_profile_sensor_data,
+            qos_overriding_options=overrides)
+        self.platform_wrench_subscription = self.create_subscription(
+            WrenchStamped, 'platform_wrench', self.platform_wrench_callback,
+            qos_profile_sensor_data, qos_overriding_options=overrides)
+        self.diagnostics_timer = self.create_timer(self.config.diagnostics_period,
+                                                   self.diagnostics_timer_callback)
+        self.get_logger().info(
+            f'monitoring {", ".join(self.config.actuator_joints)}: R = '
+            f'{mechanism_config.base_radius} m, r = {mechanism_config.platform_radius} m')
+
+    def _declare_parameters(self) -> dict[str, Any]:
+        """Declare every parameter with its description and range; return their values."""
+        def declare(name: str, spec: ParameterSpec) -> Any:
+            default = spec.default if spec.default not in (None, []) else None
+            descriptor = ParameterDescriptor(
+                description=spec.description + (' Required.' if spec.default is None else ''),
+                additional_constraints=_range_text(spec), read_only=spec.read_only,
+                dynamic_typing=True)  # types are checked by the shared validation
+            value = self.declare_parameter(name, default, descriptor).value
+            return list(value) if isinstance(value, (array.array, tuple)) else value
+
+        params = {name: declare(name, spec)
+                  for name, spec in {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items()}
+        for frame in params.get('sensor_frame_names') or ():
+            translation, rotation = sensor_frame_parameter_names(frame)
+            params[translation] = declare(translation, ParameterSpec(
+                translation, 'double_array', None, f'Origin of sensor frame {frame} in platform '
+                'coordinates (m).', lengths=(3,)))
+            params[rotation] = declare(rotation, ParameterSpec(
+                rotation, 'double_array', [0.0, 0.0, 0.0, 1.0],
+                f'R_platform_sensor of sensor frame {frame}, unit quaternion (x, y, z, w).',
+                lengths=(4,)))
+        values = {k: v for k, v in params.items() if v is not None}
+        # rclpy ignores overrides nobody declares; pass their names on so that the shared
+        # validation can catch a misspelt key ('platform_radiu' for 'platform_radius').
+        for name, parameter in getattr(self, '_parameter_overrides', {}).items():
+            values.setdefault(name, parameter.value)
+        return values
+
+    def _now_ns(self) -> int:
+        return int(self.get_clock().now().nanoseconds)
+
+    def platform_wrench_callback(self, msg: WrenchStamped) -> None:
+        """Hold the wrench for the next cycles (or count why not)."""
+        try:
+            problem = self.cycle.on_wrench(wrench_input(msg))
+        except RpsForceMonitorError as err:  # never expected: the cycle validates
+            self.get_logger().error(f'platform_wrench: {err}', throttle_duration_sec=1.0)
+            return
+        self.diagnostics.record_wrench(problem, self._now_ns())
+        if problem is not None:
+            self.get_logger().warning(
+                f'platform_wrench refused ({problem.value}): frame {msg.header.frame_id!r}',
+                throttle_duration_sec=1.0)
+
+    def joint_states_callback(self, msg: JointState) -> None:
+        """Run one monitoring cycle and publish it, or report why not."""
+        try:
+            outcome = self.cycle.on_joint_state(joint_state_input(msg))
+        except RpsForceMonitorError as err:  # never expected: the cycle returns refusals
+            self.get_logger().error(f'joint_states: {err}', throttle_duration_sec=1.0)
+            return
+        self.diagnostics.time_jumps = self.cycle.time_jumps
+        self.diagnostics.record_cycle(outcome, self._now_ns())
+        if not isinstance(outcome, Solved):
+            self.get_logger().warning(f'cycle refused ({outcome.reason.value}): '
+                                      f'{outcome.detail}', throttle_duration_sec=1.0)
+            return
+        for topic, message in output_messages(RCLPY_TYPES, outcome, self.config.actuator_joints,
+                                              self.config.frame_prefix):
+            self.publishers_by_topic[topic].publish(message)
+        if self.marker_publisher is not None:
+            self.marker_publisher.publish(self._markers(outcome, msg.header))
+
+    def diagnostics_timer_callback(self) -> None:
+        """Publish the health of the last period on /diagnostics."""
+        now = self._now_ns()
+        self.diagnostics_publisher.publish(
+            diagnostics_message(RCLPY_TYPES, now, self.diagnostics.report(now)))
+
+    def _markers(self, solved: Solved, header: Header) -> MarkerArray:
+        markers = MarkerArray()
+        frame = f'{self.config.frame_prefix}base'
+        for index, (name, start, end) in enumerate(
+                reaction_arrows(self.mechanism.geometry, solved, self.config.marker_scale)):
+            r, g, b = _ARROW_COLOURS[name.split('_')[1]]
+            markers.markers.append(Marker(
+                header=Header(stamp=header.stamp, frame_id=frame), ns=name, id=index,
+                type=Marker.ARROW, action=Marker.ADD,
+                points=[Point(x=start[0], y=start[1], z=start[2]),
+                        Point(x=end[0], y=end[1], z=end[2])],
+                scale=Vector3(x=0.005, y=0.01, z=0.015), color=ColorRGBA(r=r, g=g, b=b, a=1.0)))
+        return markers
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node until shut down; exit non-zero with the reason on bad parameters."""
+    from rclpy.experimental import EventsExecutor
+
+    try:
+        rclpy.init(args=args)
+    except RCLError as err:  # an unreadable --params-file, a malformed --ros-args
+        print(f'ERROR: {err}'.splitlines()[0], file=sys.stderr)
+        return 2
+    try:
+        node = ForceMonitorNode()
+    except ConfigError as err:
+        print(f'ERROR: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 1
+    # The EventsExecutor keeps up with 1 kHz where the SingleThreadedExecutor drops
+    # inputs; in this rclpy its spin() without a timeout busy-waits, so spin in steps.
+    executor = EventsExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

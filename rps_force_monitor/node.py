@@ -74,7 +74,7 @@ class ForceMonitorNode(Node):
         self.mechanism = Mechanism(mechanism_config)
         self.cycle = MonitorCycle(self.mechanism, self.config)
         self.diagnostics = MonitorDiagnostics(
-            self.config, name=self.get_name(),
+            self.config, name=self.get_fully_qualified_name(),
             condition_number_limit=mechanism_config.condition_number_limit,
             start_ns=self.get_clock().now().nanoseconds)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,11 @@ from rps_force_monitor import Mechanism, MechanismConfig
 from rps_force_monitor.config import share_directory
 
 SOURCE_TREE = Path(__file__).resolve().parents[1]
+
+# SPEC.md section 5: DDS stays on this host, in a domain of this run's own. Set before
+# any test imports rclpy; the processes the tests start inherit it.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:

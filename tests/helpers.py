@@ -7,6 +7,9 @@ import shutil
 import sys
 
 import numpy as np
+from rps_force_monitor.decoupled import main_pair_matrix
+from rps_force_monitor.kinematics import leg_state_from_poses
+from scipy.optimize import brentq
 
 # Table I of the paper: the pose and the loads of its numerical example (Sec. 4).
 TABLE1_HEIGHT = 0.35
@@ -27,3 +30,12 @@ def installed_command(name: str) -> str:
     found = shutil.which(name)
     assert found, f'{name} is not installed'
     return found
+
+
+def singular_tilt(mechanism):
+    """Find the tilt at which leg 1 lies in the platform plane: Eq. (8) is singular."""
+    def det(tilt):
+        poses = mechanism.inverse_kinematics([0.35], [0.0], [tilt])
+        state = leg_state_from_poses(mechanism.geometry, poses)
+        return np.linalg.det(main_pair_matrix(mechanism.geometry, state))[0]
+    return brentq(det, 0.5, 0.8, xtol=1e-15)

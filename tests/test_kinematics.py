@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from helpers import random_dofs
+from helpers import random_dofs, singular_tilt
 import numpy as np
 import pytest
 from rps_force_monitor import ForwardKinematicsError, SampleStatus, SingularPoseError
 from rps_force_monitor import UnreachableLengthsError
-from rps_force_monitor.decoupled import main_pair_matrix
-from rps_force_monitor.kinematics import leg_state_from_poses
-from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
 
@@ -82,17 +79,8 @@ def test_failed_warm_start_does_not_poison_the_next_cycle(paper):
     assert paper.solve(good).residual < 1e-10
 
 
-def _singular_tilt(mechanism):
-    """Find the tilt at which leg 1 lies in the platform plane: Eq. (8) is singular."""
-    def det(tilt):
-        poses = mechanism.inverse_kinematics([0.35], [0.0], [tilt])
-        state = leg_state_from_poses(mechanism.geometry, poses)
-        return np.linalg.det(main_pair_matrix(mechanism.geometry, state))[0]
-    return brentq(det, 0.5, 0.8, xtol=1e-15)
-
-
 def test_a_pose_built_at_a_singularity_is_refused(paper):
-    tilt = _singular_tilt(paper)
+    tilt = singular_tilt(paper)
     poses = paper.inverse_kinematics([0.35], [0.0], [tilt])
     # Leg 1 lies in the platform plane there: an actuation singularity.
     normal = poses.rotation[0][:, 2]

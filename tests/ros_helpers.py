@@ -1,0 +1,156 @@
+"""
+Real ROS 2 plumbing for the tests: the monitor in a process of its own, a probe node here.
+
+Every process stays on this host (SPEC.md section 5): conftest.py exports
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of this run before
+anything starts rclpy, and child processes inherit both. Each test runs its monitor
+in a namespace of its own, so tests never hear each other's topics.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from pathlib import Path
+import signal
+import subprocess
+import time
+from typing import Any, Callable
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from helpers import installed_command
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+ACTUATORS = ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
+OUTPUTS = ['actuator_forces'] + [f'reactions/limb{i}_{j}' for i in (1, 2, 3)
+                                 for j in ('revolute', 'prismatic', 'spherical')]
+OUTPUTS.append('platform_pose')
+_COUNTER = itertools.count()
+
+
+def unique_namespace(prefix: str = 'test') -> str:
+    return f'/{prefix}_{os.getpid()}_{next(_COUNTER)}'
+
+
+def stamp_ns(msg: Any) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def set_stamp(msg: Any, ns: int) -> None:
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+
+
+class MonitorProcess:
+    """``rps-force-monitor`` started as a user would, in a namespace of its own."""
+
+    def __init__(self, params_file: Path | str, namespace: str, *extra_args: str,
+                 command: list[str] | None = None, env: dict[str, str] | None = None) -> None:
+        self.namespace = namespace
+        argv = (command or [installed_command('rps-force-monitor')]) + [
+            '--ros-args', '--params-file', str(params_file), '-r', f'__ns:={namespace}',
+            *extra_args]
+        self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                        text=True, env=env)
+
+    def stop(self) -> tuple[int, str, str]:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+        out, err = self.process.communicate(timeout=10)
+        return self.process.returncode, out, err
+
+
+class Probe:
+    """A node in the test process that feeds the monitor and records everything it says."""
+
+    def __init__(self, namespace: str) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('probe', namespace=namespace, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: dict[str, list[Any]] = {topic: [] for topic in OUTPUTS}
+        self.received['/diagnostics'] = []
+        self.received['reaction_markers'] = []
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        types = {'actuator_forces': JointState, 'platform_pose': PoseStamped,
+                 '/diagnostics': DiagnosticArray, 'reaction_markers': MarkerArray}
+        self._subscriptions = [
+            self.node.create_subscription(types.get(topic, WrenchStamped), topic,
+                                          self._recorder(topic), reliable)
+            for topic in self.received]
+        self.joint_states = self.node.create_publisher(JointState, 'joint_states',
+                                                       qos_profile_sensor_data)
+        self.platform_wrench = self.node.create_publisher(WrenchStamped, 'platform_wrench',
+                                                          qos_profile_sensor_data)
+        self.clock = self.node.create_publisher(Clock, '/clock', 10)
+
+    def _recorder(self, topic: str) -> Callable[[Any], None]:
+        def record(msg: Any) -> None:
+            self.received[topic].append(msg)
+        return record
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return predicate()
+
+    def wait_for_monitor(self, timeout: float = 20.0) -> None:
+        """Wait until the monitor's subscriptions and publishers are matched with ours."""
+        def connected() -> bool:
+            return (self.joint_states.get_subscription_count() > 0
+                    and self.platform_wrench.get_subscription_count() > 0
+                    and all(s.get_publisher_count() > 0 for s in self._subscriptions[:11]))
+        assert self.spin_until(connected, timeout), 'the monitor never connected'
+        # Matched on our side does not mean matched on the monitor's: best-effort samples
+        # sent in between are lost. Let discovery settle on both sides.
+        self.spin_until(lambda: False, 1.0)
+
+    def send_wrench(self, stamp: int, wrench: Any, frame_id: str = 'base') -> None:
+        msg = WrenchStamped()
+        set_stamp(msg, stamp)
+        msg.header.frame_id = frame_id
+        f, t = msg.wrench.force, msg.wrench.torque
+        f.x, f.y, f.z, t.x, t.y, t.z = (float(x) for x in wrench)
+        self.platform_wrench.publish(msg)
+
+    def send_joints(self, stamp: int, positions: Any, names: list[str] | None = None,
+                    velocities: Any = ()) -> None:
+        msg = JointState()
+        set_stamp(msg, stamp)
+        msg.name = list(ACTUATORS if names is None else names)
+        msg.position = [float(x) for x in positions]
+        msg.velocity = [float(x) for x in velocities]
+        self.joint_states.publish(msg)
+
+    def outputs_at(self, stamp: int) -> dict[str, Any]:
+        """Collect the outputs of the cycle stamped ``stamp``, by topic (missing ones left out)."""
+        found = {}
+        for topic in OUTPUTS:
+            for msg in self.received[topic]:
+                if stamp_ns(msg) == stamp:
+                    found[topic] = msg
+        return found
+
+    def wait_cycle(self, stamp: int, timeout: float = 10.0) -> dict[str, Any]:
+        assert self.spin_until(lambda: len(self.outputs_at(stamp)) == len(OUTPUTS), timeout), (
+            f'cycle {stamp} incomplete: {sorted(self.outputs_at(stamp))}')
+        return self.outputs_at(stamp)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)

@@ -35,6 +35,7 @@ setup(
     entry_points={
         'console_scripts': [
             'force_monitor = rps_force_monitor.node:main',
+            'rps-force-demo = rps_force_monitor.demo:main',
             'rps-force-monitor = rps_force_monitor.node:main',
             'rps-force-solve = rps_force_monitor.solve_command:main',
         ],

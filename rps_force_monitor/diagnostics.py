@@ -13,8 +13,6 @@ import dataclasses
 import enum
 import math
 
-import numpy as np
-
 from rps_force_monitor.config import MonitorConfig
 from rps_force_monitor.cycle import Outcome, Refusal, Refused, WrenchProblem
 from rps_force_monitor.results import Solution
@@ -63,16 +61,20 @@ def joint_loads(solution: Solution) -> dict[str, float]:
     Forces and moments are vector norms (the actuator force its absolute value);
     the P force has no w component and the R moment no u component.
     """
+    def norm(values: list[float]) -> float:
+        return math.sqrt(sum(x * x for x in values))
+
     loads = {}
+    actuator, spherical = solution.actuator_forces.tolist(), solution.spherical.tolist()
+    prismatic, revolute = solution.prismatic.tolist(), solution.revolute.tolist()
     for k in range(3):
         limb = f'limb{k + 1}_'
-        p, r = solution.prismatic[k], solution.revolute[k]
-        loads[limb + 'actuator_force'] = abs(float(solution.actuator_forces[k]))
-        loads[limb + 'spherical_force'] = float(np.linalg.norm(solution.spherical[k]))
-        loads[limb + 'prismatic_force'] = float(np.linalg.norm(p[:3]))
-        loads[limb + 'prismatic_moment'] = float(np.linalg.norm(p[3:]))
-        loads[limb + 'revolute_force'] = float(np.linalg.norm(r[:3]))
-        loads[limb + 'revolute_moment'] = float(np.linalg.norm(r[3:]))
+        loads[limb + 'actuator_force'] = abs(actuator[k])
+        loads[limb + 'spherical_force'] = norm(spherical[k])
+        loads[limb + 'prismatic_force'] = norm(prismatic[k][:3])
+        loads[limb + 'prismatic_moment'] = norm(prismatic[k][3:])
+        loads[limb + 'revolute_force'] = norm(revolute[k][:3])
+        loads[limb + 'revolute_moment'] = norm(revolute[k][3:])
     return loads
 
 

@@ -19,10 +19,11 @@ import numpy as np
 from rps_force_monitor.cycle import JointStateInput, Solved, WrenchInput
 from rps_force_monitor.diagnostics import StatusReport
 from rps_force_monitor.geometry import Geometry
-from rps_force_monitor.screws import FloatArray, rotation_from_quaternion
+from rps_force_monitor.screws import rotation_from_quaternion
 
-__all__ = ['MessageTypes', 'OUTPUT_TOPICS', 'diagnostics_message', 'joint_state_input',
-           'output_messages', 'stamp_ns', 'wrench_input']
+__all__ = ['CycleOutputs', 'MessageTypes', 'OUTPUT_TOPICS', 'REACTION_TOPICS', 'WrenchOutput',
+           'cycle_outputs', 'diagnostics_message', 'joint_state_input', 'output_messages',
+           'pose_frame', 'reaction_arrows', 'reaction_frames', 'stamp_ns', 'wrench_input']
 
 REACTION_TOPICS = tuple(f'reactions/limb{i}_{joint}' for i in (1, 2, 3)
                         for joint in ('revolute', 'prismatic', 'spherical'))
@@ -73,45 +74,94 @@ def _header(types: MessageTypes, stamp: int, frame_id: str) -> Any:
     return types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
 
 
-def _vector(types: MessageTypes, values: Sequence[float] | FloatArray) -> Any:
-    return types.Vector3(x=float(values[0]), y=float(values[1]), z=float(values[2]))
+def _vector(types: MessageTypes, values: Sequence[float]) -> Any:
+    return types.Vector3(x=values[0], y=values[1], z=values[2])
 
 
-def output_messages(types: MessageTypes, solved: Solved, actuator_joints: Sequence[str],
-                    frame_prefix: str = '') -> list[tuple[str, Any]]:
+@dataclasses.dataclass(frozen=True)
+class WrenchOutput:
+    """One reaction topic's content."""
+
+    topic: str
+    frame_id: str
+    force: tuple[float, float, float]
+    torque: tuple[float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class CycleOutputs:
+    """Everything one solved cycle publishes, as plain values (SPEC.md section 2)."""
+
+    stamp_ns: int
+    joint_names: tuple[str, ...]
+    positions: tuple[float, ...]
+    velocities: tuple[float, ...]
+    efforts: tuple[float, ...]
+    reactions: tuple[WrenchOutput, ...]  # in REACTION_TOPICS order
+    pose_frame_id: str
+    position: tuple[float, float, float]
+    orientation_xyzw: tuple[float, float, float, float]
+
+
+def reaction_frames(frame_prefix: str = '') -> list[tuple[str, str]]:
+    """Return each reaction topic with its frame id (SPEC.md section 1), in topic order."""
+    frames = []
+    for topic in REACTION_TOPICS:
+        limb, joint = topic.split('/')[1].split('_')
+        frame = 'leg_top' if joint == 'spherical' else 'leg_base'
+        frames.append((topic, f'{frame_prefix}{limb}_{frame}'))
+    return frames
+
+
+def pose_frame(frame_prefix: str = '') -> str:
+    """Return the frame id of ``platform_pose``."""
+    return f'{frame_prefix}base'
+
+
+def cycle_outputs(solved: Solved, actuator_joints: Sequence[str],
+                  frame_prefix: str = '') -> CycleOutputs:
     """
-    Build the outputs of one solved cycle as (relative topic, message) pairs.
+    Lay out the outputs of one solved cycle: topics, frames and values.
 
-    In :data:`OUTPUT_TOPICS` order; every header carries the cycle's joint_states
-    stamp. ``actuator_forces`` echoes the received positions (and velocities when
-    they came) and puts the actuator forces in ``effort``.
+    ``actuator_forces`` echoes the received positions (and velocities when they
+    came) and carries the actuator forces in ``effort``. Every header gets the
+    cycle's joint_states stamp.
     """
     s = solved.solution
-    stamp = solved.stamp_ns
+    wrenches = {'revolute': s.revolute.tolist(), 'prismatic': s.prismatic.tolist(),
+                'spherical': [row + [0.0, 0.0, 0.0] for row in s.spherical.tolist()]}
+    reactions = []
+    for topic, frame_id in reaction_frames(frame_prefix):
+        limb, joint = topic.split('/')[1].split('_')
+        wrench = wrenches[joint][int(limb[-1]) - 1]
+        reactions.append(WrenchOutput(topic, frame_id, tuple(wrench[:3]),  # type: ignore
+                                      tuple(wrench[3:])))  # type: ignore
+    return CycleOutputs(
+        stamp_ns=solved.stamp_ns, joint_names=tuple(actuator_joints),
+        positions=tuple(solved.positions), velocities=tuple(solved.velocities or ()),
+        efforts=tuple(s.actuator_forces.tolist()), reactions=tuple(reactions),
+        pose_frame_id=pose_frame(frame_prefix),
+        position=tuple(s.position.tolist()),  # type: ignore[arg-type]
+        orientation_xyzw=tuple(s.orientation_xyzw.tolist()))  # type: ignore[arg-type]
+
+
+def output_messages(types: MessageTypes, outputs: CycleOutputs) -> list[tuple[str, Any]]:
+    """Build the messages of one cycle as (relative topic, message), in OUTPUT_TOPICS order."""
+    stamp = outputs.stamp_ns
     out: list[tuple[str, Any]] = [('actuator_forces', types.JointState(
-        header=_header(types, stamp, ''), name=list(actuator_joints),
-        position=types.floats(solved.positions),
-        velocity=types.floats(solved.velocities or ()),
-        effort=types.floats(s.actuator_forces.tolist())))]
-    zero = (0.0, 0.0, 0.0)
-    for k in range(3):
-        limb = f'limb{k + 1}'
-        base_frame = f'{frame_prefix}{limb}_leg_base'
-        for joint, wrench, frame in (
-                ('revolute', s.revolute[k], base_frame),
-                ('prismatic', s.prismatic[k], base_frame),
-                ('spherical', np.concatenate((s.spherical[k], zero)),
-                 f'{frame_prefix}{limb}_leg_top')):
-            out.append((f'reactions/{limb}_{joint}', types.WrenchStamped(
-                header=_header(types, stamp, frame),
-                wrench=types.Wrench(force=_vector(types, wrench[:3]),
-                                    torque=_vector(types, wrench[3:])))))
-    x, y, z, w = (float(v) for v in s.orientation_xyzw)
+        header=_header(types, stamp, ''), name=list(outputs.joint_names),
+        position=types.floats(outputs.positions), velocity=types.floats(outputs.velocities),
+        effort=types.floats(outputs.efforts)))]
+    for reaction in outputs.reactions:
+        out.append((reaction.topic, types.WrenchStamped(
+            header=_header(types, stamp, reaction.frame_id),
+            wrench=types.Wrench(force=_vector(types, reaction.force),
+                                torque=_vector(types, reaction.torque)))))
+    (px, py, pz), (qx, qy, qz, qw) = outputs.position, outputs.orientation_xyzw
     out.append(('platform_pose', types.PoseStamped(
-        header=_header(types, stamp, f'{frame_prefix}base'),
-        pose=types.Pose(position=types.Point(x=float(s.position[0]), y=float(s.position[1]),
-                                             z=float(s.position[2])),
-                        orientation=types.Quaternion(x=x, y=y, z=z, w=w)))))
+        header=_header(types, stamp, outputs.pose_frame_id),
+        pose=types.Pose(position=types.Point(x=px, y=py, z=pz),
+                        orientation=types.Quaternion(x=qx, y=qy, z=qz, w=qw)))))
     return out
 
 

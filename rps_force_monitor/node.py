@@ -10,6 +10,7 @@ offline tools.
 from __future__ import annotations
 
 import array
+import gc
 import math
 import sys
 from typing import Any
@@ -32,8 +33,8 @@ from rps_force_monitor.diagnostics import MonitorDiagnostics
 from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
 from rps_force_monitor.mechanism import Mechanism
 from rps_force_monitor.messages import (
-    diagnostics_message, joint_state_input, MessageTypes, output_messages, OUTPUT_TOPICS,
-    reaction_arrows, wrench_input)
+    cycle_outputs, CycleOutputs, diagnostics_message, joint_state_input, MessageTypes,
+    pose_frame, reaction_arrows, reaction_frames, wrench_input)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
@@ -48,9 +49,54 @@ RCLPY_TYPES = MessageTypes(
     level=lambda level: bytes([level]))
 
 RCLError = rclpy_implementation.RCLError
+INPUT_QUEUE_DEPTH = 100
 
 _ARROW_COLOURS = {'revolute': (0.9, 0.3, 0.1), 'spherical': (0.1, 0.5, 0.9),
                   'actuator': (0.2, 0.8, 0.2)}
+
+
+class _OutputMessages:
+    """
+    One message per output topic, refilled and published every cycle.
+
+    Filling an rclpy message costs a fraction of constructing one (whose every field
+    default is built first), and publish() serialises at once, so reuse is safe. The
+    frame ids and joint names never change: they are set here once.
+    """
+
+    def __init__(self, node: Node, config: MonitorConfig, qos: QoSProfile) -> None:
+        self.joint_states = JointState(name=list(config.actuator_joints))
+        self.joint_publisher = node.create_publisher(JointState, 'actuator_forces', qos)
+        self.wrenches = []
+        for topic, frame_id in reaction_frames(config.frame_prefix):
+            msg = WrenchStamped()
+            msg.header.frame_id = frame_id
+            self.wrenches.append((msg, node.create_publisher(WrenchStamped, topic, qos)))
+        self.pose = PoseStamped()
+        self.pose.header.frame_id = pose_frame(config.frame_prefix)
+        self.pose_publisher = node.create_publisher(PoseStamped, 'platform_pose', qos)
+
+    def publish(self, outputs: CycleOutputs) -> None:
+        sec, nanosec = divmod(outputs.stamp_ns, 1_000_000_000)
+        stamp = Time(sec=sec, nanosec=nanosec)
+        joints = self.joint_states
+        joints.header.stamp = stamp
+        joints.position = array.array('d', outputs.positions)
+        joints.velocity = array.array('d', outputs.velocities)
+        joints.effort = array.array('d', outputs.efforts)
+        self.joint_publisher.publish(joints)
+        for (msg, publisher), reaction in zip(self.wrenches, outputs.reactions):
+            msg.header.stamp = stamp
+            force, torque = msg.wrench.force, msg.wrench.torque
+            force.x, force.y, force.z = reaction.force
+            torque.x, torque.y, torque.z = reaction.torque
+            publisher.publish(msg)
+        pose = self.pose
+        pose.header.stamp = stamp
+        position, orientation = pose.pose.position, pose.pose.orientation
+        position.x, position.y, position.z = outputs.position
+        orientation.x, orientation.y, orientation.z, orientation.w = outputs.orientation_xyzw
+        self.pose_publisher.publish(pose)
 
 
 def _range_text(spec: ParameterSpec) -> str:
@@ -80,21 +126,24 @@ class ForceMonitorNode(Node):
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         overrides = QoSOverridingOptions.with_default_policies()
-        self.publishers_by_topic = {
-            topic: self.create_publisher(JointState if topic == 'actuator_forces' else
-                                         PoseStamped if topic == 'platform_pose' else
-                                         WrenchStamped, topic, reliable)
-            for topic in OUTPUT_TOPICS}
+        self.outputs = _OutputMessages(self, self.config, reliable)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                            reliable)
         self.marker_publisher = (self.create_publisher(MarkerArray, 'reaction_markers', reliable)
                                  if self.config.publish_markers else None)
+        # Sensor-data QoS (REP 2003: best effort, volatile), but deep enough that a 1 kHz
+        # stream survives the process pausing for tens of milliseconds; qos_overrides.*
+        # parameters can change it.
+        inputs = QoSProfile(depth=INPUT_QUEUE_DEPTH,
+                            reliability=qos_profile_sensor_data.reliability,
+                            durability=qos_profile_sensor_data.durability,
+                            history=qos_profile_sensor_data.history)
         self.joint_states_subscription = self.create_subscription(
-            JointState, 'joint_states', self.joint_states_callback, qos_profile_sensor_data,
+            JointState, 'joint_states', self.joint_states_callback, inputs,
             qos_overriding_options=overrides)
         self.platform_wrench_subscription = self.create_subscription(
-            WrenchStamped, 'platform_wrench', self.platform_wrench_callback,
-            qos_profile_sensor_data, qos_overriding_options=overrides)
+            WrenchStamped, 'platform_wrench', self.platform_wrench_callback, inputs,
+            qos_overriding_options=overrides)
         self.diagnostics_timer = self.create_timer(self.config.diagnostics_period,
                                                    self.diagnostics_timer_callback)
         self.get_logger().info(
@@ -159,9 +208,8 @@ class ForceMonitorNode(Node):
             self.get_logger().warning(f'cycle refused ({outcome.reason.value}): '
                                       f'{outcome.detail}', throttle_duration_sec=1.0)
             return
-        for topic, message in output_messages(RCLPY_TYPES, outcome, self.config.actuator_joints,
-                                              self.config.frame_prefix):
-            self.publishers_by_topic[topic].publish(message)
+        self.outputs.publish(cycle_outputs(outcome, self.config.actuator_joints,
+                                           self.config.frame_prefix))
         if self.marker_publisher is not None:
             self.marker_publisher.publish(self._markers(outcome, msg.header))
 
@@ -203,6 +251,10 @@ def main(args: list[str] | None = None) -> int:
         return 1
     # The EventsExecutor keeps up with 1 kHz where the SingleThreadedExecutor drops
     # inputs; in this rclpy its spin() without a timeout busy-waits, so spin in steps.
+    # Everything built at start-up lives as long as the node: keep it out of the cyclic
+    # garbage collector's way, so that its full collections stay short at 1 kHz.
+    gc.collect()
+    gc.freeze()
     executor = EventsExecutor()
     executor.add_node(node)
     try:

@@ -1,0 +1,228 @@
+"""
+``rps-force-demo``: the monitor beside a simulated 3-RPS, live in the terminal.
+
+Starts ``rps-force-monitor`` in a process of its own with the paper's mechanism,
+then plays a simulated machine in this one: a scripted motion (heave and a
+precessing tilt) carrying a payload, published as ``joint_states`` and
+``platform_wrench`` over DDS. It prints the actuator forces and the most loaded
+joints as they arrive, and a summary at the end. Everything stays on this host
+(SPEC.md section 5).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from rps_force_monitor.config import share_directory
+from rps_force_monitor.mechanism import Mechanism
+from rps_force_monitor.messages import REACTION_TOPICS
+
+__all__ = ['main']
+
+PAYLOAD_KG = 8.0
+RATINGS = {'actuator_force': 150.0, 'spherical_force': 150.0, 'prismatic_force': 60.0,
+           'prismatic_moment': 10.0, 'revolute_force': 150.0, 'revolute_moment': 10.0}
+
+
+def _keep_dds_on_this_host() -> None:
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
+
+
+def _monitor_command() -> list[str]:
+    here = Path(sys.argv[0]).resolve().parent / 'rps-force-monitor'
+    found = str(here) if here.exists() else shutil.which('rps-force-monitor')
+    return [found] if found else [sys.executable, '-m', 'rps_force_monitor.node']
+
+
+def _motion(t: float) -> tuple[float, float, float]:
+    """Height (m), tilt azimuth and tilt (rad) of the scripted motion at time t (s)."""
+    return (0.34 + 0.04 * math.sin(1.3 * t), 0.9 * t, math.radians(9.0) * (1 - math.cos(0.8 * t)))
+
+
+def _process_force(t: float) -> np.ndarray:
+    """Payload weight plus a tool force that comes and goes, base axes (N, N m at c)."""
+    push = 25.0 * max(0.0, math.sin(2.1 * t)) ** 2
+    return np.array([push, 0.4 * push, -9.81 * PAYLOAD_KG - 0.5 * push, 0.0, 0.3, 0.1 * push])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the demo; return its exit status."""
+    parser = argparse.ArgumentParser(prog='rps-force-demo', description=__doc__.split('\n\n')[1])
+    parser.add_argument('--duration', type=float, default=6.0, help='seconds (default 6)')
+    parser.add_argument('--rate', type=float, default=200.0, help='joint_states rate, Hz')
+    args = parser.parse_args(argv)
+    _keep_dds_on_this_host()
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+
+    config = share_directory() / 'config' / 'paper_3rps.yaml'
+    mechanism = Mechanism.from_params_file(config)
+    namespace = f'/rps_demo_{os.getpid()}'
+    ratings = [arg for name, value in RATINGS.items()
+               for arg in ('-p', f'{name}_rating:={value}')]
+    monitor = subprocess.Popen(
+        _monitor_command() + ['--ros-args', '--params-file', str(config),
+                              '-r', f'__ns:={namespace}', '-p', 'diagnostics_period:=0.5',
+                              '-p', 'wrench_timeout:=0.02', *ratings],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    rclpy.init()
+    node = rclpy.create_node('simulated_3rps', namespace=namespace)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    received: list[tuple[int, float, Any]] = []
+    sent: dict[int, float] = {}
+    # The monitor's reaction messages, by stamp: the demo shows the monitor's numbers.
+    reactions: dict[int, dict[str, Any]] = {}
+    reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+    def on_forces(msg: JointState) -> None:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        received.append((stamp, time.monotonic(), list(msg.effort)))
+
+    def on_reaction(topic: str) -> Any:
+        def record(msg: WrenchStamped) -> None:
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            reactions.setdefault(stamp, {})[topic] = msg
+        return record
+
+    node.create_subscription(JointState, 'actuator_forces', on_forces, reliable)
+    for topic in REACTION_TOPICS:
+        node.create_subscription(WrenchStamped, topic, on_reaction(topic), reliable)
+    joints = node.create_publisher(JointState, 'joint_states', qos_profile_sensor_data)
+    wrenches = node.create_publisher(WrenchStamped, 'platform_wrench', qos_profile_sensor_data)
+
+    print(f"rps-force-demo: the paper's 3-RPS (R = {mechanism.config.base_radius} m, "
+          f'r = {mechanism.config.platform_radius} m) carrying {PAYLOAD_KG:g} kg, '
+          f'joint_states at {args.rate:g} Hz for {args.duration:g} s')
+    deadline = time.monotonic() + 20.0
+    while joints.get_subscription_count() == 0 and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+        if monitor.poll() is not None:
+            print(f'ERROR: the monitor exited: {monitor.stderr.read() if monitor.stderr else ""}',
+                  file=sys.stderr)
+            return 1
+    executor.spin_once(timeout_sec=1.0)  # let discovery settle on the monitor's side too
+
+    period = 1.0 / args.rate
+    start = time.monotonic()
+    next_print = start + 0.5
+    header = (f'{"t (s)":>6} {"A1 (N)":>8} {"A2 (N)":>8} {"A3 (N)":>8}   most loaded joints '
+              '(% of rating)')
+    print(header)
+    tick = 0
+    try:
+        while (now := time.monotonic()) - start < args.duration:
+            t = now - start
+            z, azimuth, tilt = _motion(t)
+            lengths = mechanism.inverse_kinematics(z, azimuth, tilt).lengths[0]
+            stamp = time.time_ns()
+            wrench = _process_force(t)
+            w = WrenchStamped()
+            w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            w.header.frame_id = 'base'
+            (w.wrench.force.x, w.wrench.force.y, w.wrench.force.z, w.wrench.torque.x,
+             w.wrench.torque.y, w.wrench.torque.z) = (float(x) for x in wrench)
+            wrenches.publish(w)
+            j = JointState()
+            j.header.stamp = w.header.stamp
+            j.name = ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
+            j.position = [float(x) for x in lengths]
+            joints.publish(j)
+            sent[stamp] = now
+            tick += 1
+            complete = [r for r in received[-20:] if len(reactions.get(r[0], ())) == 9]
+            if now >= next_print and complete:
+                _print_live(complete[-1], reactions, start)
+                next_print += 0.5
+            next_tick = start + tick * period
+            while (left := next_tick - time.monotonic()) > 0.0:
+                executor.spin_once(timeout_sec=left)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end and len(received) < len(sent):
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        monitor.send_signal(signal.SIGINT)
+        try:
+            monitor.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            monitor.kill()
+    _print_summary(sent, received, reactions)
+    return 0 if received else 1
+
+
+def _fractions(effort: list[float], messages: dict[str, Any]) -> dict[str, float]:
+    """Load of each joint as a fraction of its rating, from the monitor's messages."""
+    fractions: dict[str, float] = {}
+    for k in range(3):
+        limb = f'limb{k + 1}'
+        fractions[f'{limb}_actuator'] = abs(effort[k]) / RATINGS['actuator_force']
+        for joint in ('revolute', 'prismatic', 'spherical'):
+            msg = messages.get(f'reactions/{limb}_{joint}')
+            if msg is None:
+                continue
+            f, m = msg.wrench.force, msg.wrench.torque
+            force = math.sqrt(f.x ** 2 + f.y ** 2 + f.z ** 2) / RATINGS[f'{joint}_force']
+            moment = (math.sqrt(m.x ** 2 + m.y ** 2 + m.z ** 2)
+                      / RATINGS.get(f'{joint}_moment', math.inf))
+            fractions[f'{limb}_{joint}'] = max(force, moment)
+    return fractions
+
+
+def _print_live(last: tuple[int, float, Any], reactions: dict[int, dict[str, Any]],
+                start: float) -> None:
+    stamp, arrival, effort = last
+    top = sorted(_fractions(effort, reactions.get(stamp, {})).items(), key=lambda kv: -kv[1])[:3]
+    shown = ', '.join(f'{name} {fraction:.0%}' for name, fraction in top)
+    print(f'{arrival - start:6.2f} {effort[0]:8.2f} {effort[1]:8.2f} {effort[2]:8.2f}   {shown}',
+          flush=True)
+
+
+def _print_summary(sent: dict[int, float], received: list[tuple[int, float, Any]],
+                   reactions: dict[int, dict[str, Any]]) -> None:
+    stamps = {r[0] for r in received}
+    latencies = sorted((arrival - sent[stamp]) * 1e3 for stamp, arrival, _ in received
+                       if stamp in sent)
+    print('\nsummary')
+    print(f'  cycles sent {len(sent)}, solved and received {len(stamps)}, '
+          f'missing {len(set(sent) - stamps)}')
+    if not received:
+        print('  the monitor published nothing')
+        return
+    print(f'  latency joint_states -> actuator_forces: median {latencies[len(latencies) // 2]:.2f}'
+          f' ms, max {latencies[-1]:.2f} ms')
+    efforts = np.array([r[2] for r in received])
+    for k in range(3):
+        peak = int(np.argmax(np.abs(efforts[:, k])))
+        print(f'  actuator {k + 1}: {efforts[:, k].min():7.2f} to {efforts[:, k].max():7.2f} N '
+              f'(peak |A| {abs(efforts[peak, k]):.2f} N)')
+    peaks: dict[str, tuple[float, float]] = {}
+    first = min(sent.values())
+    for stamp, arrival, effort in received:
+        for joint, fraction in _fractions(effort, reactions.get(stamp, {})).items():
+            if fraction > peaks.get(joint, (0.0, 0.0))[0]:
+                peaks[joint] = (fraction, arrival - first)
+    top = sorted(peaks.items(), key=lambda kv: -kv[1][0])[:4]
+    print('  most loaded joints (peak, % of rating): '
+          + ', '.join(f'{j} {f:.0%} at {t:.2f} s' for j, (f, t) in top))
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

@@ -55,7 +55,8 @@ def driver(args: argparse.Namespace) -> None:
     node = rclpy.create_node('bench_driver', namespace=args.namespace)
     joints = node.create_publisher(JointState, 'joint_states', qos_profile_sensor_data)
     wrenches = node.create_publisher(WrenchStamped, 'platform_wrench', qos_profile_sensor_data)
-    while joints.get_subscription_count() == 0 or wrenches.get_subscription_count() == 0:
+    while joints.get_subscription_count() == 0 or (
+            args.wrench and wrenches.get_subscription_count() == 0):
         time.sleep(0.05)
     time.sleep(1.0)  # discovery settles on the node's side too
     print('ready', flush=True)
@@ -74,7 +75,8 @@ def driver(args: argparse.Namespace) -> None:
         w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         w.header.frame_id = 'base'
         w.wrench.force.z = -78.2
-        wrenches.publish(w)
+        if args.wrench:
+            wrenches.publish(w)
         j = JointState()
         j.header.stamp = w.header.stamp
         j.name = ACTUATORS
@@ -106,6 +108,13 @@ def sink(args: argparse.Namespace) -> None:
     subscription = node.create_subscription(
         JointState, 'actuator_forces', on_forces,
         QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    if args.all_outputs:  # a recorder's load: every output topic has a subscriber
+        from geometry_msgs.msg import PoseStamped, WrenchStamped
+        from rps_force_monitor.messages import REACTION_TOPICS
+        others = [node.create_subscription(WrenchStamped, topic, lambda msg: None, 100)
+                  for topic in REACTION_TOPICS]
+        others.append(node.create_subscription(PoseStamped, 'platform_pose', lambda msg: None,
+                                               100))
     executor = EventsExecutor()
     executor.add_node(node)
     while subscription.get_publisher_count() == 0:
@@ -147,6 +156,10 @@ def main() -> None:
     parser.add_argument('--duration', type=float, default=30.0)
     parser.add_argument('--role', choices=('driver', 'sink'))
     parser.add_argument('--namespace', default=f'/bench_{os.getpid()}')
+    parser.add_argument('--all-outputs', action='store_true',
+                        help='the sink subscribes to all eleven outputs, not actuator_forces only')
+    parser.add_argument('--no-wrench', dest='wrench', action='store_false',
+                        help='publish joint_states only (the node then runs on gravity alone)')
     args = parser.parse_args()
     if args.role == 'driver':
         return driver(args)
@@ -158,10 +171,12 @@ def main() -> None:
     bin_dir = Path(sys.executable).parent
     config = share_directory() / 'config' / 'paper_3rps.yaml'
     node = subprocess.Popen([str(bin_dir / 'rps-force-monitor'), '--ros-args', '--params-file',
-                             str(config), '-r', f'__ns:={args.namespace}'],
+                             str(config), '-r', f'__ns:={args.namespace}', '-p',
+                             f'platform_wrench_required:={str(args.wrench).lower()}'],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     me = [sys.executable, __file__, '--namespace', args.namespace, '--rate', str(args.rate),
-          '--duration', str(args.duration)]
+          '--duration', str(args.duration)] + ([] if args.wrench else ['--no-wrench']) + (
+              ['--all-outputs'] if args.all_outputs else [])
     sink_process = subprocess.Popen(me + ['--role', 'sink'], env=env, stdout=subprocess.PIPE,
                                     stderr=subprocess.PIPE, text=True)
     driver_process = subprocess.Popen(me + ['--role', 'driver'], env=env,
@@ -169,9 +184,11 @@ def main() -> None:
     try:
         _readline(sink_process, 30)
         _readline(driver_process, 30)
-        cpu_start, wall_start = _cpu_seconds(node.pid), time.monotonic()
+        pids = {'node': node.pid, 'driver': driver_process.pid, 'sink': sink_process.pid}
+        cpu_start, wall_start = {k: _cpu_seconds(p) for k, p in pids.items()}, time.monotonic()
         sent = json.loads(_readline(driver_process, args.duration + 60))
-        cpu = (_cpu_seconds(node.pid) - cpu_start) / (time.monotonic() - wall_start)
+        wall = time.monotonic() - wall_start
+        cpu = {k: (_cpu_seconds(p) - cpu_start[k]) / wall for k, p in pids.items()}
         time.sleep(1.0)  # the last outputs in flight
         sink_process.send_signal(signal.SIGUSR1)
         got = json.loads(_readline(sink_process, 30))
@@ -190,7 +207,11 @@ def main() -> None:
           f'{got["received"] - got["unique"]} duplicated')
     print(f'latency joint_states sent -> actuator_forces received: p50 {got["p50_ms"]:.3f} ms, '
           f'p99 {got["p99_ms"]:.3f} ms, max {got["max_ms"]:.3f} ms')
-    print(f'node CPU: {100 * cpu:.0f} % of one core')
+    print(f'CPU, % of one core: node {100 * cpu["node"]:.0f}, driver {100 * cpu["driver"]:.0f}, '
+          f'sink {100 * cpu["sink"]:.0f}')
+    print('inputs: joint_states' + (' and platform_wrench' if args.wrench else ' only')
+          + f' at {args.rate:g} Hz; sink subscribed to '
+          + ('all eleven outputs' if args.all_outputs else 'actuator_forces'))
 
 
 if __name__ == '__main__':

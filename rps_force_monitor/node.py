@@ -25,6 +25,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.task import Future
 from rps_force_monitor.config import (
     MECHANISM_PARAMETERS, MechanismConfig, MONITOR_PARAMETERS, MonitorConfig, NODE_NAME,
     ParameterSpec, sensor_frame_parameter_names)
@@ -61,7 +62,9 @@ class _OutputMessages:
 
     Filling an rclpy message costs a fraction of constructing one (whose every field
     default is built first), and publish() serialises at once, so reuse is safe. The
-    frame ids and joint names never change: they are set here once.
+    frame ids and joint names never change: they are set here once. A topic nobody
+    subscribes to is not serialised at all: with volatile durability no late joiner
+    could receive it anyway.
     """
 
     def __init__(self, node: Node, config: MonitorConfig, qos: QoSProfile) -> None:
@@ -86,11 +89,15 @@ class _OutputMessages:
         joints.effort = array.array('d', outputs.efforts)
         self.joint_publisher.publish(joints)
         for (msg, publisher), reaction in zip(self.wrenches, outputs.reactions):
+            if not publisher.get_subscription_count():
+                continue
             msg.header.stamp = stamp
             force, torque = msg.wrench.force, msg.wrench.torque
             force.x, force.y, force.z = reaction.force
             torque.x, torque.y, torque.z = reaction.torque
             publisher.publish(msg)
+        if not self.pose_publisher.get_subscription_count():
+            return
         pose = self.pose
         pose.header.stamp = stamp
         position, orientation = pose.pose.position, pose.pose.orientation
@@ -250,16 +257,19 @@ def main(args: list[str] | None = None) -> int:
         rclpy.try_shutdown()
         return 1
     # The EventsExecutor keeps up with 1 kHz where the SingleThreadedExecutor drops
-    # inputs; in this rclpy its spin() without a timeout busy-waits, so spin in steps.
+    # inputs. In this rclpy its spin() busy-waits and runs no callbacks, and spin_once()
+    # costs a round trip per event; spinning until a future that only shutdown ends,
+    # in one-second steps, runs every event with neither.
     # Everything built at start-up lives as long as the node: keep it out of the cyclic
     # garbage collector's way, so that its full collections stay short at 1 kHz.
     gc.collect()
     gc.freeze()
     executor = EventsExecutor()
     executor.add_node(node)
+    forever = Future()
     try:
         while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_until_future_complete(forever, timeout_sec=1.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -21,11 +21,14 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     python_requires='>=3.10',
-    install_requires=['setuptools', 'numpy>=1.24', 'PyYAML>=6'],
+    # rosbags is pure Python with no ROS dependency; its API changed in 0.11.
+    install_requires=['setuptools', 'numpy>=1.24', 'PyYAML>=6', 'rosbags>=0.11,<0.12'],
     extras_require={
         # A ROS user has these from their distribution; on a bare machine, PyPI has them.
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
-        'test': ['pytest>=7', 'scipy>=1.10', 'mypy>=1.8', 'colcon-common-extensions'] + LINT,
+        'plot': ['matplotlib>=3.6'],
+        'test': ['pytest>=7', 'scipy>=1.10', 'mypy>=1.8', 'colcon-common-extensions',
+                 'matplotlib>=3.6', 'mcap>=1.1', 'mcap-ros2-support>=0.5'] + LINT,
     },
     zip_safe=True,
     maintainer='rps_force_monitor maintainers',
@@ -37,6 +40,7 @@ setup(
             'force_monitor = rps_force_monitor.node:main',
             'rps-force-demo = rps_force_monitor.demo:main',
             'rps-force-monitor = rps_force_monitor.node:main',
+            'rps-force-replay = rps_force_monitor.replay:main',
             'rps-force-solve = rps_force_monitor.solve_command:main',
         ],
     },

@@ -34,6 +34,9 @@ JOINT_LOADS = (
 )
 
 
+_LIMB_KEYS = tuple(tuple(f'limb{i}_{load}' for load, _ in JOINT_LOADS) for i in (1, 2, 3))
+
+
 class Level(enum.IntEnum):
     """diagnostic_msgs/DiagnosticStatus levels."""
 
@@ -61,20 +64,17 @@ def joint_loads(solution: Solution) -> dict[str, float]:
     Forces and moments are vector norms (the actuator force its absolute value);
     the P force has no w component and the R moment no u component.
     """
-    def norm(values: list[float]) -> float:
-        return math.sqrt(sum(x * x for x in values))
-
+    hypot = math.hypot
     loads = {}
     actuator, spherical = solution.actuator_forces.tolist(), solution.spherical.tolist()
     prismatic, revolute = solution.prismatic.tolist(), solution.revolute.tolist()
-    for k in range(3):
-        limb = f'limb{k + 1}_'
-        loads[limb + 'actuator_force'] = abs(actuator[k])
-        loads[limb + 'spherical_force'] = norm(spherical[k])
-        loads[limb + 'prismatic_force'] = norm(prismatic[k][:3])
-        loads[limb + 'prismatic_moment'] = norm(prismatic[k][3:])
-        loads[limb + 'revolute_force'] = norm(revolute[k][:3])
-        loads[limb + 'revolute_moment'] = norm(revolute[k][3:])
+    for limb, a, s, p, r in zip(_LIMB_KEYS, actuator, spherical, prismatic, revolute):
+        loads[limb[0]] = abs(a)
+        loads[limb[1]] = hypot(*s)
+        loads[limb[2]] = hypot(*p[:3])
+        loads[limb[3]] = hypot(*p[3:])
+        loads[limb[4]] = hypot(*r[:3])
+        loads[limb[5]] = hypot(*r[3:])
     return loads
 
 

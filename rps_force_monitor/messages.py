@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 import dataclasses
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -78,7 +79,7 @@ def _vector(types: MessageTypes, values: Sequence[float]) -> Any:
     return types.Vector3(x=values[0], y=values[1], z=values[2])
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, slots=True)
 class WrenchOutput:
     """One reaction topic's content."""
 
@@ -103,14 +104,20 @@ class CycleOutputs:
     orientation_xyzw: tuple[float, float, float, float]
 
 
-def reaction_frames(frame_prefix: str = '') -> list[tuple[str, str]]:
-    """Return each reaction topic with its frame id (SPEC.md section 1), in topic order."""
+@lru_cache(maxsize=8)
+def reaction_frames(frame_prefix: str = '') -> tuple[tuple[str, str, str, int], ...]:
+    """
+    Return (topic, frame id, joint, limb index) of each reaction topic, in topic order.
+
+    Frames as SPEC.md section 1 gives them: ``limb{i}_leg_top`` for the spherical
+    joint, ``limb{i}_leg_base`` for the prismatic and revolute ones.
+    """
     frames = []
     for topic in REACTION_TOPICS:
         limb, joint = topic.split('/')[1].split('_')
         frame = 'leg_top' if joint == 'spherical' else 'leg_base'
-        frames.append((topic, f'{frame_prefix}{limb}_{frame}'))
-    return frames
+        frames.append((topic, f'{frame_prefix}{limb}_{frame}', joint, int(limb[-1]) - 1))
+    return tuple(frames)
 
 
 def pose_frame(frame_prefix: str = '') -> str:
@@ -131,9 +138,8 @@ def cycle_outputs(solved: Solved, actuator_joints: Sequence[str],
     wrenches = {'revolute': s.revolute.tolist(), 'prismatic': s.prismatic.tolist(),
                 'spherical': [row + [0.0, 0.0, 0.0] for row in s.spherical.tolist()]}
     reactions = []
-    for topic, frame_id in reaction_frames(frame_prefix):
-        limb, joint = topic.split('/')[1].split('_')
-        wrench = wrenches[joint][int(limb[-1]) - 1]
+    for topic, frame_id, joint, limb in reaction_frames(frame_prefix):
+        wrench = wrenches[joint][limb]
         reactions.append(WrenchOutput(topic, frame_id, tuple(wrench[:3]),  # type: ignore
                                       tuple(wrench[3:])))  # type: ignore
     return CycleOutputs(

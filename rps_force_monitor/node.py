@@ -71,7 +71,7 @@ class _OutputMessages:
         self.joint_states = JointState(name=list(config.actuator_joints))
         self.joint_publisher = node.create_publisher(JointState, 'actuator_forces', qos)
         self.wrenches = []
-        for topic, frame_id in reaction_frames(config.frame_prefix):
+        for topic, frame_id, _, _ in reaction_frames(config.frame_prefix):
             msg = WrenchStamped()
             msg.header.frame_id = frame_id
             self.wrenches.append((msg, node.create_publisher(WrenchStamped, topic, qos)))

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 import json
 import math
 import sys
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 
+from rps_force_monitor.cli import ArgumentParser, UsageError
 from rps_force_monitor.errors import (
     ConfigError, InputError, KinematicsError, RpsForceMonitorError, SingularPoseError)
 from rps_force_monitor.loads import BODY_NAMES
@@ -23,19 +23,8 @@ EXIT_UNSOLVABLE = 1
 EXIT_USAGE = 2
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one ``ERROR:`` line, not usage plus a message."""
-
-    def error(self, message: str) -> NoReturn:
-        raise _UsageError(message)
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+def _parser() -> ArgumentParser:
+    parser = ArgumentParser(
         prog='rps-force-solve',
         description='Actuator forces and joint reactions of a 3-RPS parallel mechanism at one '
                     'pose, by the screw-theory force-decoupling method (Zhao, Liu and Huang).',
@@ -66,12 +55,12 @@ def _body_wrenches(entries: list[list[str]]) -> dict[str, list[float]]:
     bodies: dict[str, list[float]] = {}
     for body, *values in entries:
         if body not in BODY_NAMES:
-            raise _UsageError(f'--body-wrench: unknown body {body!r}; expected one of '
-                              f'{", ".join(BODY_NAMES)}')
+            raise UsageError(f'--body-wrench: unknown body {body!r}; expected one of '
+                             f'{", ".join(BODY_NAMES)}')
         try:
             wrench = [float(x) for x in values]
         except ValueError as err:
-            raise _UsageError(f'--body-wrench {body}: {err}') from err
+            raise UsageError(f'--body-wrench {body}: {err}') from err
         previous = bodies.get(body, [0.0] * 6)
         bodies[body] = [a + b for a, b in zip(previous, wrench)]
     return bodies
@@ -140,7 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = _parser().parse_args(argv)
         bodies = _body_wrenches(args.body_wrench)
         if args.digits < 0 or args.digits > 12:
-            raise _UsageError(f'--digits {args.digits}: expected 0 to 12')
+            raise UsageError(f'--digits {args.digits}: expected 0 to 12')
         mechanism = Mechanism.from_params_file(args.params_file)
         if args.pose is not None:
             z, azimuth, tilt = args.pose
@@ -149,7 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             lengths = np.array(args.lengths)
         solution = mechanism.solve(lengths, args.platform_wrench, bodies)
-    except _UsageError as err:
+    except UsageError as err:
         print(f'ERROR: {err}', file=sys.stderr)
         return EXIT_USAGE
     except (ConfigError, InputError) as err:

@@ -1,0 +1,326 @@
+"""
+``rps-force-replay``: run the node's cycle over a rosbag, offline (SPEC.md section 3).
+
+The same :class:`~rps_force_monitor.cycle.MonitorCycle` as the live node pairs
+``joint_states`` with ``platform_wrench`` by header stamps and refuses what it
+cannot trust; the prepared cycles are solved in vectorised batches; every output is
+written as the node publishes it, stamped with its cycle's ``joint_states`` stamp
+and logged at that message's log time. ``/diagnostics`` goes into the output bag
+every ``diagnostics_period`` seconds of bag time, as a live node on the bag's
+``/clock`` would publish it.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+import contextlib
+import csv
+import dataclasses
+import math
+from pathlib import Path
+import sys
+import time
+from typing import Any, IO
+
+from rps_force_monitor.bags import BagError, InputBag, message_types, OutputBag, STORAGES
+from rps_force_monitor.cli import ArgumentParser, UsageError
+from rps_force_monitor.config import (
+    MechanismConfig, MonitorConfig, NODE_NAME, read_params_file, share_directory)
+from rps_force_monitor.cycle import MonitorCycle, Outcome, Prepared, Refused, Solved
+from rps_force_monitor.diagnostics import MonitorDiagnostics
+from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
+from rps_force_monitor.mechanism import Mechanism
+from rps_force_monitor.messages import (
+    cycle_outputs, diagnostics_message, joint_state_input, output_messages, wrench_input)
+
+__all__ = ['ReplaySummary', 'main', 'replay']
+
+EXIT_OK = 0
+EXIT_REFUSED = 3  # the replay completed, but some cycles were refused or time jumped
+EXIT_FAILED = 2
+BATCH = 2048  # cycles solved together: NumPy speed without holding a whole bag
+
+
+@dataclasses.dataclass
+class ReplaySummary:
+    """What a replay read, solved and refused, and each joint's peak load."""
+
+    joint_states: int = 0
+    wrenches: int = 0
+    solved: int = 0
+    refused: Counter[str] = dataclasses.field(default_factory=Counter)
+    wrenches_rejected: Counter[str] = dataclasses.field(default_factory=Counter)
+    time_jumps: int = 0
+    peaks: dict[str, tuple[float, int]] = dataclasses.field(default_factory=dict)
+    # (stamp ns, A1, A2, A3) of every solved cycle, for the plot.
+    actuator_series: list[tuple[int, float, float, float]] = dataclasses.field(
+        default_factory=list)
+    written: dict[str, int] = dataclasses.field(default_factory=dict)
+    seconds: float = 0.0
+
+    def lines(self) -> list[str]:
+        out = [f'cycles read {self.joint_states}, solved {self.solved}, refused '
+               f'{sum(self.refused.values())}'
+               + (' (' + ', '.join(f'{n} {r}' for r, n in sorted(self.refused.items())) + ')'
+                  if self.refused else ''),
+               f'platform wrenches read {self.wrenches}, not taken '
+               f'{sum(self.wrenches_rejected.values())}'
+               + (' (' + ', '.join(f'{n} {r}' for r, n in sorted(self.wrenches_rejected.items()))
+                  + ')' if self.wrenches_rejected else ''),
+               f'time went backwards {self.time_jumps} times (each time the cycle reset)',
+               f'messages written {sum(self.written.values())} in {self.seconds:.2f} s '
+               f'({self.joint_states / max(self.seconds, 1e-9):,.0f} cycles/s)']
+        if self.peaks:
+            out.append('peak loads (N, N m) and the stamp (s) they came at:')
+            for key in sorted(self.peaks):
+                value, stamp = self.peaks[key]
+                out.append(f'  {key:24s} {value:10.3f}  at {stamp * 1e-9:.6f}')
+        return out
+
+
+class _Progress:
+    """A progress bar on stderr when it is a terminal, a line per quarter otherwise."""
+
+    def __init__(self, total: int, stream: IO[str]) -> None:
+        self.total, self.stream = max(total, 1), stream
+        self.tty = stream.isatty()
+        self.shown = -1.0
+        self.start = time.monotonic()
+
+    def update(self, done: int) -> None:
+        fraction = min(done / self.total, 1.0)
+        if self.tty and (fraction - self.shown >= 0.005 or fraction == 1.0):
+            bar = '#' * int(40 * fraction)
+            rate = done / max(time.monotonic() - self.start, 1e-9)
+            self.stream.write(f'\rreplay [{bar:40s}] {100 * fraction:5.1f}% {rate:,.0f} msg/s')
+            self.stream.flush()
+            self.shown = fraction
+        elif not self.tty and math.floor(4 * fraction) > math.floor(4 * max(self.shown, 0)):
+            self.stream.write(f'replay: {100 * fraction:.0f}% of {self.total} messages\n')
+            self.shown = fraction
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write('\n')
+
+
+class _CsvWriter:
+    """One row per cycle: stamp, lengths, actuator forces, every reaction component."""
+
+    AXES = ('force_u', 'force_v', 'force_w', 'torque_u', 'torque_v', 'torque_w')
+
+    def __init__(self, stream: IO[str]) -> None:
+        self.stream = stream
+        self.writer = csv.writer(stream)
+        header = ['stamp_s'] + [f'limb{i}_length_m' for i in (1, 2, 3)]
+        header += [f'limb{i}_actuator_force_N' for i in (1, 2, 3)]
+        for i in (1, 2, 3):
+            header += [f'limb{i}_spherical_{a}' for a in self.AXES[:3]]
+            header += [f'limb{i}_prismatic_{a}' for a in self.AXES]
+            header += [f'limb{i}_revolute_{a}' for a in self.AXES]
+        header += ['condition_number', 'status']
+        self.columns = len(header)
+        self.writer.writerow(header)
+
+    def row(self, outcome: Outcome, lengths: Sequence[float] | None) -> None:
+        stamp = f'{outcome.stamp_ns // 1_000_000_000}.{outcome.stamp_ns % 1_000_000_000:09d}'
+        if isinstance(outcome, Refused):  # the lengths when they were readable, no numbers
+            cells = [stamp] + ([f'{x:.12g}' for x in lengths] if lengths else [''] * 3)
+            self.writer.writerow(cells + [''] * (self.columns - len(cells) - 1)
+                                 + [outcome.reason.value])
+            return
+        s = outcome.solution
+        values = list(s.lengths) + list(s.actuator_forces)
+        for k in range(3):
+            values += list(s.spherical[k]) + list(s.prismatic[k]) + list(s.revolute[k])
+        self.writer.writerow([stamp] + [f'{float(v):.12g}' for v in values]
+                             + [f'{s.condition_number:.6g}', 'ok'])
+
+
+def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
+           joint_topic: str = '/joint_states', wrench_topic: str = '/platform_wrench',
+           storage: str | None = None, csv_stream: IO[str] | None = None,
+           progress: IO[str] | None = None, namespace: str = '') -> ReplaySummary:
+    """
+    Replay a bag through the monitoring cycle into a new bag; return what happened.
+
+    Raises :class:`~rps_force_monitor.bags.BagError` for an unusable bag (and then
+    leaves no output behind) and :class:`~rps_force_monitor.errors.ConfigError` for bad
+    parameters.
+    """
+    mechanism_config = MechanismConfig.from_params(params)
+    monitor_config = MonitorConfig.from_params(params)
+    cycle = MonitorCycle(Mechanism(mechanism_config), monitor_config)
+    summary = ReplaySummary()
+    started = time.monotonic()
+    with InputBag(input_path, joint_topic, wrench_topic) as source:
+        output = OutputBag(output_path, storage or source.storage, namespace)
+        try:
+            _run(source, output, cycle, mechanism_config, monitor_config, summary,
+                 csv_stream, progress, f'{namespace.rstrip("/")}/{NODE_NAME}')
+        except BaseException:
+            output.abort()
+            raise
+        output.close()
+        summary.written = output.counts
+    summary.time_jumps = cycle.time_jumps
+    summary.seconds = time.monotonic() - started
+    return summary
+
+
+def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
+         mechanism_config: MechanismConfig, monitor_config: MonitorConfig,
+         summary: ReplaySummary, csv_stream: IO[str] | None, progress_stream: IO[str] | None,
+         node_name: str) -> None:
+    types = message_types()
+    table = _CsvWriter(csv_stream) if csv_stream is not None else None
+    progress = _Progress(source.message_count, progress_stream) if progress_stream else None
+    diagnostics: MonitorDiagnostics | None = None
+    period = int(round(monitor_config.diagnostics_period * 1e9))
+    next_report = 0
+    # Events of the current batch in bag order: ('wrench', problem, t) or ('joint', k, t),
+    # replayed into the diagnostics once the batch is solved.
+    events: list[tuple[str, Any, int]] = []
+    prepared: list[Prepared] = []
+    outcomes: list[Outcome | None] = []
+    lengths: list[Sequence[float] | None] = []
+
+    def flush() -> None:
+        nonlocal diagnostics, next_report
+        solved = iter(cycle.solve_many(prepared))
+        final = [outcome if outcome is not None else next(solved) for outcome in outcomes]
+        for kind, value, log_time in events:
+            if diagnostics is None:
+                diagnostics = MonitorDiagnostics(
+                    monitor_config, name=node_name, start_ns=log_time,
+                    condition_number_limit=mechanism_config.condition_number_limit)
+                next_report = log_time + period
+            while log_time >= next_report:
+                output.write('diagnostics', next_report, diagnostics_message(
+                    types, next_report, diagnostics.report(next_report)))
+                next_report += period
+            if kind == 'wrench':
+                diagnostics.record_wrench(value, log_time)
+                continue
+            outcome = final[value]
+            diagnostics.record_cycle(outcome, log_time)
+            _account(summary, outcome)
+            if table is not None:
+                table.row(outcome, lengths[value])
+            if isinstance(outcome, Solved):
+                outputs = cycle_outputs(outcome, monitor_config.actuator_joints,
+                                        monitor_config.frame_prefix)
+                summary.actuator_series.append(
+                    (outcome.stamp_ns, *outputs.efforts))  # type: ignore[arg-type]
+                for topic, message in output_messages(types, outputs):
+                    output.write(topic, log_time, message)
+        events.clear()
+        prepared.clear()
+        outcomes.clear()
+        lengths.clear()
+
+    count = 0
+    last_log_time = 0
+    for topic, log_time, message in source.messages():
+        count += 1
+        last_log_time = log_time
+        if topic == source.wrench_topic:
+            summary.wrenches += 1
+            problem = cycle.on_wrench(wrench_input(message))
+            if problem is not None:
+                summary.wrenches_rejected[problem.value] += 1
+            events.append(('wrench', problem, log_time))
+        else:
+            summary.joint_states += 1
+            item = cycle.prepare(joint_state_input(message))
+            if isinstance(item, Prepared):
+                prepared.append(item)
+                outcomes.append(None)
+                lengths.append(item.lengths)
+            else:
+                outcomes.append(item)
+                lengths.append(None)
+            events.append(('joint', len(outcomes) - 1, log_time))
+            if len(prepared) >= BATCH:
+                flush()
+        if progress is not None and count % 500 == 0:
+            progress.update(count)
+    flush()
+    if diagnostics is not None:  # the last, partial period
+        output.write('diagnostics', last_log_time, diagnostics_message(
+            types, last_log_time, diagnostics.report(last_log_time)))
+        summary.peaks = dict(diagnostics.peak_loads)
+    if progress is not None:
+        progress.update(count)
+        progress.close()
+
+
+def _account(summary: ReplaySummary, outcome: Outcome) -> None:
+    if isinstance(outcome, Refused):
+        summary.refused[outcome.reason.value] += 1
+    else:
+        summary.solved += 1
+
+
+def _parser() -> ArgumentParser:
+    parser = ArgumentParser(
+        prog='rps-force-replay',
+        description='Run the force monitor over a ROS 2 bag (sqlite3 or mcap) and write its '
+                    'outputs to a new bag, exactly as the live node would publish them.',
+        epilog='Exit status: 0 every cycle solved; 3 done, but some cycles were refused or '
+               'time went backwards (see the summary); 2 bad arguments, parameters or bag.')
+    parser.add_argument('input', metavar='INPUT_BAG', type=Path)
+    parser.add_argument('--output', required=True, metavar='OUTPUT_BAG', type=Path,
+                        help='the new bag to write (must not exist)')
+    parser.add_argument('--params-file', metavar='FILE', type=Path,
+                        help='ROS 2 parameters file (default: the installed paper_3rps.yaml)')
+    parser.add_argument('--joint-states-topic', default='/joint_states', metavar='TOPIC')
+    parser.add_argument('--platform-wrench-topic', default='/platform_wrench', metavar='TOPIC')
+    parser.add_argument('--storage', choices=sorted(STORAGES),
+                        help="output storage (default: the input's)")
+    parser.add_argument('--namespace', default='', help='prefix of the output topics')
+    parser.add_argument('--csv', metavar='FILE', type=Path, help='one row per cycle')
+    parser.add_argument('--plot', metavar='FILE', type=Path,
+                        help="PNG: actuator forces over time and each joint's peak load")
+    parser.add_argument('--quiet', action='store_true', help='no progress bar, no summary')
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command; return its exit status."""
+    try:
+        args = _parser().parse_args(argv)
+        params_file = args.params_file or share_directory() / 'config' / 'paper_3rps.yaml'
+        params = read_params_file(params_file)
+        if args.plot is not None:
+            from rps_force_monitor.plot import check_available
+            check_available()
+        with contextlib.ExitStack() as stack:
+            table = (stack.enter_context(args.csv.open('w', newline='', encoding='utf-8'))
+                     if args.csv is not None else None)
+            summary = replay(args.input, args.output, params=params,
+                             joint_topic=args.joint_states_topic,
+                             wrench_topic=args.platform_wrench_topic, storage=args.storage,
+                             csv_stream=table, progress=None if args.quiet else sys.stderr,
+                             namespace=args.namespace)
+        if args.plot is not None:
+            from rps_force_monitor.plot import plot_replay
+            plot_replay(summary, args.plot)
+    except UsageError as err:
+        print(f'ERROR: {err}', file=sys.stderr)
+        return EXIT_FAILED
+    except (BagError, ConfigError, RpsForceMonitorError, OSError) as err:
+        print(f'ERROR: {err}', file=sys.stderr)
+        return EXIT_FAILED
+    if not args.quiet:
+        print('\n'.join(summary.lines()))
+    if summary.refused or summary.time_jumps:
+        print(f'WARNING: {sum(summary.refused.values())} cycles refused, time went backwards '
+              f'{summary.time_jumps} times', file=sys.stderr)
+        return EXIT_REFUSED
+    return EXIT_OK
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""Bags the tests write themselves with rosbags (no committed binaries)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+
+STORE = get_typestore(Stores.ROS2_JAZZY)
+T = STORE.types
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+WRENCH = 'geometry_msgs/msg/WrenchStamped'
+ACTUATORS = ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
+
+
+def header(stamp: int, frame_id: str = ''):
+    sec, nanosec = divmod(stamp, 1_000_000_000)
+    return T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=sec,
+                                                                           nanosec=nanosec),
+                                    frame_id=frame_id)
+
+
+def joint_state(stamp: int, positions, names=None, velocities=()):
+    return T[JOINT_STATE](header=header(stamp), name=list(ACTUATORS if names is None else names),
+                          position=np.asarray(positions, dtype=float),
+                          velocity=np.asarray(velocities, dtype=float),
+                          effort=np.zeros(0))
+
+
+def wrench(stamp: int, values, frame_id: str = 'base'):
+    v = [float(x) for x in values]
+    vec = T['geometry_msgs/msg/Vector3']
+    return T[WRENCH](header=header(stamp, frame_id), wrench=T['geometry_msgs/msg/Wrench'](
+        force=vec(x=v[0], y=v[1], z=v[2]), torque=vec(x=v[3], y=v[4], z=v[5])))
+
+
+def write_bag(path: Path, messages: Iterable[tuple[str, int, object]], *,
+              storage: str = 'sqlite3', types: dict[str, str] | None = None) -> Path:
+    """Write (topic, log time, message) triples; ``types`` maps topic -> msgtype."""
+    types = types or {'/joint_states': JOINT_STATE, '/platform_wrench': WRENCH}
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        connections = {topic: writer.add_connection(topic, msgtype, typestore=STORE)
+                       for topic, msgtype in types.items()}
+        for topic, log_time, message in messages:
+            writer.write(connections[topic], log_time,
+                         STORE.serialize_cdr(message, types[topic]))
+    return path
+
+
+def read_bag(path: Path) -> dict[str, list[tuple[int, object]]]:
+    """Every message of a bag by topic: (log time, message)."""
+    out: dict[str, list[tuple[int, object]]] = {}
+    with Reader(path) as reader:
+        for connection, log_time, raw in reader.messages():
+            out.setdefault(connection.topic, []).append(
+                (log_time, STORE.deserialize_cdr(raw, connection.msgtype)))
+    return out
+
+
+def stamp_of(message) -> int:
+    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec

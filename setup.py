@@ -38,6 +38,8 @@ setup(
     entry_points={
         'console_scripts': [
             'force_monitor = rps_force_monitor.node:main',
+            'rps-bag-play = rps_force_monitor.bag_tools:play_main',
+            'rps-bag-record = rps_force_monitor.bag_tools:record_main',
             'rps-force-demo = rps_force_monitor.demo:main',
             'rps-force-monitor = rps_force_monitor.node:main',
             'rps-force-replay = rps_force_monitor.replay:main',

@@ -1,0 +1,267 @@
+"""
+``rps-force-replay`` over bags the tests write with rosbags, checked against the core API.
+
+The expected numbers come from :meth:`Mechanism.solve`, one cycle at a time, never
+from an earlier replay.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import subprocess
+
+from bag_helpers import joint_state, read_bag, stamp_of, wrench, write_bag
+from helpers import installed_command, singular_tilt
+import numpy as np
+import pytest
+from rps_force_monitor import Mechanism
+from rps_force_monitor.config import read_params_file
+from rps_force_monitor.replay import replay
+
+MS = 1_000_000
+T0 = 5_000 * 1_000_000_000
+PARAMS = """\
+/**:
+  ros__parameters:
+    base_radius: 0.4
+    platform_radius: 0.3
+    link_s_length: 0.25
+    link_t_length: 0.3
+    platform_mass: 2.5
+    link_t_mass: [0.5]
+    length_offsets: [0.3, 0.3, 0.3]
+    wrench_timeout: 0.005
+    diagnostics_period: 0.1
+"""
+
+
+@pytest.fixture()
+def params_file(tmp_path):
+    path = tmp_path / 'params.yaml'
+    path.write_text(PARAMS)
+    return path
+
+
+@pytest.fixture()
+def mechanism(params_file):
+    return Mechanism.from_params_file(params_file)
+
+
+def _scenario(mechanism, n=240, seed=3):
+    """
+    Cycles at 1 kHz with the wrench 0.2 ms ahead; a few bad ones on purpose.
+
+    Returns the bag's messages and the expected outcome of every cycle: the lengths
+    and wrench it was solved with, or None where it must be refused.
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 1e-3
+    poses = mechanism.inverse_kinematics(0.33 + 0.05 * np.sin(3 * t), 2 * t,
+                                         0.2 * np.abs(np.sin(5 * t)))
+    singular = mechanism.inverse_kinematics(0.35, 0.0, singular_tilt(mechanism)).lengths[0]
+    messages, expected = [], []
+    for k in range(n):
+        stamp = T0 + k * MS
+        load = rng.normal(0, [20, 20, 40, 2, 2, 2])
+        messages.append(('/platform_wrench', stamp - MS // 5, wrench(stamp - MS // 5, load)))
+        positions = poses.lengths[k] - 0.3
+        if k == 50:
+            positions = [math.nan, 0.1, 0.1]
+        elif k == 60:
+            positions = singular - 0.3
+        elif k == 70:
+            positions = [-0.5, 0.3, 0.3]
+        messages.append(('/joint_states', stamp + MS // 10, joint_state(stamp, positions)))
+        expected.append(None if k in (50, 60, 70) else (stamp, poses.lengths[k], load))
+    return messages, expected
+
+
+def _check_outputs(bag, mechanism, expected):
+    topics = read_bag(bag)
+    forces = {stamp_of(m): (log, m) for log, m in topics['/actuator_forces']}
+    good = [e for e in expected if e is not None]
+    assert len(forces) == len(topics['/actuator_forces']) == len(good)  # none lost or doubled
+    for stamp, lengths, load in good:
+        log, msg = forces[stamp]
+        assert log == stamp + MS // 10  # logged when the node would have published it
+        want = mechanism.solve(lengths, load, platform_wrench_frame='base')
+        scale = max(1.0, float(np.abs(want.revolute).max()))
+        np.testing.assert_allclose(msg.effort, want.actuator_forces, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(msg.position, lengths - 0.3, atol=1e-12)
+    for k in range(3):
+        for joint, frame in (('revolute', 'leg_base'), ('prismatic', 'leg_base'),
+                             ('spherical', 'leg_top')):
+            messages = topics[f'/reactions/limb{k + 1}_{joint}']
+            assert len(messages) == len(good)
+            for (log, msg), (stamp, lengths, load) in zip(messages[::37], good[::37]):
+                assert stamp_of(msg) == stamp and msg.header.frame_id == f'limb{k + 1}_{frame}'
+                want = mechanism.solve(lengths, load, platform_wrench_frame='base')
+                values = getattr(want, joint)[k]
+                if joint == 'spherical':
+                    values = np.concatenate((values, [0.0, 0.0, 0.0]))
+                f, t = msg.wrench.force, msg.wrench.torque
+                np.testing.assert_allclose([f.x, f.y, f.z, t.x, t.y, t.z], values, rtol=0,
+                                           atol=1e-9 * max(1.0, float(np.abs(values).max())))
+    poses = topics['/platform_pose']
+    assert len(poses) == len(good) and poses[0][1].header.frame_id == 'base'
+    return topics
+
+
+@pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
+def test_replay_equals_the_api_cycle_by_cycle(tmp_path, params_file, mechanism, storage):
+    messages, expected = _scenario(mechanism)
+    source = write_bag(tmp_path / 'in', messages, storage=storage)
+    summary = replay(source, tmp_path / 'out', params=read_params_file(params_file))
+    topics = _check_outputs(tmp_path / 'out', mechanism, expected)
+    suffixes = {p.suffix for p in (tmp_path / 'out').iterdir()}
+    assert ('.mcap' if storage == 'mcap' else '.db3') in suffixes  # the input's storage
+    assert summary.joint_states == 240 and summary.solved == 237
+    assert dict(summary.refused) == {'non_finite_input': 1, 'singular': 1, 'unreachable': 1}
+    # Diagnostics every 0.1 s of bag time, stamped on that clock, counting the refusals.
+    diagnostics = topics['/diagnostics']
+    assert 2 <= len(diagnostics) <= 4
+    last = {s.name.split(': ')[1]: s for s in diagnostics[-1][1].status}
+    values = {kv.key: kv.value for kv in last['inputs'].values}
+    assert values['refused_singular'] == '1' and values['cycles_solved'] == '237'
+
+
+def test_replay_output_storage_can_be_chosen(tmp_path, params_file, mechanism):
+    messages, _ = _scenario(mechanism, n=20)
+    source = write_bag(tmp_path / 'in', messages, storage='sqlite3')
+    replay(source, tmp_path / 'out', params=read_params_file(params_file), storage='mcap')
+    assert any(p.suffix == '.mcap' for p in (tmp_path / 'out').iterdir())
+
+
+def test_output_mcap_is_a_standard_bag(tmp_path, params_file, mechanism):
+    """An independent reader (mcap + mcap-ros2-support) decodes every output."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    messages, expected = _scenario(mechanism, n=60)
+    source = write_bag(tmp_path / 'in', messages, storage='mcap')
+    replay(source, tmp_path / 'out', params=read_params_file(params_file))
+    (mcap_file,) = (tmp_path / 'out').glob('*.mcap')
+    counts: dict[str, int] = {}
+    with mcap_file.open('rb') as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == '/actuator_forces':
+                assert schema.name == 'sensor_msgs/msg/JointState'
+                stamp = decoded.header.stamp.sec * 1_000_000_000 + decoded.header.stamp.nanosec
+                lengths, load = next((e[1], e[2]) for e in expected if e and e[0] == stamp)
+                want = mechanism.solve(lengths, load, platform_wrench_frame='base')
+                np.testing.assert_allclose(decoded.effort, want.actuator_forces, atol=1e-9)
+                assert message.log_time == stamp + MS // 10
+    good = sum(e is not None for e in expected)
+    assert counts['/actuator_forces'] == good and counts['/reactions/limb3_spherical'] == good
+
+
+def test_command_csv_plot_and_summary(tmp_path, params_file, mechanism):
+    messages, expected = _scenario(mechanism, n=120)
+    source = write_bag(tmp_path / 'in', messages)
+    table, picture = tmp_path / 'cycles.csv', tmp_path / 'forces.png'
+    run = subprocess.run([installed_command('rps-force-replay'), str(source), '--output',
+                          str(tmp_path / 'out'), '--params-file', str(params_file), '--csv',
+                          str(table), '--plot', str(picture)],
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == 3, run.stderr  # done, with refused cycles
+    assert 'Traceback' not in run.stderr
+    assert 'cycles read 120, solved 117, refused 3 (1 non_finite_input, 1 singular, ' \
+           '1 unreachable)' in run.stdout
+    assert 'limb1_actuator_force' in run.stdout and ' at 5000.' in run.stdout
+    assert 'WARNING: 3 cycles refused' in run.stderr
+    with table.open() as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 120
+    assert rows[50]['status'] == 'non_finite_input' and rows[50]['limb1_actuator_force_N'] == ''
+    assert rows[60]['status'] == 'singular' and rows[70]['status'] == 'unreachable'
+    stamp, lengths, load = expected[10]
+    assert rows[10]['status'] == 'ok' and float(rows[10]['stamp_s']) == pytest.approx(stamp * 1e-9)
+    want = mechanism.solve(lengths, load, platform_wrench_frame='base')
+    row = rows[10]
+    assert float(row['limb2_revolute_torque_v']) == pytest.approx(want.revolute[1, 4], abs=1e-9)
+    assert float(row['limb3_spherical_force_w']) == pytest.approx(want.spherical[2, 2], abs=1e-9)
+    assert float(rows[10]['condition_number']) == pytest.approx(want.condition_number, rel=1e-5)
+    header = picture.read_bytes()[:8]
+    assert header == b'\x89PNG\r\n\x1a\n' and picture.stat().st_size > 20_000
+
+
+def _run_replay(source, output, *extra):
+    return subprocess.run([installed_command('rps-force-replay'), str(source), '--output',
+                           str(output), *extra], capture_output=True, text=True, timeout=120,
+                          check=False)
+
+
+def test_time_going_backwards_resets_and_is_reported(tmp_path, params_file, mechanism):
+    messages, expected = _scenario(mechanism, n=40)
+    restarted = messages + [(topic, log + 10**9, msg) for topic, log, msg in messages]
+    source = write_bag(tmp_path / 'in', restarted)  # the same recording twice in a row
+    run = _run_replay(source, tmp_path / 'out', '--params-file', str(params_file))
+    assert run.returncode == 3 and 'time went backwards 1 times' in run.stdout, run.stdout
+    forces = read_bag(tmp_path / 'out')['/actuator_forces']
+    assert len(forces) == 2 * sum(e is not None for e in expected)
+    # The second pass computes the same numbers as the first: the reset left nothing behind.
+    half = len(forces) // 2
+    for (_, first), (_, second) in zip(forces[:half], forces[half:]):
+        assert stamp_of(first) == stamp_of(second)
+        np.testing.assert_allclose(first.effort, second.effort, atol=1e-12)
+
+
+@pytest.mark.parametrize('case', ['missing', 'corrupt', 'no_topics', 'wrong_type', 'empty',
+                                  'output_exists', 'truncated_mcap', 'bad_params'])
+def test_bad_input_gives_one_clear_error(tmp_path, params_file, mechanism, case):
+    messages, _ = _scenario(mechanism, n=30)
+    source = tmp_path / 'in'
+    extra = ['--params-file', str(params_file)]
+    expected_message = {
+        'missing': 'does not exist', 'corrupt': 'cannot be read',
+        'no_topics': 'has no /joint_states topic', 'wrong_type':
+        '/joint_states in', 'empty': 'has no /joint_states messages',
+        'output_exists': 'exists already', 'truncated_mcap': 'input bag',
+        'bad_params': "parameter 'base_radius'"}[case]
+    if case == 'corrupt':
+        write_bag(source, messages)
+        for db in source.glob('*.db3'):
+            db.write_bytes(b'this is not an sqlite database' * 100)
+    elif case == 'no_topics':
+        write_bag(source, [('/other', 0, joint_state(0, [0.1] * 3))],
+                  types={'/other': 'sensor_msgs/msg/JointState'})
+    elif case == 'wrong_type':
+        write_bag(source, [('/joint_states', 0, wrench(0, [0] * 6))],
+                  types={'/joint_states': 'geometry_msgs/msg/WrenchStamped'})
+    elif case == 'empty':
+        write_bag(source, [])
+    elif case == 'output_exists':
+        write_bag(source, messages)
+        (tmp_path / 'out').mkdir()
+    elif case == 'truncated_mcap':
+        write_bag(source, messages, storage='mcap')
+        (mcap,) = source.glob('*.mcap')
+        mcap.write_bytes(mcap.read_bytes()[:len(mcap.read_bytes()) // 2])
+    elif case == 'bad_params':
+        write_bag(source, messages)
+        bad = tmp_path / 'bad.yaml'
+        bad.write_text(PARAMS.replace('base_radius: 0.4', 'base_radius: -0.4'))
+        extra = ['--params-file', str(bad)]
+    run = _run_replay(source, tmp_path / 'out', *extra)
+    assert run.returncode == 2, (run.stdout, run.stderr)
+    assert 'Traceback' not in run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert lines[-1].startswith('ERROR: ') and expected_message in lines[-1], run.stderr
+    if case != 'output_exists':
+        assert not (tmp_path / 'out').exists()  # never a silently shorter output
+
+
+def test_topic_names_can_be_changed(tmp_path, params_file, mechanism):
+    messages, expected = _scenario(mechanism, n=20)
+    renamed = [(('/arm/js' if t == '/joint_states' else '/arm/ft'), log, m)
+               for t, log, m in messages]
+    source = write_bag(tmp_path / 'in', renamed, types={
+        '/arm/js': 'sensor_msgs/msg/JointState', '/arm/ft': 'geometry_msgs/msg/WrenchStamped'})
+    run = _run_replay(source, tmp_path / 'out', '--params-file', str(params_file),
+                      '--joint-states-topic', '/arm/js', '--platform-wrench-topic', '/arm/ft',
+                      '--quiet')
+    assert run.returncode == 0, run.stderr
+    assert len(read_bag(tmp_path / 'out')['/actuator_forces']) == 20

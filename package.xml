@@ -14,6 +14,10 @@
 
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- rps-force-replay reads and writes bags with rosbags (>=0.11,<0.12), from pip:
+       setup.py declares it; rosdep has no key for it. -->
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>

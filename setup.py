@@ -28,7 +28,8 @@ setup(
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
         'plot': ['matplotlib>=3.6'],
         'test': ['pytest>=7', 'scipy>=1.10', 'mypy>=1.8', 'colcon-common-extensions',
-                 'matplotlib>=3.6', 'mcap>=1.1', 'mcap-ros2-support>=0.5'] + LINT,
+                 'matplotlib>=3.6', 'mcap>=1.1', 'mcap-ros2-support>=0.5',
+                 'pin>=3'] + LINT,  # pin: Pinocchio, the independent dynamics reference
     },
     zip_safe=True,
     maintainer='rps_force_monitor maintainers',

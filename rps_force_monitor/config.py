@@ -12,7 +12,7 @@ a value or a range.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 import dataclasses
 import difflib
 import math
@@ -20,6 +20,7 @@ from pathlib import Path
 import sys
 from typing import Any
 
+import numpy as np
 from rps_force_monitor.errors import ConfigError
 import yaml
 
@@ -92,6 +93,17 @@ MECHANISM_PARAMETERS: dict[str, ParameterSpec] = {
                       'Mass centre of link t in leg-frame axes from a_i (m): three values for '
                       'all limbs or nine (limb by limb). Default (0, 0, -l_t / 2).',
                       lengths=(0, 3, 9)),
+        ParameterSpec('platform_inertia', 'double_array', [0.0] * 6,
+                      'Inertia tensor of the platform about its mass centre in platform axes, '
+                      'URDF order [ixx, ixy, ixz, iyy, iyz, izz] (kg m^2).', lengths=(6,)),
+        ParameterSpec('link_s_inertia', 'double_array', [0.0] * 6,
+                      'Inertia tensor of link s about its mass centre in leg-frame axes, URDF '
+                      'order (kg m^2): six values for all limbs or eighteen (limb by limb).',
+                      lengths=(6, 18)),
+        ParameterSpec('link_t_inertia', 'double_array', [0.0] * 6,
+                      'Inertia tensor of link t about its mass centre in leg-frame axes, URDF '
+                      'order (kg m^2): six values for all limbs or eighteen (limb by limb).',
+                      lengths=(6, 18)),
         ParameterSpec('gravity', 'double_array', [0.0, 0.0, -9.81],
                       'Gravitational acceleration in base axes (m/s^2).', lengths=(3,)),
         ParameterSpec('condition_number_limit', 'double', 1000.0,
@@ -158,6 +170,13 @@ MONITOR_PARAMETERS: dict[str, ParameterSpec] = {
                       minimum=0.0, exclusive_minimum=True),
         ParameterSpec('hardware_id', 'string', '3rps',
                       'hardware_id of the diagnostic statuses.'),
+        ParameterSpec('inertia_enabled', 'bool', False,
+                      "Add every body's inertia force and moment (d'Alembert) to the loads: "
+                      'leg rates from joint_states velocities, or differentiated.'),
+        ParameterSpec('acceleration_filter_time_constant', 'double', 0.005,
+                      'Time constant of the first-order low-pass on the differentiated leg '
+                      'rates that gives the leg accelerations (s); 0 for none.', minimum=0.0,
+                      maximum=10.0),
         ParameterSpec('publish_markers', 'bool', False,
                       'Publish reaction forces as arrows (visualization_msgs/MarkerArray).'),
         ParameterSpec('marker_scale', 'double', 0.002,
@@ -193,6 +212,9 @@ class MechanismConfig:
     platform_mass_centre: tuple[float, float, float] = (0.0, 0.0, 0.0)
     link_s_mass_centre: tuple[tuple[float, float, float], ...] = ()
     link_t_mass_centre: tuple[tuple[float, float, float], ...] = ()
+    platform_inertia: tuple[float, ...] = (0.0,) * 6
+    link_s_inertia: tuple[tuple[float, ...], ...] = ((0.0,) * 6,) * 3
+    link_t_inertia: tuple[tuple[float, ...], ...] = ((0.0,) * 6,) * 3
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     condition_number_limit: float = 1000.0
     fk_tolerance: float = 1e-12
@@ -212,6 +234,13 @@ class MechanismConfig:
             value = getattr(self, name)
             if len(value) != 3 or any(len(row) != 3 for row in value):
                 raise ConfigError(f'parameter {name!r} = {value!r}: expected three 3-vectors')
+        _check_inertia('platform_inertia', self.platform_inertia)
+        for name in ('link_s_inertia', 'link_t_inertia'):
+            rows = getattr(self, name)
+            if len(rows) != 3:
+                raise ConfigError(f'parameter {name!r}: expected one tensor or three')
+            for row in rows:
+                _check_inertia(name, row)
 
     def _check_limb_angles(self) -> None:
         angles = self.limb_angles_deg
@@ -233,6 +262,9 @@ class MechanismConfig:
                 value = tuple(value) * 3 if len(value) == 1 else tuple(value)
             elif name in ('link_s_mass_centre', 'link_t_mass_centre'):
                 rows = [tuple(value[k:k + 3]) for k in range(0, len(value), 3)]
+                value = tuple(rows * 3 if len(rows) == 1 else rows)
+            elif name in ('link_s_inertia', 'link_t_inertia'):
+                rows = [tuple(value[k:k + 6]) for k in range(0, len(value), 6)]
                 value = tuple(rows * 3 if len(rows) == 1 else rows)
             elif isinstance(value, list):
                 value = tuple(value)
@@ -281,6 +313,8 @@ class MonitorConfig:
     diagnostics_period: float = 1.0
     input_timeout: float = 0.5
     hardware_id: str = '3rps'
+    inertia_enabled: bool = False
+    acceleration_filter_time_constant: float = 0.005
     publish_markers: bool = False
     marker_scale: float = 0.002
     sensor_frames: Mapping[str, SensorFrame] = dataclasses.field(default_factory=dict)
@@ -343,6 +377,24 @@ _FRAME_SPECS = {
     'rotation_xyzw': ParameterSpec('rotation_xyzw', 'double_array', [0.0, 0.0, 0.0, 1.0],
                                    'R_platform_sensor as a unit quaternion.', lengths=(4,)),
 }
+
+
+def inertia_matrix(urdf: Sequence[float]) -> list[list[float]]:
+    """Return the symmetric 3x3 tensor of URDF-ordered [ixx, ixy, ixz, iyy, iyz, izz]."""
+    ixx, ixy, ixz, iyy, iyz, izz = urdf
+    return [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]
+
+
+def _check_inertia(name: str, urdf: Sequence[float]) -> None:
+    """Check a tensor is physical: positive semi-definite, its principal moments a triangle."""
+    if len(urdf) != 6:
+        raise ConfigError(f'parameter {name!r}: expected 6 values per tensor, got {len(urdf)}')
+    moments = sorted(float(x) for x in np.linalg.eigvalsh(np.array(inertia_matrix(urdf))))
+    scale = max(abs(moments[-1]), 1e-12)
+    if moments[0] < -1e-9 * scale or moments[2] > moments[0] + moments[1] + 1e-9 * scale:
+        raise ConfigError(f'parameter {name!r} = {list(urdf)}: not a physical inertia tensor '
+                          f'(principal moments {", ".join(f"{m:.4g}" for m in moments)} must be '
+                          '>= 0, none larger than the sum of the other two)')
 
 
 def sensor_frame_parameter_names(name: str) -> tuple[str, str]:

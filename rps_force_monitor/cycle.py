@@ -86,6 +86,8 @@ class Prepared:
     velocities: tuple[float, float, float] | None
     platform_wrench: tuple[float, ...] | None
     platform_wrench_frame: str
+    leg_rates: tuple[float, float, float] | None = None  # with inertia_enabled
+    leg_accelerations: tuple[float, float, float] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +119,47 @@ _SAMPLE_REFUSAL = {
 }
 
 
+class LegRateEstimator:
+    """
+    Leg rates and accelerations for the inertia terms, from successive joint_states.
+
+    Rates are the messages' velocities when they carry them, otherwise the backward
+    difference of successive lengths (half a sample of delay). Accelerations are the
+    backward difference of successive rates through a first-order low-pass of time
+    constant ``time_constant`` (half a sample plus about ``time_constant`` of delay).
+    The first sample after a start or a reset has neither: it counts as at rest.
+    """
+
+    def __init__(self, time_constant: float) -> None:
+        self.time_constant = time_constant
+        self.reset()
+
+    def reset(self) -> None:
+        self._stamp: int | None = None
+        self._lengths: tuple[float, ...] = ()
+        self._rates: tuple[float, ...] = (0.0, 0.0, 0.0)
+        self._accelerations: tuple[float, ...] = (0.0, 0.0, 0.0)
+
+    def update(self, stamp_ns: int, lengths: tuple[float, ...],
+               velocities: tuple[float, ...] | None,
+               ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Take one sample; return its (rates, accelerations)."""
+        if self._stamp is None:
+            rates = velocities or (0.0, 0.0, 0.0)
+            accelerations: tuple[float, ...] = (0.0, 0.0, 0.0)
+        elif stamp_ns <= self._stamp:  # a repeated stamp: nothing new to difference
+            return self._rates, self._accelerations
+        else:
+            dt = (stamp_ns - self._stamp) * 1e-9
+            rates = velocities or tuple((x - y) / dt for x, y in zip(lengths, self._lengths))
+            gain = dt / (self.time_constant + dt)
+            accelerations = tuple(a + gain * ((r - r0) / dt - a) for a, r, r0 in
+                                  zip(self._accelerations, rates, self._rates))
+        self._stamp, self._lengths = stamp_ns, lengths
+        self._rates, self._accelerations = rates, accelerations
+        return rates, accelerations
+
+
 class MonitorCycle:
     """
     Turn input messages into solved cycles or refusals, one joint_states at a time.
@@ -139,6 +182,7 @@ class MonitorCycle:
         for name, frame in config.sensor_frames.items():
             self._frames[name] = self._frames[prefix + name] = frame
         self._timeout_ns = int(round(config.wrench_timeout * 1e9))
+        self.rates = LegRateEstimator(config.acceleration_filter_time_constant)
         self._wrench: _HeldWrench | None = None
         self._last_stamp_ns: int | None = None
         self.time_jumps = 0
@@ -148,6 +192,7 @@ class MonitorCycle:
         self._wrench = None
         self._last_stamp_ns = None
         self.mechanism.reset()
+        self.rates.reset()
 
     def on_wrench(self, message: WrenchInput) -> WrenchProblem | None:
         """Hold a platform wrench for the cycles to come; say why if it is not taken."""
@@ -170,6 +215,7 @@ class MonitorCycle:
         if self._last_stamp_ns is not None and stamp < self._last_stamp_ns:
             self.time_jumps += 1
             self.mechanism.reset()
+            self.rates.reset()
             if self._wrench is not None and self._wrench.stamp_ns > stamp:
                 self._wrench = None
         self._last_stamp_ns = stamp
@@ -190,6 +236,7 @@ class MonitorCycle:
         if not all(map(math.isfinite, q + (qd or ()))):
             return Refused(stamp, Refusal.NON_FINITE_INPUT, f'positions {q}, velocities {qd}')
         lengths = tuple(x + off for x, off in zip(q, self.config.length_offsets))
+        motion = self.rates.update(stamp, lengths, qd) if self.config.inertia_enabled else None
 
         wrench = self._wrench
         if wrench is not None and wrench.stamp_ns < stamp - self._timeout_ns:
@@ -202,13 +249,16 @@ class MonitorCycle:
             return Refused(stamp, Refusal.NO_WRENCH, 'no platform wrench received yet')
         return Prepared(stamp, lengths, q, qd,  # type: ignore[arg-type]
                         None if wrench is None else wrench.wrench,
-                        'base_axes_at_c' if wrench is None else wrench.frame)
+                        'base_axes_at_c' if wrench is None else wrench.frame,
+                        *(motion or (None, None)))  # type: ignore[arg-type]
 
     def solve(self, prepared: Prepared) -> Outcome:
         """Solve one prepared cycle with the warm-started single-sample path."""
         try:
             solution = self.mechanism.solve(prepared.lengths, prepared.platform_wrench,
-                                            platform_wrench_frame=prepared.platform_wrench_frame)
+                                            platform_wrench_frame=prepared.platform_wrench_frame,
+                                            leg_rates=prepared.leg_rates,
+                                            leg_accelerations=prepared.leg_accelerations)
         except UnreachableLengthsError as err:
             return Refused(prepared.stamp_ns, Refusal.UNREACHABLE, str(err))
         except ForwardKinematicsError as err:
@@ -241,7 +291,12 @@ class MonitorCycle:
             lengths = np.array([prepared[k].lengths for k in members], dtype=float)
             wrenches = (np.array([prepared[k].platform_wrench for k in members], dtype=float)
                         if has_wrench else None)
-            batch = self.mechanism.solve_batch(lengths, wrenches, platform_wrench_frame=frame)
+            moving = prepared[members[0]].leg_rates is not None
+            batch = self.mechanism.solve_batch(
+                lengths, wrenches, platform_wrench_frame=frame,
+                leg_rates=np.array([prepared[k].leg_rates for k in members]) if moving else None,
+                leg_accelerations=(np.array([prepared[k].leg_accelerations for k in members])
+                                   if moving else None))
             for row, k in enumerate(members):
                 item = prepared[k]
                 status = SampleStatus(int(batch.status[row]))

@@ -261,16 +261,26 @@ def closure_terms(geometry: Geometry, lengths: list[Any], leg_angles: list[Any],
     return residual, alpha, beta
 
 
-def newton_step(residual: list[Any], alpha: list[Any], beta: list[Any],
-                backend: Backend) -> list[Any]:
-    """Solve the cyclic system [[a0, b0, 0], [0, a1, b1], [b2, 0, a2]] d = -f by Cramer's rule."""
+def solve_cyclic(alpha: list[Any], beta: list[Any], rhs: list[Any]) -> list[Any]:
+    """
+    Solve the cyclic system [[a0, b0, 0], [0, a1, b1], [b2, 0, a2]] x = rhs by Cramer's rule.
+
+    The structure of the closure equations: side k involves legs k and k + 1 only.
+    """
     a0, a1, a2 = alpha
     b0, b1, b2 = beta
-    g0, g1, g2 = (-f for f in residual)
+    g0, g1, g2 = rhs
     inv_det = 1.0 / (a0 * a1 * a2 + b0 * b1 * b2)
-    return [backend.clip((a1 * a2 * g0 - b0 * a2 * g1 + b0 * b1 * g2) * inv_det, _MAX_STEP),
-            backend.clip((b1 * b2 * g0 + a0 * a2 * g1 - a0 * b1 * g2) * inv_det, _MAX_STEP),
-            backend.clip((-a1 * b2 * g0 + b0 * b2 * g1 + a0 * a1 * g2) * inv_det, _MAX_STEP)]
+    return [(a1 * a2 * g0 - b0 * a2 * g1 + b0 * b1 * g2) * inv_det,
+            (b1 * b2 * g0 + a0 * a2 * g1 - a0 * b1 * g2) * inv_det,
+            (-a1 * b2 * g0 + b0 * b2 * g1 + a0 * a1 * g2) * inv_det]
+
+
+def newton_step(residual: list[Any], alpha: list[Any], beta: list[Any],
+                backend: Backend) -> list[Any]:
+    """Return the clipped Newton step on the leg angles for the closure residuals."""
+    step = solve_cyclic(alpha, beta, [-f for f in residual])
+    return [backend.clip(x, _MAX_STEP) for x in step]
 
 
 def _closure_error(geometry: Geometry, residual: list[Any]) -> Any:

@@ -19,6 +19,7 @@ from rps_force_monitor.kinematics import (
     leg_state_from_poses, LegState, Poses, to_poses, WARM_START_RADIUS)
 from rps_force_monitor.loads import (
     BODY_NAMES, check_wrenches, gather_loads, PLATFORM_WRENCH_FRAMES)
+from rps_force_monitor.motion import inertia_wrenches, motion_of
 from rps_force_monitor.results import BatchSolution, SampleStatus, Solution
 from rps_force_monitor.screws import FloatArray
 from rps_force_monitor.vectors import ARRAY
@@ -64,7 +65,8 @@ class Mechanism:
 
     def solve(self, lengths: ArrayLike, platform_wrench: ArrayLike | None = None,
               body_wrenches: Mapping[str, ArrayLike] | None = None, *,
-              platform_wrench_frame: str = 'base_axes_at_c') -> Solution:
+              platform_wrench_frame: str = 'base_axes_at_c', leg_rates: ArrayLike | None = None,
+              leg_accelerations: ArrayLike | None = None) -> Solution:
         """
         Solve one pose from its leg lengths (3,) and its loads.
 
@@ -73,7 +75,9 @@ class Mechanism:
         to (6,) wrenches in base axes with their force through the body's reference
         point. Configured gravity is included. ``platform_wrench_frame`` ``'base'``
         reads the platform wrench as the ROS ``base`` frame has it (torque about O),
-        ``'platform'`` in platform axes with torque about c. Raises
+        ``'platform'`` in platform axes with torque about c. With ``leg_rates`` (3,)
+        (m/s) and/or ``leg_accelerations`` (3,) (m/s^2), the other zero, every body's
+        inertia force and moment joins the loads (kinetostatics). Raises
         :class:`~rps_force_monitor.errors.InputError` for bad arguments,
         :class:`~rps_force_monitor.errors.ForwardKinematicsError` when no pose
         closes, :class:`~rps_force_monitor.errors.SingularPoseError` above
@@ -87,6 +91,7 @@ class Mechanism:
                                check_wrenches('platform_wrench', platform_wrench, None))
         bodies = {name: _finite(f'body_wrenches[{name!r}]', wrench)
                   for name, wrench in _check_bodies(body_wrenches, None).items()}
+        motion = _motion_inputs(leg_rates, leg_accelerations, None)
         start = self._warm_leg_angles
         previous = self._previous_leg_angles
         if start is not None and previous is not None and max(
@@ -97,7 +102,9 @@ class Mechanism:
         state = forward_kinematics_single(self.geometry, lengths_arr, start)
         self._previous_leg_angles = self._warm_leg_angles
         self._warm_leg_angles = state.leg_angles
-        reactions = self._solve_state(state, platform, bodies, platform_wrench_frame)
+        reactions = self._solve_state(state, platform, bodies, platform_wrench_frame,
+                                      None if motion is None else [_finite(n, m) for n, m in
+                                                                   zip(_MOTION, motion)])
         condition = float(reactions.condition_number)
         if not condition <= self.config.condition_number_limit:
             raise SingularPoseError(
@@ -119,22 +126,27 @@ class Mechanism:
 
     def solve_batch(self, lengths: ArrayLike, platform_wrench: ArrayLike | None = None,
                     body_wrenches: Mapping[str, ArrayLike] | None = None, *,
-                    platform_wrench_frame: str = 'base_axes_at_c') -> BatchSolution:
+                    platform_wrench_frame: str = 'base_axes_at_c',
+                    leg_rates: ArrayLike | None = None,
+                    leg_accelerations: ArrayLike | None = None) -> BatchSolution:
         """
         Solve N poses at once: ``lengths`` (N, 3); wrenches (N, 6), or (6,) for all.
 
         Every sample starts forward kinematics from the home assembly mode, so a
         result does not depend on the order of the samples. A sample that cannot be
         solved never raises: ``ok`` is False, ``status`` says why, its numbers are NaN.
+        ``leg_rates`` and ``leg_accelerations`` are (N, 3), as in :meth:`solve`.
         """
         lengths_arr = _as_floats('lengths', lengths, (-1, 3))
         n = lengths_arr.shape[0]
         platform = None if platform_wrench is None else check_wrenches(
             'platform_wrench', platform_wrench, n)
         bodies = _check_bodies(body_wrenches, n)
+        motion = _motion_inputs(leg_rates, leg_accelerations, n)
         finite = np.all(np.isfinite(lengths_arr), axis=1)
-        for wrench in ([] if platform is None else [platform]) + list(bodies.values()):
-            finite &= np.all(np.isfinite(wrench), axis=1)
+        for values in (([] if platform is None else [platform]) + list(bodies.values())
+                       + list(motion or ())):
+            finite &= np.all(np.isfinite(values), axis=1)
 
         state, fk_status = forward_kinematics(self.geometry, lengths_arr)
         status = np.where(finite, _SAMPLE_STATUS[fk_status], SampleStatus.NON_FINITE_INPUT)
@@ -145,7 +157,8 @@ class Mechanism:
             state,
             None if platform is None else _columns(platform[solved]),
             {name: _columns(wrench[solved]) for name, wrench in bodies.items()},
-            platform_wrench_frame)
+            platform_wrench_frame,
+            None if motion is None else [_columns(m[solved]) for m in motion])
         singular = ~(reactions.condition_number <= self.config.condition_number_limit)
         status[solved[singular]] = SampleStatus.SINGULAR
         ok = status == SampleStatus.OK
@@ -187,13 +200,21 @@ class Mechanism:
             check_wrenches('platform_wrench', platform_wrench, n))
         bodies = {name: _columns(w) for name, w in _check_bodies(body_wrenches, n).items()}
         return self._solve_state(leg_state_from_poses(self.geometry, poses), platform, bodies,
-                                 'base_axes_at_c')
+                                 'base_axes_at_c', None)
 
     def _solve_state(self, state: LegState, platform: list[Any] | None,
-                     bodies: Mapping[str, list[Any]], platform_wrench_frame: str) -> Reactions:
+                     bodies: Mapping[str, list[Any]], platform_wrench_frame: str,
+                     motion: list[list[Any]] | None) -> Reactions:
         if platform_wrench_frame not in PLATFORM_WRENCH_FRAMES:
             raise InputError(f'unknown platform_wrench_frame {platform_wrench_frame!r}: '
                              f'expected one of {", ".join(PLATFORM_WRENCH_FRAMES)}')
+        if motion is not None:  # d'Alembert: the inertia wrenches are loads like any other
+            inertia = inertia_wrenches(self.geometry, state,
+                                       motion_of(self.geometry, state, motion[0], motion[1]))
+            bodies = dict(bodies)
+            for name, wrench in inertia.items():
+                given = bodies.get(name)
+                bodies[name] = wrench if given is None else [x + y for x, y in zip(wrench, given)]
         loads = gather_loads(self.geometry, state, platform_wrench=platform,
                              platform_wrench_frame=platform_wrench_frame, body_wrenches=bodies)
         return solve_decoupled(self.geometry, state, loads)
@@ -209,6 +230,25 @@ def _as_floats(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArra
             ',)' if len(shape) == 1 else ')')
         raise InputError(f'Expected `{name}` to have shape {shown}, got {array.shape}.')
     return array
+
+
+_MOTION = ('leg_rates', 'leg_accelerations')
+
+
+def _motion_inputs(rates: ArrayLike | None, accelerations: ArrayLike | None,
+                   count: int | None) -> tuple[FloatArray, FloatArray] | None:
+    """Leg rates and accelerations as arrays, one of them zero when only the other came."""
+    if rates is None and accelerations is None:
+        return None
+    shape = (3,) if count is None else (-1, 3)
+    values = [np.zeros(3 if count is None else (count, 3)) if x is None else
+              _as_floats(name, x, shape) for name, x in zip(_MOTION, (rates, accelerations))]
+    if count is not None:
+        for name, x in zip(_MOTION, values):
+            if x.shape[0] != count:
+                raise InputError(f'Expected `{name}` to have shape (N, 3) with N = {count}, '
+                                 f'got {x.shape}.')
+    return values[0], values[1]
 
 
 def _finite(name: str, array: FloatArray) -> list[float]:

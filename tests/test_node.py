@@ -268,6 +268,33 @@ def test_inputs_go_stale_without_joint_states(monitor):
     assert 'no joint_states received' in _latest_status(probe, ': inputs').message
 
 
+def test_inertia_from_joint_state_velocities(monitor, tmp_path):
+    dynamic = tmp_path / 'dynamic.yaml'
+    dynamic.write_text(PARAMS + '    inertia_enabled: true\n'
+                       '    acceleration_filter_time_constant: 0.0\n'
+                       '    link_t_inertia: [0.01, 0.0, 0.0, 0.01, 0.0, 0.002]\n')
+    probe = monitor(params=dynamic)
+    reference = Mechanism.from_params_file(dynamic)
+    poses = _poses(reference, 6, seed=9)
+    rng = np.random.default_rng(10)
+    previous = None
+    for k in range(6):
+        stamp = 6000 * SECOND + k * 10 * MS
+        velocities = rng.normal(0.0, 0.2, 3)
+        probe.send_wrench(stamp, [0, 0, -40, 0, 0, 0])
+        probe.spin_until(lambda: False, 0.02)
+        probe.send_joints(stamp, poses.lengths[k] - 0.3, velocities=velocities)
+        outputs = probe.wait_cycle(stamp)
+        # Rates as sent; with no filter, accelerations the backward difference of rates.
+        accels = np.zeros(3) if previous is None else (velocities - previous) / 0.01
+        previous = velocities
+        reference.reset()
+        expected = reference.solve(poses.lengths[k], [0, 0, -40, 0, 0, 0],
+                                   platform_wrench_frame='base', leg_rates=velocities,
+                                   leg_accelerations=accels)
+        _assert_cycle_matches(outputs, expected, poses.lengths[k] - 0.3, velocities)
+
+
 def test_markers_show_the_reaction_forces(monitor, params_file):
     probe = monitor('-p', 'publish_markers:=true', '-p', 'marker_scale:=0.01')
     reference = Mechanism.from_params_file(params_file)

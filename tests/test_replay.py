@@ -265,3 +265,41 @@ def test_topic_names_can_be_changed(tmp_path, params_file, mechanism):
                       '--quiet')
     assert run.returncode == 0, run.stderr
     assert len(read_bag(tmp_path / 'out')['/actuator_forces']) == 20
+
+
+def test_replay_with_inertia_differentiates_the_lengths(tmp_path, params_file):
+    """No velocities in the bag: rates and accelerations by the documented estimator."""
+    text = PARAMS + ('    inertia_enabled: true\n    acceleration_filter_time_constant: 0.004\n'
+                     '    platform_inertia: [0.05, 0.0, 0.0, 0.05, 0.0, 0.09]\n')
+    params = tmp_path / 'inertia.yaml'
+    params.write_text(text)
+    mechanism = Mechanism.from_params_file(params)
+    n, dt, tau = 200, 1e-3, 0.004
+    t = np.arange(n) * dt
+    poses = mechanism.inverse_kinematics(0.35 + 0.04 * np.sin(20 * t), 15 * t,
+                                         0.2 * np.abs(np.sin(10 * t)))
+    messages = []
+    for k in range(n):
+        stamp = T0 + k * MS
+        messages.append(('/platform_wrench', stamp, wrench(stamp, [0, 0, -30, 0, 0, 0])))
+        messages.append(('/joint_states', stamp, joint_state(stamp, poses.lengths[k] - 0.3)))
+    source = write_bag(tmp_path / 'in', messages)
+    replay(source, tmp_path / 'out', params=read_params_file(params))
+    forces = read_bag(tmp_path / 'out')['/actuator_forces']
+    assert len(forces) == n
+    rates, accels = np.zeros(3), np.zeros(3)
+    moved = 0.0
+    for k in range(n):
+        if k:
+            new_rates = (poses.lengths[k] - poses.lengths[k - 1]) / dt
+            accels = accels + dt / (tau + dt) * ((new_rates - rates) / dt - accels)
+            rates = new_rates
+        mechanism.reset()
+        want = mechanism.solve(poses.lengths[k], [0, 0, -30, 0, 0, 0],
+                               platform_wrench_frame='base', leg_rates=rates,
+                               leg_accelerations=accels)
+        np.testing.assert_allclose(forces[k][1].effort, want.actuator_forces, rtol=0, atol=1e-9)
+        static = mechanism.solve(poses.lengths[k], [0, 0, -30, 0, 0, 0],
+                                 platform_wrench_frame='base')
+        moved = max(moved, float(np.abs(want.actuator_forces - static.actuator_forces).max()))
+    assert moved > 0.5  # the inertia terms were really there

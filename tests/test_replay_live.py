@@ -1,6 +1,8 @@
 """
 A bag played into the live node and recorded equals the offline replay of the same bag.
 
+With the inertia terms on: both differentiate the leg lengths the same way.
+
 Four processes, as a user would run them: ``rps-force-monitor``, ``rps-bag-record``,
 ``rps-bag-play`` (with the bag's timing and /clock) and, offline,
 ``rps-force-replay``. DDS stays on this host (conftest.py).
@@ -27,6 +29,9 @@ PARAMS = """\
     link_s_length: 0.25
     link_t_length: 0.3
     platform_mass: 1.5
+    link_t_mass: [0.4]
+    platform_inertia: [0.04, 0.0, 0.0, 0.04, 0.0, 0.07]
+    inertia_enabled: true
     wrench_timeout: 0.02
     diagnostics_period: 0.5
 """

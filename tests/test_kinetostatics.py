@@ -1,0 +1,267 @@
+"""
+Kinetostatics: rates and accelerations, the power balance, zero motion, and Pinocchio.
+
+The references are independent of the package's motion module: finite differences
+of the position kinematics, the energy of the bodies computed here from those
+differences, and Pinocchio's inverse dynamics of the same closed chain.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rps_force_monitor import Mechanism, MechanismConfig
+from rps_force_monitor.config import inertia_matrix
+from rps_force_monitor.kinematics import forward_kinematics_single
+from rps_force_monitor.motion import motion_of
+from scipy.spatial.transform import Rotation
+
+GRAVITY = np.array([0.2, -0.1, -9.81])
+
+
+@pytest.fixture()
+def dynamic():
+    """Masses, off-axis mass centres and full inertia tensors on all seven bodies."""
+    return Mechanism(MechanismConfig(
+        base_radius=0.4, platform_radius=0.3, link_s_length=0.25, link_t_length=0.3,
+        platform_mass=4.2, link_s_mass=(1.1, 1.3, 0.9), link_t_mass=(0.7, 0.8, 0.6),
+        platform_mass_centre=(0.01, -0.02, 0.03),
+        link_s_mass_centre=((0.01, 0.0, 0.12), (0.0, 0.02, 0.1), (-0.01, 0.01, 0.13)),
+        link_t_mass_centre=((0.0, 0.01, -0.14), (0.02, 0.0, -0.15), (0.0, 0.0, -0.16)),
+        platform_inertia=(0.060, 0.002, -0.001, 0.070, 0.003, 0.110),
+        link_s_inertia=((0.010, 0.0005, 0.0, 0.011, 0.0002, 0.002),
+                        (0.009, 0.0, 0.0003, 0.010, 0.0, 0.0015),
+                        (0.012, 0.0004, 0.0001, 0.012, 0.0, 0.0025)),
+        link_t_inertia=((0.007, 0.0, 0.0002, 0.0072, 0.0001, 0.001),) * 3,
+        gravity=tuple(GRAVITY)))
+
+
+def _trajectory(t):
+    """Analytic leg lengths with their rates and accelerations."""
+    amp = np.array([0.025, 0.03, 0.02])
+    freq = np.array([2.0, 3.1, 2.6])
+    phase = np.array([0.0, 1.0, 2.0])
+    base = np.array([0.36, 0.37, 0.35])
+    arg = freq * t + phase
+    return (base + amp * np.sin(arg), amp * freq * np.cos(arg),
+            -amp * freq ** 2 * np.sin(arg))
+
+
+def _derivative(f, t, h):
+    """Five-point central difference: error O(h^4)."""
+    return (-f(t + 2 * h) + 8 * f(t + h) - 8 * f(t - h) + f(t - 2 * h)) / (12 * h)
+
+
+def _configuration(mechanism, lengths):
+    """Mass-centre positions and body rotations from the position kinematics alone."""
+    cfg = mechanism.config
+    solution = mechanism.solve(lengths)
+    rotation = Rotation.from_quat(solution.orientation_xyzw).as_matrix()
+    theta = np.radians(cfg.limb_angles_deg)
+    centres, rotations = [solution.position + rotation @ np.asarray(cfg.platform_mass_centre)], \
+        [rotation]
+    for k in range(3):
+        n = np.array([np.cos(theta[k]), np.sin(theta[k]), 0.0])
+        u = np.array([np.sin(theta[k]), -np.cos(theta[k]), 0.0])
+        psi = solution.leg_angles[k]
+        w = np.cos(psi) * n + np.sin(psi) * np.array([0, 0, 1.0])
+        leg = np.stack((u, np.cross(w, u), w), axis=1)
+        base_joint = cfg.base_radius * n
+        centres.append(base_joint + leg @ np.asarray(cfg.link_s_mass_centre[k]))
+        centres.append(base_joint + lengths[k] * w + leg @ np.asarray(cfg.link_t_mass_centre[k]))
+        rotations += [leg, leg]
+    return np.array(centres), np.array(rotations)
+
+
+def _bodies(config):
+    masses = [config.platform_mass]
+    tensors = [np.array(inertia_matrix(config.platform_inertia))]
+    for k in range(3):
+        masses += [config.link_s_mass[k], config.link_t_mass[k]]
+        tensors += [np.array(inertia_matrix(config.link_s_inertia[k])),
+                    np.array(inertia_matrix(config.link_t_inertia[k]))]
+    return np.array(masses), tensors
+
+
+def test_rates_and_accelerations_match_finite_differences(dynamic):
+    geometry, h = dynamic.geometry, 1e-3
+    for t in np.linspace(0.1, 2.0, 7):
+        lengths, rates, accels = _trajectory(t)
+        motion = motion_of(geometry, forward_kinematics_single(geometry, lengths),
+                           rates.tolist(), accels.tolist())
+
+        def state(s):
+            x = forward_kinematics_single(geometry, _trajectory(s)[0])
+            return np.concatenate((x.position, x.leg_angles, np.ravel(x.sphere_centres)))
+        velocity = _derivative(state, t, h)
+        acceleration = _derivative(lambda s: _derivative(state, s, h), t, h)
+        np.testing.assert_allclose(motion.platform_velocity, velocity[:3], atol=1e-9)
+        np.testing.assert_allclose(motion.leg_angle_rates, velocity[3:6], atol=1e-9)
+        np.testing.assert_allclose(np.ravel(motion.sphere_velocities), velocity[6:], atol=1e-9)
+        np.testing.assert_allclose(motion.platform_acceleration, acceleration[:3], atol=1e-6)
+        np.testing.assert_allclose(motion.leg_angle_accelerations, acceleration[3:6], atol=1e-6)
+        np.testing.assert_allclose(np.ravel(motion.sphere_accelerations), acceleration[6:],
+                                   atol=1e-6)
+
+        # The platform's angular velocity against dR/dt R^T.
+        def rotation(s):
+            return _configuration(dynamic, _trajectory(s)[0])[1][0]
+        spin = _derivative(rotation, t, h) @ rotation(t).T
+        omega = np.array([spin[2, 1], spin[0, 2], spin[1, 0]])
+        np.testing.assert_allclose(motion.platform_angular_velocity, omega, atol=1e-9)
+
+
+def test_power_balance_along_analytic_trajectories(dynamic):
+    """Check: sum A_i dL_i/dt + power of the external loads = d(kinetic + potential)/dt."""
+    masses, tensors = _bodies(dynamic.config)
+    h = 1e-3
+    platform_wrench = np.array([3.0, -2.0, -15.0, 0.4, -0.3, 0.2])
+
+    def energy(t):
+        centres, rotations = _configuration(dynamic, _trajectory(t)[0])
+        velocities = _derivative(lambda s: _configuration(dynamic, _trajectory(s)[0])[0], t, h)
+        spins = _derivative(lambda s: _configuration(dynamic, _trajectory(s)[0])[1], t, h)
+        kinetic = 0.0
+        for m, tensor, v, spin, rot in zip(masses, tensors, velocities, spins, rotations):
+            skew = spin @ rot.T
+            omega = np.array([skew[2, 1], skew[0, 2], skew[1, 0]])
+            kinetic += 0.5 * m * v @ v + 0.5 * omega @ (rot @ tensor @ rot.T) @ omega
+        potential = -np.sum(masses * (centres @ GRAVITY))
+        return kinetic + potential
+
+    for t in (0.3, 0.9, 1.7):
+        lengths, rates, accels = _trajectory(t)
+        solution = dynamic.solve(lengths, platform_wrench, leg_rates=rates,
+                                 leg_accelerations=accels)
+        motion = motion_of(dynamic.geometry,
+                           forward_kinematics_single(dynamic.geometry, lengths),
+                           rates.tolist(), accels.tolist())
+        external = (platform_wrench[:3] @ np.array(motion.platform_velocity)
+                    + platform_wrench[3:] @ np.array(motion.platform_angular_velocity))
+        power = solution.actuator_forces @ rates + external
+        rate_of_energy = _derivative(energy, t, h)
+        assert power == pytest.approx(rate_of_energy, rel=1e-6, abs=1e-9), (t, power)
+        # Statics alone would miss it: the inertia terms matter on this trajectory.
+        static = dynamic.solve(lengths, platform_wrench)
+        assert abs(static.actuator_forces @ rates + external - rate_of_energy) > 1e-3
+
+
+def test_zero_motion_gives_the_statics_exactly(dynamic):
+    rng = np.random.default_rng(4)
+    poses = dynamic.inverse_kinematics(rng.uniform(0.3, 0.4, 20), rng.uniform(-3, 3, 20),
+                                       rng.uniform(0, 0.25, 20))
+    load = np.array([1.0, 2.0, -30.0, 0.1, 0.2, 0.3])
+    for lengths in poses.lengths:
+        dynamic.reset()  # both from the same cold start: bit for bit the same pose
+        static = dynamic.solve(lengths, load)
+        dynamic.reset()
+        still = dynamic.solve(lengths, load, leg_rates=np.zeros(3), leg_accelerations=np.zeros(3))
+        for field in ('actuator_forces', 'spherical', 'prismatic', 'revolute'):
+            np.testing.assert_array_equal(getattr(still, field), getattr(static, field))
+    batch = dynamic.solve_batch(poses.lengths, load, leg_rates=np.zeros((20, 3)))
+    np.testing.assert_array_equal(batch.actuator_forces,
+                                  dynamic.solve_batch(poses.lengths, load).actuator_forces)
+
+
+def test_single_and_batch_agree_with_motion(dynamic):
+    ts = np.linspace(0.0, 3.0, 25)
+    lengths, rates, accels = (np.array(x) for x in zip(*(_trajectory(t) for t in ts)))
+    batch = dynamic.solve_batch(lengths, [0, 0, -20, 0, 0, 0], leg_rates=rates,
+                                leg_accelerations=accels)
+    for k in range(len(ts)):
+        single = dynamic.solve(lengths[k], [0, 0, -20, 0, 0, 0], leg_rates=rates[k],
+                               leg_accelerations=accels[k])
+        np.testing.assert_allclose(single.actuator_forces, batch.actuator_forces[k],
+                                   rtol=0, atol=1e-11)
+        np.testing.assert_allclose(single.revolute, batch.revolute[k], rtol=0, atol=1e-11)
+
+
+def test_inverse_dynamics_agrees_with_pinocchio(dynamic):
+    """Pinocchio: limb 1 carries the platform, limbs 2 and 3 close the loops at their S joints."""
+    pin = pytest.importorskip('pinocchio')
+    cfg, geometry = dynamic.config, dynamic.geometry
+    model = pin.Model()
+    model.gravity.linear = GRAVITY
+    theta = np.radians(cfg.limb_angles_deg)
+    z = np.array([0.0, 0.0, 1.0])
+    p_joints, top_frames = [], []
+    for k in range(3):
+        n = np.array([np.cos(theta[k]), np.sin(theta[k]), 0.0])
+        u = np.array([np.sin(theta[k]), -np.cos(theta[k]), 0.0])
+        # R about u at A_i; at q = psi the frame's axes are the leg frame (u, v, w).
+        placement = pin.SE3(np.stack((u, -z, n), axis=1), cfg.base_radius * n)
+        r_joint = model.addJoint(0, pin.JointModelRX(), placement, f'limb{k + 1}_revolute')
+        model.appendBodyToJoint(r_joint, pin.Inertia(
+            cfg.link_s_mass[k], np.asarray(cfg.link_s_mass_centre[k]),
+            np.array(inertia_matrix(cfg.link_s_inertia[k]))), pin.SE3.Identity())
+        p_joint = model.addJoint(r_joint, pin.JointModelPZ(), pin.SE3.Identity(),
+                                 f'limb{k + 1}_prismatic')
+        model.appendBodyToJoint(p_joint, pin.Inertia(
+            cfg.link_t_mass[k], np.asarray(cfg.link_t_mass_centre[k]),
+            np.array(inertia_matrix(cfg.link_t_inertia[k]))), pin.SE3.Identity())
+        p_joints.append(p_joint)
+        top_frames.append(model.addFrame(pin.Frame(f'limb{k + 1}_top', p_joint, 0,
+                                                   pin.SE3.Identity(), pin.FrameType.OP_FRAME)))
+    s_joint = model.addJoint(p_joints[0], pin.JointModelSpherical(), pin.SE3.Identity(),
+                             'limb1_spherical')
+    # The spherical joint's frame turns with the platform; c is at -p_1 from a_1.
+    p1 = geometry.platform_points[0]
+    model.appendBodyToJoint(s_joint, pin.Inertia(
+        cfg.platform_mass, -p1 + np.asarray(cfg.platform_mass_centre),
+        np.array(inertia_matrix(cfg.platform_inertia))), pin.SE3.Identity())
+    corners = [model.addFrame(pin.Frame(f'platform_p{k + 1}', s_joint, 0,
+                                        pin.SE3(np.eye(3), geometry.platform_points[k] - p1),
+                                        pin.FrameType.OP_FRAME)) for k in (1, 2)]
+    data = model.createData()
+
+    for t in np.linspace(0.2, 2.2, 6):
+        lengths, rates, accels = _trajectory(t)
+        state = forward_kinematics_single(geometry, lengths)
+        motion = motion_of(geometry, state, rates.tolist(), accels.tolist())
+        platform = Rotation.from_quat(state.orientation_xyzw()).as_matrix()
+        leg1 = _leg_frame(geometry, state, 0)
+        relative = leg1.T @ platform
+        omega_rel = np.array(motion.platform_angular_velocity) - motion.leg_angle_rates[0] * \
+            geometry.revolute_axis[0]
+        alpha_rel = np.array(motion.platform_angular_acceleration) - \
+            motion.leg_angle_accelerations[0] * geometry.revolute_axis[0]
+        omega_p = np.array(motion.platform_angular_velocity)
+        q = np.zeros(model.nq)
+        v = np.zeros(model.nv)
+        a = np.zeros(model.nv)
+        for k in range(3):
+            iq, iv = model.idx_qs[p_joints[k] - 1], model.idx_vs[p_joints[k] - 1]
+            q[iq], v[iv], a[iv] = state.leg_angles[k], motion.leg_angle_rates[k], \
+                motion.leg_angle_accelerations[k]
+            iq, iv = model.idx_qs[p_joints[k]], model.idx_vs[p_joints[k]]
+            q[iq], v[iv], a[iv] = lengths[k], rates[k], accels[k]
+        iq, iv = model.idx_qs[s_joint], model.idx_vs[s_joint]
+        q[iq:iq + 4] = Rotation.from_matrix(relative).as_quat()
+        # Spherical joint: velocity and acceleration in the child (platform) axes.
+        v[iv:iv + 3] = platform.T @ omega_rel
+        a[iv:iv + 3] = platform.T @ (alpha_rel - np.cross(omega_p, omega_rel))
+        tau = pin.rnea(model, data, q, v, a)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        rows = []
+        for corner, top in zip(corners, top_frames[1:]):
+            rows.append(pin.getFrameJacobian(model, data, corner, pin.LOCAL_WORLD_ALIGNED)[:3]
+                        - pin.getFrameJacobian(model, data, top, pin.LOCAL_WORLD_ALIGNED)[:3])
+            np.testing.assert_allclose(data.oMf[corner].translation,
+                                       data.oMf[top].translation, atol=1e-10)  # closed
+        constraint = np.vstack(rows)
+        np.testing.assert_allclose(constraint @ v, 0.0, atol=1e-10)
+        actuated = np.zeros((model.nv, 3))
+        for k in range(3):
+            actuated[model.idx_vs[p_joints[k]], k] = 1.0
+        # tau = S f_actuators + J_c^T lambda: nine equations, nine unknowns.
+        unknowns = np.linalg.solve(np.hstack((actuated, constraint.T)), tau)
+        expected = unknowns[:3]
+        solution = dynamic.solve(lengths, leg_rates=rates, leg_accelerations=accels)
+        np.testing.assert_allclose(solution.actuator_forces, expected, rtol=1e-6,
+                                   atol=1e-6 * np.abs(expected).max())
+
+
+def _leg_frame(geometry, state, k):
+    u = geometry.revolute_axis[k]
+    return np.stack((u, np.array(state.leg_normal[k]), np.array(state.leg_axis[k])), axis=1)

@@ -21,7 +21,10 @@ from rps_force_monitor.kinematics import forward_kinematics_single, leg_state_fr
 from rps_force_monitor.loads import gather_loads
 
 PAPER = {'base_radius': 0.4, 'platform_radius': 0.3, 'link_s_length': 0.3, 'link_t_length': 0.3}
-WITH_MASSES = {**PAPER, 'platform_mass': 4.0, 'link_s_mass': (1.0,) * 3, 'link_t_mass': (0.8,) * 3}
+WITH_MASSES = {**PAPER, 'platform_mass': 4.0, 'link_s_mass': (1.0,) * 3, 'link_t_mass': (0.8,) * 3,
+               'platform_inertia': (0.06, 0.0, 0.0, 0.06, 0.0, 0.11),
+               'link_s_inertia': ((0.01, 0.0, 0.0, 0.01, 0.0, 0.002),) * 3,
+               'link_t_inertia': ((0.008, 0.0, 0.0, 0.008, 0.0, 0.001),) * 3}
 
 
 def smooth_path(mechanism: Mechanism, n: int) -> np.ndarray:
@@ -36,16 +39,25 @@ def median_us(samples: list[float]) -> float:
     return statistics.median(samples) * 1e6
 
 
-def bench_cycle(config: MechanismConfig, n: int) -> float:
-    mechanism = Mechanism(config)
-    lengths = smooth_path(mechanism, n)
+def bench_cycle(config: MechanismConfig, n: int) -> tuple[float, float]:
+    """Median cycle time without and with the inertia terms, interleaved sample by sample.
+
+    Interleaving makes the ratio robust to the machine's speed drifting during the run.
+    """
+    static, moving = Mechanism(config), Mechanism(config)
+    lengths = smooth_path(static, n)
+    rates = np.gradient(lengths, 1e-3, axis=0).tolist()
+    accelerations = np.gradient(rates, 1e-3, axis=0).tolist()
     wrench = np.array([10.0, 5.0, -78.2, 3.0, 4.0, 2.0])
-    times = []
-    for row in lengths:
+    times: tuple[list[float], list[float]] = ([], [])
+    for k, row in enumerate(lengths):
         start = time.perf_counter()
-        mechanism.solve(row, wrench)
-        times.append(time.perf_counter() - start)
-    return median_us(times)
+        static.solve(row, wrench)
+        middle = time.perf_counter()
+        moving.solve(row, wrench, leg_rates=rates[k], leg_accelerations=accelerations[k])
+        times[0].append(middle - start)
+        times[1].append(time.perf_counter() - middle)
+    return median_us(times[0]), median_us(times[1])
 
 
 def bench_batch(config: MechanismConfig, n: int, repeats: int) -> float:
@@ -127,13 +139,17 @@ def main() -> None:
     for name, kwargs in (('paper mechanism, platform wrench only', PAPER),
                          ('with masses on all seven bodies', WITH_MASSES)):
         config = MechanismConfig(**kwargs)  # type: ignore[arg-type]
-        cycle = bench_cycle(config, args.cycles)
+        cycle, moving = bench_cycle(config, args.cycles)
         batch = bench_batch(config, args.batch, args.repeats)
         print(f'[{name}]')
         print(f'  Mechanism.solve along a smooth path (FK warm start + solve + outputs): '
               f'median {cycle:.1f} us over {args.cycles} cycles')
         print(f'  Mechanism.solve_batch N={args.batch}: median {batch * 1e3:.0f} ms '
               f'= {args.batch / batch:,.0f} samples/s (FK included)')
+        if kwargs is WITH_MASSES:
+            print(f'  Mechanism.solve with leg rates and accelerations (inertia of all seven '
+                  f'bodies), interleaved with the above: median {moving:.1f} us, '
+                  f'+{100 * (moving / cycle - 1):.0f} %')
     m = bench_methods(MechanismConfig(**WITH_MASSES), 2000, args.method_batch,  # type: ignore
                       args.repeats)
     print('[statics at the same poses and loads: decoupled vs the 42-unknown solve]')

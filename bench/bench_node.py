@@ -23,6 +23,11 @@ import time
 import numpy as np
 
 ACTUATORS = ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
+INERTIA_ARGS = ['-p', 'inertia_enabled:=true', '-p', 'platform_mass:=4.0',
+                '-p', 'link_s_mass:=[1.0]', '-p', 'link_t_mass:=[0.8]',
+                '-p', 'platform_inertia:=[0.06, 0.0, 0.0, 0.06, 0.0, 0.11]',
+                '-p', 'link_s_inertia:=[0.01, 0.0, 0.0, 0.01, 0.0, 0.002]',
+                '-p', 'link_t_inertia:=[0.008, 0.0, 0.0, 0.008, 0.0, 0.001]']
 
 
 def _ros_env() -> dict[str, str]:
@@ -158,6 +163,8 @@ def main() -> None:
     parser.add_argument('--namespace', default=f'/bench_{os.getpid()}')
     parser.add_argument('--all-outputs', action='store_true',
                         help='the sink subscribes to all eleven outputs, not actuator_forces only')
+    parser.add_argument('--inertia', action='store_true',
+                        help='masses, inertia tensors and inertia_enabled on the node')
     parser.add_argument('--no-wrench', dest='wrench', action='store_false',
                         help='publish joint_states only (the node then runs on gravity alone)')
     args = parser.parse_args()
@@ -172,7 +179,8 @@ def main() -> None:
     config = share_directory() / 'config' / 'paper_3rps.yaml'
     node = subprocess.Popen([str(bin_dir / 'rps-force-monitor'), '--ros-args', '--params-file',
                              str(config), '-r', f'__ns:={args.namespace}', '-p',
-                             f'platform_wrench_required:={str(args.wrench).lower()}'],
+                             f'platform_wrench_required:={str(args.wrench).lower()}']
+                            + (INERTIA_ARGS if args.inertia else []),
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     me = [sys.executable, __file__, '--namespace', args.namespace, '--rate', str(args.rate),
           '--duration', str(args.duration)] + ([] if args.wrench else ['--no-wrench']) + (
@@ -209,7 +217,8 @@ def main() -> None:
           f'p99 {got["p99_ms"]:.3f} ms, max {got["max_ms"]:.3f} ms')
     print(f'CPU, % of one core: node {100 * cpu["node"]:.0f}, driver {100 * cpu["driver"]:.0f}, '
           f'sink {100 * cpu["sink"]:.0f}')
-    print('inputs: joint_states' + (' and platform_wrench' if args.wrench else ' only')
+    print(('inertia terms on; ' if args.inertia else '') + 'inputs: joint_states'
+          + (' and platform_wrench' if args.wrench else ' only')
           + f' at {args.rate:g} Hz; sink subscribed to '
           + ('all eleven outputs' if args.all_outputs else 'actuator_forces'))
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from rps_force_monitor.config import MechanismConfig
+from rps_force_monitor.config import inertia_matrix, MechanismConfig
 from rps_force_monitor.screws import FloatArray
 from rps_force_monitor.vectors import Vec
 
@@ -42,6 +42,11 @@ class Geometry:
     weight_platform: tuple[float, ...] | None
     weight_link_t: tuple[tuple[float, ...] | None, ...]
     weight_link_s: tuple[tuple[float, ...] | None, ...]
+    # Inertia tensors (3x3, body axes, about the mass centre); None for a body with
+    # neither mass nor inertia, whose inertia wrench is zero.
+    platform_inertia: tuple[tuple[float, ...], ...] | None
+    link_s_inertia: tuple[tuple[tuple[float, ...], ...] | None, ...]
+    link_t_inertia: tuple[tuple[tuple[float, ...], ...] | None, ...]
 
     @classmethod
     def from_config(cls, config: MechanismConfig) -> Geometry:
@@ -70,6 +75,9 @@ class Geometry:
             weight_platform=_weight(config.platform_mass, config.gravity),
             weight_link_t=tuple(_weight(m, config.gravity) for m in config.link_t_mass),
             weight_link_s=tuple(_weight(m, config.gravity) for m in config.link_s_mass),
+            platform_inertia=_tensor(config.platform_mass, config.platform_inertia),
+            link_s_inertia=tuple(map(_tensor, config.link_s_mass, config.link_s_inertia)),
+            link_t_inertia=tuple(map(_tensor, config.link_t_mass, config.link_t_inertia)),
         )
 
     def revolute_axis_of(self, limb: int) -> Vec:
@@ -84,3 +92,9 @@ class Geometry:
 
 def _weight(mass: float, gravity: tuple[float, float, float]) -> tuple[float, ...] | None:
     return tuple(mass * g for g in gravity) + (0.0, 0.0, 0.0) if mass else None
+
+
+def _tensor(mass: float, urdf: tuple[float, ...]) -> tuple[tuple[float, ...], ...] | None:
+    if not mass and not any(urdf):
+        return None
+    return tuple(tuple(row) for row in inertia_matrix(urdf))

@@ -126,15 +126,17 @@ def platform_wrench_in_base(state: LegState, wrench: list[Any], frame: str) -> l
 def gather_loads(geometry: Geometry, state: LegState, *,
                  platform_wrench: list[Any] | None = None,
                  platform_wrench_frame: str = 'base_axes_at_c',
-                 body_wrenches: Mapping[str, list[Any]] | None = None) -> BodyLoads:
+                 body_wrenches: Mapping[str, list[Any]] | None = None,
+                 inertia: tuple[Wrench, list[Wrench], list[Wrench]] | None = None) -> BodyLoads:
     """
     Sum applied wrenches and gravity into the solver's :class:`BodyLoads`.
 
     ``platform_wrench`` (six components) is read as ``platform_wrench_frame`` says
     (:data:`PLATFORM_WRENCH_FRAMES`); each entry of ``body_wrenches``, keyed by a
     name of :data:`BODY_NAMES`, is in base axes with its force through that body's
-    reference point. An unloaded link gets the shared :data:`ZERO_WRENCH`, which the
-    solver skips.
+    reference point. ``inertia`` adds wrenches already in the solver's form (from
+    :func:`rps_force_monitor.motion.inertia_loads`). An unloaded link gets the shared
+    :data:`ZERO_WRENCH`, which the solver skips.
     """
     cfg = geometry.config
     # Loads through each body's reference point: gravity, then applied wrenches.
@@ -169,4 +171,16 @@ def gather_loads(geometry: Geometry, state: LegState, *,
             _offset(state, k, cfg.link_t_mass_centre[k]))))
         loaded_s.append(ZERO_WRENCH if s_wrench is None else _moment_about(
             s_wrench, _offset(state, k, cfg.link_s_mass_centre[k])))
+    if inertia is not None:
+        total = _sum(total, inertia[0])
+        loaded_t = [_sum(x, y) for x, y in zip(loaded_t, inertia[1])]
+        loaded_s = [_sum(x, y) for x, y in zip(loaded_s, inertia[2])]
     return BodyLoads(platform=total, link_t=loaded_t, link_s=loaded_s)
+
+
+def _sum(a: Wrench, b: Wrench) -> Wrench:
+    if b is ZERO_WRENCH:
+        return a
+    if a is ZERO_WRENCH:
+        return b
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3], a[4] + b[4], a[5] + b[5])

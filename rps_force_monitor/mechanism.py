@@ -19,7 +19,7 @@ from rps_force_monitor.kinematics import (
     leg_state_from_poses, LegState, Poses, to_poses, WARM_START_RADIUS)
 from rps_force_monitor.loads import (
     BODY_NAMES, check_wrenches, gather_loads, PLATFORM_WRENCH_FRAMES)
-from rps_force_monitor.motion import inertia_wrenches, motion_of
+from rps_force_monitor.motion import inertia_loads, motion_of
 from rps_force_monitor.results import BatchSolution, SampleStatus, Solution
 from rps_force_monitor.screws import FloatArray
 from rps_force_monitor.vectors import ARRAY
@@ -208,15 +208,13 @@ class Mechanism:
         if platform_wrench_frame not in PLATFORM_WRENCH_FRAMES:
             raise InputError(f'unknown platform_wrench_frame {platform_wrench_frame!r}: '
                              f'expected one of {", ".join(PLATFORM_WRENCH_FRAMES)}')
+        inertia = None
         if motion is not None:  # d'Alembert: the inertia wrenches are loads like any other
-            inertia = inertia_wrenches(self.geometry, state,
-                                       motion_of(self.geometry, state, motion[0], motion[1]))
-            bodies = dict(bodies)
-            for name, wrench in inertia.items():
-                given = bodies.get(name)
-                bodies[name] = wrench if given is None else [x + y for x, y in zip(wrench, given)]
+            inertia = inertia_loads(self.geometry, state,
+                                    motion_of(self.geometry, state, motion[0], motion[1]))
         loads = gather_loads(self.geometry, state, platform_wrench=platform,
-                             platform_wrench_frame=platform_wrench_frame, body_wrenches=bodies)
+                             platform_wrench_frame=platform_wrench_frame, body_wrenches=bodies,
+                             inertia=inertia)
         return solve_decoupled(self.geometry, state, loads)
 
 
@@ -240,6 +238,10 @@ def _motion_inputs(rates: ArrayLike | None, accelerations: ArrayLike | None,
     """Leg rates and accelerations as arrays, one of them zero when only the other came."""
     if rates is None and accelerations is None:
         return None
+    if count is None and isinstance(rates, (list, tuple)) and isinstance(
+            accelerations, (list, tuple)) and len(rates) == len(accelerations) == 3:
+        # A cycle's own floats: skip NumPy, whose call overhead is most of this step.
+        return np.array(rates, dtype=float), np.array(accelerations, dtype=float)
     shape = (3,) if count is None else (-1, 3)
     values = [np.zeros(3 if count is None else (count, 3)) if x is None else
               _as_floats(name, x, shape) for name, x in zip(_MOTION, (rates, accelerations))]

@@ -19,12 +19,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from rps_force_monitor.config import inertia_matrix
 from rps_force_monitor.geometry import Geometry
 from rps_force_monitor.kinematics import LegState, solve_cyclic
+from rps_force_monitor.loads import Wrench, ZERO_WRENCH
 from rps_force_monitor.vectors import add, cross, dot, scale, sub, Vec
 
-__all__ = ['Motion', 'inertia_wrenches', 'motion_of']
+__all__ = ['Motion', 'inertia_loads', 'motion_of']
 
 
 @dataclasses.dataclass(eq=False, slots=True)
@@ -43,12 +43,6 @@ class Motion:
     platform_angular_acceleration: Vec
 
 
-def _sphere_rates(state: LegState, rates: list[Any], angle_rates: list[Any]) -> list[Vec]:
-    """a_i = A_i + L w(psi): da/dt = L_dot w - L psi_dot v (dw/dpsi = -v)."""
-    return [sub(scale(rates[k], state.leg_axis[k]),
-                scale(state.lengths[k] * angle_rates[k], state.leg_normal[k])) for k in range(3)]
-
-
 def motion_of(geometry: Geometry, state: LegState, leg_rates: list[Any],
               leg_accelerations: list[Any]) -> Motion:
     """
@@ -59,40 +53,69 @@ def motion_of(geometry: Geometry, state: LegState, leg_rates: list[Any],
     L psi_ddot) v (dv/dpsi = w). Both are linear in the unknown rates with the cyclic
     matrix of forward kinematics. The platform follows from its three points.
     """
+    # Written out component by component: this runs every cycle of a 1 kHz monitor, and
+    # the helper calls of vectors.py would cost as much as the arithmetic.
     a, v, w = state.sphere_centres, state.leg_normal, state.leg_axis
-    lengths = state.lengths
-    sides = [sub(a[k], a[(k + 1) % 3]) for k in range(3)]
-    alpha = [-lengths[k] * dot(sides[k], v[k]) for k in range(3)]
-    beta = [lengths[(k + 1) % 3] * dot(sides[k], v[(k + 1) % 3]) for k in range(3)]
-
-    known = [scale(leg_rates[k], w[k]) for k in range(3)]
+    lengths, rates, accels = state.lengths, leg_rates, leg_accelerations
+    nxt = (1, 2, 0)
+    sides = [(a[k][0] - a[j][0], a[k][1] - a[j][1], a[k][2] - a[j][2])
+             for k, j in zip(range(3), nxt)]
+    # Side k's closure, differentiated, in the leg angles: alpha_k psi_k + beta_k psi_j.
+    alpha = [-lengths[k] * (s[0] * v[k][0] + s[1] * v[k][1] + s[2] * v[k][2])
+             for k, s in enumerate(sides)]
+    beta = [lengths[j] * (s[0] * v[j][0] + s[1] * v[j][1] + s[2] * v[j][2])
+            for j, s in zip(nxt, sides)]
     psi_dot = solve_cyclic(alpha, beta, [
-        -dot(sides[k], sub(known[k], known[(k + 1) % 3])) for k in range(3)])
-    velocity = _sphere_rates(state, leg_rates, psi_dot)
-
-    part = [sub(scale(leg_accelerations[k] - lengths[k] * psi_dot[k] * psi_dot[k], w[k]),
-                scale(2.0 * leg_rates[k] * psi_dot[k], v[k])) for k in range(3)]
-    rhs = []
+        -(s[0] * (rates[k] * w[k][0] - rates[j] * w[j][0])
+          + s[1] * (rates[k] * w[k][1] - rates[j] * w[j][1])
+          + s[2] * (rates[k] * w[k][2] - rates[j] * w[j][2]))
+        for k, j, s in zip(range(3), nxt, sides)])
+    velocity = []
+    part = []  # the accelerations of the a_i less their psi_ddot term
     for k in range(3):
-        j = (k + 1) % 3
-        relative = sub(velocity[k], velocity[j])
-        rhs.append(-dot(relative, relative) - dot(sides[k], sub(part[k], part[j])))
+        lpd = lengths[k] * psi_dot[k]
+        velocity.append((rates[k] * w[k][0] - lpd * v[k][0], rates[k] * w[k][1] - lpd * v[k][1],
+                         rates[k] * w[k][2] - lpd * v[k][2]))
+        along = accels[k] - lpd * psi_dot[k]
+        across = 2.0 * rates[k] * psi_dot[k]
+        part.append((along * w[k][0] - across * v[k][0], along * w[k][1] - across * v[k][1],
+                     along * w[k][2] - across * v[k][2]))
+    rhs = []
+    for k, j, s in zip(range(3), nxt, sides):
+        dx, dy, dz = (velocity[k][0] - velocity[j][0], velocity[k][1] - velocity[j][1],
+                      velocity[k][2] - velocity[j][2])
+        rhs.append(-(dx * dx + dy * dy + dz * dz)
+                   - (s[0] * (part[k][0] - part[j][0]) + s[1] * (part[k][1] - part[j][1])
+                      + s[2] * (part[k][2] - part[j][2])))
     psi_ddot = solve_cyclic(alpha, beta, rhs)
-    acceleration = [sub(part[k], scale(lengths[k] * psi_ddot[k], v[k])) for k in range(3)]
+    acceleration = []
+    for k in range(3):
+        lpdd = lengths[k] * psi_ddot[k]
+        acceleration.append((part[k][0] - lpdd * v[k][0], part[k][1] - lpdd * v[k][1],
+                             part[k][2] - lpdd * v[k][2]))
 
-    c_dot = scale(1.0 / 3.0, add(add(velocity[0], velocity[1]), velocity[2]))
-    c_ddot = scale(1.0 / 3.0, add(add(acceleration[0], acceleration[1]), acceleration[2]))
-    arms = [sub(a[k], state.position) for k in range(3)]
-    omega = _solve_rigid(geometry, state, [
-        cross(arms[k], sub(velocity[k], c_dot)) for k in range(3)])
-    alpha_p = _solve_rigid(geometry, state, [
-        cross(arms[k], sub(sub(acceleration[k], c_ddot), cross(omega, cross(omega, arms[k]))))
-        for k in range(3)])
+    third = 1.0 / 3.0
+    c_dot = tuple((velocity[0][i] + velocity[1][i] + velocity[2][i]) * third for i in range(3))
+    c_ddot = tuple((acceleration[0][i] + acceleration[1][i] + acceleration[2][i]) * third
+                   for i in range(3))
+    # r_i = a_i - c sum to zero, so sum r_i x (da_i - dc) = sum r_i x da_i: no dc needed.
+    c = state.position
+    arms = [(p[0] - c[0], p[1] - c[1], p[2] - c[2]) for p in a]
+    omega = _solve_rigid(geometry, state, [cross(r, q) for r, q in zip(arms, velocity)])
+    # sum r_i x (omega x (omega x r_i)) = -omega x (S omega), S = sum r_i r_i^T =
+    # (3 r^2 / 2)(I - n n^T): that is (3 r^2 / 2)(n . omega)(omega x n).
+    n = state.normal
+    centripetal = scale(1.5 * geometry.config.platform_radius ** 2 * dot(n, omega),
+                        cross(omega, n))
+    alpha_p = _solve_rigid(geometry, state, [cross(r, q) for r, q in zip(arms, acceleration)]
+                           + [scale(-1.0, centripetal)])
     return Motion(leg_rates=list(leg_rates), leg_accelerations=list(leg_accelerations),
                   leg_angle_rates=psi_dot, leg_angle_accelerations=psi_ddot,
                   sphere_velocities=velocity, sphere_accelerations=acceleration,
-                  platform_velocity=c_dot, platform_angular_velocity=omega,
-                  platform_acceleration=c_ddot, platform_angular_acceleration=alpha_p)
+                  platform_velocity=c_dot,  # type: ignore[arg-type]
+                  platform_angular_velocity=omega,
+                  platform_acceleration=c_ddot,  # type: ignore[arg-type]
+                  platform_angular_acceleration=alpha_p)
 
 
 def _solve_rigid(geometry: Geometry, state: LegState, moments: list[Vec]) -> Vec:
@@ -103,7 +126,9 @@ def _solve_rigid(geometry: Geometry, state: LegState, moments: list[Vec]) -> Vec
     sum(|r_i|^2 I - r_i r_i^T) = (3 r^2 / 2)(I + n n^T), whose inverse is
     (2 / (3 r^2))(I - n n^T / 2).
     """
-    total = add(add(moments[0], moments[1]), moments[2])
+    total = moments[0]
+    for moment in moments[1:]:
+        total = add(total, moment)
     n = state.normal
     k = 2.0 / (3.0 * geometry.config.platform_radius ** 2)
     along = 0.5 * dot(n, total)
@@ -118,60 +143,73 @@ def _transposed(rotation: list[list[Any]], x: Vec) -> Vec:
             rotation[0][2] * x[0] + rotation[1][2] * x[1] + rotation[2][2] * x[2])
 
 
-def _inertia_moment(tensor: list[list[float]], omega: Vec, alpha: Vec) -> Vec:
-    """-(I alpha + omega x I omega), all in the body's axes."""
-    i_alpha = tuple(tensor[r][0] * alpha[0] + tensor[r][1] * alpha[1] + tensor[r][2] * alpha[2]
-                    for r in range(3))
-    i_omega = tuple(tensor[r][0] * omega[0] + tensor[r][1] * omega[1] + tensor[r][2] * omega[2]
-                    for r in range(3))
-    gyro = cross(omega, i_omega)  # type: ignore[arg-type]
-    return (-(i_alpha[0] + gyro[0]), -(i_alpha[1] + gyro[1]), -(i_alpha[2] + gyro[2]))
+def _rotated(rotation: list[list[Any]], x: Vec) -> Vec:
+    """R x."""
+    return (rotation[0][0] * x[0] + rotation[0][1] * x[1] + rotation[0][2] * x[2],
+            rotation[1][0] * x[0] + rotation[1][1] * x[1] + rotation[1][2] * x[2],
+            rotation[2][0] * x[0] + rotation[2][1] * x[1] + rotation[2][2] * x[2])
 
 
-def inertia_wrenches(geometry: Geometry, state: LegState, motion: Motion) -> dict[str, list[Any]]:
+def _times(tensor: tuple[tuple[float, ...], ...], x: Vec) -> Vec:
+    return (tensor[0][0] * x[0] + tensor[0][1] * x[1] + tensor[0][2] * x[2],
+            tensor[1][0] * x[0] + tensor[1][1] * x[1] + tensor[1][2] * x[2],
+            tensor[2][0] * x[0] + tensor[2][1] * x[1] + tensor[2][2] * x[2])
+
+
+def inertia_loads(geometry: Geometry, state: LegState,
+                  motion: Motion) -> tuple[Wrench, list[Wrench], list[Wrench]]:
     """
-    Return the inertia wrench of every body with mass: base axes, force through the mass centre.
+    Return the inertia wrenches ``(-m a_G; -(I alpha + omega x I omega))`` of the bodies.
 
-    Keys are the body names of :data:`rps_force_monitor.loads.BODY_NAMES`, so the
-    wrenches join the applied ones as they are.
+    In the solver's form (:class:`~rps_force_monitor.loads.BodyLoads`): base axes,
+    the platform's moment about c and each link's about A_i; a massless body gets
+    :data:`~rps_force_monitor.loads.ZERO_WRENCH`. The links are worked in their leg
+    axes (u, v, w), where the leg turns about x = u: omega = (psi_dot, 0, 0), alpha =
+    (psi_ddot, 0, 0), and a point at rho from A_i accelerates by (0, -psi_ddot rho_w -
+    psi_dot^2 rho_v, psi_ddot rho_v - psi_dot^2 rho_w); link t adds its sliding,
+    (0, -2 psi_dot L_dot, L_ddot) (Coriolis and the leg's own acceleration).
     """
     cfg = geometry.config
-    wrenches: dict[str, list[Any]] = {}
-    if cfg.platform_mass or any(cfg.platform_inertia):
+    platform: Wrench = ZERO_WRENCH
+    if geometry.platform_inertia is not None:
+        mass, platform_tensor = cfg.platform_mass, geometry.platform_inertia
         rotation = state.rotation()
-        offset = tuple(sum(rotation[r][c] * cfg.platform_mass_centre[c] for c in range(3))
-                       for r in range(3))
+        offset = _rotated(rotation, cfg.platform_mass_centre)  # c -> mass centre
         omega, alpha = motion.platform_angular_velocity, motion.platform_angular_acceleration
-        accel = add(add(motion.platform_acceleration, cross(alpha, offset)),  # type: ignore
-                    cross(omega, cross(omega, offset)))  # type: ignore[arg-type]
-        # Platform axes: R^T x; back to base: R x.
+        accel = add(add(motion.platform_acceleration, cross(alpha, offset)),
+                    cross(omega, cross(omega, offset)))
         omega_b, alpha_b = _transposed(rotation, omega), _transposed(rotation, alpha)
-        moment_b = _inertia_moment(inertia_matrix(cfg.platform_inertia), omega_b, alpha_b)
-        moment = tuple(rotation[r][0] * moment_b[0] + rotation[r][1] * moment_b[1]
-                       + rotation[r][2] * moment_b[2] for r in range(3))
-        wrenches['platform'] = list(scale(-cfg.platform_mass, accel)) + list(moment)
+        i_omega = _times(platform_tensor, omega_b)
+        moment_b = sub(scale(-1.0, _times(platform_tensor, alpha_b)), cross(omega_b, i_omega))
+        force = scale(-mass, accel)
+        moment = add(_rotated(rotation, moment_b), cross(offset, force))  # about c
+        platform = force + moment  # type: ignore[assignment]
+    loads: dict[str, list[Wrench]] = {'s': [], 't': []}
     for k in range(3):
         psi_dot, psi_ddot = motion.leg_angle_rates[k], motion.leg_angle_accelerations[k]
-        u = geometry.revolute_axes[k]
-        omega_l, alpha_l = scale(psi_dot, u), scale(psi_ddot, u)
-        zero = 0.0 * psi_dot
-        # In leg axes the leg turns about x = u: omega = (psi_dot, 0, 0).
-        omega_local, alpha_local = (psi_dot, zero, zero), (psi_ddot, zero, zero)
-        for link in ('s', 't'):
-            mass = (cfg.link_s_mass if link == 's' else cfg.link_t_mass)[k]
-            tensor = (cfg.link_s_inertia if link == 's' else cfg.link_t_inertia)[k]
-            if not mass and not any(tensor):
+        spin = psi_dot * psi_dot
+        for link, tensors, masses, centres in (
+                ('s', geometry.link_s_inertia, cfg.link_s_mass, cfg.link_s_mass_centre),
+                ('t', geometry.link_t_inertia, cfg.link_t_mass, cfg.link_t_mass_centre)):
+            link_tensor = tensors[k]
+            if link_tensor is None:
+                loads[link].append(ZERO_WRENCH)
                 continue
-            centre = (cfg.link_s_mass_centre if link == 's' else cfg.link_t_mass_centre)[k]
-            arm = state.from_leg(k, centre[0], centre[1], centre[2])  # from A_i (s) or a_i (t)
-            accel = add(cross(alpha_l, arm), cross(omega_l, cross(omega_l, arm)))
-            if link == 't':  # link t slides along w and turns with the leg: about A_i
-                arm_a = add(scale(state.lengths[k], state.leg_axis[k]), arm)
-                sliding = scale(motion.leg_rates[k], state.leg_axis[k])
-                accel = add(add(scale(motion.leg_accelerations[k], state.leg_axis[k]),
-                                scale(2.0, cross(omega_l, sliding))),
-                            add(cross(alpha_l, arm_a), cross(omega_l, cross(omega_l, arm_a))))
-            moment_local = _inertia_moment(inertia_matrix(tensor), omega_local, alpha_local)
-            moment = state.from_leg(k, *moment_local)
-            wrenches[f'limb{k + 1}_{link}'] = list(scale(-mass, accel)) + list(moment)
-    return wrenches
+            tensor = link_tensor
+            mass = masses[k]
+            ru, rv, rw = centres[k]
+            if link == 't':  # from A_i: a_i is L along w
+                rw = rw + state.lengths[k]
+            au = 0.0 * psi_dot
+            av = -psi_ddot * rw - spin * rv
+            aw = psi_ddot * rv - spin * rw
+            if link == 't':
+                av = av - 2.0 * psi_dot * motion.leg_rates[k]
+                aw = aw + motion.leg_accelerations[k]
+            fu, fv, fw = -mass * au, -mass * av, -mass * aw
+            # About the mass centre, then about A_i: M_A = M_G + rho x F.
+            mu = -(psi_ddot * tensor[0][0]) + (rv * fw - rw * fv)
+            mv = -(psi_ddot * tensor[1][0] - spin * tensor[2][0]) + (rw * fu - ru * fw)
+            mw = -(psi_ddot * tensor[2][0] + spin * tensor[1][0]) + (ru * fv - rv * fu)
+            loads[link].append(state.from_leg(k, fu, fv, fw) + state.from_leg(k, mu, mv, mw))
+    return platform, loads['t'], loads['s']

@@ -209,16 +209,16 @@ class ForceMonitorNode(Node):
         except RpsForceMonitorError as err:  # never expected: the cycle returns refusals
             self.get_logger().error(f'joint_states: {err}', throttle_duration_sec=1.0)
             return
-        self.diagnostics.time_jumps = self.cycle.time_jumps
-        self.diagnostics.record_cycle(outcome, self._now_ns())
-        if not isinstance(outcome, Solved):
+        if isinstance(outcome, Solved):  # publish first: the bookkeeping can wait
+            self.outputs.publish(cycle_outputs(outcome, self.config.actuator_joints,
+                                               self.config.frame_prefix))
+            if self.marker_publisher is not None:
+                self.marker_publisher.publish(self._markers(outcome, msg.header))
+        else:
             self.get_logger().warning(f'cycle refused ({outcome.reason.value}): '
                                       f'{outcome.detail}', throttle_duration_sec=1.0)
-            return
-        self.outputs.publish(cycle_outputs(outcome, self.config.actuator_joints,
-                                           self.config.frame_prefix))
-        if self.marker_publisher is not None:
-            self.marker_publisher.publish(self._markers(outcome, msg.header))
+        self.diagnostics.time_jumps = self.cycle.time_jumps
+        self.diagnostics.record_cycle(outcome, self._now_ns())
 
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""

@@ -40,7 +40,8 @@ def median_us(samples: list[float]) -> float:
 
 
 def bench_cycle(config: MechanismConfig, n: int) -> tuple[float, float]:
-    """Median cycle time without and with the inertia terms, interleaved sample by sample.
+    """
+    Median cycle time without and with the inertia terms, interleaved sample by sample.
 
     Interleaving makes the ratio robust to the machine's speed drifting during the run.
     """

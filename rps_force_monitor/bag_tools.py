@@ -145,10 +145,10 @@ def _record(args: Any) -> int:
 
     _keep_dds_on_this_host()
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.task import Future
+
+    from rps_force_monitor.node import spin_until
 
     rclpy.init()
     node = rclpy.create_node('rps_bag_recorder', namespace=args.namespace or '/')
@@ -179,12 +179,9 @@ def _record(args: Any) -> int:
     deadline = time.monotonic() + args.duration if args.duration > 0 else None
     executor = EventsExecutor()
     executor.add_node(node)
-    forever = Future()  # as in the node: spin in steps, every event in one call
     try:
-        while not stop and rclpy.ok() and (deadline is None or time.monotonic() < deadline):
-            executor.spin_until_future_complete(forever, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_until(executor, lambda: stop or (deadline is not None
+                                              and time.monotonic() >= deadline))
     finally:
         executor.shutdown()
         writer.close()

@@ -13,7 +13,7 @@ import array
 import gc
 import math
 import sys
-from typing import Any
+from typing import Any, Callable
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -257,26 +257,36 @@ def main(args: list[str] | None = None) -> int:
         rclpy.try_shutdown()
         return 1
     # The EventsExecutor keeps up with 1 kHz where the SingleThreadedExecutor drops
-    # inputs. In this rclpy its spin() busy-waits and runs no callbacks, and spin_once()
-    # costs a round trip per event; spinning until a future that only shutdown ends,
-    # in one-second steps, runs every event with neither.
+    # inputs (spin_until says how to spin it).
     # Everything built at start-up lives as long as the node: keep it out of the cyclic
     # garbage collector's way, so that its full collections stay short at 1 kHz.
     gc.collect()
     gc.freeze()
     executor = EventsExecutor()
     executor.add_node(node)
-    forever = Future()
     try:
-        while rclpy.ok():
-            executor.spin_until_future_complete(forever, timeout_sec=1.0)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_until(executor, lambda: False)
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def spin_until(executor: Any, done: Callable[[], bool], step: float = 0.1) -> None:
+    """
+    Spin an EventsExecutor until ``done()``, shutdown, SIGINT or SIGTERM.
+
+    In this rclpy the EventsExecutor's spin() busy-waits and runs no callbacks, and
+    spin_once() costs a round trip per event; spinning until a future only shutdown
+    ends, in steps of ``step`` seconds, runs every event with neither.
+    """
+    forever = Future()
+    try:
+        while rclpy.ok() and not done():
+            executor.spin_until_future_complete(forever, timeout_sec=step)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
 
 
 if __name__ == '__main__':  # pragma: no cover

@@ -10,30 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from rps_force_monitor import Mechanism, MechanismConfig
 from rps_force_monitor.config import inertia_matrix
 from rps_force_monitor.kinematics import forward_kinematics_single
 from rps_force_monitor.motion import motion_of
 from scipy.spatial.transform import Rotation
 
-GRAVITY = np.array([0.2, -0.1, -9.81])
-
-
 @pytest.fixture()
-def dynamic():
+def dynamic(heavy):
     """Masses, off-axis mass centres and full inertia tensors on all seven bodies."""
-    return Mechanism(MechanismConfig(
-        base_radius=0.4, platform_radius=0.3, link_s_length=0.25, link_t_length=0.3,
-        platform_mass=4.2, link_s_mass=(1.1, 1.3, 0.9), link_t_mass=(0.7, 0.8, 0.6),
-        platform_mass_centre=(0.01, -0.02, 0.03),
-        link_s_mass_centre=((0.01, 0.0, 0.12), (0.0, 0.02, 0.1), (-0.01, 0.01, 0.13)),
-        link_t_mass_centre=((0.0, 0.01, -0.14), (0.02, 0.0, -0.15), (0.0, 0.0, -0.16)),
-        platform_inertia=(0.060, 0.002, -0.001, 0.070, 0.003, 0.110),
-        link_s_inertia=((0.010, 0.0005, 0.0, 0.011, 0.0002, 0.002),
-                        (0.009, 0.0, 0.0003, 0.010, 0.0, 0.0015),
-                        (0.012, 0.0004, 0.0001, 0.012, 0.0, 0.0025)),
-        link_t_inertia=((0.007, 0.0, 0.0002, 0.0072, 0.0001, 0.001),) * 3,
-        gravity=tuple(GRAVITY)))
+    return heavy
 
 
 def _trajectory(t):
@@ -126,7 +111,7 @@ def test_power_balance_along_analytic_trajectories(dynamic):
             skew = spin @ rot.T
             omega = np.array([skew[2, 1], skew[0, 2], skew[1, 0]])
             kinetic += 0.5 * m * v @ v + 0.5 * omega @ (rot @ tensor @ rot.T) @ omega
-        potential = -np.sum(masses * (centres @ GRAVITY))
+        potential = -np.sum(masses * (centres @ np.asarray(dynamic.config.gravity)))
         return kinetic + potential
 
     for t in (0.3, 0.9, 1.7):
@@ -181,7 +166,7 @@ def test_inverse_dynamics_agrees_with_pinocchio(dynamic):
     pin = pytest.importorskip('pinocchio')
     cfg, geometry = dynamic.config, dynamic.geometry
     model = pin.Model()
-    model.gravity.linear = GRAVITY
+    model.gravity.linear = np.asarray(cfg.gravity)
     theta = np.radians(cfg.limb_angles_deg)
     z = np.array([0.0, 0.0, 1.0])
     p_joints, top_frames = [], []

@@ -16,7 +16,6 @@ from rps_force_monitor.motion import motion_of
 from scipy.spatial.transform import Rotation
 
 
-
 @pytest.fixture()
 def dynamic(heavy):
     """Masses, off-axis mass centres and full inertia tensors on all seven bodies."""

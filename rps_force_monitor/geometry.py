@@ -80,15 +80,6 @@ class Geometry:
             link_t_inertia=tuple(map(_tensor, config.link_t_mass, config.link_t_inertia)),
         )
 
-    def revolute_axis_of(self, limb: int) -> Vec:
-        """u_i of one limb as a component tuple."""
-        return (self.sin_theta[limb], -self.cos_theta[limb], 0.0)
-
-    def base_joint_of(self, limb: int) -> Vec:
-        """A_i of one limb as a component tuple."""
-        radius = self.config.base_radius
-        return (radius * self.cos_theta[limb], radius * self.sin_theta[limb], 0.0)
-
 
 def _weight(mass: float, gravity: tuple[float, float, float]) -> tuple[float, ...] | None:
     return tuple(mass * g for g in gravity) + (0.0, 0.0, 0.0) if mass else None

@@ -28,7 +28,7 @@ from rps_force_monitor.screws import FloatArray
 from rps_force_monitor.vectors import add, cross, scale, sub, Vec
 
 __all__ = ['BODY_NAMES', 'PLATFORM_WRENCH_FRAMES', 'ZERO_WRENCH', 'BodyLoads', 'check_wrenches',
-           'gather_loads', 'platform_wrench_in_base', 'reference_points']
+           'gather_loads', 'platform_wrench_in_base']
 
 PLATFORM_WRENCH_FRAMES = ('base_axes_at_c', 'base', 'platform')
 BODY_NAMES = ('platform',) + tuple(f'limb{i}_{link}' for i in (1, 2, 3) for link in ('s', 't'))
@@ -82,17 +82,6 @@ def reference_point_platform(geometry: Geometry, state: LegState) -> Vec:
     rotation = state.rotation()
     return tuple(state.position[j] + rotation[j][0] * pc[0] + rotation[j][1] * pc[1]
                  + rotation[j][2] * pc[2] for j in range(3))  # type: ignore[return-value]
-
-
-def reference_points(geometry: Geometry, state: LegState) -> tuple[Vec, list[Vec], list[Vec]]:
-    """Locate the reference points (mass centres) of platform, links t and s (base)."""
-    cfg = geometry.config
-    link_t = [add(state.sphere_centres[k], _offset(state, k, cfg.link_t_mass_centre[k]))
-              for k in range(3)]
-    link_s = [add(geometry.base_joint_of(k),
-                  _offset(state, k, cfg.link_s_mass_centre[k]))
-              for k in range(3)]
-    return reference_point_platform(geometry, state), link_t, link_s
 
 
 def _moment_about(wrench: Any, arm: Vec) -> Wrench:

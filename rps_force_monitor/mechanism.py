@@ -15,7 +15,7 @@ from rps_force_monitor.decoupled import Reactions, solve_decoupled
 from rps_force_monitor.errors import InputError, SingularPoseError
 from rps_force_monitor.geometry import Geometry
 from rps_force_monitor.kinematics import (
-    forward_kinematics, forward_kinematics_single, inverse_kinematics,
+    complete_leg_state, forward_kinematics, forward_kinematics_single, inverse_kinematics,
     leg_state_from_poses, LegState, Poses, to_poses, WARM_START_RADIUS)
 from rps_force_monitor.loads import (
     BODY_NAMES, check_wrenches, gather_loads, PLATFORM_WRENCH_FRAMES)
@@ -277,7 +277,7 @@ def _columns(array: FloatArray) -> list[FloatArray]:
 
 
 def _take(geometry: Geometry, state: LegState, index: FloatArray) -> LegState:
+    """Keep the samples ``index`` of a batch state."""
     lengths = [x[index] for x in state.lengths]
     angles = [x[index] for x in state.leg_angles]
-    from rps_force_monitor.kinematics import complete_leg_state
     return complete_leg_state(geometry, lengths, angles, ARRAY)

@@ -97,6 +97,10 @@ def solve_decoupled(geometry: Geometry, state: LegState, loads: BodyLoads) -> Re
     # Sec. 3.1.2 short cut: limb i's moment balance about its R axis fixes S_i . v_i.
     load_t = [_wrench_to_leg(state, k, loads.link_t[k]) for k in range(3)]
     load_s = [_wrench_to_leg(state, k, loads.link_s[k]) for k in range(3)]
+    if loads.link_t_leg is not None:  # loads given in leg axes already (the inertia terms)
+        load_t = [_plus(x, y) for x, y in zip(load_t, loads.link_t_leg)]
+    if loads.link_s_leg is not None:
+        load_s = [_plus(x, y) for x, y in zip(load_s, loads.link_s_leg)]
     s_v = [(load_t[k][3] + load_s[k][3]) / lengths[k] for k in range(3)]  # (M_t + M_s) . u / L
 
     # Eq. (8): sum_i (-S_i at a_i) + W_platform = 0, with the v parts moved to the right.
@@ -149,6 +153,12 @@ def solve_decoupled(geometry: Geometry, state: LegState, loads: BodyLoads) -> Re
     return Reactions(actuator_forces=pack(actuator, backend), spherical=pack(spherical, backend),
                      prismatic=pack(prismatic, backend), revolute=pack(revolute, backend),
                      condition_number=condition, residual=residual)
+
+
+def _plus(a: list[Any], b: Wrench) -> list[Any]:
+    if b is ZERO_WRENCH:
+        return a
+    return [a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3], a[4] + b[4], a[5] + b[5]]
 
 
 def _wrench_to_leg(state: LegState, limb: int, wrench: Wrench) -> list[Any]:

@@ -43,12 +43,16 @@ class BodyLoads:
     Total known wrench on each moving body: base axes, six components each.
 
     ``platform`` has its moment about the platform centre c; ``link_t[i]`` and
-    ``link_s[i]`` have theirs about limb i's base joint centre A_i.
+    ``link_s[i]`` have theirs about limb i's base joint centre A_i. ``link_t_leg`` and
+    ``link_s_leg``, when given, are more link loads about A_i in the limb's leg axes
+    (u, v, w), the axes the solver works the links in: the inertia terms come so.
     """
 
     platform: Wrench
     link_t: list[Wrench]
     link_s: list[Wrench]
+    link_t_leg: list[Wrench] | None = None
+    link_s_leg: list[Wrench] | None = None
 
 
 def check_wrenches(name: str, value: ArrayLike, count: int | None) -> FloatArray:
@@ -121,11 +125,11 @@ def gather_loads(geometry: Geometry, state: LegState, *,
     Sum applied wrenches and gravity into the solver's :class:`BodyLoads`.
 
     ``platform_wrench`` (six components) is read as ``platform_wrench_frame`` says
-    (:data:`PLATFORM_WRENCH_FRAMES`); each entry of ``body_wrenches``, keyed by a
-    name of :data:`BODY_NAMES`, is in base axes with its force through that body's
-    reference point. ``inertia`` adds wrenches already in the solver's form (from
-    :func:`rps_force_monitor.motion.inertia_loads`). An unloaded link gets the shared
-    :data:`ZERO_WRENCH`, which the solver skips.
+    (:data:`PLATFORM_WRENCH_FRAMES`); each entry of ``body_wrenches``, keyed by a name
+    of :data:`BODY_NAMES`, is in base axes with its force through that body's reference
+    point. ``inertia`` adds the wrenches of
+    :func:`rps_force_monitor.motion.inertia_loads`, already in the solver's form. An
+    unloaded link gets the shared :data:`ZERO_WRENCH`, which the solver skips.
     """
     cfg = geometry.config
     # Loads through each body's reference point: gravity, then applied wrenches.
@@ -160,11 +164,10 @@ def gather_loads(geometry: Geometry, state: LegState, *,
             _offset(state, k, cfg.link_t_mass_centre[k]))))
         loaded_s.append(ZERO_WRENCH if s_wrench is None else _moment_about(
             s_wrench, _offset(state, k, cfg.link_s_mass_centre[k])))
-    if inertia is not None:
-        total = _sum(total, inertia[0])
-        loaded_t = [_sum(x, y) for x, y in zip(loaded_t, inertia[1])]
-        loaded_s = [_sum(x, y) for x, y in zip(loaded_s, inertia[2])]
-    return BodyLoads(platform=total, link_t=loaded_t, link_s=loaded_s)
+    if inertia is None:
+        return BodyLoads(platform=total, link_t=loaded_t, link_s=loaded_s)
+    return BodyLoads(platform=_sum(total, inertia[0]), link_t=loaded_t, link_s=loaded_s,
+                     link_t_leg=inertia[1], link_s_leg=inertia[2])
 
 
 def _sum(a: Wrench, b: Wrench) -> Wrench:

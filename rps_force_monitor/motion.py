@@ -159,15 +159,15 @@ def _times(tensor: tuple[tuple[float, ...], ...], x: Vec) -> Vec:
 def inertia_loads(geometry: Geometry, state: LegState,
                   motion: Motion) -> tuple[Wrench, list[Wrench], list[Wrench]]:
     """
-    Return the inertia wrenches ``(-m a_G; -(I alpha + omega x I omega))`` of the bodies.
+    Return each body's inertia wrench, ``(-m a_G; -(I alpha + omega x I omega))``.
 
-    In the solver's form (:class:`~rps_force_monitor.loads.BodyLoads`): base axes,
-    the platform's moment about c and each link's about A_i; a massless body gets
-    :data:`~rps_force_monitor.loads.ZERO_WRENCH`. The links are worked in their leg
-    axes (u, v, w), where the leg turns about x = u: omega = (psi_dot, 0, 0), alpha =
-    (psi_ddot, 0, 0), and a point at rho from A_i accelerates by (0, -psi_ddot rho_w -
-    psi_dot^2 rho_v, psi_ddot rho_v - psi_dot^2 rho_w); link t adds its sliding,
-    (0, -2 psi_dot L_dot, L_ddot) (Coriolis and the leg's own acceleration).
+    In the solver's form (:class:`~rps_force_monitor.loads.BodyLoads`): the platform's
+    in base axes with its moment about c, each link's in its leg axes (u, v, w) with its
+    moment about A_i; a massless body gets :data:`~rps_force_monitor.loads.ZERO_WRENCH`.
+    In leg axes the leg turns about x = u: omega = (psi_dot, 0, 0), alpha = (psi_ddot,
+    0, 0), and a point at rho from A_i accelerates by (0, -psi_ddot rho_w - psi_dot^2
+    rho_v, psi_ddot rho_v - psi_dot^2 rho_w); link t adds its sliding, (0, -2 psi_dot
+    L_dot, L_ddot) (Coriolis and the leg's own acceleration).
     """
     cfg = geometry.config
     platform: Wrench = ZERO_WRENCH
@@ -211,5 +211,5 @@ def inertia_loads(geometry: Geometry, state: LegState,
             mu = -(psi_ddot * tensor[0][0]) + (rv * fw - rw * fv)
             mv = -(psi_ddot * tensor[1][0] - spin * tensor[2][0]) + (rw * fu - ru * fw)
             mw = -(psi_ddot * tensor[2][0] + spin * tensor[1][0]) + (ru * fv - rv * fu)
-            loads[link].append(state.from_leg(k, fu, fv, fw) + state.from_leg(k, mu, mv, mw))
+            loads[link].append((fu, fv, fw, mu, mv, mw))
     return platform, loads['t'], loads['s']

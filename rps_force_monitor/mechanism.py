@@ -91,7 +91,7 @@ class Mechanism:
                                check_wrenches('platform_wrench', platform_wrench, None))
         bodies = {name: _finite(f'body_wrenches[{name!r}]', wrench)
                   for name, wrench in _check_bodies(body_wrenches, None).items()}
-        motion = _motion_inputs(leg_rates, leg_accelerations, None)
+        motion = _single_motion(leg_rates, leg_accelerations)
         start = self._warm_leg_angles
         previous = self._previous_leg_angles
         if start is not None and previous is not None and max(
@@ -102,9 +102,7 @@ class Mechanism:
         state = forward_kinematics_single(self.geometry, lengths_arr, start)
         self._previous_leg_angles = self._warm_leg_angles
         self._warm_leg_angles = state.leg_angles
-        reactions = self._solve_state(state, platform, bodies, platform_wrench_frame,
-                                      None if motion is None else [_finite(n, m) for n, m in
-                                                                   zip(_MOTION, motion)])
+        reactions = self._solve_state(state, platform, bodies, platform_wrench_frame, motion)
         condition = float(reactions.condition_number)
         if not condition <= self.config.condition_number_limit:
             raise SingularPoseError(
@@ -233,23 +231,34 @@ def _as_floats(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArra
 _MOTION = ('leg_rates', 'leg_accelerations')
 
 
-def _motion_inputs(rates: ArrayLike | None, accelerations: ArrayLike | None,
-                   count: int | None) -> tuple[FloatArray, FloatArray] | None:
-    """Leg rates and accelerations as arrays, one of them zero when only the other came."""
+def _single_motion(rates: ArrayLike | None,
+                   accelerations: ArrayLike | None) -> list[list[float]] | None:
+    """One sample's leg rates and accelerations as floats, zero for the one not given."""
     if rates is None and accelerations is None:
         return None
-    if count is None and isinstance(rates, (list, tuple)) and isinstance(
-            accelerations, (list, tuple)) and len(rates) == len(accelerations) == 3:
-        # A cycle's own floats: skip NumPy, whose call overhead is most of this step.
-        return np.array(rates, dtype=float), np.array(accelerations, dtype=float)
-    shape = (3,) if count is None else (-1, 3)
-    values = [np.zeros(3 if count is None else (count, 3)) if x is None else
-              _as_floats(name, x, shape) for name, x in zip(_MOTION, (rates, accelerations))]
-    if count is not None:
-        for name, x in zip(_MOTION, values):
-            if x.shape[0] != count:
-                raise InputError(f'Expected `{name}` to have shape (N, 3) with N = {count}, '
-                                 f'got {x.shape}.')
+    values = []
+    for name, x in zip(_MOTION, (rates, accelerations)):
+        if x is None:
+            values.append([0.0, 0.0, 0.0])
+        elif isinstance(x, (list, tuple)) and len(x) == 3 and all(
+                type(v) is float and math.isfinite(v) for v in x):
+            values.append(list(x))  # a cycle's own floats: no NumPy round trip
+        else:
+            values.append(_finite(name, _as_floats(name, x, (3,))))
+    return values
+
+
+def _motion_inputs(rates: ArrayLike | None, accelerations: ArrayLike | None,
+                   count: int) -> tuple[FloatArray, FloatArray] | None:
+    """N samples' leg rates and accelerations as arrays, zero for the one not given."""
+    if rates is None and accelerations is None:
+        return None
+    values = [np.zeros((count, 3)) if x is None else _as_floats(name, x, (-1, 3))
+              for name, x in zip(_MOTION, (rates, accelerations))]
+    for name, x in zip(_MOTION, values):
+        if x.shape[0] != count:
+            raise InputError(f'Expected `{name}` to have shape (N, 3) with N = {count}, '
+                             f'got {x.shape}.')
     return values[0], values[1]
 
 

@@ -95,9 +95,12 @@ def motion_of(geometry: Geometry, state: LegState, leg_rates: list[Any],
                              part[k][2] - lpdd * v[k][2]))
 
     third = 1.0 / 3.0
-    c_dot = tuple((velocity[0][i] + velocity[1][i] + velocity[2][i]) * third for i in range(3))
-    c_ddot = tuple((acceleration[0][i] + acceleration[1][i] + acceleration[2][i]) * third
-                   for i in range(3))
+    v0, v1, v2 = velocity
+    c_dot = ((v0[0] + v1[0] + v2[0]) * third, (v0[1] + v1[1] + v2[1]) * third,
+             (v0[2] + v1[2] + v2[2]) * third)
+    q0, q1, q2 = acceleration
+    c_ddot = ((q0[0] + q1[0] + q2[0]) * third, (q0[1] + q1[1] + q2[1]) * third,
+              (q0[2] + q1[2] + q2[2]) * third)
     # r_i = a_i - c sum to zero, so sum r_i x (da_i - dc) = sum r_i x da_i: no dc needed.
     c = state.position
     arms = [(p[0] - c[0], p[1] - c[1], p[2] - c[2]) for p in a]
@@ -112,9 +115,8 @@ def motion_of(geometry: Geometry, state: LegState, leg_rates: list[Any],
     return Motion(leg_rates=list(leg_rates), leg_accelerations=list(leg_accelerations),
                   leg_angle_rates=psi_dot, leg_angle_accelerations=psi_ddot,
                   sphere_velocities=velocity, sphere_accelerations=acceleration,
-                  platform_velocity=c_dot,  # type: ignore[arg-type]
-                  platform_angular_velocity=omega,
-                  platform_acceleration=c_ddot,  # type: ignore[arg-type]
+                  platform_velocity=c_dot, platform_angular_velocity=omega,
+                  platform_acceleration=c_ddot,
                   platform_angular_acceleration=alpha_p)
 
 

@@ -27,6 +27,12 @@ LENGTHS = (0.364, 0.364, 0.364)
     (lambda m: m.solve(LENGTHS, None, {'limb1_s': [np.nan] * 6}),
      r"`body_wrenches\['limb1_s'\]` must be finite"),
     (lambda m: m.solve_batch(LENGTHS), r'`lengths` to have shape \(N, 3\), got \(3,\)'),
+    (lambda m: m.solve(LENGTHS, leg_rates=[0.1, 0.2]),
+     r'`leg_rates` to have shape \(3,\), got \(2,\)'),
+    (lambda m: m.solve(LENGTHS, leg_accelerations=[0.0, np.nan, 0.0]),
+     '`leg_accelerations` must be finite'),
+    (lambda m: m.solve_batch([LENGTHS] * 2, leg_rates=np.zeros((3, 3))),
+     r'`leg_rates` to have shape \(N, 3\) with N = 2'),
     (lambda m: m.solve_batch([LENGTHS] * 2, np.zeros((3, 6))),
      r'`platform_wrench` to have shape \(N, 6\), got \(3, 6\)'),
 ])
@@ -51,6 +57,11 @@ def test_bad_arguments_name_the_problem(paper, call, message):
     ({'fk_max_iterations': 0}, r"'fk_max_iterations' = 0: allowed range is \[1, 1000\]"),
     ({'condition_number_limit': 0.5}, r"'condition_number_limit' = 0.5: allowed range"),
     ({'link_s_mass_centre': [0.0, 0.1]}, "'link_s_mass_centre' = .*expected 0 or 3 or 9"),
+    ({'platform_inertia': [0.1, 0.0, 0.0, 0.1, 0.0, 0.5]},
+     "'platform_inertia' = .*not a physical inertia tensor"),
+    ({'link_t_inertia': [-0.1, 0.0, 0.0, 0.1, 0.0, 0.1]},
+     "'link_t_inertia' = .*not a physical inertia tensor"),
+    ({'link_s_inertia': [0.1] * 7}, "'link_s_inertia' = .*expected 6 or 18 values"),
     ({'platform_radiu': 0.3}, "'platform_radiu' is not known: did you mean 'platform_radius'"),
 ])
 def test_bad_parameter_values_name_key_value_and_range(change, message):

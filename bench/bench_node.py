@@ -165,6 +165,9 @@ def main() -> None:
                         help='the sink subscribes to all eleven outputs, not actuator_forces only')
     parser.add_argument('--inertia', action='store_true',
                         help='masses, inertia tensors and inertia_enabled on the node')
+    parser.add_argument('--pin-cores', action='store_true',
+                        help='pin the node to the last core and driver and sink to the others, '
+                             'as a 1 kHz deployment would')
     parser.add_argument('--no-wrench', dest='wrench', action='store_false',
                         help='publish joint_states only (the node then runs on gravity alone)')
     args = parser.parse_args()
@@ -189,6 +192,11 @@ def main() -> None:
                                     stderr=subprocess.PIPE, text=True)
     driver_process = subprocess.Popen(me + ['--role', 'driver'], env=env,
                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if args.pin_cores and (os.cpu_count() or 1) > 1:
+        cores = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(node.pid, {cores[-1]})
+        for process in (sink_process, driver_process):
+            os.sched_setaffinity(process.pid, set(cores[:-1]))
     try:
         _readline(sink_process, 30)
         _readline(driver_process, 30)
@@ -220,7 +228,8 @@ def main() -> None:
     print(('inertia terms on; ' if args.inertia else '') + 'inputs: joint_states'
           + (' and platform_wrench' if args.wrench else ' only')
           + f' at {args.rate:g} Hz; sink subscribed to '
-          + ('all eleven outputs' if args.all_outputs else 'actuator_forces'))
+          + ('all eleven outputs' if args.all_outputs else 'actuator_forces')
+          + ('; node pinned to a core of its own' if args.pin_cores else ''))
 
 
 if __name__ == '__main__':

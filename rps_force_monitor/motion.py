@@ -176,15 +176,19 @@ def inertia_loads(geometry: Geometry, state: LegState,
     if geometry.platform_inertia is not None:
         mass, platform_tensor = cfg.platform_mass, geometry.platform_inertia
         rotation = state.rotation()
-        offset = _rotated(rotation, cfg.platform_mass_centre)  # c -> mass centre
         omega, alpha = motion.platform_angular_velocity, motion.platform_angular_acceleration
-        accel = add(add(motion.platform_acceleration, cross(alpha, offset)),
-                    cross(omega, cross(omega, offset)))
+        accel = motion.platform_acceleration
+        offset = None
+        if any(cfg.platform_mass_centre):  # else the mass centre is c: no lever arm
+            offset = _rotated(rotation, cfg.platform_mass_centre)
+            accel = add(add(accel, cross(alpha, offset)), cross(omega, cross(omega, offset)))
         omega_b, alpha_b = _transposed(rotation, omega), _transposed(rotation, alpha)
         i_omega = _times(platform_tensor, omega_b)
         moment_b = sub(scale(-1.0, _times(platform_tensor, alpha_b)), cross(omega_b, i_omega))
         force = scale(-mass, accel)
-        moment = add(_rotated(rotation, moment_b), cross(offset, force))  # about c
+        moment = _rotated(rotation, moment_b)
+        if offset is not None:  # about c
+            moment = add(moment, cross(offset, force))
         platform = force + moment  # type: ignore[assignment]
     loads: dict[str, list[Wrench]] = {'s': [], 't': []}
     for k in range(3):

@@ -179,9 +179,10 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
     diagnostics: MonitorDiagnostics | None = None
     period = int(round(monitor_config.diagnostics_period * 1e9))
     next_report = 0
-    # Events of the current batch in bag order: ('wrench', problem, t) or ('joint', k, t),
-    # replayed into the diagnostics once the batch is solved.
-    events: list[tuple[str, Any, int]] = []
+    # Events of the current batch in bag order: ('wrench', problem, t, jumps) or ('joint',
+    # k, t, jumps), replayed into the diagnostics once the batch is solved; jumps is the
+    # cycle's count of time jumps then, as the live node reports it.
+    events: list[tuple[str, Any, int, int]] = []
     prepared: list[Prepared] = []
     outcomes: list[Outcome | None] = []
     lengths: list[Sequence[float] | None] = []
@@ -190,7 +191,7 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
         nonlocal diagnostics, next_report
         solved = iter(cycle.solve_many(prepared))
         final = [outcome if outcome is not None else next(solved) for outcome in outcomes]
-        for kind, value, log_time in events:
+        for kind, value, log_time, jumps in events:
             if diagnostics is None:
                 diagnostics = MonitorDiagnostics(
                     monitor_config, name=node_name, start_ns=log_time,
@@ -204,6 +205,7 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
                 diagnostics.record_wrench(value, log_time)
                 continue
             outcome = final[value]
+            diagnostics.time_jumps = jumps
             diagnostics.record_cycle(outcome, log_time)
             _account(summary, outcome)
             if table is not None:
@@ -230,7 +232,7 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
             problem = cycle.on_wrench(wrench_input(message))
             if problem is not None:
                 summary.wrenches_rejected[problem.value] += 1
-            events.append(('wrench', problem, log_time))
+            events.append(('wrench', problem, log_time, cycle.time_jumps))
         else:
             summary.joint_states += 1
             item = cycle.prepare(joint_state_input(message))
@@ -241,7 +243,7 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
             else:
                 outcomes.append(item)
                 lengths.append(None)
-            events.append(('joint', len(outcomes) - 1, log_time))
+            events.append(('joint', len(outcomes) - 1, log_time, cycle.time_jumps))
             if len(prepared) >= BATCH:
                 flush()
         if progress is not None and count % 500 == 0:

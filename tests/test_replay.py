@@ -200,8 +200,11 @@ def test_time_going_backwards_resets_and_is_reported(tmp_path, params_file, mech
     source = write_bag(tmp_path / 'in', restarted)  # the same recording twice in a row
     run = _run_replay(source, tmp_path / 'out', '--params-file', str(params_file))
     assert run.returncode == 3 and 'time went backwards 1 times' in run.stdout, run.stdout
-    forces = read_bag(tmp_path / 'out')['/actuator_forces']
+    topics = read_bag(tmp_path / 'out')
+    forces = topics['/actuator_forces']
     assert len(forces) == 2 * sum(e is not None for e in expected)
+    last = {s.name.split(': ')[1]: s for s in topics['/diagnostics'][-1][1].status}
+    assert {kv.key: kv.value for kv in last['inputs'].values}['time_jumps'] == '1'
     # The second pass computes the same numbers as the first: the reset left nothing behind.
     half = len(forces) // 2
     for (_, first), (_, second) in zip(forces[:half], forces[half:]):

@@ -168,8 +168,8 @@ class MonitorCycle:
     message starts a cycle that uses the last wrench held if it is fresh (its stamp
     no older than ``wrench_timeout`` before the cycle's). A ``joint_states`` stamp
     earlier than the last one means time went backwards (a bag restarted): the
-    cycle resets its warm start and drops wrenches from the abandoned future, then
-    goes on.
+    cycle resets its warm start and its leg-rate estimator and drops wrenches from
+    the abandoned future, then goes on.
     """
 
     def __init__(self, mechanism: Mechanism, config: MonitorConfig) -> None:
@@ -188,7 +188,7 @@ class MonitorCycle:
         self.time_jumps = 0
 
     def reset(self) -> None:
-        """Forget the held wrench, the last stamp and the kinematics warm start."""
+        """Forget the held wrench, the last stamp, the warm start and the leg rates."""
         self._wrench = None
         self._last_stamp_ns = None
         self.mechanism.reset()

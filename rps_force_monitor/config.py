@@ -354,14 +354,11 @@ class MonitorConfig:
             kwargs[name] = tuple(value) if isinstance(value, list) else value
         frames = {}
         for name in kwargs.get('sensor_frame_names', ()):
-            prefix = f'sensor_frames.{name}.'
-            if prefix + 'translation' not in params:
+            specs = sensor_frame_parameters(name)
+            if any(spec.default is None and key not in params for key, spec in specs.items()):
                 continue  # __post_init__ names the missing key
-            translation = _coerce(_FRAME_SPECS['translation'], params[prefix + 'translation'],
-                                  prefix + 'translation')
-            rotation = _coerce(_FRAME_SPECS['rotation_xyzw'],
-                               params.get(prefix + 'rotation_xyzw', [0.0, 0.0, 0.0, 1.0]),
-                               prefix + 'rotation_xyzw')
+            translation, rotation = (_coerce(spec, params.get(key, spec.default), key)
+                                     for key, spec in specs.items())
             frames[name] = SensorFrame(tuple(translation), tuple(rotation))  # type: ignore
         return cls(sensor_frames=frames, **kwargs)
 
@@ -369,14 +366,6 @@ class MonitorConfig:
     def from_params_file(cls, path: str | Path, *, node_name: str = NODE_NAME) -> MonitorConfig:
         """Read a standard ROS 2 parameters file (``/**:`` -> ``ros__parameters:``)."""
         return cls.from_params(read_params_file(path, node_name=node_name))
-
-
-_FRAME_SPECS = {
-    'translation': ParameterSpec('translation', 'double_array', [0.0, 0.0, 0.0],
-                                 'Sensor origin in platform coordinates (m).', lengths=(3,)),
-    'rotation_xyzw': ParameterSpec('rotation_xyzw', 'double_array', [0.0, 0.0, 0.0, 1.0],
-                                   'R_platform_sensor as a unit quaternion.', lengths=(4,)),
-}
 
 
 def inertia_matrix(urdf: Sequence[float]) -> list[list[float]]:
@@ -397,9 +386,17 @@ def _check_inertia(name: str, urdf: Sequence[float]) -> None:
                           '>= 0, none larger than the sum of the other two)')
 
 
-def sensor_frame_parameter_names(name: str) -> tuple[str, str]:
-    """Return the two parameter keys of one sensor frame."""
-    return (f'sensor_frames.{name}.translation', f'sensor_frames.{name}.rotation_xyzw')
+def sensor_frame_parameters(name: str) -> dict[str, ParameterSpec]:
+    """Return the two parameters of one sensor frame, translation (required) then rotation."""
+    translation, rotation = (f'sensor_frames.{name}.{key}' for key in _SENSOR_FRAME_KEYS)
+    return {
+        translation: ParameterSpec(translation, 'double_array', None,
+                                   f'Origin of sensor frame {name} in platform coordinates (m).',
+                                   lengths=(3,)),
+        rotation: ParameterSpec(rotation, 'double_array', [0.0, 0.0, 0.0, 1.0],
+                                f'R_platform_sensor of sensor frame {name}, unit quaternion '
+                                '(x, y, z, w).', lengths=(4,)),
+    }
 
 
 def _is_known(key: str) -> bool:

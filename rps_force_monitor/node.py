@@ -28,7 +28,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.task import Future
 from rps_force_monitor.config import (
     MECHANISM_PARAMETERS, MechanismConfig, MONITOR_PARAMETERS, MonitorConfig, NODE_NAME,
-    ParameterSpec, sensor_frame_parameter_names)
+    ParameterSpec, sensor_frame_parameters)
 from rps_force_monitor.cycle import MonitorCycle, Solved
 from rps_force_monitor.diagnostics import MonitorDiagnostics
 from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
@@ -171,14 +171,8 @@ class ForceMonitorNode(Node):
         params = {name: declare(name, spec)
                   for name, spec in {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items()}
         for frame in params.get('sensor_frame_names') or ():
-            translation, rotation = sensor_frame_parameter_names(frame)
-            params[translation] = declare(translation, ParameterSpec(
-                translation, 'double_array', None, f'Origin of sensor frame {frame} in platform '
-                'coordinates (m).', lengths=(3,)))
-            params[rotation] = declare(rotation, ParameterSpec(
-                rotation, 'double_array', [0.0, 0.0, 0.0, 1.0],
-                f'R_platform_sensor of sensor frame {frame}, unit quaternion (x, y, z, w).',
-                lengths=(4,)))
+            for name, spec in sensor_frame_parameters(frame).items():
+                params[name] = declare(name, spec)
         values = {k: v for k, v in params.items() if v is not None}
         # rclpy ignores overrides nobody declares; pass their names on so that the shared
         # validation can catch a misspelt key ('platform_radiu' for 'platform_radius').

@@ -23,13 +23,13 @@ import sys
 import time
 from typing import Any, IO
 
-from rps_force_monitor.bags import BagError, InputBag, message_types, OutputBag, STORAGES
+from rps_force_monitor.bags import InputBag, message_types, OutputBag, STORAGES
 from rps_force_monitor.cli import ArgumentParser, UsageError
 from rps_force_monitor.config import (
     MechanismConfig, MonitorConfig, NODE_NAME, read_params_file, share_directory)
 from rps_force_monitor.cycle import MonitorCycle, Outcome, Prepared, Refused, Solved
 from rps_force_monitor.diagnostics import MonitorDiagnostics
-from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
+from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.mechanism import Mechanism
 from rps_force_monitor.messages import (
     cycle_outputs, diagnostics_message, joint_state_input, output_messages, wrench_input)
@@ -312,7 +312,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as err:
         print(f'ERROR: {err}', file=sys.stderr)
         return EXIT_FAILED
-    except (BagError, ConfigError, RpsForceMonitorError, OSError) as err:
+    except (RpsForceMonitorError, OSError) as err:  # BagError and ConfigError among them
         print(f'ERROR: {err}', file=sys.stderr)
         return EXIT_FAILED
     if not args.quiet:

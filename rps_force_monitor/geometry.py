@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -11,7 +12,22 @@ from rps_force_monitor.config import inertia_matrix, MechanismConfig
 from rps_force_monitor.screws import FloatArray
 from rps_force_monitor.vectors import Vec
 
-__all__ = ['Geometry']
+__all__ = ['Geometry', 'LinkInertia']
+
+
+class LinkInertia(NamedTuple):
+    """
+    What a link's inertia wrench needs, in its leg axes (u, v, w).
+
+    The leg turns about u only, so of the tensor (about the mass centre) only its
+    first column ``I u`` enters: ``I alpha = psi_ddot I u`` and ``omega x I omega =
+    psi_dot^2 u x I u``. ``centre`` is the configured mass centre (from A_i for link
+    s, from a_i for link t).
+    """
+
+    mass: float
+    centre: tuple[float, float, float]
+    first_column: tuple[float, float, float]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -42,11 +58,11 @@ class Geometry:
     weight_platform: tuple[float, ...] | None
     weight_link_t: tuple[tuple[float, ...] | None, ...]
     weight_link_s: tuple[tuple[float, ...] | None, ...]
-    # Inertia tensors (3x3, body axes, about the mass centre); None for a body with
-    # neither mass nor inertia, whose inertia wrench is zero.
+    # Inertia (body axes, about the mass centre); None for a body with neither mass
+    # nor inertia, whose inertia wrench is zero.
     platform_inertia: tuple[tuple[float, ...], ...] | None
-    link_s_inertia: tuple[tuple[tuple[float, ...], ...] | None, ...]
-    link_t_inertia: tuple[tuple[tuple[float, ...], ...] | None, ...]
+    link_s_inertia: tuple[LinkInertia | None, ...]
+    link_t_inertia: tuple[LinkInertia | None, ...]
 
     @classmethod
     def from_config(cls, config: MechanismConfig) -> Geometry:
@@ -76,8 +92,10 @@ class Geometry:
             weight_link_t=tuple(_weight(m, config.gravity) for m in config.link_t_mass),
             weight_link_s=tuple(_weight(m, config.gravity) for m in config.link_s_mass),
             platform_inertia=_tensor(config.platform_mass, config.platform_inertia),
-            link_s_inertia=tuple(map(_tensor, config.link_s_mass, config.link_s_inertia)),
-            link_t_inertia=tuple(map(_tensor, config.link_t_mass, config.link_t_inertia)),
+            link_s_inertia=tuple(map(_link_inertia, config.link_s_mass,
+                                     config.link_s_mass_centre, config.link_s_inertia)),
+            link_t_inertia=tuple(map(_link_inertia, config.link_t_mass,
+                                     config.link_t_mass_centre, config.link_t_inertia)),
         )
 
 
@@ -89,3 +107,11 @@ def _tensor(mass: float, urdf: tuple[float, ...]) -> tuple[tuple[float, ...], ..
     if not mass and not any(urdf):
         return None
     return tuple(tuple(row) for row in inertia_matrix(urdf))
+
+
+def _link_inertia(mass: float, centre: tuple[float, float, float],
+                  urdf: tuple[float, ...]) -> LinkInertia | None:
+    tensor = _tensor(mass, urdf)
+    if tensor is None:
+        return None
+    return LinkInertia(mass, centre, (tensor[0][0], tensor[1][0], tensor[2][0]))

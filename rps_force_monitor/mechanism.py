@@ -240,9 +240,9 @@ def _single_motion(rates: ArrayLike | None,
     for name, x in zip(_MOTION, (rates, accelerations)):
         if x is None:
             values.append([0.0, 0.0, 0.0])
-        elif isinstance(x, (list, tuple)) and len(x) == 3 and all(
-                type(v) is float and math.isfinite(v) for v in x):
-            values.append(list(x))  # a cycle's own floats: no NumPy round trip
+        elif isinstance(x, (tuple, list)) and len(x) == 3 and type(x[0]) is type(
+                x[1]) is type(x[2]) is float and math.isfinite(x[0] + x[1] + x[2]):
+            values.append(list(x))  # a cycle's own finite floats: no NumPy round trip
         else:
             values.append(_finite(name, _as_floats(name, x, (3,))))
     return values

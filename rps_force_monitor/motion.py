@@ -10,8 +10,9 @@ mass centre's acceleration. The inertia wrench of each body, ``(-m a_G;
 -(I alpha + omega x I omega))`` with its force through the mass centre, then joins
 the applied loads.
 
-Written once over component tuples (:mod:`rps_force_monitor.vectors`), like the
-solver: floats for one sample, (N,) arrays for a batch.
+Written once over components, like the solver: floats for one sample, (N,)
+arrays for a batch. Written out limb by limb, in each limb's plane, because it runs
+every cycle of a 1 kHz monitor: this form costs about a fifth of a static solve.
 """
 
 from __future__ import annotations
@@ -20,142 +21,219 @@ import dataclasses
 from typing import Any
 
 from rps_force_monitor.geometry import Geometry
-from rps_force_monitor.kinematics import LegState, solve_cyclic
+from rps_force_monitor.kinematics import LegState
 from rps_force_monitor.loads import Wrench, ZERO_WRENCH
-from rps_force_monitor.vectors import add, cross, dot, scale, sub, Vec
+from rps_force_monitor.vectors import Vec
 
 __all__ = ['Motion', 'inertia_loads', 'motion_of']
 
 
 @dataclasses.dataclass(eq=False, slots=True)
 class Motion:
-    """Rates and accelerations of one configuration, base frame, lists over the limbs."""
+    """
+    Rates and accelerations of one configuration, base frame, lists over the limbs.
 
+    A sphere centre a_i = (rho_i cos theta_i, rho_i sin theta_i, h_i) moves in its
+    limb's plane, so two rates carry its velocity: ``radial_rates`` d(rho_i)/dt and
+    ``height_rates`` dh_i/dt (the same for the accelerations).
+    """
+
+    cos_theta: tuple[float, float, float]
+    sin_theta: tuple[float, float, float]
     leg_rates: list[Any]  # dL/dt
     leg_accelerations: list[Any]
     leg_angle_rates: list[Any]  # dpsi/dt: the leg's angular velocity is psi_dot u_i
     leg_angle_accelerations: list[Any]
-    sphere_velocities: list[Vec]
-    sphere_accelerations: list[Vec]
-    platform_velocity: Vec  # of c
+    radial_rates: list[Any]
+    height_rates: list[Any]
+    radial_accelerations: list[Any]
+    height_accelerations: list[Any]
+    platform_acceleration: Vec  # of c
     platform_angular_velocity: Vec
-    platform_acceleration: Vec
     platform_angular_acceleration: Vec
+
+    @property
+    def sphere_velocities(self) -> list[Vec]:
+        """da_i/dt."""
+        return _in_planes(self, self.radial_rates, self.height_rates)
+
+    @property
+    def sphere_accelerations(self) -> list[Vec]:
+        """d^2 a_i/dt^2."""
+        return _in_planes(self, self.radial_accelerations, self.height_accelerations)
+
+    @property
+    def platform_velocity(self) -> Vec:
+        """dc/dt, c the centroid of the a_i."""
+        v0, v1, v2 = self.sphere_velocities
+        third = 1.0 / 3.0
+        return ((v0[0] + v1[0] + v2[0]) * third, (v0[1] + v1[1] + v2[1]) * third,
+                (v0[2] + v1[2] + v2[2]) * third)
+
+
+def _in_planes(motion: Motion, radial: list[Any], height: list[Any]) -> list[Vec]:
+    return [(radial[k] * motion.cos_theta[k], radial[k] * motion.sin_theta[k], height[k])
+            for k in range(3)]
 
 
 def motion_of(geometry: Geometry, state: LegState, leg_rates: list[Any],
               leg_accelerations: list[Any]) -> Motion:
     """
-    Differentiate the closure |a_i - a_j|^2 = d^2 along the motion, and move the platform.
+    Differentiate the closure |a_k - a_j|^2 = d_k^2 along the motion, and move the platform.
 
-    Once: (a_i - a_j) . (da_i - da_j) = 0; twice: |da_i - da_j|^2 + (a_i - a_j) .
-    (dda_i - dda_j) = 0, with dda = (L_ddot - L psi_dot^2) w - (2 L_dot psi_dot +
-    L psi_ddot) v (dv/dpsi = w). Both are linear in the unknown rates with the cyclic
-    matrix of forward kinematics. The platform follows from its three points.
+    In each limb's plane a_i is (rho, h) = (R + L cos psi, L sin psi), and side k reads
+    ``rho_k^2 + rho_j^2 - 2 c_k rho_k rho_j + (h_k - h_j)^2 = d_k^2``. Once: ``P rho_k'
+    + Q rho_j' + D (h_k' - h_j') = 0`` with ``P = rho_k - c_k rho_j``, ``Q = rho_j - c_k
+    rho_k``, ``D = h_k - h_j``; twice: the same in the second derivatives plus ``rho_k'^2
+    + rho_j'^2 - 2 c_k rho_k' rho_j' + (h_k' - h_j')^2``. With ``rho' = L' cos psi - L psi'
+    sin psi`` and ``h' = L' sin psi + L psi' cos psi`` both are linear in the leg angles'
+    rates with the cyclic matrix of forward kinematics. The platform follows from its
+    three points.
     """
-    # Written out component by component: this runs every cycle of a 1 kHz monitor, and
-    # the helper calls of vectors.py would cost as much as the arithmetic.
-    a, v, w = state.sphere_centres, state.leg_normal, state.leg_axis
-    lengths, rates, accels = state.lengths, leg_rates, leg_accelerations
-    nxt = (1, 2, 0)
-    sides = [(a[k][0] - a[j][0], a[k][1] - a[j][1], a[k][2] - a[j][2])
-             for k, j in zip(range(3), nxt)]
-    # Side k's closure, differentiated, in the leg angles: alpha_k psi_k + beta_k psi_j.
-    alpha = [-lengths[k] * (s[0] * v[k][0] + s[1] * v[k][1] + s[2] * v[k][2])
-             for k, s in enumerate(sides)]
-    beta = [lengths[j] * (s[0] * v[j][0] + s[1] * v[j][1] + s[2] * v[j][2])
-            for j, s in zip(nxt, sides)]
-    psi_dot = solve_cyclic(alpha, beta, [
-        -(s[0] * (rates[k] * w[k][0] - rates[j] * w[j][0])
-          + s[1] * (rates[k] * w[k][1] - rates[j] * w[j][1])
-          + s[2] * (rates[k] * w[k][2] - rates[j] * w[j][2]))
-        for k, j, s in zip(range(3), nxt, sides)])
-    velocity = []
-    part = []  # the accelerations of the a_i less their psi_ddot term
-    for k in range(3):
-        lpd = lengths[k] * psi_dot[k]
-        velocity.append((rates[k] * w[k][0] - lpd * v[k][0], rates[k] * w[k][1] - lpd * v[k][1],
-                         rates[k] * w[k][2] - lpd * v[k][2]))
-        along = accels[k] - lpd * psi_dot[k]
-        across = 2.0 * rates[k] * psi_dot[k]
-        part.append((along * w[k][0] - across * v[k][0], along * w[k][1] - across * v[k][1],
-                     along * w[k][2] - across * v[k][2]))
-    rhs = []
-    for k, j, s in zip(range(3), nxt, sides):
-        dx, dy, dz = (velocity[k][0] - velocity[j][0], velocity[k][1] - velocity[j][1],
-                      velocity[k][2] - velocity[j][2])
-        rhs.append(-(dx * dx + dy * dy + dz * dz)
-                   - (s[0] * (part[k][0] - part[j][0]) + s[1] * (part[k][1] - part[j][1])
-                      + s[2] * (part[k][2] - part[j][2])))
-    psi_ddot = solve_cyclic(alpha, beta, rhs)
-    acceleration = []
-    for k in range(3):
-        lpdd = lengths[k] * psi_ddot[k]
-        acceleration.append((part[k][0] - lpdd * v[k][0], part[k][1] - lpdd * v[k][1],
-                             part[k][2] - lpdd * v[k][2]))
+    # Written out limb by limb: this runs every cycle of a 1 kHz monitor, where list
+    # building and helper calls would cost as much as the arithmetic.
+    radius = geometry.config.base_radius
+    l0, l1, l2 = state.lengths
+    ld0, ld1, ld2 = leg_rates
+    ldd0, ldd1, ldd2 = leg_accelerations
+    c0, c1, c2 = state.cos_psi
+    s0, s1, s2 = state.sin_psi
+    k0, k1, k2 = geometry.side_cos
+    h0, h1, h2 = l0 * s0, l1 * s1, l2 * s2
+    lc0, lc1, lc2 = l0 * c0, l1 * c1, l2 * c2
+    rho0, rho1, rho2 = radius + lc0, radius + lc1, radius + lc2
+    # The sides' coefficients: P, Q, D, and the cyclic matrix [[a0, b0, 0], [0, a1, b1],
+    # [b2, 0, a2]] of the leg angles' rates (alpha_k, beta_k of forward kinematics, halved).
+    p0, q0, d0 = rho0 - k0 * rho1, rho1 - k0 * rho0, h0 - h1
+    p1, q1, d1 = rho1 - k1 * rho2, rho2 - k1 * rho1, h1 - h2
+    p2, q2, d2 = rho2 - k2 * rho0, rho0 - k2 * rho2, h2 - h0
+    a0, a1, a2 = d0 * lc0 - p0 * h0, d1 * lc1 - p1 * h1, d2 * lc2 - p2 * h2
+    b0, b1, b2 = -(q0 * h1 + d0 * lc1), -(q1 * h2 + d1 * lc2), -(q2 * h0 + d2 * lc0)
+    det = 1.0 / (a0 * a1 * a2 + b0 * b1 * b2)  # Cramer's rule, as solve_cyclic
+    m00, m01, m02 = a1 * a2 * det, -b0 * a2 * det, b0 * b1 * det
+    m10, m11, m12 = b1 * b2 * det, a0 * a2 * det, -a0 * b1 * det
+    m20, m21, m22 = -a1 * b2 * det, b0 * b2 * det, a0 * a1 * det
+    # rho' and h' less their psi' terms; the first derivative of the closure.
+    u0, u1, u2 = ld0 * c0, ld1 * c1, ld2 * c2
+    e0, e1, e2 = ld0 * s0, ld1 * s1, ld2 * s2
+    g0 = -(p0 * u0 + q0 * u1 + d0 * (e0 - e1))
+    g1 = -(p1 * u1 + q1 * u2 + d1 * (e1 - e2))
+    g2 = -(p2 * u2 + q2 * u0 + d2 * (e2 - e0))
+    pd0 = m00 * g0 + m01 * g1 + m02 * g2
+    pd1 = m10 * g0 + m11 * g1 + m12 * g2
+    pd2 = m20 * g0 + m21 * g1 + m22 * g2
+    rd0, rd1, rd2 = u0 - pd0 * h0, u1 - pd1 * h1, u2 - pd2 * h2
+    hd0, hd1, hd2 = e0 + pd0 * lc0, e1 + pd1 * lc1, e2 + pd2 * lc2
+    # rho'' and h'' less their psi'' terms; the second derivative of the closure.
+    f0 = ldd0 * c0 - pd0 * (2.0 * e0 + pd0 * lc0)
+    f1 = ldd1 * c1 - pd1 * (2.0 * e1 + pd1 * lc1)
+    f2 = ldd2 * c2 - pd2 * (2.0 * e2 + pd2 * lc2)
+    e0 = ldd0 * s0 + pd0 * (2.0 * u0 - pd0 * h0)
+    e1 = ldd1 * s1 + pd1 * (2.0 * u1 - pd1 * h1)
+    e2 = ldd2 * s2 + pd2 * (2.0 * u2 - pd2 * h2)
+    x0, x1, x2 = hd0 - hd1, hd1 - hd2, hd2 - hd0
+    g0 = -(rd0 * rd0 + rd1 * rd1 - 2.0 * k0 * rd0 * rd1 + x0 * x0
+           + p0 * f0 + q0 * f1 + d0 * (e0 - e1))
+    g1 = -(rd1 * rd1 + rd2 * rd2 - 2.0 * k1 * rd1 * rd2 + x1 * x1
+           + p1 * f1 + q1 * f2 + d1 * (e1 - e2))
+    g2 = -(rd2 * rd2 + rd0 * rd0 - 2.0 * k2 * rd2 * rd0 + x2 * x2
+           + p2 * f2 + q2 * f0 + d2 * (e2 - e0))
+    pdd0 = m00 * g0 + m01 * g1 + m02 * g2
+    pdd1 = m10 * g0 + m11 * g1 + m12 * g2
+    pdd2 = m20 * g0 + m21 * g1 + m22 * g2
+    rdd0, rdd1, rdd2 = f0 - pdd0 * h0, f1 - pdd1 * h1, f2 - pdd2 * h2
+    hdd0, hdd1, hdd2 = e0 + pdd0 * lc0, e1 + pdd1 * lc1, e2 + pdd2 * lc2
 
+    # The platform: c is the centroid of the a_i; with r_i = a_i - c summing to zero,
+    # sum r_i x (da_i - dc) = sum r_i x da_i, so omega and alpha need no dc. With
+    # da_i = (rho' cos theta_i, rho' sin theta_i, h'), r_i x da_i has the z component
+    # rho' (r_i . (sin theta_i, -cos theta_i, 0)) = rho' (c_y cos theta_i - c_x sin theta_i).
+    ct0, ct1, ct2 = geometry.cos_theta
+    st0, st1, st2 = geometry.sin_theta
     third = 1.0 / 3.0
-    v0, v1, v2 = velocity
-    c_dot = ((v0[0] + v1[0] + v2[0]) * third, (v0[1] + v1[1] + v2[1]) * third,
-             (v0[2] + v1[2] + v2[2]) * third)
-    q0, q1, q2 = acceleration
-    c_ddot = ((q0[0] + q1[0] + q2[0]) * third, (q0[1] + q1[1] + q2[1]) * third,
-              (q0[2] + q1[2] + q2[2]) * third)
-    # r_i = a_i - c sum to zero, so sum r_i x (da_i - dc) = sum r_i x da_i: no dc needed.
-    c = state.position
-    arms = [(p[0] - c[0], p[1] - c[1], p[2] - c[2]) for p in a]
-    omega = _solve_rigid(geometry, state, [cross(r, q) for r, q in zip(arms, velocity)])
-    # sum r_i x (omega x (omega x r_i)) = -omega x (S omega), S = sum r_i r_i^T =
-    # (3 r^2 / 2)(I - n n^T): that is (3 r^2 / 2)(n . omega)(omega x n).
+    c_ddot = ((rdd0 * ct0 + rdd1 * ct1 + rdd2 * ct2) * third,
+              (rdd0 * st0 + rdd1 * st1 + rdd2 * st2) * third, (hdd0 + hdd1 + hdd2) * third)
+    cx, cy, cz = state.position
+    x0, y0, z0 = rho0 * ct0 - cx, rho0 * st0 - cy, h0 - cz
+    x1, y1, z1 = rho1 * ct1 - cx, rho1 * st1 - cy, h1 - cz
+    x2, y2, z2 = rho2 * ct2 - cx, rho2 * st2 - cy, h2 - cz
+    w0, w1, w2 = cy * ct0 - cx * st0, cy * ct1 - cx * st1, cy * ct2 - cx * st2
+    tx = y0 * hd0 - z0 * rd0 * st0 + y1 * hd1 - z1 * rd1 * st1 + y2 * hd2 - z2 * rd2 * st2
+    ty = z0 * rd0 * ct0 - x0 * hd0 + z1 * rd1 * ct1 - x1 * hd1 + z2 * rd2 * ct2 - x2 * hd2
+    tz = rd0 * w0 + rd1 * w1 + rd2 * w2
+    ax = (y0 * hdd0 - z0 * rdd0 * st0 + y1 * hdd1 - z1 * rdd1 * st1 + y2 * hdd2
+          - z2 * rdd2 * st2)
+    ay = (z0 * rdd0 * ct0 - x0 * hdd0 + z1 * rdd1 * ct1 - x1 * hdd1 + z2 * rdd2 * ct2
+          - x2 * hdd2)
+    az = rdd0 * w0 + rdd1 * w1 + rdd2 * w2
     n = state.normal
-    centripetal = scale(1.5 * geometry.config.platform_radius ** 2 * dot(n, omega),
-                        cross(omega, n))
-    alpha_p = _solve_rigid(geometry, state, [cross(r, q) for r, q in zip(arms, acceleration)]
-                           + [scale(-1.0, centripetal)])
-    return Motion(leg_rates=list(leg_rates), leg_accelerations=list(leg_accelerations),
-                  leg_angle_rates=psi_dot, leg_angle_accelerations=psi_ddot,
-                  sphere_velocities=velocity, sphere_accelerations=acceleration,
-                  platform_velocity=c_dot, platform_angular_velocity=omega,
-                  platform_acceleration=c_ddot,
-                  platform_angular_acceleration=alpha_p)
+    k_rigid = 2.0 / (3.0 * geometry.config.platform_radius ** 2)
+    omega = _rigid(k_rigid, n, tx, ty, tz)
+    # sum r_i x (omega x (omega x r_i)) = -omega x (S omega), S = sum r_i r_i^T =
+    # (3 r^2 / 2)(I - n n^T): that is (3 r^2 / 2)(n . omega)(omega x n), moved right.
+    spin = (n[0] * omega[0] + n[1] * omega[1] + n[2] * omega[2]) / k_rigid
+    alpha_p = _rigid(k_rigid, n, ax - spin * (omega[1] * n[2] - omega[2] * n[1]),
+                     ay - spin * (omega[2] * n[0] - omega[0] * n[2]),
+                     az - spin * (omega[0] * n[1] - omega[1] * n[0]))
+    return Motion(cos_theta=geometry.cos_theta, sin_theta=geometry.sin_theta,
+                  leg_rates=leg_rates, leg_accelerations=leg_accelerations,
+                  leg_angle_rates=[pd0, pd1, pd2], leg_angle_accelerations=[pdd0, pdd1, pdd2],
+                  radial_rates=[rd0, rd1, rd2], height_rates=[hd0, hd1, hd2],
+                  radial_accelerations=[rdd0, rdd1, rdd2],
+                  height_accelerations=[hdd0, hdd1, hdd2], platform_acceleration=c_ddot,
+                  platform_angular_velocity=omega, platform_angular_acceleration=alpha_p)
 
 
-def _solve_rigid(geometry: Geometry, state: LegState, moments: list[Vec]) -> Vec:
+def _rigid(k: float, n: Vec, x: Any, y: Any, z: Any) -> Vec:
     """
-    Solve sum_i r_i x (x x r_i) = sum of ``moments`` for x (omega or alpha).
+    Solve sum_i r_i x (omega x r_i) = (x, y, z) for omega (or alpha).
 
     For three points at 120 deg on a circle of radius r with normal n, the matrix is
     sum(|r_i|^2 I - r_i r_i^T) = (3 r^2 / 2)(I + n n^T), whose inverse is
-    (2 / (3 r^2))(I - n n^T / 2).
+    k (I - n n^T / 2) with k = 2 / (3 r^2).
     """
-    total = moments[0]
-    for moment in moments[1:]:
-        total = add(total, moment)
-    n = state.normal
-    k = 2.0 / (3.0 * geometry.config.platform_radius ** 2)
-    along = 0.5 * dot(n, total)
-    return (k * (total[0] - along * n[0]), k * (total[1] - along * n[1]),
-            k * (total[2] - along * n[2]))
+    along = 0.5 * (n[0] * x + n[1] * y + n[2] * z)
+    return (k * (x - along * n[0]), k * (y - along * n[1]), k * (z - along * n[2]))
 
 
-def _transposed(rotation: list[list[Any]], x: Vec) -> Vec:
-    """R^T x: a base-axes vector in the rotated frame's axes."""
-    return (rotation[0][0] * x[0] + rotation[1][0] * x[1] + rotation[2][0] * x[2],
-            rotation[0][1] * x[0] + rotation[1][1] * x[1] + rotation[2][1] * x[2],
-            rotation[0][2] * x[0] + rotation[1][2] * x[1] + rotation[2][2] * x[2])
-
-
-def _rotated(rotation: list[list[Any]], x: Vec) -> Vec:
-    """R x."""
-    return (rotation[0][0] * x[0] + rotation[0][1] * x[1] + rotation[0][2] * x[2],
-            rotation[1][0] * x[0] + rotation[1][1] * x[1] + rotation[1][2] * x[2],
-            rotation[2][0] * x[0] + rotation[2][1] * x[1] + rotation[2][2] * x[2])
-
-
-def _times(tensor: tuple[tuple[float, ...], ...], x: Vec) -> Vec:
-    return (tensor[0][0] * x[0] + tensor[0][1] * x[1] + tensor[0][2] * x[2],
-            tensor[1][0] * x[0] + tensor[1][1] * x[1] + tensor[1][2] * x[2],
-            tensor[2][0] * x[0] + tensor[2][1] * x[1] + tensor[2][2] * x[2])
+def _platform_inertia(geometry: Geometry, state: LegState, motion: Motion) -> Wrench:
+    """Return the platform's inertia wrench in base axes with its moment about c."""
+    cfg = geometry.config
+    (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = geometry.platform_inertia  # type: ignore
+    # R_base_platform as LegState.rotation has it: columns (r00, r01, -nx), (r01, r11,
+    # -ny) and n. The tensor is in platform axes, so omega and alpha go there and back.
+    nx, ny, nz = state.normal
+    k = 1.0 / (1.0 + nz)
+    r00, r01, r11 = 1.0 - k * nx * nx, -k * nx * ny, 1.0 - k * ny * ny
+    wx, wy, wz = motion.platform_angular_velocity
+    ax, ay, az = motion.platform_angular_acceleration
+    bwx, bwy = r00 * wx + r01 * wy - nx * wz, r01 * wx + r11 * wy - ny * wz
+    bwz = nx * wx + ny * wy + nz * wz
+    bax, bay = r00 * ax + r01 * ay - nx * az, r01 * ax + r11 * ay - ny * az
+    baz = nx * ax + ny * ay + nz * az
+    jx = i00 * bwx + i01 * bwy + i02 * bwz  # I omega
+    jy = i10 * bwx + i11 * bwy + i12 * bwz
+    jz = i20 * bwx + i21 * bwy + i22 * bwz
+    mx = -(i00 * bax + i01 * bay + i02 * baz) - (bwy * jz - bwz * jy)
+    my = -(i10 * bax + i11 * bay + i12 * baz) - (bwz * jx - bwx * jz)
+    mz = -(i20 * bax + i21 * bay + i22 * baz) - (bwx * jy - bwy * jx)
+    moment_x = r00 * mx + r01 * my + nx * mz
+    moment_y = r01 * mx + r11 * my + ny * mz
+    moment_z = nz * mz - nx * mx - ny * my
+    gx, gy, gz = motion.platform_acceleration
+    mass = cfg.platform_mass
+    if not any(cfg.platform_mass_centre):  # the mass centre is c: no lever arm
+        return (-mass * gx, -mass * gy, -mass * gz, moment_x, moment_y, moment_z)
+    px, py, pz = cfg.platform_mass_centre
+    ox, oy, oz = (r00 * px + r01 * py + nx * pz, r01 * px + r11 * py + ny * pz,
+                  nz * pz - nx * px - ny * py)
+    # a_G = a_c + alpha x o + omega x (omega x o)
+    vx, vy, vz = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
+    fx = -mass * (gx + ay * oz - az * oy + wy * vz - wz * vy)
+    fy = -mass * (gy + az * ox - ax * oz + wz * vx - wx * vz)
+    fz = -mass * (gz + ax * oy - ay * ox + wx * vy - wy * vx)
+    return (fx, fy, fz, moment_x + oy * fz - oz * fy, moment_y + oz * fx - ox * fz,
+            moment_z + ox * fy - oy * fx)
 
 
 def inertia_loads(geometry: Geometry, state: LegState,
@@ -171,51 +249,28 @@ def inertia_loads(geometry: Geometry, state: LegState,
     rho_v, psi_ddot rho_v - psi_dot^2 rho_w); link t adds its sliding, (0, -2 psi_dot
     L_dot, L_ddot) (Coriolis and the leg's own acceleration).
     """
-    cfg = geometry.config
     platform: Wrench = ZERO_WRENCH
     if geometry.platform_inertia is not None:
-        mass, platform_tensor = cfg.platform_mass, geometry.platform_inertia
-        rotation = state.rotation()
-        omega, alpha = motion.platform_angular_velocity, motion.platform_angular_acceleration
-        accel = motion.platform_acceleration
-        offset = None
-        if any(cfg.platform_mass_centre):  # else the mass centre is c: no lever arm
-            offset = _rotated(rotation, cfg.platform_mass_centre)
-            accel = add(add(accel, cross(alpha, offset)), cross(omega, cross(omega, offset)))
-        omega_b, alpha_b = _transposed(rotation, omega), _transposed(rotation, alpha)
-        i_omega = _times(platform_tensor, omega_b)
-        moment_b = sub(scale(-1.0, _times(platform_tensor, alpha_b)), cross(omega_b, i_omega))
-        force = scale(-mass, accel)
-        moment = _rotated(rotation, moment_b)
-        if offset is not None:  # about c
-            moment = add(moment, cross(offset, force))
-        platform = force + moment  # type: ignore[assignment]
-    loads: dict[str, list[Wrench]] = {'s': [], 't': []}
+        platform = _platform_inertia(geometry, state, motion)
+    link_t: list[Wrench] = []
+    link_s: list[Wrench] = []
     for k in range(3):
         psi_dot, psi_ddot = motion.leg_angle_rates[k], motion.leg_angle_accelerations[k]
         spin = psi_dot * psi_dot
-        for link, tensors, masses, centres in (
-                ('s', geometry.link_s_inertia, cfg.link_s_mass, cfg.link_s_mass_centre),
-                ('t', geometry.link_t_inertia, cfg.link_t_mass, cfg.link_t_mass_centre)):
-            link_tensor = tensors[k]
-            if link_tensor is None:
-                loads[link].append(ZERO_WRENCH)
+        for link, loads in ((geometry.link_s_inertia[k], link_s),
+                            (geometry.link_t_inertia[k], link_t)):
+            if link is None:
+                loads.append(ZERO_WRENCH)
                 continue
-            tensor = link_tensor
-            mass = masses[k]
-            ru, rv, rw = centres[k]
-            if link == 't':  # from A_i: a_i is L along w
+            mass, (ru, rv, rw), (i_uu, i_vu, i_wu) = link
+            av, aw = -psi_ddot * rw - spin * rv, psi_ddot * rv - spin * rw
+            if loads is link_t:  # from A_i: a_i is L along w, and the link slides along w
                 rw = rw + state.lengths[k]
-            au = 0.0 * psi_dot
-            av = -psi_ddot * rw - spin * rv
-            aw = psi_ddot * rv - spin * rw
-            if link == 't':
-                av = av - 2.0 * psi_dot * motion.leg_rates[k]
-                aw = aw + motion.leg_accelerations[k]
-            fu, fv, fw = -mass * au, -mass * av, -mass * aw
-            # About the mass centre, then about A_i: M_A = M_G + rho x F.
-            mu = -(psi_ddot * tensor[0][0]) + (rv * fw - rw * fv)
-            mv = -(psi_ddot * tensor[1][0] - spin * tensor[2][0]) + (rw * fu - ru * fw)
-            mw = -(psi_ddot * tensor[2][0] + spin * tensor[1][0]) + (ru * fv - rv * fu)
-            loads[link].append((fu, fv, fw, mu, mv, mw))
-    return platform, loads['t'], loads['s']
+                av = av - psi_ddot * state.lengths[k] - 2.0 * psi_dot * motion.leg_rates[k]
+                aw = aw - spin * state.lengths[k] + motion.leg_accelerations[k]
+            fv, fw = -mass * av, -mass * aw
+            # About the mass centre, then about A_i: M_A = M_G + rho x F (F_u is zero).
+            loads.append((0.0 * fv, fv, fw, rv * fw - rw * fv - psi_ddot * i_uu,
+                          spin * i_wu - psi_ddot * i_vu - ru * fw,
+                          ru * fv - psi_ddot * i_wu - spin * i_vu))
+    return platform, link_t, link_s

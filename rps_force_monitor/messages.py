@@ -125,27 +125,29 @@ def pose_frame(frame_prefix: str = '') -> str:
     return f'{frame_prefix}base'
 
 
-def cycle_outputs(solved: Solved, actuator_joints: Sequence[str],
-                  frame_prefix: str = '') -> CycleOutputs:
+def cycle_outputs(solved: Solved, actuator_joints: Sequence[str], frame_prefix: str = '', *,
+                  reactions: bool = True) -> CycleOutputs:
     """
     Lay out the outputs of one solved cycle: topics, frames and values.
 
     ``actuator_forces`` echoes the received positions (and velocities when they
     came) and carries the actuator forces in ``effort``. Every header gets the
-    cycle's joint_states stamp.
+    cycle's joint_states stamp. With ``reactions`` False the reaction topics are
+    left out (``reactions`` is empty): a live cycle nobody takes them from.
     """
     s = solved.solution
-    wrenches = {'revolute': s.revolute.tolist(), 'prismatic': s.prismatic.tolist(),
-                'spherical': [row + [0.0, 0.0, 0.0] for row in s.spherical.tolist()]}
-    reactions = []
-    for topic, frame_id, joint, limb in reaction_frames(frame_prefix):
-        wrench = wrenches[joint][limb]
-        reactions.append(WrenchOutput(topic, frame_id, tuple(wrench[:3]),  # type: ignore
-                                      tuple(wrench[3:])))  # type: ignore
+    laid_out = []
+    if reactions:
+        wrenches = {'revolute': s.revolute.tolist(), 'prismatic': s.prismatic.tolist(),
+                    'spherical': [row + [0.0, 0.0, 0.0] for row in s.spherical.tolist()]}
+        for topic, frame_id, joint, limb in reaction_frames(frame_prefix):
+            wrench = wrenches[joint][limb]
+            laid_out.append(WrenchOutput(topic, frame_id, tuple(wrench[:3]),  # type: ignore
+                                         tuple(wrench[3:])))  # type: ignore
     return CycleOutputs(
         stamp_ns=solved.stamp_ns, joint_names=tuple(actuator_joints),
         positions=tuple(solved.positions), velocities=tuple(solved.velocities or ()),
-        efforts=tuple(s.actuator_forces.tolist()), reactions=tuple(reactions),
+        efforts=tuple(s.actuator_forces.tolist()), reactions=tuple(laid_out),
         pose_frame_id=pose_frame(frame_prefix),
         position=tuple(s.position.tolist()),  # type: ignore[arg-type]
         orientation_xyzw=tuple(s.orientation_xyzw.tolist()))  # type: ignore[arg-type]

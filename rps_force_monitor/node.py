@@ -20,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
@@ -56,6 +57,27 @@ _ARROW_COLOURS = {'revolute': (0.9, 0.3, 0.1), 'spherical': (0.1, 0.5, 0.9),
                   'actuator': (0.2, 0.8, 0.2)}
 
 
+class _Publisher:
+    """
+    A publisher that knows how many subscriptions it has without asking rmw each cycle.
+
+    The count follows the publisher's matched events, and :meth:`refresh` (called at
+    the diagnostics rate) reads it afresh in case an event was missed.
+    """
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> None:
+        self.subscriptions = 0
+        self.publisher = node.create_publisher(
+            msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=self._matched))
+        self.refresh()
+
+    def _matched(self, info: Any) -> None:
+        self.subscriptions = info.current_count
+
+    def refresh(self) -> None:
+        self.subscriptions = self.publisher.get_subscription_count()
+
+
 class _OutputMessages:
     """
     One message per output topic, refilled and published every cycle.
@@ -63,47 +85,55 @@ class _OutputMessages:
     Filling an rclpy message costs a fraction of constructing one (whose every field
     default is built first), and publish() serialises at once, so reuse is safe. The
     frame ids and joint names never change: they are set here once. A topic nobody
-    subscribes to is not serialised at all: with volatile durability no late joiner
-    could receive it anyway.
+    subscribes to is not serialised at all, and its content not even laid out: with
+    volatile durability no late joiner could receive it anyway.
     """
 
     def __init__(self, node: Node, config: MonitorConfig, qos: QoSProfile) -> None:
         self.joint_states = JointState(name=list(config.actuator_joints))
-        self.joint_publisher = node.create_publisher(JointState, 'actuator_forces', qos)
+        self.joint_publisher = _Publisher(node, JointState, 'actuator_forces', qos)
         self.wrenches = []
         for topic, frame_id, _, _ in reaction_frames(config.frame_prefix):
             msg = WrenchStamped()
             msg.header.frame_id = frame_id
-            self.wrenches.append((msg, node.create_publisher(WrenchStamped, topic, qos)))
+            self.wrenches.append((msg, _Publisher(node, WrenchStamped, topic, qos)))
         self.pose = PoseStamped()
         self.pose.header.frame_id = pose_frame(config.frame_prefix)
-        self.pose_publisher = node.create_publisher(PoseStamped, 'platform_pose', qos)
+        self.pose_publisher = _Publisher(node, PoseStamped, 'platform_pose', qos)
+        self.publishers = [self.joint_publisher, self.pose_publisher] + [
+            publisher for _, publisher in self.wrenches]
+
+    def wanted(self) -> tuple[bool, bool]:
+        """Say whether anybody takes actuator_forces, and anybody any other output."""
+        return (self.joint_publisher.subscriptions > 0, self.pose_publisher.subscriptions > 0
+                or any(publisher.subscriptions for _, publisher in self.wrenches))
 
     def publish(self, outputs: CycleOutputs) -> None:
         sec, nanosec = divmod(outputs.stamp_ns, 1_000_000_000)
         stamp = Time(sec=sec, nanosec=nanosec)
-        joints = self.joint_states
-        joints.header.stamp = stamp
-        joints.position = array.array('d', outputs.positions)
-        joints.velocity = array.array('d', outputs.velocities)
-        joints.effort = array.array('d', outputs.efforts)
-        self.joint_publisher.publish(joints)
+        if self.joint_publisher.subscriptions:
+            joints = self.joint_states
+            joints.header.stamp = stamp
+            joints.position = array.array('d', outputs.positions)
+            joints.velocity = array.array('d', outputs.velocities)
+            joints.effort = array.array('d', outputs.efforts)
+            self.joint_publisher.publisher.publish(joints)
         for (msg, publisher), reaction in zip(self.wrenches, outputs.reactions):
-            if not publisher.get_subscription_count():
+            if not publisher.subscriptions:
                 continue
             msg.header.stamp = stamp
             force, torque = msg.wrench.force, msg.wrench.torque
             force.x, force.y, force.z = reaction.force
             torque.x, torque.y, torque.z = reaction.torque
-            publisher.publish(msg)
-        if not self.pose_publisher.get_subscription_count():
+            publisher.publisher.publish(msg)
+        if not self.pose_publisher.subscriptions:
             return
         pose = self.pose
         pose.header.stamp = stamp
         position, orientation = pose.pose.position, pose.pose.orientation
         position.x, position.y, position.z = outputs.position
         orientation.x, orientation.y, orientation.z, orientation.w = outputs.orientation_xyzw
-        self.pose_publisher.publish(pose)
+        self.pose_publisher.publisher.publish(pose)
 
 
 def _range_text(spec: ParameterSpec) -> str:
@@ -204,8 +234,10 @@ class ForceMonitorNode(Node):
             self.get_logger().error(f'joint_states: {err}', throttle_duration_sec=1.0)
             return
         if isinstance(outcome, Solved):  # publish first: the bookkeeping can wait
-            self.outputs.publish(cycle_outputs(outcome, self.config.actuator_joints,
-                                               self.config.frame_prefix))
+            joints, others = self.outputs.wanted()
+            if joints or others:
+                self.outputs.publish(cycle_outputs(outcome, self.config.actuator_joints,
+                                                   self.config.frame_prefix, reactions=others))
             if self.marker_publisher is not None:
                 self.marker_publisher.publish(self._markers(outcome, msg.header))
         else:
@@ -217,6 +249,8 @@ class ForceMonitorNode(Node):
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""
         now = self._now_ns()
+        for publisher in self.outputs.publishers:
+            publisher.refresh()
         self.diagnostics_publisher.publish(
             diagnostics_message(RCLPY_TYPES, now, self.diagnostics.report(now)))
 

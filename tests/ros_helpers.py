@@ -82,18 +82,28 @@ class Probe:
         self.received: dict[str, list[Any]] = {topic: [] for topic in OUTPUTS}
         self.received['/diagnostics'] = []
         self.received['reaction_markers'] = []
-        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        types = {'actuator_forces': JointState, 'platform_pose': PoseStamped,
-                 '/diagnostics': DiagnosticArray, 'reaction_markers': MarkerArray}
-        self._subscriptions = [
-            self.node.create_subscription(types.get(topic, WrenchStamped), topic,
-                                          self._recorder(topic), reliable)
-            for topic in self.received]
+        self._subscriptions = [self._subscribe(topic) for topic in self.received]
         self.joint_states = self.node.create_publisher(JointState, 'joint_states',
                                                        qos_profile_sensor_data)
         self.platform_wrench = self.node.create_publisher(WrenchStamped, 'platform_wrench',
                                                           qos_profile_sensor_data)
         self.clock = self.node.create_publisher(Clock, '/clock', 10)
+
+    def _subscribe(self, topic: str) -> Any:
+        types = {'actuator_forces': JointState, 'platform_pose': PoseStamped,
+                 '/diagnostics': DiagnosticArray, 'reaction_markers': MarkerArray}
+        return self.node.create_subscription(
+            types.get(topic, WrenchStamped), topic, self._recorder(topic),
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+
+    def unsubscribe_outputs(self) -> None:
+        """Leave the eleven output topics (the monitor's first eleven publishers)."""
+        for subscription in self._subscriptions[:len(OUTPUTS)]:
+            self.node.destroy_subscription(subscription)
+
+    def subscribe_outputs(self) -> None:
+        """Take the eleven output topics again, with new subscriptions."""
+        self._subscriptions[:len(OUTPUTS)] = [self._subscribe(topic) for topic in OUTPUTS]
 
     def _recorder(self, topic: str) -> Callable[[Any], None]:
         def record(msg: Any) -> None:
@@ -113,7 +123,8 @@ class Probe:
         def connected() -> bool:
             return (self.joint_states.get_subscription_count() > 0
                     and self.platform_wrench.get_subscription_count() > 0
-                    and all(s.get_publisher_count() > 0 for s in self._subscriptions[:11]))
+                    and all(s.get_publisher_count() > 0
+                            for s in self._subscriptions[:len(OUTPUTS)]))
         assert self.spin_until(connected, timeout), 'the monitor never connected'
         # Matched on our side does not mean matched on the monitor's: best-effort samples
         # sent in between are lost. Let discovery settle on both sides.

@@ -125,6 +125,33 @@ def test_outputs_equal_the_api_and_carry_the_input_stamp(monitor, params_file):
         assert all(stamp_ns(m) == stamp for m in outputs.values())
 
 
+def test_subscribers_that_leave_and_come_back_get_every_output(monitor, params_file):
+    """The node skips topics nobody takes; it must notice subscribers coming and going."""
+    probe = monitor('-p', 'diagnostics_period:=60.0')  # the matched events alone, no refresh
+    reference = Mechanism.from_params_file(params_file)
+    poses = _poses(reference, 3, seed=5)
+
+    def cycle(k):
+        stamp = 1000 * SECOND + k * 10 * MS
+        probe.send_wrench(stamp - 2 * MS, [1.0, 2.0, -30.0, 0.1, 0.2, 0.3], 'base')
+        probe.spin_until(lambda: False, 0.01)
+        probe.send_joints(stamp, poses.lengths[k] - 0.3)
+        return stamp
+
+    probe.wait_cycle(cycle(0))
+    probe.unsubscribe_outputs()
+    probe.spin_until(lambda: False, 1.0)  # the monitor sees them go
+    gone = cycle(1)
+    probe.spin_until(lambda: False, 0.5)
+    assert probe.outputs_at(gone) == {}
+    probe.subscribe_outputs()
+    probe.wait_for_monitor()
+    outputs = probe.wait_cycle(cycle(2))
+    expected = reference.solve(poses.lengths[2], [1.0, 2.0, -30.0, 0.1, 0.2, 0.3],
+                               platform_wrench_frame='base')
+    _assert_cycle_matches(outputs, expected, poses.lengths[2] - 0.3)
+
+
 def test_platform_and_sensor_frames(monitor, params_file):
     probe = monitor()
     reference = Mechanism.from_params_file(params_file)

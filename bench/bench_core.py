@@ -61,14 +61,19 @@ def bench_cycle(config: MechanismConfig, n: int) -> tuple[float, float]:
     return median_us(times[0]), median_us(times[1])
 
 
-def bench_batch(config: MechanismConfig, n: int, repeats: int) -> float:
+def bench_batch(config: MechanismConfig, n: int, repeats: int,
+                moving: bool = False) -> float:
     mechanism = Mechanism(config)
     lengths = smooth_path(mechanism, n)
+    motion = {}
+    if moving:
+        rates = np.gradient(lengths, 1e-3, axis=0)
+        motion = {'leg_rates': rates, 'leg_accelerations': np.gradient(rates, 1e-3, axis=0)}
     wrench = np.array([10.0, 5.0, -78.2, 3.0, 4.0, 2.0])
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        result = mechanism.solve_batch(lengths, wrench)
+        result = mechanism.solve_batch(lengths, wrench, **motion)
         times.append(time.perf_counter() - start)
         assert result.ok.all()
     return statistics.median(times)
@@ -151,6 +156,9 @@ def main() -> None:
             print(f'  Mechanism.solve with leg rates and accelerations (inertia of all seven '
                   f'bodies), interleaved with the above: median {moving:.1f} us, '
                   f'+{100 * (moving / cycle - 1):.0f} %')
+            batch = bench_batch(config, args.batch, args.repeats, moving=True)
+            print(f'  Mechanism.solve_batch N={args.batch} with leg rates and accelerations: '
+                  f'median {batch * 1e3:.0f} ms = {args.batch / batch:,.0f} samples/s')
     m = bench_methods(MechanismConfig(**WITH_MASSES), 2000, args.method_batch,  # type: ignore
                       args.repeats)
     print('[statics at the same poses and loads: decoupled vs the 42-unknown solve]')

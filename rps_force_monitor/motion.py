@@ -113,59 +113,59 @@ def motion_of(geometry: Geometry, state: LegState, leg_rates: list[Any],
     m00, m01, m02 = a1 * a2 * det, -b0 * a2 * det, b0 * b1 * det
     m10, m11, m12 = b1 * b2 * det, a0 * a2 * det, -a0 * b1 * det
     m20, m21, m22 = -a1 * b2 * det, b0 * b2 * det, a0 * a1 * det
-    # rho' and h' less their psi' terms; the first derivative of the closure.
-    u0, u1, u2 = ld0 * c0, ld1 * c1, ld2 * c2
-    e0, e1, e2 = ld0 * s0, ld1 * s1, ld2 * s2
-    g0 = -(p0 * u0 + q0 * u1 + d0 * (e0 - e1))
-    g1 = -(p1 * u1 + q1 * u2 + d1 * (e1 - e2))
-    g2 = -(p2 * u2 + q2 * u0 + d2 * (e2 - e0))
+    # rho' and h' less their psi' terms (rdp, hdp); the first derivative of the closure.
+    rdp0, rdp1, rdp2 = ld0 * c0, ld1 * c1, ld2 * c2
+    hdp0, hdp1, hdp2 = ld0 * s0, ld1 * s1, ld2 * s2
+    g0 = -(p0 * rdp0 + q0 * rdp1 + d0 * (hdp0 - hdp1))
+    g1 = -(p1 * rdp1 + q1 * rdp2 + d1 * (hdp1 - hdp2))
+    g2 = -(p2 * rdp2 + q2 * rdp0 + d2 * (hdp2 - hdp0))
     pd0 = m00 * g0 + m01 * g1 + m02 * g2
     pd1 = m10 * g0 + m11 * g1 + m12 * g2
     pd2 = m20 * g0 + m21 * g1 + m22 * g2
-    rd0, rd1, rd2 = u0 - pd0 * h0, u1 - pd1 * h1, u2 - pd2 * h2
-    hd0, hd1, hd2 = e0 + pd0 * lc0, e1 + pd1 * lc1, e2 + pd2 * lc2
-    # rho'' and h'' less their psi'' terms; the second derivative of the closure.
-    f0 = ldd0 * c0 - pd0 * (2.0 * e0 + pd0 * lc0)
-    f1 = ldd1 * c1 - pd1 * (2.0 * e1 + pd1 * lc1)
-    f2 = ldd2 * c2 - pd2 * (2.0 * e2 + pd2 * lc2)
-    e0 = ldd0 * s0 + pd0 * (2.0 * u0 - pd0 * h0)
-    e1 = ldd1 * s1 + pd1 * (2.0 * u1 - pd1 * h1)
-    e2 = ldd2 * s2 + pd2 * (2.0 * u2 - pd2 * h2)
-    x0, x1, x2 = hd0 - hd1, hd1 - hd2, hd2 - hd0
-    g0 = -(rd0 * rd0 + rd1 * rd1 - 2.0 * k0 * rd0 * rd1 + x0 * x0
-           + p0 * f0 + q0 * f1 + d0 * (e0 - e1))
-    g1 = -(rd1 * rd1 + rd2 * rd2 - 2.0 * k1 * rd1 * rd2 + x1 * x1
-           + p1 * f1 + q1 * f2 + d1 * (e1 - e2))
-    g2 = -(rd2 * rd2 + rd0 * rd0 - 2.0 * k2 * rd2 * rd0 + x2 * x2
-           + p2 * f2 + q2 * f0 + d2 * (e2 - e0))
+    rd0, rd1, rd2 = rdp0 - pd0 * h0, rdp1 - pd1 * h1, rdp2 - pd2 * h2
+    hd0, hd1, hd2 = hdp0 + pd0 * lc0, hdp1 + pd1 * lc1, hdp2 + pd2 * lc2
+    # rho'' and h'' less their psi'' terms (rddp, hddp); the second derivative.
+    rddp0 = ldd0 * c0 - pd0 * (2.0 * hdp0 + pd0 * lc0)
+    rddp1 = ldd1 * c1 - pd1 * (2.0 * hdp1 + pd1 * lc1)
+    rddp2 = ldd2 * c2 - pd2 * (2.0 * hdp2 + pd2 * lc2)
+    hddp0 = ldd0 * s0 + pd0 * (2.0 * rdp0 - pd0 * h0)
+    hddp1 = ldd1 * s1 + pd1 * (2.0 * rdp1 - pd1 * h1)
+    hddp2 = ldd2 * s2 + pd2 * (2.0 * rdp2 - pd2 * h2)
+    dh0, dh1, dh2 = hd0 - hd1, hd1 - hd2, hd2 - hd0
+    g0 = -(rd0 * rd0 + rd1 * rd1 - 2.0 * k0 * rd0 * rd1 + dh0 * dh0
+           + p0 * rddp0 + q0 * rddp1 + d0 * (hddp0 - hddp1))
+    g1 = -(rd1 * rd1 + rd2 * rd2 - 2.0 * k1 * rd1 * rd2 + dh1 * dh1
+           + p1 * rddp1 + q1 * rddp2 + d1 * (hddp1 - hddp2))
+    g2 = -(rd2 * rd2 + rd0 * rd0 - 2.0 * k2 * rd2 * rd0 + dh2 * dh2
+           + p2 * rddp2 + q2 * rddp0 + d2 * (hddp2 - hddp0))
     pdd0 = m00 * g0 + m01 * g1 + m02 * g2
     pdd1 = m10 * g0 + m11 * g1 + m12 * g2
     pdd2 = m20 * g0 + m21 * g1 + m22 * g2
-    rdd0, rdd1, rdd2 = f0 - pdd0 * h0, f1 - pdd1 * h1, f2 - pdd2 * h2
-    hdd0, hdd1, hdd2 = e0 + pdd0 * lc0, e1 + pdd1 * lc1, e2 + pdd2 * lc2
+    rdd0, rdd1, rdd2 = rddp0 - pdd0 * h0, rddp1 - pdd1 * h1, rddp2 - pdd2 * h2
+    hdd0, hdd1, hdd2 = hddp0 + pdd0 * lc0, hddp1 + pdd1 * lc1, hddp2 + pdd2 * lc2
 
     # The platform: c is the centroid of the a_i; with r_i = a_i - c summing to zero,
     # sum r_i x (da_i - dc) = sum r_i x da_i, so omega and alpha need no dc. With
     # da_i = (rho' cos theta_i, rho' sin theta_i, h'), r_i x da_i has the z component
-    # rho' (r_i . (sin theta_i, -cos theta_i, 0)) = rho' (c_y cos theta_i - c_x sin theta_i).
+    # rho' r_i . u_i = rho' (c_y cos theta_i - c_x sin theta_i): ru_i.
     ct0, ct1, ct2 = geometry.cos_theta
     st0, st1, st2 = geometry.sin_theta
     third = 1.0 / 3.0
     c_ddot = ((rdd0 * ct0 + rdd1 * ct1 + rdd2 * ct2) * third,
               (rdd0 * st0 + rdd1 * st1 + rdd2 * st2) * third, (hdd0 + hdd1 + hdd2) * third)
     cx, cy, cz = state.position
-    x0, y0, z0 = rho0 * ct0 - cx, rho0 * st0 - cy, h0 - cz
-    x1, y1, z1 = rho1 * ct1 - cx, rho1 * st1 - cy, h1 - cz
-    x2, y2, z2 = rho2 * ct2 - cx, rho2 * st2 - cy, h2 - cz
-    w0, w1, w2 = cy * ct0 - cx * st0, cy * ct1 - cx * st1, cy * ct2 - cx * st2
-    tx = y0 * hd0 - z0 * rd0 * st0 + y1 * hd1 - z1 * rd1 * st1 + y2 * hd2 - z2 * rd2 * st2
-    ty = z0 * rd0 * ct0 - x0 * hd0 + z1 * rd1 * ct1 - x1 * hd1 + z2 * rd2 * ct2 - x2 * hd2
-    tz = rd0 * w0 + rd1 * w1 + rd2 * w2
-    ax = (y0 * hdd0 - z0 * rdd0 * st0 + y1 * hdd1 - z1 * rdd1 * st1 + y2 * hdd2
-          - z2 * rdd2 * st2)
-    ay = (z0 * rdd0 * ct0 - x0 * hdd0 + z1 * rdd1 * ct1 - x1 * hdd1 + z2 * rdd2 * ct2
-          - x2 * hdd2)
-    az = rdd0 * w0 + rdd1 * w1 + rdd2 * w2
+    rx0, ry0, rz0 = rho0 * ct0 - cx, rho0 * st0 - cy, h0 - cz
+    rx1, ry1, rz1 = rho1 * ct1 - cx, rho1 * st1 - cy, h1 - cz
+    rx2, ry2, rz2 = rho2 * ct2 - cx, rho2 * st2 - cy, h2 - cz
+    ru0, ru1, ru2 = cy * ct0 - cx * st0, cy * ct1 - cx * st1, cy * ct2 - cx * st2
+    tx = ry0 * hd0 - rz0 * rd0 * st0 + ry1 * hd1 - rz1 * rd1 * st1 + ry2 * hd2 - rz2 * rd2 * st2
+    ty = rz0 * rd0 * ct0 - rx0 * hd0 + rz1 * rd1 * ct1 - rx1 * hd1 + rz2 * rd2 * ct2 - rx2 * hd2
+    tz = rd0 * ru0 + rd1 * ru1 + rd2 * ru2
+    ax = (ry0 * hdd0 - rz0 * rdd0 * st0 + ry1 * hdd1 - rz1 * rdd1 * st1 + ry2 * hdd2
+          - rz2 * rdd2 * st2)
+    ay = (rz0 * rdd0 * ct0 - rx0 * hdd0 + rz1 * rdd1 * ct1 - rx1 * hdd1 + rz2 * rdd2 * ct2
+          - rx2 * hdd2)
+    az = rdd0 * ru0 + rdd1 * ru1 + rdd2 * ru2
     n = state.normal
     k_rigid = 2.0 / (3.0 * geometry.config.platform_radius ** 2)
     omega = _rigid(k_rigid, n, tx, ty, tz)

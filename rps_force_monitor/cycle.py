@@ -18,12 +18,12 @@ from typing import Union
 
 import numpy as np
 
-from rps_force_monitor.config import MonitorConfig, SensorFrame
+from rps_force_monitor.config import MonitorConfig
 from rps_force_monitor.errors import (
     ForwardKinematicsError, InputError, SingularPoseError, UnreachableLengthsError)
 from rps_force_monitor.mechanism import Mechanism
 from rps_force_monitor.results import SampleStatus, Solution
-from rps_force_monitor.screws import rotation_from_quaternion, transform_wrench
+from rps_force_monitor.screws import FloatArray, rotation_from_quaternion, transform_wrench
 
 __all__ = ['JointStateInput', 'MonitorCycle', 'Prepared', 'Refusal', 'Refused', 'Solved',
            'WrenchInput']
@@ -176,11 +176,14 @@ class MonitorCycle:
         self.mechanism = mechanism
         self.config = config
         prefix = config.frame_prefix
-        self._frames: dict[str, str | SensorFrame] = {}
+        # A sensor frame maps to its pose on the platform, its rotation built once here
+        # rather than from the quaternion at every wrench message.
+        self._frames: dict[str, str | tuple[FloatArray, tuple[float, float, float]]] = {}
         for name in ('base', 'platform'):
             self._frames[name] = self._frames[prefix + name] = name
         for name, frame in config.sensor_frames.items():
-            self._frames[name] = self._frames[prefix + name] = frame
+            self._frames[name] = self._frames[prefix + name] = (
+                rotation_from_quaternion(frame.rotation_xyzw), frame.translation)
         self._timeout_ns = int(round(config.wrench_timeout * 1e9))
         self.rates = LegRateEstimator(config.acceleration_filter_time_constant)
         self._wrench: _HeldWrench | None = None
@@ -202,9 +205,8 @@ class MonitorCycle:
         values = tuple(float(x) for x in message.force) + tuple(float(x) for x in message.torque)
         if len(values) != 6 or not all(map(math.isfinite, values)):
             return WrenchProblem.NON_FINITE
-        if isinstance(frame, SensorFrame):  # fixed on the platform: move it there now
-            values = tuple(transform_wrench(values, rotation_from_quaternion(frame.rotation_xyzw),
-                                            frame.translation).tolist())
+        if not isinstance(frame, str):  # a sensor fixed on the platform: move it there now
+            values = tuple(transform_wrench(values, *frame).tolist())
             frame = 'platform'
         self._wrench = _HeldWrench(message.stamp_ns, frame, values)
         return None

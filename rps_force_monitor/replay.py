@@ -309,10 +309,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.plot is not None:
             from rps_force_monitor.plot import plot_replay
             plot_replay(summary, args.plot)
-    except UsageError as err:
-        print(f'ERROR: {err}', file=sys.stderr)
-        return EXIT_FAILED
-    except (RpsForceMonitorError, OSError) as err:  # BagError and ConfigError among them
+    except (UsageError, RpsForceMonitorError, OSError) as err:  # BagError, ConfigError too
         print(f'ERROR: {err}', file=sys.stderr)
         return EXIT_FAILED
     if not args.quiet:

@@ -16,7 +16,7 @@ import numpy as np
 
 from rps_force_monitor.screws import FloatArray
 
-__all__ = ['ARRAY', 'FLOAT', 'Backend', 'Scalar', 'Vec', 'add', 'cross', 'dot', 'largest_abs',
+__all__ = ['ARRAY', 'FLOAT', 'Backend', 'Scalar', 'Vec', 'add', 'cross', 'largest_abs',
            'pack', 'scale', 'sub', 'unpack']
 
 Scalar = Union[float, FloatArray]
@@ -55,10 +55,6 @@ def sub(a: Vec, b: Vec) -> Vec:
 
 def scale(k: Scalar, a: Vec) -> Vec:
     return (k * a[0], k * a[1], k * a[2])
-
-
-def dot(a: Vec, b: Vec) -> Any:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def cross(a: Vec, b: Vec) -> Vec:

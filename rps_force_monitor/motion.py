@@ -200,33 +200,30 @@ def _platform_inertia(geometry: Geometry, state: LegState, motion: Motion) -> Wr
     """Return the platform's inertia wrench in base axes with its moment about c."""
     cfg = geometry.config
     (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = geometry.platform_inertia  # type: ignore
-    # R_base_platform as LegState.rotation has it: columns (r00, r01, -nx), (r01, r11,
-    # -ny) and n. The tensor is in platform axes, so omega and alpha go there and back.
-    nx, ny, nz = state.normal
-    k = 1.0 / (1.0 + nz)
-    r00, r01, r11 = 1.0 - k * nx * nx, -k * nx * ny, 1.0 - k * ny * ny
+    # The tensor is in platform axes: omega and alpha go there (R^T) and the moment back.
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = state.rotation()
     wx, wy, wz = motion.platform_angular_velocity
     ax, ay, az = motion.platform_angular_acceleration
-    bwx, bwy = r00 * wx + r01 * wy - nx * wz, r01 * wx + r11 * wy - ny * wz
-    bwz = nx * wx + ny * wy + nz * wz
-    bax, bay = r00 * ax + r01 * ay - nx * az, r01 * ax + r11 * ay - ny * az
-    baz = nx * ax + ny * ay + nz * az
+    bwx, bwy = r00 * wx + r10 * wy + r20 * wz, r01 * wx + r11 * wy + r21 * wz
+    bwz = r02 * wx + r12 * wy + r22 * wz
+    bax, bay = r00 * ax + r10 * ay + r20 * az, r01 * ax + r11 * ay + r21 * az
+    baz = r02 * ax + r12 * ay + r22 * az
     jx = i00 * bwx + i01 * bwy + i02 * bwz  # I omega
     jy = i10 * bwx + i11 * bwy + i12 * bwz
     jz = i20 * bwx + i21 * bwy + i22 * bwz
     mx = -(i00 * bax + i01 * bay + i02 * baz) - (bwy * jz - bwz * jy)
     my = -(i10 * bax + i11 * bay + i12 * baz) - (bwz * jx - bwx * jz)
     mz = -(i20 * bax + i21 * bay + i22 * baz) - (bwx * jy - bwy * jx)
-    moment_x = r00 * mx + r01 * my + nx * mz
-    moment_y = r01 * mx + r11 * my + ny * mz
-    moment_z = nz * mz - nx * mx - ny * my
+    moment_x = r00 * mx + r01 * my + r02 * mz
+    moment_y = r10 * mx + r11 * my + r12 * mz
+    moment_z = r20 * mx + r21 * my + r22 * mz
     gx, gy, gz = motion.platform_acceleration
     mass = cfg.platform_mass
     if not any(cfg.platform_mass_centre):  # the mass centre is c: no lever arm
         return (-mass * gx, -mass * gy, -mass * gz, moment_x, moment_y, moment_z)
     px, py, pz = cfg.platform_mass_centre
-    ox, oy, oz = (r00 * px + r01 * py + nx * pz, r01 * px + r11 * py + ny * pz,
-                  nz * pz - nx * px - ny * py)
+    ox, oy, oz = (r00 * px + r01 * py + r02 * pz, r10 * px + r11 * py + r12 * pz,
+                  r20 * px + r21 * py + r22 * pz)
     # a_G = a_c + alpha x o + omega x (omega x o)
     vx, vy, vz = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
     fx = -mass * (gx + ay * oz - az * oy + wy * vz - wz * vy)

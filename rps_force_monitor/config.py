@@ -54,6 +54,12 @@ class ParameterSpec:
     lengths: tuple[int, ...] = ()  # admitted array lengths for 'double_array'
     read_only: bool = True
 
+    def interval(self) -> str:
+        """Return the admitted range in interval notation, ``(0, inf)`` say."""
+        low = '(' if self.exclusive_minimum else '['
+        high = ']' if math.isfinite(self.maximum) else ')'
+        return f'{low}{self.minimum:g}, {self.maximum:g}{high}'
+
 
 MECHANISM_PARAMETERS: dict[str, ParameterSpec] = {
     spec.name: spec
@@ -261,11 +267,9 @@ class MechanismConfig:
             if name in ('link_s_mass', 'link_t_mass'):
                 value = tuple(value) * 3 if len(value) == 1 else tuple(value)
             elif name in ('link_s_mass_centre', 'link_t_mass_centre'):
-                rows = [tuple(value[k:k + 3]) for k in range(0, len(value), 3)]
-                value = tuple(rows * 3 if len(rows) == 1 else rows)
+                value = _per_limb_rows(value, 3)
             elif name in ('link_s_inertia', 'link_t_inertia'):
-                rows = [tuple(value[k:k + 6]) for k in range(0, len(value), 6)]
-                value = tuple(rows * 3 if len(rows) == 1 else rows)
+                value = _per_limb_rows(value, 6)
             elif isinstance(value, list):
                 value = tuple(value)
             kwargs[name] = value
@@ -366,6 +370,12 @@ class MonitorConfig:
     def from_params_file(cls, path: str | Path, *, node_name: str = NODE_NAME) -> MonitorConfig:
         """Read a standard ROS 2 parameters file (``/**:`` -> ``ros__parameters:``)."""
         return cls.from_params(read_params_file(path, node_name=node_name))
+
+
+def _per_limb_rows(values: Sequence[float], width: int) -> tuple[tuple[float, ...], ...]:
+    """Split a flat list into rows of ``width``: one row for all limbs, or one per limb."""
+    rows = [tuple(values[k:k + width]) for k in range(0, len(values), width)]
+    return tuple(rows * 3 if len(rows) == 1 else rows)
 
 
 def inertia_matrix(urdf: Sequence[float]) -> list[list[float]]:
@@ -557,7 +567,5 @@ def _check_range(spec: ParameterSpec, item: Any, whole: Any) -> None:
         raise ConfigError(f'parameter {spec.name!r} = {whole!r}: must be finite')
     below = item <= spec.minimum if spec.exclusive_minimum else item < spec.minimum
     if below or item > spec.maximum:
-        low = '(' if spec.exclusive_minimum else '['
-        high = ']' if math.isfinite(spec.maximum) else ')'
         raise ConfigError(f'parameter {spec.name!r} = {whole!r}: allowed range is '
-                          f'{low}{spec.minimum:g}, {spec.maximum:g}{high}')
+                          f'{spec.interval()}')

@@ -141,9 +141,7 @@ def _range_text(spec: ParameterSpec) -> str:
         return ''
     if spec.minimum == -math.inf and spec.maximum == math.inf:
         return 'any finite value'
-    low = '(' if spec.exclusive_minimum else '['
-    high = ']' if math.isfinite(spec.maximum) else ')'
-    return f'range {low}{spec.minimum:g}, {spec.maximum:g}{high}'
+    return f'range {spec.interval()}'
 
 
 class ForceMonitorNode(Node):

@@ -19,7 +19,7 @@ import sys
 import time
 from typing import Any
 
-from rps_force_monitor.bags import BagError, OUTPUT_TYPES, STORAGES
+from rps_force_monitor.bags import BagError, output_topic, OUTPUT_TYPES, STORAGES
 from rps_force_monitor.cli import ArgumentParser, UsageError
 
 __all__ = ['play_main', 'record_main']
@@ -159,9 +159,8 @@ def _record(args: Any) -> int:
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     counts: dict[str, int] = {}
     subscriptions = []
-    prefix = args.namespace.rstrip('/')
     for topic, msgtype in OUTPUT_TYPES.items():
-        name = '/diagnostics' if topic == 'diagnostics' else f'{prefix}/{topic}'
+        name = output_topic(topic, args.namespace)
         connection = writer.add_connection(name, msgtype, typestore=store)
 
         def record(raw: bytes, connection: Any = connection, name: str = name) -> None:

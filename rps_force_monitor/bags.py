@@ -25,7 +25,7 @@ from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.messages import MessageTypes, OUTPUT_TOPICS
 
 __all__ = ['BagError', 'InputBag', 'OutputBag', 'OUTPUT_TYPES', 'STORAGES', 'message_types',
-           'typestore']
+           'output_topic', 'typestore']
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
@@ -34,6 +34,11 @@ OUTPUT_TYPES = {topic: (JOINT_STATE if topic == 'actuator_forces' else
                         WRENCH_STAMPED) for topic in OUTPUT_TOPICS}
 OUTPUT_TYPES['diagnostics'] = 'diagnostic_msgs/msg/DiagnosticArray'
 STORAGES = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
+
+
+def output_topic(topic: str, namespace: str = '') -> str:
+    """Return the full name of an output topic: /diagnostics is global, the rest namespaced."""
+    return '/diagnostics' if topic == 'diagnostics' else f'{namespace.rstrip("/")}/{topic}'
 
 
 class BagError(RpsForceMonitorError):
@@ -127,7 +132,6 @@ class OutputBag:
         if path.exists():
             raise BagError(f'output bag {str(path)!r} exists already: not overwriting it')
         self.path = path
-        self.namespace = namespace.rstrip('/')
         try:
             self._writer = Writer(path, version=Writer.VERSION_LATEST,
                                   storage_plugin=STORAGES[storage])
@@ -137,9 +141,8 @@ class OutputBag:
         self._connections = {}
         store = typestore()
         for topic, msgtype in OUTPUT_TYPES.items():
-            name = f'/{topic}' if topic == 'diagnostics' else f'{self.namespace}/{topic}'
-            self._connections[topic] = (self._writer.add_connection(name, msgtype,
-                                                                    typestore=store), msgtype)
+            self._connections[topic] = (self._writer.add_connection(
+                output_topic(topic, namespace), msgtype, typestore=store), msgtype)
         self.counts = dict.fromkeys(OUTPUT_TYPES, 0)
 
     def write(self, topic: str, timestamp: int, message: Any) -> None:

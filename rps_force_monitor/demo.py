@@ -26,7 +26,7 @@ import numpy as np
 
 from rps_force_monitor.config import share_directory
 from rps_force_monitor.mechanism import Mechanism
-from rps_force_monitor.messages import REACTION_TOPICS
+from rps_force_monitor.messages import REACTION_TOPICS, stamp_ns
 
 __all__ = ['main']
 
@@ -92,13 +92,11 @@ def main(argv: list[str] | None = None) -> int:
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
     def on_forces(msg: JointState) -> None:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        received.append((stamp, time.monotonic(), list(msg.effort)))
+        received.append((stamp_ns(msg.header.stamp), time.monotonic(), list(msg.effort)))
 
     def on_reaction(topic: str) -> Any:
         def record(msg: WrenchStamped) -> None:
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            reactions.setdefault(stamp, {})[topic] = msg
+            reactions.setdefault(stamp_ns(msg.header.stamp), {})[topic] = msg
         return record
 
     node.create_subscription(JointState, 'actuator_forces', on_forces, reliable)

@@ -24,8 +24,8 @@ from rosbags.typesys import get_typestore, Stores
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.messages import MessageTypes, OUTPUT_TOPICS
 
-__all__ = ['BagError', 'InputBag', 'OutputBag', 'OUTPUT_TYPES', 'STORAGES', 'message_types',
-           'output_topic', 'typestore']
+__all__ = ['absolute_namespace', 'BagError', 'InputBag', 'OutputBag', 'OUTPUT_TYPES',
+           'STORAGES', 'message_types', 'output_topic', 'typestore']
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
@@ -36,9 +36,16 @@ OUTPUT_TYPES['diagnostics'] = 'diagnostic_msgs/msg/DiagnosticArray'
 STORAGES = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
 
 
+def absolute_namespace(namespace: str) -> str:
+    """Return a namespace as ROS resolves a node's: ``robot1`` and ``/robot1/`` are ``/robot1``."""
+    return '/' + namespace.strip('/')
+
+
 def output_topic(topic: str, namespace: str = '') -> str:
     """Return the full name of an output topic: /diagnostics is global, the rest namespaced."""
-    return '/diagnostics' if topic == 'diagnostics' else f'{namespace.rstrip("/")}/{topic}'
+    if topic == 'diagnostics':
+        return '/diagnostics'
+    return f'{absolute_namespace(namespace).rstrip("/")}/{topic}'
 
 
 class BagError(RpsForceMonitorError):

@@ -11,7 +11,6 @@ joints as they arrive, and a summary at the end. Everything stays on this host
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 from pathlib import Path
@@ -24,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from rps_force_monitor.cli import ArgumentParser, UsageError
 from rps_force_monitor.config import share_directory
 from rps_force_monitor.mechanism import Mechanism
 from rps_force_monitor.messages import REACTION_TOPICS, stamp_ns
@@ -46,9 +46,9 @@ def _monitor_command() -> list[str]:
     return [found] if found else [sys.executable, '-m', 'rps_force_monitor.node']
 
 
-def _motion(t: float) -> tuple[float, float, float]:
-    """Height (m), tilt azimuth and tilt (rad) of the scripted motion at time t (s)."""
-    return (0.34 + 0.04 * math.sin(1.3 * t), 0.9 * t, math.radians(9.0) * (1 - math.cos(0.8 * t)))
+def _motion(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Height (m), tilt azimuth and tilt (rad) of the scripted motion at times t (s)."""
+    return (0.34 + 0.04 * np.sin(1.3 * t), 0.9 * t, math.radians(9.0) * (1 - np.cos(0.8 * t)))
 
 
 def _process_force(t: float) -> np.ndarray:
@@ -59,15 +59,24 @@ def _process_force(t: float) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; return its exit status."""
-    parser = argparse.ArgumentParser(prog='rps-force-demo', description=__doc__.split('\n\n')[1])
+    parser = ArgumentParser(prog='rps-force-demo', description=__doc__.split('\n\n')[1])
     parser.add_argument('--duration', type=float, default=6.0, help='seconds (default 6)')
-    parser.add_argument('--rate', type=float, default=200.0, help='joint_states rate, Hz')
-    args = parser.parse_args(argv)
+    parser.add_argument('--rate', type=float, default=200.0,
+                        help='joint_states rate, Hz (default 200)')
+    try:
+        args = parser.parse_args(argv)
+        for name in ('duration', 'rate'):
+            if not 0 < getattr(args, name) < math.inf:
+                raise UsageError(f'--{name} {getattr(args, name)}: must be a positive number')
+    except UsageError as err:
+        print(f'ERROR: {err}', file=sys.stderr)
+        return 2
     _keep_dds_on_this_host()
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
     from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+    from rclpy.task import Future
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
 
@@ -83,20 +92,41 @@ def main(argv: list[str] | None = None) -> int:
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     rclpy.init()
     node = rclpy.create_node('simulated_3rps', namespace=namespace)
-    executor = SingleThreadedExecutor()
+    # The EventsExecutor takes every message as it comes, at a fraction of the
+    # SingleThreadedExecutor's cost per message: with that one, this process fell behind
+    # the monitor's ten outputs per cycle on a loaded machine and lost reactions.
+    executor = EventsExecutor()
     executor.add_node(node)
+    never = Future()
+
+    def spin_for(seconds: float) -> None:
+        executor.spin_until_future_complete(never, timeout_sec=max(seconds, 1e-4))
+
     received: list[tuple[int, float, Any]] = []
     sent: dict[int, float] = {}
     # The monitor's reaction messages, by stamp: the demo shows the monitor's numbers.
     reactions: dict[int, dict[str, Any]] = {}
+    forces: dict[int, tuple[int, float, Any]] = {}
+    # The latest cycle whose actuator forces and nine reactions have all arrived.
+    complete: list[tuple[int, float, Any]] = []
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
+    def check_complete(stamp: int) -> None:
+        if stamp in forces and len(reactions.get(stamp, ())) == len(REACTION_TOPICS) and (
+                not complete or stamp > complete[-1][0]):
+            complete[:] = [forces[stamp]]
+
     def on_forces(msg: JointState) -> None:
-        received.append((stamp_ns(msg.header.stamp), time.monotonic(), list(msg.effort)))
+        stamp = stamp_ns(msg.header.stamp)
+        received.append((stamp, time.monotonic(), list(msg.effort)))
+        forces[stamp] = received[-1]
+        check_complete(stamp)
 
     def on_reaction(topic: str) -> Any:
         def record(msg: WrenchStamped) -> None:
-            reactions.setdefault(stamp_ns(msg.header.stamp), {})[topic] = msg
+            stamp = stamp_ns(msg.header.stamp)
+            reactions.setdefault(stamp, {})[topic] = msg
+            check_complete(stamp)
         return record
 
     node.create_subscription(JointState, 'actuator_forces', on_forces, reliable)
@@ -110,27 +140,29 @@ def main(argv: list[str] | None = None) -> int:
           f'joint_states at {args.rate:g} Hz for {args.duration:g} s')
     deadline = time.monotonic() + 20.0
     while joints.get_subscription_count() == 0 and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
+        spin_for(0.05)
         if monitor.poll() is not None:
             print(f'ERROR: the monitor exited: {monitor.stderr.read() if monitor.stderr else ""}',
                   file=sys.stderr)
             return 1
-    executor.spin_once(timeout_sec=1.0)  # let discovery settle on the monitor's side too
+    spin_for(1.0)  # let discovery settle on the monitor's side too
 
     period = 1.0 / args.rate
+    # The whole script at once: one vectorised inverse kinematics rather than one per tick,
+    # so that a loaded machine delays the ticks but never thins them out.
+    script = mechanism.inverse_kinematics(*_motion(np.arange(int(args.duration * args.rate))
+                                                   * period)).lengths.tolist()
     start = time.monotonic()
     next_print = start + 0.5
     header = (f'{"t (s)":>6} {"A1 (N)":>8} {"A2 (N)":>8} {"A3 (N)":>8}   most loaded joints '
               '(% of rating)')
     print(header)
-    tick = 0
     try:
-        while (now := time.monotonic()) - start < args.duration:
-            t = now - start
-            z, azimuth, tilt = _motion(t)
-            lengths = mechanism.inverse_kinematics(z, azimuth, tilt).lengths[0]
+        for tick, lengths in enumerate(script):
+            spin_for(start + tick * period - time.monotonic())
+            now = time.monotonic()
             stamp = time.time_ns()
-            wrench = _process_force(t)
+            wrench = _process_force(tick * period)
             w = WrenchStamped()
             w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             w.header.frame_id = 'base'
@@ -140,20 +172,18 @@ def main(argv: list[str] | None = None) -> int:
             j = JointState()
             j.header.stamp = w.header.stamp
             j.name = ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
-            j.position = [float(x) for x in lengths]
+            j.position = lengths
             joints.publish(j)
             sent[stamp] = now
-            tick += 1
-            complete = [r for r in received[-20:] if len(reactions.get(r[0], ())) == 9]
             if now >= next_print and complete:
                 _print_live(complete[-1], reactions, start)
                 next_print += 0.5
-            next_tick = start + tick * period
-            while (left := next_tick - time.monotonic()) > 0.0:
-                executor.spin_once(timeout_sec=left)
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end and len(received) < len(sent):
-            executor.spin_once(timeout_sec=0.05)
+        # The last outputs are still on their way: wait for them, up to a few seconds on a
+        # loaded machine.
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and (len(received) < len(sent) or not complete
+                                          or complete[-1][0] < max(sent)):
+            spin_for(0.05)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

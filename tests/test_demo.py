@@ -21,5 +21,5 @@ def test_demo_shows_live_forces_and_a_summary():
         assert '%' in line  # the most loaded joints, as fractions of their ratings
     sent, received, missing = map(int, re.search(
         r'cycles sent (\d+), solved and received (\d+), missing (\d+)', out).groups())
-    assert sent >= 400 and received == sent and missing == 0, out
+    assert sent == 500 and received == sent and missing == 0, out  # 2.5 s at 200 Hz
     assert 'most loaded joints (peak, % of rating)' in out

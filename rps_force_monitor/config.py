@@ -80,6 +80,11 @@ MECHANISM_PARAMETERS: dict[str, ParameterSpec] = {
         ParameterSpec('link_t_length', 'double', None,
                       'Length l_t of link t, from the S joint at a_i back along the leg (m).',
                       minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('leg_length_range', 'double_array', [],
+                      'Stroke of the actuators: the leg lengths L_i admitted, [min, max] (m); '
+                      'a length outside is refused as beyond_stroke. Default [0, l_s + l_t]: '
+                      'the two links of a leg must overlap to be connected.',
+                      minimum=0.0, lengths=(0, 2)),
         ParameterSpec('platform_mass', 'double', 0.0, 'Mass of the platform (kg).',
                       minimum=0.0),
         ParameterSpec('link_s_mass', 'double_array', [0.0],
@@ -212,6 +217,7 @@ class MechanismConfig:
     link_s_length: float
     link_t_length: float
     limb_angles_deg: tuple[float, float, float] = (0.0, 240.0, 120.0)
+    leg_length_range: tuple[float, ...] = ()  # () -> (0, l_s + l_t)
     platform_mass: float = 0.0
     link_s_mass: tuple[float, float, float] = (0.0, 0.0, 0.0)
     link_t_mass: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -229,6 +235,7 @@ class MechanismConfig:
     def __post_init__(self) -> None:
         _check_fields(self, MECHANISM_PARAMETERS)
         self._check_limb_angles()
+        self._check_leg_length_range()
         # Fill the link mass-centre defaults (SPEC.md section 1: mid-link).
         if not self.link_s_mass_centre:
             object.__setattr__(self, 'link_s_mass_centre',
@@ -258,6 +265,18 @@ class MechanismConfig:
                 raise ConfigError(
                     f"parameter 'limb_angles_deg' = {list(angles)}: the limbs must be 120 deg "
                     'apart (a symmetric 3-RPS), for example [0, 240, 120]')
+
+    def _check_leg_length_range(self) -> None:
+        stroke = tuple(self.leg_length_range)
+        if not stroke:  # the links of a leg overlap, or the leg comes apart
+            stroke = (0.0, self.link_s_length + self.link_t_length)
+        if len(stroke) != 2:
+            raise ConfigError(f"parameter 'leg_length_range' = {list(stroke)}: expected 2 "
+                              'values, [min, max] (m)')
+        if not stroke[1] > stroke[0]:
+            raise ConfigError(f"parameter 'leg_length_range' = {list(stroke)}: the maximum "
+                              'must exceed the minimum')
+        object.__setattr__(self, 'leg_length_range', (float(stroke[0]), float(stroke[1])))
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> MechanismConfig:

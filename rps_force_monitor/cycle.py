@@ -20,7 +20,8 @@ import numpy as np
 
 from rps_force_monitor.config import MonitorConfig
 from rps_force_monitor.errors import (
-    ForwardKinematicsError, InputError, SingularPoseError, UnreachableLengthsError)
+    BeyondStrokeError, ForwardKinematicsError, InputError, SingularPoseError,
+    UnreachableLengthsError)
 from rps_force_monitor.mechanism import Mechanism
 from rps_force_monitor.results import SampleStatus, Solution
 from rps_force_monitor.screws import FloatArray, rotation_from_quaternion, transform_wrench
@@ -40,6 +41,7 @@ class Refusal(enum.Enum):
     UNREACHABLE = 'unreachable'
     OTHER_ASSEMBLY_MODE = 'other_assembly_mode'
     SINGULAR = 'singular'
+    BEYOND_STROKE = 'beyond_stroke'
 
 
 class WrenchProblem(enum.Enum):
@@ -116,6 +118,7 @@ _SAMPLE_REFUSAL = {
     SampleStatus.UNREACHABLE: Refusal.UNREACHABLE,
     SampleStatus.OTHER_ASSEMBLY_MODE: Refusal.OTHER_ASSEMBLY_MODE,
     SampleStatus.SINGULAR: Refusal.SINGULAR,
+    SampleStatus.BEYOND_STROKE: Refusal.BEYOND_STROKE,
 }
 
 
@@ -265,6 +268,8 @@ class MonitorCycle:
             return Refused(prepared.stamp_ns, Refusal.UNREACHABLE, str(err))
         except ForwardKinematicsError as err:
             return Refused(prepared.stamp_ns, Refusal.OTHER_ASSEMBLY_MODE, str(err))
+        except BeyondStrokeError as err:
+            return Refused(prepared.stamp_ns, Refusal.BEYOND_STROKE, str(err))
         except SingularPoseError as err:
             return Refused(prepared.stamp_ns, Refusal.SINGULAR, str(err))
         except InputError as err:  # validated above; kept so a cycle can never raise

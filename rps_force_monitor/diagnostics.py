@@ -21,7 +21,8 @@ __all__ = ['JOINT_LOADS', 'Level', 'MonitorDiagnostics', 'StatusReport', 'joint_
 
 _INPUT_REFUSALS = (Refusal.NON_FINITE_INPUT, Refusal.MISSING_JOINT, Refusal.MISMATCHED_ARRAYS,
                    Refusal.NO_WRENCH, Refusal.STALE_WRENCH)
-_KINEMATIC_REFUSALS = (Refusal.UNREACHABLE, Refusal.OTHER_ASSEMBLY_MODE, Refusal.SINGULAR)
+# Every other refusal is the pose's: unreachable, other assembly mode, singular, beyond stroke.
+_KINEMATIC_REFUSALS = tuple(r for r in Refusal if r not in _INPUT_REFUSALS)
 
 # (load name, rating parameter): the magnitudes the loads status watches, limb by limb.
 JOINT_LOADS = (
@@ -185,17 +186,16 @@ class MonitorDiagnostics:
         return self._status(level, 'inputs', message, values)
 
     def _kinematics(self) -> StatusReport:
-        failures = self._refused[Refusal.UNREACHABLE] + self._refused[Refusal.OTHER_ASSEMBLY_MODE]
-        singular = self._refused[Refusal.SINGULAR]
+        refused = [f'{self._refused[r]} {r.value}' for r in _KINEMATIC_REFUSALS
+                   if self._refused[r]]
         values = [('condition_number', _number(self._last_condition)),
                   ('condition_number_max', _number(self._max_condition)),
                   ('condition_number_limit', _number(self.condition_number_limit)),
                   ('fk_failures', str(self.refused_total[Refusal.UNREACHABLE]
                                       + self.refused_total[Refusal.OTHER_ASSEMBLY_MODE])),
                   ('singular_poses', str(self.refused_total[Refusal.SINGULAR]))]
-        if failures or singular:
-            level, message = Level.ERROR, (f'{failures} forward kinematics failures, '
-                                           f'{singular} singular poses refused')
+        if refused:
+            level, message = Level.ERROR, 'refused pose: ' + ', '.join(refused)
         elif self._max_condition > self.config.condition_number_warn:
             level, message = Level.WARN, (f'near a singularity: condition number '
                                           f'{self._max_condition:.3g}')

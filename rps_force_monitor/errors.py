@@ -14,7 +14,7 @@ class InputError(RpsForceMonitorError, ValueError):
 
 
 class KinematicsError(RpsForceMonitorError):
-    """The leg lengths give no usable pose."""
+    """The leg lengths, or the pose asked for, give no usable pose."""
 
 
 class ForwardKinematicsError(KinematicsError):
@@ -23,6 +23,22 @@ class ForwardKinematicsError(KinematicsError):
 
 class UnreachableLengthsError(ForwardKinematicsError):
     """No assembly of the platform closes with these leg lengths."""
+
+
+class UnreachablePoseError(ForwardKinematicsError):
+    """Forward kinematics at a pose's own leg lengths does not return to that pose."""
+
+
+class BeyondStrokeError(KinematicsError):
+    """A leg length outside ``leg_length_range``: no actuator of the mechanism reaches it."""
+
+
+class PoseOutOfRangeError(KinematicsError):
+    """A pose outside the parametrisation: the tilt must be in [0, 90) deg."""
+
+
+class BelowBaseError(KinematicsError):
+    """A pose with a sphere centre not above the base: not the home assembly mode."""
 
 
 class SingularPoseError(RpsForceMonitorError):

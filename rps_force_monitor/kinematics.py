@@ -299,7 +299,8 @@ def _is_home(state: LegState) -> Any:
 
 def forward_kinematics_single(geometry: Geometry, lengths: FloatArray,
                               initial_leg_angles: Sequence[float] | None = None, *,
-                              warm_start_radius: float = WARM_START_RADIUS) -> LegState:
+                              warm_start_radius: float = WARM_START_RADIUS,
+                              cold_start: bool = True) -> LegState:
     """
     Forward kinematics of one sample (lengths (3,)) in floats; raises on failure.
 
@@ -308,12 +309,12 @@ def forward_kinematics_single(geometry: Geometry, lengths: FloatArray,
     from farther away it may have crossed to another of the mechanism's assembly
     modes, several of which have the platform above the base. Otherwise, and when
     the warm start fails, it solves from the home assembly mode's guess, as the
-    batch does.
+    batch does -- unless ``cold_start`` is False: then only the warm start counts.
     """
     values = [float(x) for x in lengths]
     if not all(x > 0.0 for x in values):  # NaN fails this too
         raise fk_error(geometry, lengths, FkStatus.INVALID_LENGTHS)
-    starts: list[list[float] | None] = [None]
+    starts: list[list[float] | None] = [None] if cold_start or initial_leg_angles is None else []
     if initial_leg_angles is not None:
         starts.insert(0, [float(x) for x in initial_leg_angles])
     status = FkStatus.NOT_CONVERGED

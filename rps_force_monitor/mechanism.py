@@ -12,7 +12,9 @@ from numpy.typing import ArrayLike
 
 from rps_force_monitor.config import MechanismConfig, NODE_NAME
 from rps_force_monitor.decoupled import Reactions, solve_decoupled
-from rps_force_monitor.errors import InputError, SingularPoseError
+from rps_force_monitor.errors import (
+    BelowBaseError, BeyondStrokeError, ForwardKinematicsError, InputError, PoseOutOfRangeError,
+    SingularPoseError, UnreachablePoseError)
 from rps_force_monitor.geometry import Geometry
 from rps_force_monitor.kinematics import (
     complete_leg_state, forward_kinematics, forward_kinematics_single, inverse_kinematics,
@@ -24,7 +26,11 @@ from rps_force_monitor.results import BatchSolution, SampleStatus, Solution
 from rps_force_monitor.screws import FloatArray
 from rps_force_monitor.vectors import ARRAY
 
-__all__ = ['Mechanism']
+__all__ = ['Mechanism', 'POSE_TOLERANCE']
+
+# How far (m for the platform centre c, rad for its normal) the pose forward kinematics
+# returns may lie from the pose asked of solve_pose: rounding, far below any physical scale.
+POSE_TOLERANCE = 1e-9
 
 _SAMPLE_STATUS = np.array([SampleStatus.OK, SampleStatus.UNREACHABLE,
                            SampleStatus.OTHER_ASSEMBLY_MODE, SampleStatus.UNREACHABLE],
@@ -80,18 +86,15 @@ class Mechanism:
         inertia force and moment joins the loads (kinetostatics). Raises
         :class:`~rps_force_monitor.errors.InputError` for bad arguments,
         :class:`~rps_force_monitor.errors.ForwardKinematicsError` when no pose
-        closes, :class:`~rps_force_monitor.errors.SingularPoseError` above
+        closes, :class:`~rps_force_monitor.errors.BeyondStrokeError` for a length
+        outside ``leg_length_range`` (lengths that close no pose are unreachable
+        first), :class:`~rps_force_monitor.errors.SingularPoseError` above
         ``condition_number_limit``.
         """
         lengths_arr = _as_floats('lengths', lengths, (3,))
         _finite('lengths', lengths_arr)
-        platform = None
-        if platform_wrench is not None:
-            platform = _finite('platform_wrench',
-                               check_wrenches('platform_wrench', platform_wrench, None))
-        bodies = {name: _finite(f'body_wrenches[{name!r}]', wrench)
-                  for name, wrench in _check_bodies(body_wrenches, None).items()}
-        motion = _single_motion(leg_rates, leg_accelerations)
+        platform, bodies, motion = _single_loads(platform_wrench, body_wrenches, leg_rates,
+                                                 leg_accelerations)
         start = self._warm_leg_angles
         previous = self._previous_leg_angles
         if start is not None and previous is not None and max(
@@ -100,27 +103,76 @@ class Mechanism:
             # solutions starts one Newton iteration closer than the last one alone.
             start = [2.0 * x - y for x, y in zip(start, previous)]
         state = forward_kinematics_single(self.geometry, lengths_arr, start)
+        self._check_stroke(lengths_arr)  # before it is remembered: no pose to continue from
         self._previous_leg_angles = self._warm_leg_angles
         self._warm_leg_angles = state.leg_angles
-        reactions = self._solve_state(state, platform, bodies, platform_wrench_frame, motion)
-        condition = float(reactions.condition_number)
-        if not condition <= self.config.condition_number_limit:
-            raise SingularPoseError(
-                f'pose at leg lengths ({", ".join(f"{x:.6g}" for x in lengths_arr)}) m is '
-                f'singular: condition number {condition:.3g} exceeds '
-                f'condition_number_limit {self.config.condition_number_limit:g}', condition)
-        return Solution(
-            lengths=lengths_arr,
-            actuator_forces=reactions.actuator_forces,
-            spherical=reactions.spherical,
-            prismatic=reactions.prismatic,
-            revolute=reactions.revolute,
-            position=np.array(state.position),
-            orientation_xyzw=np.array(state.orientation_xyzw()),
-            condition_number=condition,
-            residual=float(reactions.residual),
-            leg_angles=np.array(state.leg_angles),
-        )
+        return self._solution(state, lengths_arr, platform, bodies, platform_wrench_frame,
+                              motion)
+
+    def solve_pose(self, height: float, tilt_azimuth: float, tilt: float,
+                   platform_wrench: ArrayLike | None = None,
+                   body_wrenches: Mapping[str, ArrayLike] | None = None, *,
+                   platform_wrench_frame: str = 'base_axes_at_c',
+                   leg_rates: ArrayLike | None = None,
+                   leg_accelerations: ArrayLike | None = None,
+                   pose_tolerance: float = POSE_TOLERANCE) -> Solution:
+        """
+        Solve the pose of height z (m), tilt azimuth phi and tilt (rad), or refuse it.
+
+        The leg lengths follow by inverse kinematics. The same lengths also close
+        other poses (other assembly modes, some of them with the platform above the
+        base), so forward kinematics starts from this pose's own leg angles, never
+        from the home guess, and must end within ``pose_tolerance`` (m for c, rad
+        for the platform normal) of it. Loads and options are those of
+        :meth:`solve`, whose warm start this leaves alone. Raises
+        :class:`~rps_force_monitor.errors.InputError` for a non-finite value,
+        :class:`~rps_force_monitor.errors.PoseOutOfRangeError` for a tilt outside
+        [0, 90) deg, :class:`~rps_force_monitor.errors.BelowBaseError` when a sphere
+        centre is not above the base,
+        :class:`~rps_force_monitor.errors.BeyondStrokeError` for a leg length
+        outside ``leg_length_range``,
+        :class:`~rps_force_monitor.errors.SingularPoseError` above
+        ``condition_number_limit``, and
+        :class:`~rps_force_monitor.errors.UnreachablePoseError` when forward
+        kinematics does not return to the pose.
+        """
+        z, phi, beta = (_finite_scalar(name, value) for name, value in (
+            ('height', height), ('tilt_azimuth', tilt_azimuth), ('tilt', tilt)))
+        pose = (f'pose (z {z:.6g} m, tilt azimuth {math.degrees(phi):.6g} deg, tilt '
+                f'{math.degrees(beta):.6g} deg)')
+        if not 0.0 <= beta < 0.5 * math.pi:
+            raise PoseOutOfRangeError(
+                f'{pose} is outside the parametrisation: the tilt must be in [0, 90) deg, '
+                'the platform facing up (a tilt the other way is the same tilt at the '
+                'azimuth + 180 deg)')
+        poses = self.inverse_kinematics(z, phi, beta)
+        heights = poses.sphere_centres[0, :, 2]
+        low = int(np.argmin(heights))
+        if not heights[low] > 0.0:
+            raise BelowBaseError(
+                f'{pose} is below the base: sphere centre a{low + 1} is at z = '
+                f'{heights[low]:.6g} m, and every sphere centre must be above the base (z > 0)')
+        lengths = poses.lengths[0]
+        self._check_stroke(lengths)
+        platform, bodies, motion = _single_loads(platform_wrench, body_wrenches, leg_rates,
+                                                 leg_accelerations)
+        try:
+            state: LegState | None = forward_kinematics_single(
+                self.geometry, lengths, poses.leg_angles[0].tolist(), cold_start=False)
+        except ForwardKinematicsError:
+            state = None
+        deviation = math.inf if state is None else _pose_deviation(state, poses)
+        if state is None or not deviation <= pose_tolerance:
+            # Where the lengths do not pin the pose down, the pose is singular.
+            self._check_condition(float(self.solve_poses(poses).condition_number[0]), lengths,
+                                  pose)
+            ending = ('does not converge' if state is None else
+                      f'ends {deviation:.3g} away, beyond pose_tolerance {pose_tolerance:g}')
+            raise UnreachablePoseError(
+                f'{pose} is unreachable: forward kinematics at its leg lengths '
+                f'({_shown(lengths)}) m, started from the pose, {ending}')
+        return self._solution(state, lengths, platform, bodies, platform_wrench_frame, motion,
+                              pose)
 
     def solve_batch(self, lengths: ArrayLike, platform_wrench: ArrayLike | None = None,
                     body_wrenches: Mapping[str, ArrayLike] | None = None, *,
@@ -148,6 +200,9 @@ class Mechanism:
 
         state, fk_status = forward_kinematics(self.geometry, lengths_arr)
         status = np.where(finite, _SAMPLE_STATUS[fk_status], SampleStatus.NON_FINITE_INPUT)
+        shortest, longest = self.config.leg_length_range
+        beyond = np.any((lengths_arr < shortest) | (lengths_arr > longest), axis=1)
+        status[(status == SampleStatus.OK) & beyond] = SampleStatus.BEYOND_STROKE
         solved = np.flatnonzero(status == SampleStatus.OK)
         if solved.size < n:  # solve only what closed: no NaN through the linear algebra
             state = _take(self.geometry, state, solved)
@@ -200,6 +255,42 @@ class Mechanism:
         return self._solve_state(leg_state_from_poses(self.geometry, poses), platform, bodies,
                                  'base_axes_at_c', None)
 
+    def _check_stroke(self, lengths: FloatArray) -> None:
+        shortest, longest = self.config.leg_length_range
+        for k, length in enumerate(lengths.tolist()):
+            if not shortest <= length <= longest:
+                raise BeyondStrokeError(
+                    f'leg lengths ({_shown(lengths)}) m are beyond the stroke: leg {k + 1} at '
+                    f'{length:.6g} m is outside leg_length_range [{shortest:g}, {longest:g}] m')
+
+    def _check_condition(self, condition: float, lengths: FloatArray,
+                         pose: str | None = None) -> None:
+        limit = self.config.condition_number_limit
+        if not condition <= limit:
+            pose = pose or f'pose at leg lengths ({_shown(lengths)}) m'
+            raise SingularPoseError(f'{pose} is singular: condition number {condition:.3g} '
+                                    f'exceeds condition_number_limit {limit:g}', condition)
+
+    def _solution(self, state: LegState, lengths: FloatArray, platform: list[float] | None,
+                  bodies: Mapping[str, list[float]], platform_wrench_frame: str,
+                  motion: list[list[float]] | None, pose: str | None = None) -> Solution:
+        """Solve one forward-kinematics state; refuse it above ``condition_number_limit``."""
+        reactions = self._solve_state(state, platform, bodies, platform_wrench_frame, motion)
+        condition = float(reactions.condition_number)
+        self._check_condition(condition, lengths, pose)
+        return Solution(
+            lengths=lengths,
+            actuator_forces=reactions.actuator_forces,
+            spherical=reactions.spherical,
+            prismatic=reactions.prismatic,
+            revolute=reactions.revolute,
+            position=np.array(state.position),
+            orientation_xyzw=np.array(state.orientation_xyzw()),
+            condition_number=condition,
+            residual=float(reactions.residual),
+            leg_angles=np.array(state.leg_angles),
+        )
+
     def _solve_state(self, state: LegState, platform: list[Any] | None,
                      bodies: Mapping[str, list[Any]], platform_wrench_frame: str,
                      motion: list[list[Any]] | None) -> Reactions:
@@ -229,6 +320,38 @@ def _as_floats(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArra
 
 
 _MOTION = ('leg_rates', 'leg_accelerations')
+
+
+def _shown(values: FloatArray) -> str:
+    return ', '.join(f'{x:.6g}' for x in values.tolist())
+
+
+def _finite_scalar(name: str, value: Any) -> float:
+    number = float(_as_floats(name, value, ()))
+    if not math.isfinite(number):
+        raise InputError(f'`{name}` must be finite, got {number}')
+    return number
+
+
+def _pose_deviation(state: LegState, poses: Poses) -> float:
+    """Largest difference of c (m) and of the platform normal (rad) between two poses."""
+    asked = list(poses.position[0]) + list(poses.rotation[0][:, 2])
+    solved = list(state.position) + list(state.normal)
+    return max(abs(float(x) - float(y)) for x, y in zip(solved, asked))
+
+
+def _single_loads(platform_wrench: ArrayLike | None,
+                  body_wrenches: Mapping[str, ArrayLike] | None, leg_rates: ArrayLike | None,
+                  leg_accelerations: ArrayLike | None,
+                  ) -> tuple[list[float] | None, dict[str, list[float]], list[list[float]] | None]:
+    """One sample's loads, checked: platform wrench, body wrenches, leg motion."""
+    platform = None
+    if platform_wrench is not None:
+        platform = _finite('platform_wrench',
+                           check_wrenches('platform_wrench', platform_wrench, None))
+    bodies = {name: _finite(f'body_wrenches[{name!r}]', wrench)
+              for name, wrench in _check_bodies(body_wrenches, None).items()}
+    return platform, bodies, _single_motion(leg_rates, leg_accelerations)
 
 
 def _single_motion(rates: ArrayLike | None,

@@ -18,6 +18,7 @@ class SampleStatus(enum.IntEnum):
     UNREACHABLE = 2
     OTHER_ASSEMBLY_MODE = 3
     SINGULAR = 4
+    BEYOND_STROKE = 5
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

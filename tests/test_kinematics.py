@@ -2,12 +2,26 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from helpers import random_dofs, singular_tilt
 import numpy as np
 import pytest
-from rps_force_monitor import ForwardKinematicsError, SampleStatus, SingularPoseError
+from rps_force_monitor import ForwardKinematicsError, Mechanism, SampleStatus, SingularPoseError
 from rps_force_monitor import UnreachableLengthsError
 from scipy.spatial.transform import Rotation
+
+
+@pytest.fixture()
+def long_stroke(paper):
+    """
+    Give the paper's geometry actuators long enough for every pose random_dofs draws.
+
+    Its legs reach 0.62 m there, beyond the paper's stroke (l_s + l_t = 0.6 m);
+    forward kinematics itself knows no stroke, and these tests check it over the
+    whole range.
+    """
+    return Mechanism(dataclasses.replace(paper.config, leg_length_range=(0.0, 1.0)))
 
 
 def test_inverse_kinematics_satisfies_the_joint_constraints(paper):
@@ -31,10 +45,10 @@ def test_inverse_kinematics_satisfies_the_joint_constraints(paper):
     np.testing.assert_allclose(poses.orientation_xyzw, quat, atol=1e-12)
 
 
-def test_forward_kinematics_returns_the_inverse_kinematics_pose(paper):
+def test_forward_kinematics_returns_the_inverse_kinematics_pose(long_stroke):
     rng = np.random.default_rng(2)
-    poses = paper.inverse_kinematics(*random_dofs(rng, 400))
-    batch = paper.solve_batch(poses.lengths)
+    poses = long_stroke.inverse_kinematics(*random_dofs(rng, 400))
+    batch = long_stroke.solve_batch(poses.lengths)
     assert batch.ok.all()
     np.testing.assert_allclose(batch.position, poses.position, atol=1e-12)
     np.testing.assert_allclose(batch.orientation_xyzw, poses.orientation_xyzw, atol=1e-12)
@@ -117,13 +131,13 @@ def test_empty_batch(paper):
     assert len(batch) == 0 and batch.actuator_forces.shape == (0, 3)
 
 
-def test_a_jump_between_distant_poses_does_not_change_assembly_mode(paper):
+def test_a_jump_between_distant_poses_does_not_change_assembly_mode(long_stroke):
     """A warm start from far away may converge to another mode: the solver must notice."""
     rng = np.random.default_rng(11)
-    poses = paper.inverse_kinematics(*random_dofs(rng, 300))
+    poses = long_stroke.inverse_kinematics(*random_dofs(rng, 300))
     for n in range(300):
         # Alternate pairs of unrelated poses: the extrapolated start is far off each time.
-        solution = paper.solve(poses.lengths[n])
+        solution = long_stroke.solve(poses.lengths[n])
         np.testing.assert_allclose(solution.position, poses.position[n], atol=1e-12)
         np.testing.assert_allclose(solution.orientation_xyzw, poses.orientation_xyzw[n],
                                    atol=1e-12)

@@ -63,6 +63,14 @@ def test_bad_arguments_name_the_problem(paper, call, message):
      "'link_t_inertia' = .*not a physical inertia tensor"),
     ({'link_s_inertia': [0.1] * 7}, "'link_s_inertia' = .*expected 6 or 18 values"),
     ({'platform_radiu': 0.3}, "'platform_radiu' is not known: did you mean 'platform_radius'"),
+    ({'leg_length_range': [-0.1, 0.5]},
+     r"'leg_length_range' = .*-0.1, 0.5.*: allowed range is \[0, inf\)"),
+    ({'leg_length_range': [0.5, 0.2]},
+     r"'leg_length_range' = \[0.5, 0.2\]: the maximum must exceed the minimum"),
+    ({'leg_length_range': [0.3, 0.3]}, "'leg_length_range' = .*maximum must exceed the minimum"),
+    ({'leg_length_range': [0.5]}, "'leg_length_range' = .*expected 0 or 2 values, got 1"),
+    ({'leg_length_range': [0.1, float('inf')]}, "'leg_length_range' = .*must be finite"),
+    ({'leg_length_range': 'long'}, "'leg_length_range' = 'long': expected a list of numbers"),
 ])
 def test_bad_parameter_values_name_key_value_and_range(change, message):
     with pytest.raises(ConfigError, match=message):
@@ -88,6 +96,9 @@ def test_per_limb_values_and_defaults():
     assert config.link_s_mass == (2.0, 2.0, 2.0) and config.link_t_mass == (1.0, 2.0, 3.0)
     assert config.link_s_mass_centre == ((0.0, 0.0, 0.1),) * 3
     assert config.link_t_mass_centre == ((0.0, 0.0, -0.15),) * 3  # -l_t / 2 by default
+    assert config.leg_length_range == (0.0, 0.6)  # l_s + l_t: the links must overlap
+    stroke = MechanismConfig.from_params({**GOOD, 'leg_length_range': [0.2, 0.5]})
+    assert stroke.leg_length_range == (0.2, 0.5)
 
 
 def _write(tmp_path, text):

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 import json
 import math
+import os
 import sys
 from typing import Any
 
-import numpy as np
-
 from rps_force_monitor.cli import ArgumentParser, UsageError
-from rps_force_monitor.errors import (
-    ConfigError, InputError, KinematicsError, RpsForceMonitorError, SingularPoseError)
+from rps_force_monitor.config import share_directory
+from rps_force_monitor.errors import ConfigError, InputError, RpsForceMonitorError
 from rps_force_monitor.loads import BODY_NAMES
 from rps_force_monitor.mechanism import Mechanism
 from rps_force_monitor.results import Solution
@@ -21,6 +20,7 @@ __all__ = ['main', 'solution_to_json']
 
 EXIT_UNSOLVABLE = 1
 EXIT_USAGE = 2
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: what a shell reports for a reader that went away
 
 
 def _parser() -> ArgumentParser:
@@ -30,15 +30,19 @@ def _parser() -> ArgumentParser:
                     'pose, by the screw-theory force-decoupling method (Zhao, Liu and Huang).',
         epilog="Loads are in base axes (N, N m), each force through its body's reference "
                'point: c for the platform, the link middles for links s and t. Exit status: 0 '
-               'solved, 1 unsolvable or singular pose, 2 bad arguments or parameters file.')
-    parser.add_argument('--params-file', required=True, metavar='FILE',
-                        help='ROS 2 parameters file describing the mechanism')
+               'solved; 1 unsolvable pose (unreachable, beyond the stroke, singular, below '
+               'the base, outside the parametrisation); 2 bad arguments or parameters file; '
+               '141 the reader of the output went away (| head).')
+    parser.add_argument('--params-file', metavar='FILE',
+                        help='ROS 2 parameters file describing the mechanism (default: the '
+                             "installed paper_3rps.yaml, the paper's mechanism)")
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument('--lengths', nargs=3, type=float, metavar=('L1', 'L2', 'L3'),
-                       help='leg lengths (m)')
+                       help='leg lengths (m), within leg_length_range')
     where.add_argument('--pose', nargs=3, type=float, metavar=('Z', 'AZIMUTH', 'TILT'),
-                       help='platform height (m), tilt azimuth and tilt (deg) instead of '
-                            'lengths; the leg lengths follow by inverse kinematics')
+                       help='platform height (m), tilt azimuth (deg) and tilt (deg, 0 to '
+                            'below 90) instead of lengths: that very pose is solved, or '
+                            'refused')
     parser.add_argument('--platform-wrench', nargs=6, type=float,
                         metavar=('FX', 'FY', 'FZ', 'MX', 'MY', 'MZ'),
                         help='wrench on the platform, force through its centre c')
@@ -66,23 +70,28 @@ def _body_wrenches(entries: list[list[str]]) -> dict[str, list[float]]:
     return bodies
 
 
+def _plain(values: Iterable[Any]) -> list[float]:
+    """Return floats with no negative zero (``x + 0.0`` turns -0.0 into 0.0)."""
+    return [float(x) + 0.0 for x in values]
+
+
 def solution_to_json(solution: Solution) -> dict[str, Any]:
     """Build the SPEC.md section 4 JSON object of one solution."""
     reactions: dict[str, Any] = {}
     for k in range(3):
         limb = f'limb{k + 1}'
         reactions[f'{limb}_spherical'] = {'frame_id': f'{limb}_leg_top',
-                                          'force': solution.spherical[k].tolist(),
+                                          'force': _plain(solution.spherical[k]),
                                           'torque': [0.0, 0.0, 0.0]}
         for name, wrench in (('prismatic', solution.prismatic[k]),
                              ('revolute', solution.revolute[k])):
             reactions[f'{limb}_{name}'] = {'frame_id': f'{limb}_leg_base',
-                                           'force': wrench[:3].tolist(),
-                                           'torque': wrench[3:].tolist()}
+                                           'force': _plain(wrench[:3]),
+                                           'torque': _plain(wrench[3:])}
     return {
-        'pose': {'position': solution.position.tolist(),
-                 'orientation_xyzw': solution.orientation_xyzw.tolist()},
-        'actuator_forces': {f'limb{k + 1}_prismatic': float(solution.actuator_forces[k])
+        'pose': {'position': _plain(solution.position),
+                 'orientation_xyzw': _plain(solution.orientation_xyzw)},
+        'actuator_forces': {f'limb{k + 1}_prismatic': float(solution.actuator_forces[k]) + 0.0
                             for k in range(3)},
         'reactions': reactions,
         'condition_number': solution.condition_number,
@@ -130,30 +139,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         bodies = _body_wrenches(args.body_wrench)
         if args.digits < 0 or args.digits > 12:
             raise UsageError(f'--digits {args.digits}: expected 0 to 12')
-        mechanism = Mechanism.from_params_file(args.params_file)
+        mechanism = Mechanism.from_params_file(
+            args.params_file or share_directory() / 'config' / 'paper_3rps.yaml')
         if args.pose is not None:
             z, azimuth, tilt = args.pose
-            lengths = mechanism.inverse_kinematics(z, math.radians(azimuth),
-                                                   math.radians(tilt)).lengths[0]
+            solution = mechanism.solve_pose(z, math.radians(azimuth), math.radians(tilt),
+                                            args.platform_wrench, bodies)
         else:
-            lengths = np.array(args.lengths)
-        solution = mechanism.solve(lengths, args.platform_wrench, bodies)
-    except UsageError as err:
+            solution = mechanism.solve(args.lengths, args.platform_wrench, bodies)
+    except (UsageError, RpsForceMonitorError) as err:
         print(f'ERROR: {err}', file=sys.stderr)
-        return EXIT_USAGE
-    except (ConfigError, InputError) as err:
-        print(f'ERROR: {err}', file=sys.stderr)
-        return EXIT_USAGE
-    except (KinematicsError, SingularPoseError) as err:
-        print(f'ERROR: {err}', file=sys.stderr)
-        return EXIT_UNSOLVABLE
-    except RpsForceMonitorError as err:  # any other error of ours: still one line
-        print(f'ERROR: {err}', file=sys.stderr)
-        return EXIT_UNSOLVABLE
-    if args.json:
-        print(json.dumps(solution_to_json(solution)))
-    else:
-        print(format_table(solution, args.digits))
+        # Bad arguments and parameters are 2; a pose that cannot be solved (unreachable,
+        # beyond the stroke, singular, ...) is 1.
+        usage = isinstance(err, (UsageError, ConfigError, InputError))
+        return EXIT_USAGE if usage else EXIT_UNSOLVABLE
+    text = json.dumps(solution_to_json(solution)) if args.json else format_table(
+        solution, args.digits)
+    try:
+        print(text)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # The reader went away (``| head``): say nothing more, and keep the interpreter's
+        # own flush at exit from failing again on the closed pipe.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     return 0
 
 

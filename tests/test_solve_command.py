@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import math
+import os
 import subprocess
 
-from helpers import installed_command
+from helpers import installed_command, TABLE1_LINK_T1_WRENCH, TABLE1_PLATFORM_WRENCH
 import pytest
 
 
@@ -15,8 +17,6 @@ def _run(*args):
 
 
 @pytest.mark.parametrize(('args', 'code', 'message'), [
-    (['--lengths', '0.36', '0.36', '0.36'], 2,
-     'the following arguments are required: --params-file'),
     (['--params-file', '{params}'], 2, 'one of the arguments --lengths --pose is required'),
     (['--params-file', '{params}', '--lengths', '0.36', 'x', '0.36'], 2,
      "argument --lengths: invalid float value: 'x'"),
@@ -57,3 +57,71 @@ def test_pose_and_loads_on_several_bodies(paper_params_file, paper):
     assert got == pytest.approx(expected.actuator_forces.tolist(), abs=1e-9)
     assert out['reactions']['limb2_revolute']['force'] == pytest.approx(
         expected.revolute[1, :3].tolist(), abs=1e-9)
+
+
+def test_params_file_defaults_to_the_installed_configuration(paper):
+    """Without --params-file the command solves the installed paper_3rps.yaml's mechanism."""
+    run = _run('--lengths', '0.364', '0.37', '0.36', '--json')
+    assert run.returncode == 0, run.stderr
+    got = json.loads(run.stdout)['actuator_forces']
+    expected = paper.solve((0.364, 0.37, 0.36)).actuator_forces  # gravity alone, massless
+    assert [got[f'limb{i}_prismatic'] for i in (1, 2, 3)] == pytest.approx(
+        expected.tolist(), abs=1e-12)
+    assert json.loads(run.stdout)['pose']['position'] == pytest.approx(
+        paper.solve((0.364, 0.37, 0.36)).position.tolist(), abs=1e-12)
+
+
+def test_help_names_the_options_and_the_default():
+    run = _run('--help')
+    assert run.returncode == 0, run.stderr
+    assert run.stderr == ''
+    text = ' '.join(run.stdout.split())
+    for option in ('--params-file', '--lengths', '--pose', '--platform-wrench', '--body-wrench',
+                   '--json', '--digits'):
+        assert option in text
+    assert '(default: the installed paper_3rps.yaml' in text
+    assert 'Exit status: 0 solved; 1 unsolvable pose' in text
+
+
+def _floats(text):
+    """Every number of a JSON text, as parsed."""
+    numbers = []
+
+    def keep(token):
+        numbers.append(float(token))
+        return numbers[-1]
+    json.loads(text, parse_float=keep)
+    return numbers
+
+
+@pytest.mark.parametrize('where', [('--pose', '0.35', '30', '10'),
+                                   ('--lengths', '0.364005494464026', '0.364005494464026',
+                                    '0.364005494464026')])
+def test_json_holds_no_negative_zero(paper_params_file, where):
+    run = _run('--params-file', str(paper_params_file), *where,
+               '--platform-wrench', *map(str, TABLE1_PLATFORM_WRENCH),
+               '--body-wrench', 'limb1_t', *map(str, TABLE1_LINK_T1_WRENCH), '--json')
+    assert run.returncode == 0, run.stderr
+    numbers = _floats(run.stdout)
+    assert numbers.count(0.0) > 10  # the structural zeros are there...
+    negative = [x for x in numbers if x == 0.0 and math.copysign(1.0, x) < 0.0]
+    assert not negative, f'{len(negative)} negative zeros'  # ...none of them -0.0
+    assert '-0.0,' not in run.stdout and '-0.0]' not in run.stdout
+    table = _run('--params-file', str(paper_params_file), *where, '--digits', '6')
+    assert table.returncode == 0 and '-0.000000' not in table.stdout
+
+
+@pytest.mark.parametrize('output', [(), ('--json',)])
+def test_a_closed_pipe_is_no_traceback(paper_params_file, output):
+    """``rps-force-solve --json | head -c 1``, the reader gone before the output is written."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # closed before the command starts: every write meets a closed pipe
+    try:
+        run = subprocess.run([installed_command('rps-force-solve'), '--params-file',
+                              str(paper_params_file), '--pose', '0.35', '0', '10', *output],
+                             stdout=write_end, stderr=subprocess.PIPE, text=True, timeout=60,
+                             check=False)
+    finally:
+        os.close(write_end)
+    assert run.stderr == '', run.stderr
+    assert run.returncode == 141  # 128 + SIGPIPE, as the shell reports a reader gone

@@ -44,7 +44,7 @@ def paper(paper_params_file: Path) -> Mechanism:
 def heavy() -> Mechanism:
     """Give the paper's geometry masses, off-centre mass centres and full inertia tensors."""
     return Mechanism(MechanismConfig(
-        base_radius=0.4, platform_radius=0.3, link_s_length=0.25, link_t_length=0.3,
+        base_radius=0.4, platform_radius=0.3, link_s_length=0.4, link_t_length=0.3,
         platform_mass=4.2, link_s_mass=(1.1, 1.3, 0.9), link_t_mass=(0.7, 0.8, 0.6),
         platform_mass_centre=(0.01, -0.02, 0.03),
         link_s_mass_centre=((0.01, 0.0, 0.12), (0.0, 0.02, 0.1), (-0.01, 0.01, 0.13)),

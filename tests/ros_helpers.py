@@ -161,6 +161,31 @@ class Probe:
             f'cycle {stamp} incomplete: {sorted(self.outputs_at(stamp))}')
         return self.outputs_at(stamp)
 
+    def monitor_parameters(self, names: list[str], timeout: float = 10.0) -> dict[str, Any]:
+        """Read parameters of the monitor in our namespace through its get_parameters service."""
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+        client = self.node.create_client(
+            GetParameters, f'{self.node.get_namespace()}/rps_force_monitor/get_parameters')
+        try:
+            assert self.spin_until(client.service_is_ready, timeout), 'no get_parameters service'
+            future = client.call_async(GetParameters.Request(names=names))
+            assert self.spin_until(future.done, timeout), 'get_parameters never answered'
+            values = future.result().values
+            return {name: parameter_value_to_python(value) for name, value in zip(names, values)}
+        finally:
+            self.node.destroy_client(client)
+
+    def monitor_topics(self) -> set[tuple[str, str]]:
+        """Return (topic, type) of every publisher and subscription of the monitor here."""
+        namespace = self.node.get_namespace()
+        found = set()
+        for query in (self.node.get_publisher_names_and_types_by_node,
+                      self.node.get_subscriber_names_and_types_by_node):
+            for topic, types in query('rps_force_monitor', namespace):
+                found.update((topic, msg_type) for msg_type in types)
+        return found
+
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()

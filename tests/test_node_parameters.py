@@ -86,3 +86,13 @@ def test_missing_geometry_fails_start_up(context):
     with pytest.raises(ConfigError, match='missing required parameter.*base_radius'):
         ForceMonitorNode(parameter_overrides=[Parameter('platform_radius', value=0.3)],
                          context=context)
+
+
+@pytest.mark.parametrize(('values', 'message'), [
+    ({'foo_bar_baz': 1}, "parameter 'foo_bar_baz' is not known$"),
+    ({'sensor_frames.ft.translation': [0.0, 0.0, 0.1]},
+     "'sensor_frames.ft.translation' is not known: 'ft' is not in 'sensor_frame_names'"),
+])
+def test_unknown_keys_fail_start_up(context, values, message):
+    with pytest.raises(ConfigError, match=message):
+        _node(context, **values)

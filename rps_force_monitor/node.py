@@ -12,7 +12,10 @@ from __future__ import annotations
 import array
 import gc
 import math
+import os
+import re
 import sys
+import tempfile
 from typing import Any, Callable
 
 from builtin_interfaces.msg import Time
@@ -21,12 +24,15 @@ from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3, Wre
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (
+    HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy)
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.task import Future
+from rps_force_monitor.cli import UsageError
 from rps_force_monitor.config import (
     MECHANISM_PARAMETERS, MechanismConfig, MONITOR_PARAMETERS, MonitorConfig, NODE_NAME,
     ParameterSpec, sensor_frame_parameters)
@@ -37,6 +43,9 @@ from rps_force_monitor.mechanism import Mechanism
 from rps_force_monitor.messages import (
     cycle_outputs, CycleOutputs, diagnostics_message, joint_state_input, MessageTypes,
     pose_frame, reaction_arrows, reaction_frames, wrench_input)
+from rps_force_monitor.node_arguments import (
+    check_parameters, explain_rcl_failure, help_text, QOS_POLICIES, read_arguments,
+    read_params_files)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
@@ -51,6 +60,7 @@ RCLPY_TYPES = MessageTypes(
     level=lambda level: bytes([level]))
 
 RCLError = rclpy_implementation.RCLError
+UnknownROSArgsError = rclpy_implementation.UnknownROSArgsError
 INPUT_QUEUE_DEPTH = 100
 
 _ARROW_COLOURS = {'revolute': (0.9, 0.3, 0.1), 'spherical': (0.1, 0.5, 0.9),
@@ -169,6 +179,7 @@ class ForceMonitorNode(Node):
         # Sensor-data QoS (REP 2003: best effort, volatile), but deep enough that a 1 kHz
         # stream survives the process pausing for tens of milliseconds; qos_overrides.*
         # parameters can change it.
+        self._check_qos_overrides(['joint_states', 'platform_wrench'])
         inputs = QoSProfile(depth=INPUT_QUEUE_DEPTH,
                             reliability=qos_profile_sensor_data.reliability,
                             durability=qos_profile_sensor_data.durability,
@@ -207,6 +218,35 @@ class ForceMonitorNode(Node):
         for name, parameter in getattr(self, '_parameter_overrides', {}).items():
             values.setdefault(name, parameter.value)
         return values
+
+    def _check_qos_overrides(self, topics: list[str]) -> None:
+        """
+        Check the qos_overrides.* of the node's subscriptions before rclpy applies them.
+
+        rclpy raises on a mistyped or unknown policy value, a traceback at start-up, and
+        passes over a policy it does not override: each is a ConfigError naming the key.
+        """
+        choices = {'history': [p.name.lower() for p in HistoryPolicy if p.name != 'UNKNOWN'],
+                   'reliability': [p.name.lower() for p in ReliabilityPolicy
+                                   if p.name != 'UNKNOWN']}
+        overrides = getattr(self, '_parameter_overrides', {})
+        for topic in topics:
+            prefix = f'qos_overrides.{self.resolve_topic_name(topic)}.subscription.'
+            for name, parameter in overrides.items():
+                if not name.startswith(prefix):
+                    continue
+                policy, value = name[len(prefix):], parameter.value
+                if policy not in QOS_POLICIES:
+                    raise ConfigError(f'parameter {name!r} is not known: the node takes only '
+                                      f'{", ".join(QOS_POLICIES[:-1])} and {QOS_POLICIES[-1]} '
+                                      f'for {topic}')
+                if policy == 'depth':
+                    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                        raise ConfigError(f'parameter {name!r} = {value!r}: expected an '
+                                          'integer >= 0')
+                elif not isinstance(value, str) or value.lower() not in choices[policy]:
+                    raise ConfigError(f'parameter {name!r} = {value!r}: expected one of '
+                                      f'{", ".join(choices[policy])}')
 
     def _now_ns(self) -> int:
         return int(self.get_clock().now().nanoseconds)
@@ -268,17 +308,40 @@ class ForceMonitorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the node until shut down; exit non-zero with the reason on bad parameters."""
+    """
+    Run the node until shut down; exit non-zero with the reason on bad parameters.
+
+    ``args`` is an ``argv`` (the program first), ``sys.argv`` by default. Exit status
+    1: a bad, missing or unknown parameter; 2: bad arguments or a parameters file rcl
+    cannot read. Every refusal is one ``ERROR:`` line.
+    """
     from rclpy.experimental import EventsExecutor
 
+    argv = list(sys.argv if args is None else args)
     try:
-        rclpy.init(args=args)
-    except RCLError as err:  # an unreadable --params-file, a malformed --ros-args
-        print(f'ERROR: {err}'.splitlines()[0], file=sys.stderr)
+        arguments = read_arguments(argv)
+    except UsageError as err:
+        print(f'ERROR: {err}', file=sys.stderr)
+        return 2
+    if arguments.show_help:
+        print(help_text(), end='')
+        return 0
+    try:
+        _init_quietly(argv)
+    except (RCLError, UnknownROSArgsError) as err:
+        reason = explain_rcl_failure(arguments) or _rcl_reason(err)
+        print(f'ERROR: failed to initialize rcl: {reason}', file=sys.stderr)
         return 2
     try:
+        files = read_params_files(arguments)
+    except ConfigError as err:  # rcl read it a moment ago, this reader cannot
+        print(f'ERROR: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        check_parameters(arguments, files)
         node = ForceMonitorNode()
-    except ConfigError as err:
+    except (ConfigError, InvalidParameterTypeException, InvalidParameterValueException) as err:
         print(f'ERROR: {err}', file=sys.stderr)
         rclpy.try_shutdown()
         return 1
@@ -297,6 +360,39 @@ def main(args: list[str] | None = None) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _init_quietly(argv: list[str]) -> None:
+    """
+    Call ``rclpy.init``, keeping what rcl logs when it refuses the arguments off stderr.
+
+    rcl logs "Failed to parse global arguments" on file descriptor 2 before raising;
+    the exception says more, and the caller makes one ``ERROR:`` line of it. What rcl
+    writes when it starts is passed on.
+    """
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as logged:
+        os.dup2(logged.fileno(), 2)
+        failed = True
+        try:
+            rclpy.init(args=argv)
+            failed = False
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            if not failed:
+                logged.seek(0)
+                sys.stderr.write(logged.read().decode(errors='replace'))
+                sys.stderr.flush()
+
+
+def _rcl_reason(err: BaseException) -> str:
+    """Make rcl's error one sentence: without its 'failed to initialize rcl' or source lines."""
+    if isinstance(err, UnknownROSArgsError):
+        return f"unknown ROS argument(s): {str(err).strip('[]')}"
+    text = re.sub(r', at \S+:\d+', '', ' '.join(str(err).split()))
+    return text.removeprefix('failed to initialize rcl: ')
 
 
 def spin_until(executor: Any, done: Callable[[], bool], step: float = 0.1) -> None:

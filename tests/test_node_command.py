@@ -229,7 +229,7 @@ def test_help_lists_usage_topics_and_parameters(flag):
     assert 'ros2 run rps_force_monitor force_monitor [--ros-args ...]' in text
     for topic, msg_type in HELP_TOPICS:
         assert any(line.split()[1:3] == [topic, msg_type] for line in text.splitlines()
-                   if len(line.split()) >= 3), topic
+                   if line.startswith(('  in ', '  out '))), topic
     for name, spec in {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items():
         block = _parameter_block(text, name)
         assert ' '.join(spec.description.split()) in block, name
@@ -247,7 +247,7 @@ def test_help_names_the_topics_the_node_has(paper_params_file):
     """The help's topic table against the running node's graph, over DDS."""
     run = _monitor('--help')
     listed = {tuple(line.split()[1:3]) for line in run.stdout.splitlines()
-              if line.split()[:1] in (['in'], ['out'])}
+              if line.startswith(('  in ', '  out '))}
     assert listed == set(HELP_TOPICS)
     namespace = unique_namespace('help')
     process = MonitorProcess(paper_params_file, namespace, '-p', 'publish_markers:=true')
@@ -262,4 +262,3 @@ def test_help_names_the_topics_the_node_has(paper_params_file):
     absolute = {(topic if topic.startswith('/') else f'{namespace}/{topic}', msg_type)
                 for topic, msg_type in HELP_TOPICS}
     assert absolute <= graph, absolute - graph
-

@@ -138,6 +138,21 @@ def test_the_offline_commands_refuse_unknown_keys_too(tmp_path):
     assert "parameter 'foo_bar_baz' is not known" in _one_error_line(run)
 
 
+@pytest.mark.parametrize(('lines', 'code', 'message'), [
+    ('    fk_tolerance: 1e-9\n', 0, ''),  # a double to rcl, a string to YAML 1.1
+    ('    gravity: [0, 0, -9.81]\n', 2, "'gravity' = [0, 0, -9.81]: mixes integer and double"),
+    ('    platform_mass: null\n', 2, "'platform_mass' = 'null': expected a number"),
+])
+def test_the_offline_commands_read_a_file_as_the_node_does(tmp_path, lines, code, message):
+    path = _file(tmp_path, PARAMS + lines)
+    run = subprocess.run([installed_command('rps-force-solve'), '--params-file', str(path),
+                          '--lengths', '0.4', '0.4', '0.4'], capture_output=True, text=True,
+                         timeout=60, check=False)
+    assert run.returncode == code, run.stderr
+    if message:
+        assert message in _one_error_line(run)
+
+
 # Finding 3: a section named after the executable (or another namespace) is explained.
 @pytest.mark.parametrize(('section', 'args', 'code', 'message'), [
     ('force_monitor', [], 1,

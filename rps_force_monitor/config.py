@@ -194,7 +194,6 @@ MONITOR_PARAMETERS: dict[str, ParameterSpec] = {
 
 PARAMETERS: dict[str, ParameterSpec] = {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}
 
-# Parameters every ROS node has; a shared parameters file may set them.
 _SENSOR_FRAME_KEYS = ('translation', 'rotation_xyzw')
 
 
@@ -444,8 +443,8 @@ def _check_known(key: str, params: Mapping[str, Any] | None = None) -> None:
     frame = parts[1] if len(parts) == 3 and parts[0] == 'sensor_frames' else None
     if frame is not None and parts[2] in _SENSOR_FRAME_KEYS:
         listed = (params or {}).get('sensor_frame_names') or ()
-        if params is None or (isinstance(listed, (list, tuple)) and frame in listed):
-            return
+        if params is None or not isinstance(listed, (list, tuple)) or frame in listed:
+            return  # a mistyped sensor_frame_names is refused as such
         raise ConfigError(f'parameter {key!r} is not known: {frame!r} is not in '
                           "'sensor_frame_names'")
     if _spec_of(key) is not None:

@@ -28,8 +28,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
-from rclpy.qos import (
-    HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy)
+from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.task import Future
 from rps_force_monitor.cli import UsageError
@@ -162,6 +161,7 @@ class ForceMonitorNode(Node):
         params = self._declare_parameters()
         mechanism_config = MechanismConfig.from_params(params)
         self.config = MonitorConfig.from_params(params)
+        self._check_qos_overrides(['joint_states', 'platform_wrench'])
         self.mechanism = Mechanism(mechanism_config)
         self.cycle = MonitorCycle(self.mechanism, self.config)
         self.diagnostics = MonitorDiagnostics(
@@ -179,7 +179,6 @@ class ForceMonitorNode(Node):
         # Sensor-data QoS (REP 2003: best effort, volatile), but deep enough that a 1 kHz
         # stream survives the process pausing for tens of milliseconds; qos_overrides.*
         # parameters can change it.
-        self._check_qos_overrides(['joint_states', 'platform_wrench'])
         inputs = QoSProfile(depth=INPUT_QUEUE_DEPTH,
                             reliability=qos_profile_sensor_data.reliability,
                             durability=qos_profile_sensor_data.durability,

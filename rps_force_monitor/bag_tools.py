@@ -4,92 +4,172 @@
 There is no rosbag2 command line here, so the package brings the two halves a
 replay into the live node needs. The player publishes a bag's messages with their
 original timing (or faster, slower) and ``/clock``; the recorder writes what the
-node publishes into a new bag. Both move serialised messages as they are (CDR bytes
-straight from and to rosbags), so nothing is converted on the way.
+node publishes, and with ``--inputs`` what it reads, into a new bag. Both move
+serialised messages as they are (CDR bytes straight from and to rosbags), so
+nothing is converted on the way.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import argparse
+from collections.abc import Callable, Iterator, Sequence
+import contextlib
+import dataclasses
 import importlib
+import math
 import os
 from pathlib import Path
 import signal
 import sys
 import time
+from types import FrameType
 from typing import Any
 
-from rps_force_monitor.bags import BagError, output_topic, OUTPUT_TYPES, STORAGES
+from rps_force_monitor.bags import (
+    absolute_namespace, BagError, JOINT_STATE, output_topic, OUTPUT_TYPES, STORAGES, typestore,
+    WRENCH_STAMPED)
 from rps_force_monitor.cli import ArgumentParser, UsageError
+from rps_force_monitor.outputs import check_output, StagedOutput, stop_on_signals, Terminated
 
-__all__ = ['play_main', 'record_main']
+__all__ = ['INPUT_TYPES', 'play_main', 'record_main']
 
+# The monitor's inputs, relative to its namespace (--inputs records them).
+INPUT_TYPES = {'joint_states': JOINT_STATE, 'platform_wrench': WRENCH_STAMPED}
 
-def _message_class(msgtype: str) -> Any:
-    package, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
+PLAY_EPILOG = """\
+Before playing, it waits up to --wait-for-subscribers seconds until every topic it
+plays has --subscribers subscribers, saying on stderr which have too few; it plays
+anyway when the wait ends. Messages go out reliable, as stored (CDR bytes), each
+checked to decode first.
+
+Exit status: 0 played; 2 bad arguments, or a missing, unreadable or corrupt bag
+(one ERROR: line); 130 stopped by SIGINT (Ctrl-C), 143 by SIGTERM."""
+
+RECORD_EPILOG = """\
+Records the monitor's outputs in its namespace (actuator_forces, reactions/...,
+platform_pose, and /diagnostics); --inputs adds its inputs joint_states and
+platform_wrench, so that the recording replays with rps-force-replay; --topics
+adds any other topics, with the types their publishers have in the graph (a
+relative name is in the namespace). SIGINT (Ctrl-C) or SIGTERM is the normal
+stop: the bag is closed and kept. It is written in a staging folder beside
+OUTPUT_BAG and moved into place only then.
+
+Exit status: 0 recorded (a WARNING: line names the topics that had no message);
+1 none of the topics had a message (/diagnostics alone does not count), no bag
+written; 2 bad arguments, an existing OUTPUT_BAG without --force, or a bag that
+cannot be written (one ERROR: line)."""
 
 
 def _keep_dds_on_this_host() -> None:
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    """Keep DDS discovery on this host, unless the user chose a discovery range."""
+    if not os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE'):
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+
+def _message_class(topic: str, msgtype: str) -> Any:
+    """Import the rclpy class of a message type; BagError when it is not installed here."""
+    package, _, name = msgtype.partition('/msg/')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError, ValueError) as err:
+        raise BagError(f'{topic} carries {msgtype}, which is not installed here: {err}') from err
+
+
+# --- rps-bag-play -------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class _Progress:
+    total: int | None = None
+    sent: int = 0
+
+    def __str__(self) -> str:
+        if self.total is None:
+            return 'before playing'
+        return f'after {self.sent} of {self.total} messages'
 
 
 def play_main(argv: Sequence[str] | None = None) -> int:
-    """Publish a bag's messages with their recorded timing; return the exit status."""
-    parser = ArgumentParser(prog='rps-bag-play', description=play_main.__doc__)
-    parser.add_argument('bag', type=Path, metavar='BAG')
+    """Publish a bag's messages with their recorded timing (and /clock) into the graph."""
+    parser = ArgumentParser(prog='rps-bag-play', description=play_main.__doc__,
+                            epilog=PLAY_EPILOG,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('bag', type=Path, metavar='BAG',
+                        help='a bag folder, or its .db3 / .mcap file')
     parser.add_argument('--rate', type=float, default=1.0,
                         help='playback speed factor (default 1: the recorded timing)')
     parser.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
     parser.add_argument('--clock', type=float, default=100.0, metavar='HZ',
                         help='publish /clock at this rate, 0 for none (default 100)')
     parser.add_argument('--wait-for-subscribers', type=float, default=10.0, metavar='S',
-                        help='wait up to S seconds for every topic to have a subscriber')
+                        help='wait up to S seconds for every topic to have its subscribers '
+                        '(default 10)')
+    parser.add_argument('--subscribers', type=int, default=1, metavar='N',
+                        help='the subscribers to wait for on every topic (default 1; 2 for '
+                        'the monitor and rps-bag-record --inputs)')
+    progress = _Progress()
     try:
-        args = parser.parse_args(argv)
-        if not args.rate > 0:
-            raise UsageError(f'--rate {args.rate}: must be > 0')
-        return _play(args)
+        with stop_on_signals():
+            args = parser.parse_args(argv)
+            if not (math.isfinite(args.rate) and args.rate > 0):
+                raise UsageError(f'--rate {args.rate}: must be > 0')
+            for option, value in (('--clock', args.clock),
+                                  ('--wait-for-subscribers', args.wait_for_subscribers)):
+                if not (math.isfinite(value) and value >= 0):
+                    raise UsageError(f'{option} {value}: must be >= 0')
+            if args.subscribers < 1:
+                raise UsageError(f'--subscribers {args.subscribers}: must be >= 1')
+            return _play(args, progress)
+    except Terminated as err:
+        print(f'rps-bag-play: stopped by {err} {progress}', file=sys.stderr)
+        return err.exit_status
     except (UsageError, BagError) as err:
         print(f'ERROR: {err}', file=sys.stderr)
         return 2
 
 
-def _play(args: Any) -> int:
+def _play(args: Any, progress: _Progress) -> int:
     from rosbags.rosbag2 import Reader
-    from rosbags.rosbag2.errors import ReaderError
 
-    _keep_dds_on_this_host()
-    import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rosgraph_msgs.msg import Clock
+    with contextlib.ExitStack() as stack:
+        if not (args.bag.exists() or args.bag.is_symlink()):
+            raise BagError(f'bag {str(args.bag)!r} does not exist')
+        reader = _reading(args.bag, 'cannot be read', lambda: Reader(args.bag))
+        _reading(args.bag, 'cannot be read', reader.open)
+        stack.callback(reader.close)
+        connections = _connections(reader, args.topics, args.bag)
+        classes = {c.id: _message_class(c.topic, c.msgtype) for c in connections}
 
-    if not args.bag.exists():
-        raise BagError(f'bag {str(args.bag)!r} does not exist')
-    try:
-        reader = Reader(args.bag)
-        reader.open()
-    except (ReaderError, OSError, ValueError) as err:
-        raise BagError(f'bag {str(args.bag)!r} cannot be read: {err}') from err
-    connections = [c for c in reader.connections if not args.topics or c.topic in args.topics]
-    if not connections:
-        raise BagError(f'bag {str(args.bag)!r} has none of the topics {args.topics}')
-    rclpy.init()
-    node = rclpy.create_node('rps_bag_player')
-    # Reliable, so that a best-effort subscriber and a reliable one can both listen.
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    publishers = {c.id: node.create_publisher(_message_class(c.msgtype), c.topic, qos)
-                  for c in connections}
-    clock = node.create_publisher(Clock, '/clock', 10) if args.clock > 0 else None
-    deadline = time.monotonic() + args.wait_for_subscribers
-    while time.monotonic() < deadline and not all(
-            p.get_subscription_count() for p in publishers.values()):
-        time.sleep(0.05)
-    time.sleep(0.5 if args.wait_for_subscribers else 0.0)  # discovery settles on both sides
-    sent = 0
-    try:
+        _keep_dds_on_this_host()
+        import rclpy
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        from rosgraph_msgs.msg import Clock
+
+        # rclpy's own handlers would shut the context down under our feet; SIGINT and
+        # SIGTERM raise Terminated here instead (stop_on_signals).
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        stack.callback(rclpy.try_shutdown)
+        node = rclpy.create_node('rps_bag_player')
+        stack.callback(node.destroy_node)
+        # Reliable, so that a best-effort subscriber and a reliable one can both listen.
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        by_topic = {c.topic: node.create_publisher(classes[c.id], c.topic, qos)
+                    for c in connections}
+        publishers = {c.id: by_topic[c.topic] for c in connections}
+        clock = node.create_publisher(Clock, '/clock', 10) if args.clock > 0 else None
+        _wait_for_subscribers(by_topic, args.wait_for_subscribers, args.subscribers)
+
+        progress.total = sum(c.msgcount for c in connections)
+        print(f'rps-bag-play: playing {progress.total} messages on {len(by_topic)} topics '
+              f'from {args.bag}', flush=True)
+        store = typestore()
         start_wall, start_bag, next_clock = time.monotonic(), None, 0.0
-        for connection, log_time, raw in reader.messages(connections):
+        for connection, log_time, raw in _messages(reader, connections, args.bag):
+            if connection.msgtype in store.types:  # a custom type cannot be checked
+                _reading(args.bag, f'has a message on {connection.topic} at log time '
+                         f'{log_time} that does not decode as {connection.msgtype}',
+                         lambda: store.deserialize_cdr(raw, connection.msgtype))
             start_bag = log_time if start_bag is None else start_bag
             due = start_wall + (log_time - start_bag) * 1e-9 / args.rate
             while (left := due - time.monotonic()) > 0:
@@ -102,16 +182,79 @@ def _play(args: Any) -> int:
                 clock.publish(_clock(Clock, log_time))
                 next_clock = time.monotonic() + 1.0 / args.clock
             publishers[connection.id].publish(bytes(raw))
-            sent += 1
-    except (ReaderError, OSError, ValueError, KeyError) as err:
-        raise BagError(f'bag {str(args.bag)!r} is corrupt: {err}') from err
-    finally:
-        reader.close()
+            progress.sent += 1
         time.sleep(0.2)  # let the last reliable samples leave
-        node.destroy_node()
-        rclpy.try_shutdown()
-    print(f'rps-bag-play: published {sent} messages on {len(publishers)} topics')
+    print(f'rps-bag-play: published {progress.sent} messages on {len(by_topic)} topics')
     return 0
+
+
+def _reading(bag: Path, what: str, call: Callable[[], Any]) -> Any:
+    """
+    Call into rosbags on a bag's data; any error it raises becomes one BagError.
+
+    Corrupt data makes rosbags' parsers raise whatever they meet (its ReaderError,
+    apsw, struct, lz4 and zstd errors, OverflowError, IndexError, ...): each of them
+    means only that the bag cannot be read here, so none may end in a traceback.
+    """
+    try:
+        return call()
+    except Exception as err:  # noqa: B902 - see above: rosbags on corrupt data
+        raise BagError(f'bag {str(bag)!r} {what}: {type(err).__name__}: {err}') from err
+
+
+def _messages(reader: Any, connections: list[Any], bag: Path) -> Iterator[tuple[Any, int, Any]]:
+    """Yield the reader's (connection, log time, raw) with its errors made BagErrors."""
+    messages = reader.messages(connections)
+    while True:
+        item = _reading(bag, 'is corrupt', lambda: next(messages, None))
+        if item is None:
+            return
+        yield item
+
+
+def _connections(reader: Any, topics: list[str] | None, bag: Path) -> list[Any]:
+    """Return the connections to play: all, or those of the topics asked for (all found)."""
+    found = {c.topic for c in reader.connections}
+    if topics:
+        missing = [t for t in topics if t not in found]
+        if missing:
+            raise BagError(f'bag {str(bag)!r} has no topic {", ".join(missing)} '
+                           f'(topics: {", ".join(sorted(found)) or "none"})')
+    connections = [c for c in reader.connections if not topics or c.topic in topics]
+    if not connections:
+        raise BagError(f'bag {str(bag)!r} has no topics')
+    for c in connections:
+        others = {d.msgtype for d in connections if d.topic == c.topic} - {c.msgtype}
+        if others:
+            raise BagError(f'{c.topic} in {str(bag)!r} carries several types: '
+                           f'{", ".join(sorted(others | {c.msgtype}))}')
+    return connections
+
+
+def _wait_for_subscribers(publishers: dict[str, Any], seconds: float, count: int) -> None:
+    """Wait up to ``seconds`` until every topic has ``count`` subscribers, saying so on stderr."""
+    if seconds <= 0:
+        return
+
+    def lonely() -> list[str]:
+        return [t for t, p in publishers.items() if p.get_subscription_count() < count]
+    what = 'a subscriber' if count == 1 else f'{count} subscribers'
+    short = 'no subscriber' if count == 1 else f'fewer than {count} subscribers'
+    start = time.monotonic()
+    waiting = lonely()
+    if waiting:
+        print(f'rps-bag-play: waiting up to {seconds:g} s for {what} on {", ".join(waiting)}',
+              file=sys.stderr, flush=True)
+    while waiting and time.monotonic() < start + seconds:
+        time.sleep(0.05)
+        waiting = lonely()
+    if waiting:
+        print(f'rps-bag-play: still {short} on {", ".join(waiting)} after {seconds:g} s: '
+              'playing anyway', file=sys.stderr, flush=True)
+    else:
+        print(f'rps-bag-play: every topic has {what} after {time.monotonic() - start:.1f} s: '
+              'playing', file=sys.stderr, flush=True)
+    time.sleep(0.5)  # discovery settles on both sides
 
 
 def _clock(clock_type: Any, stamp: int) -> Any:
@@ -120,75 +263,265 @@ def _clock(clock_type: Any, stamp: int) -> Any:
     return clock_type(clock=Time(sec=sec, nanosec=nanosec))
 
 
+# --- rps-bag-record -----------------------------------------------------------------------
+
+
+class _StopRequest:
+    """
+    SIGINT or SIGTERM noted, for the spin loop to end on (the recorder's normal stop).
+
+    Not an exception as elsewhere: raised inside a subscription callback it would
+    cut a bag write in half. rclpy's own handlers are off (``rclpy.init``), so the
+    signal reaches only this one.
+    """
+
+    def __init__(self) -> None:
+        self.signal: str | None = None
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        self.signal = signal.Signals(signum).name
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[_StopRequest]:
+        previous = {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for signum, old in previous.items():
+                signal.signal(signum, old)
+
+
 def record_main(argv: Sequence[str] | None = None) -> int:
-    """Record the force monitor's outputs (or other topics) into a new bag."""
-    parser = ArgumentParser(prog='rps-bag-record', description=record_main.__doc__)
-    parser.add_argument('output', type=Path, metavar='OUTPUT_BAG')
-    parser.add_argument('--namespace', default='', help="the monitor's namespace")
-    parser.add_argument('--storage', choices=sorted(STORAGES), default='sqlite3')
+    """Record the force monitor's outputs (and inputs, and other topics) into a new bag."""
+    parser = ArgumentParser(prog='rps-bag-record', description=record_main.__doc__,
+                            epilog=RECORD_EPILOG,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('output', type=Path, metavar='OUTPUT_BAG',
+                        help='the bag folder to write (its folder must exist)')
+    parser.add_argument('--namespace', default='/',
+                        help="the monitor's namespace (default /; robot1 means /robot1)")
+    parser.add_argument('--inputs', action='store_true',
+                        help="also record the monitor's inputs joint_states and "
+                        'platform_wrench')
+    parser.add_argument('--topics', nargs='+', default=[], metavar='TOPIC',
+                        help='also record these topics, typed as their publishers are')
+    parser.add_argument('--storage', choices=sorted(STORAGES), default='sqlite3',
+                        help='the bag storage (default sqlite3)')
     parser.add_argument('--duration', type=float, default=0.0, metavar='S',
                         help='stop after S seconds (default: at SIGINT or SIGTERM)')
-    try:
-        args = parser.parse_args(argv)
-        if args.output.exists():
-            raise BagError(f'output bag {str(args.output)!r} exists already: not overwriting')
-        return _record(args)
-    except (UsageError, BagError) as err:
-        print(f'ERROR: {err}', file=sys.stderr)
-        return 2
+    parser.add_argument('--force', action='store_true',
+                        help='replace an existing OUTPUT_BAG (once the recording succeeded)')
+    with _StopRequest().installed() as stop:
+        try:
+            args = parser.parse_args(argv)
+            if not (math.isfinite(args.duration) and args.duration >= 0):
+                raise UsageError(f'--duration {args.duration}: must be >= 0')
+            check_output(args.output, option='OUTPUT_BAG', force=args.force)
+            return _record(args, stop)
+        except (UsageError, BagError) as err:
+            print(f'ERROR: {err}', file=sys.stderr)
+            return 2
 
 
-def _record(args: Any) -> int:
-    from rosbags.rosbag2 import Writer
-
-    from rps_force_monitor.bags import typestore
-
+def _record(args: Any, stop: _StopRequest) -> int:
     _keep_dds_on_this_host()
     import rclpy
     from rclpy.experimental import EventsExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
 
     from rps_force_monitor.node import spin_until
 
-    rclpy.init()
-    node = rclpy.create_node('rps_bag_recorder', namespace=args.namespace or '/')
-    writer = Writer(args.output, version=Writer.VERSION_LATEST,
-                    storage_plugin=STORAGES[args.storage])
-    writer.open()
-    store = typestore()
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    counts: dict[str, int] = {}
-    subscriptions = []
-    for topic, msgtype in OUTPUT_TYPES.items():
-        name = output_topic(topic, args.namespace)
-        connection = writer.add_connection(name, msgtype, typestore=store)
-
-        def record(raw: bytes, connection: Any = connection, name: str = name) -> None:
-            writer.write(connection, time.time_ns(), raw)
-            counts[name] = counts.get(name, 0) + 1
-        subscriptions.append(node.create_subscription(_message_class(msgtype), name, record,
-                                                      qos, raw=True))
-    stop = False
-
-    def on_signal(*_: object) -> None:
-        nonlocal stop
-        stop = True
-    signal.signal(signal.SIGTERM, on_signal)
-    print('rps-bag-record: recording', flush=True)
-    deadline = time.monotonic() + args.duration if args.duration > 0 else None
-    executor = EventsExecutor()
-    executor.add_node(node)
-    try:
-        spin_until(executor, lambda: stop or (deadline is not None
-                                              and time.monotonic() >= deadline))
-    finally:
+    namespace = absolute_namespace(args.namespace)
+    named = _topic_names(args.topics, namespace)
+    inputs = {f'{namespace.rstrip("/")}/{t}': msgtype for t, msgtype in INPUT_TYPES.items()}
+    with contextlib.ExitStack() as stack:
+        # Without rclpy's handlers SIGINT and SIGTERM only set the stop request.
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        stack.callback(rclpy.try_shutdown)
+        node = rclpy.create_node('rps_bag_recorder', namespace=namespace)
+        stack.callback(node.destroy_node)
+        staged = stack.enter_context(StagedOutput(args.output))
+        recorder = _Recorder(node, staged.temporary, args.storage)
+        stack.callback(recorder.close)
+        for topic, msgtype in OUTPUT_TYPES.items():
+            recorder.subscribe(output_topic(topic, namespace), msgtype)
+        for topic, msgtype in inputs.items() if args.inputs else ():
+            # The monitor hears its inputs best effort (sensor data), and a best-effort
+            # subscription matches a reliable publisher as well as a best-effort one.
+            recorder.subscribe(topic, msgtype, reliable=False)
+        for topic in named:
+            recorder.expect(topic)
+        if recorder.expected:
+            node.create_timer(0.1, recorder.discover)
+        executor = EventsExecutor()
+        stack.callback(executor.shutdown)
+        executor.add_node(node)
+        until = f'for {args.duration:g} s' if args.duration > 0 else 'until SIGINT or SIGTERM'
+        print(f'rps-bag-record: recording {len(recorder.asked)} topics into {args.output} '
+              f'{until}', flush=True)
+        deadline = time.monotonic() + args.duration if args.duration > 0 else math.inf
+        spin_until(executor, lambda: stop.signal is not None or recorder.error is not None
+                   or time.monotonic() >= deadline)
         executor.shutdown()
-        writer.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    print(f'rps-bag-record: wrote {sum(counts.values())} messages to {args.output}')
+        recorder.close()
+        if recorder.error is not None:
+            raise recorder.error
+        status = 0 if recorder.recorded_any() else 1
+        if status == 0:
+            staged.commit()
+    if status != 0:
+        print(f'ERROR: {recorder.nothing_recorded(namespace)}', file=sys.stderr)
+        return status
+    for line in recorder.warnings():
+        print(line, file=sys.stderr)
+    print(f'rps-bag-record: wrote {recorder.total} messages on {len(recorder.counts)} '
+          f'topics to {args.output}')
     return 0
 
 
-if __name__ == '__main__':  # pragma: no cover
-    sys.exit(play_main())
+def _topic_names(topics: Sequence[str], namespace: str) -> list[str]:
+    """Return topic names made full in the namespace; UsageError on an invalid one."""
+    from rclpy.exceptions import InvalidNamespaceException, InvalidTopicNameException
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+    from rclpy.validate_namespace import validate_namespace
+
+    try:
+        validate_namespace(namespace)
+    except InvalidNamespaceException as err:
+        raise UsageError(f'--namespace {namespace!r} is not a valid namespace: '
+                         f'{str(err).splitlines()[0]}') from err
+    names = []
+    for topic in topics:
+        try:
+            name = expand_topic_name(topic, 'rps_bag_recorder', namespace)
+            validate_full_topic_name(name)
+        except (InvalidTopicNameException, ValueError) as err:
+            raise UsageError(f'--topics {topic!r} is not a valid topic name: '
+                             f'{str(err).splitlines()[0]}') from err
+        names.append(name)
+    return names
+
+
+class _Recorder:
+    """The subscriptions and the bag writer of one recording, and what each topic got."""
+
+    def __init__(self, node: Any, path: Path, storage: str) -> None:
+        from rosbags.rosbag2 import Writer
+        from rosbags.rosbag2.errors import WriterError
+
+        self.node = node
+        self.asked: list[str] = []
+        self.expected: list[str] = []  # named topics not yet found in the graph
+        self.counts: dict[str, int] = {}
+        self.error: BagError | None = None
+        self._notes: list[str] = []
+        self._subscriptions: list[Any] = []
+        self._last_time = 0
+        self._writer = Writer(path, version=Writer.VERSION_LATEST,
+                              storage_plugin=STORAGES[storage])
+        self._write_errors = (WriterError, OSError)
+        try:
+            self._writer.open()
+        except self._write_errors as err:
+            raise BagError(f'bag {str(path)!r} cannot be written: {err}') from err
+        self._open = True
+
+    @property
+    def total(self) -> int:
+        """Return how many messages were written."""
+        return sum(self.counts.values())
+
+    def subscribe(self, topic: str, msgtype: str, *, reliable: bool = True,
+                  transient_local: bool = False) -> None:
+        """Record ``topic`` from now on."""
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        message_class = _message_class(topic, msgtype)
+        if topic not in self.asked:
+            self.asked.append(topic)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE if reliable
+                         else ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local
+                         else DurabilityPolicy.VOLATILE)
+        connection = self._writer.add_connection(topic, msgtype, typestore=typestore())
+        self.counts[topic] = 0
+
+        def record(raw: bytes) -> None:
+            if not self._open:
+                return
+            # Arrival order is bag order: log times never go backwards.
+            self._last_time = max(time.time_ns(), self._last_time + 1)
+            try:
+                self._writer.write(connection, self._last_time, raw)
+            except self._write_errors as err:
+                self.error = BagError(f'the bag cannot be written: {err}')
+                return
+            self.counts[topic] += 1
+        self._subscriptions.append(self.node.create_subscription(
+            message_class, topic, record, qos, raw=True))
+
+    def expect(self, topic: str) -> None:
+        """Record ``topic`` once a publisher of it shows up in the graph, typed as it is."""
+        if topic not in self.asked:
+            self.asked.append(topic)
+            self.expected.append(topic)
+
+    def discover(self) -> None:
+        """Subscribe to the expected topics that have publishers now."""
+        from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+        for topic in list(self.expected):
+            publishers = self.node.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue
+            self.expected.remove(topic)
+            types = sorted({p.topic_type for p in publishers})
+            if len(types) > 1:
+                self._notes.append(f'WARNING: {topic} has publishers of several types '
+                                   f'({", ".join(types)}): not recorded')
+                continue
+            if types[0] not in typestore().types:
+                self._notes.append(f'WARNING: {topic} carries {types[0]}, unknown to the '
+                                   'Jazzy typestore: not recorded')
+                continue
+            try:
+                self.subscribe(topic, types[0], reliable=all(
+                    p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers),
+                    transient_local=all(p.qos_profile.durability
+                                        == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers))
+            except BagError as err:
+                self._notes.append(f'WARNING: {err}: not recorded')
+                continue
+            print(f'rps-bag-record: found {topic} ({types[0]}): recording it', file=sys.stderr,
+                  flush=True)
+
+    def close(self) -> None:
+        """Stop recording and close the bag (its metadata written); again is a no-op."""
+        if not self._open:
+            return
+        self._open = False
+        for subscription in self._subscriptions:
+            self.node.destroy_subscription(subscription)
+        self._subscriptions.clear()
+        try:
+            self._writer.close()
+        except self._write_errors as err:
+            self.error = self.error or BagError(f'the bag cannot be closed: {err}')
+
+    def recorded_any(self) -> bool:
+        """Say whether a topic asked for had a message (/diagnostics alone does not count)."""
+        return any(n for t, n in self.counts.items() if t != '/diagnostics')
+
+    def nothing_recorded(self, namespace: str) -> str:
+        """Say which topics had no message, in one line."""
+        diagnostics = self.counts.get('/diagnostics', 0)
+        only = f' (only {diagnostics} on /diagnostics)' if diagnostics else ''
+        return (f'recorded no message on any of the {len(self.asked)} topics asked for: '
+                f'{", ".join(self.asked)}{only}; no bag written (is rps-force-monitor running '
+                f'in namespace {namespace}, and fed?)')
+
+    def warnings(self) -> list[str]:
+        """Return the WARNING lines: topics not recorded, topics that had no message."""
+        silent = [t for t in self.asked if not self.counts.get(t)]
+        return self._notes + ([f'WARNING: no message on {", ".join(silent)}'] if silent else [])

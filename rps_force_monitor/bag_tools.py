@@ -389,18 +389,21 @@ def _topic_names(topics: Sequence[str], namespace: str) -> list[str]:
     try:
         validate_namespace(namespace)
     except InvalidNamespaceException as err:
-        raise UsageError(f'--namespace {namespace!r} is not a valid namespace: '
-                         f'{str(err).splitlines()[0]}') from err
+        raise UsageError(f'--namespace {namespace!r}: {_reason(err)}') from err
     names = []
     for topic in topics:
         try:
             name = expand_topic_name(topic, 'rps_bag_recorder', namespace)
             validate_full_topic_name(name)
         except (InvalidTopicNameException, ValueError) as err:
-            raise UsageError(f'--topics {topic!r} is not a valid topic name: '
-                             f'{str(err).splitlines()[0]}') from err
+            raise UsageError(f'--topics {topic!r}: {_reason(err)}') from err
         names.append(name)
     return names
+
+
+def _reason(err: Exception) -> str:
+    """Return rcl's reason for an invalid name in one line, without its source location."""
+    return str(err).splitlines()[0].split(', at /')[0].rstrip(':')
 
 
 class _Recorder:

@@ -14,7 +14,8 @@ LINT = [
 setup(
     name=package_name,
     version='0.1.0',
-    packages=find_packages(exclude=['tests', 'bench']),
+    packages=find_packages(include=[package_name, package_name + '.*']),
+    package_data={package_name: ['py.typed']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -38,13 +39,13 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'force_monitor = rps_force_monitor.node:main',
-            'rps-bag-play = rps_force_monitor.bag_tools:play_main',
-            'rps-bag-record = rps_force_monitor.bag_tools:record_main',
-            'rps-force-demo = rps_force_monitor.demo:main',
-            'rps-force-monitor = rps_force_monitor.node:main',
-            'rps-force-replay = rps_force_monitor.replay:main',
-            'rps-force-solve = rps_force_monitor.solve_command:main',
+            'force_monitor = rps_force_monitor.ros.node:main',
+            'rps-bag-play = rps_force_monitor.bridge.bag_tools:play_main',
+            'rps-bag-record = rps_force_monitor.bridge.bag_tools:record_main',
+            'rps-force-demo = rps_force_monitor.ros.demo:main',
+            'rps-force-monitor = rps_force_monitor.ros.node:main',
+            'rps-force-replay = rps_force_monitor.bag.replay:main',
+            'rps-force-solve = rps_force_monitor.cli.solve:main',
         ],
     },
 )

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 from rps_force_monitor import Mechanism, MechanismConfig
-from rps_force_monitor.decoupled import solve_decoupled
-from rps_force_monitor.full_system import solve_full_system
-from rps_force_monitor.kinematics import forward_kinematics_single, leg_state_from_poses
-from rps_force_monitor.loads import gather_loads
+from rps_force_monitor.core.decoupled import solve_decoupled
+from rps_force_monitor.core.full_system import solve_full_system
+from rps_force_monitor.core.kinematics import forward_kinematics_single, leg_state_from_poses
+from rps_force_monitor.core.loads import gather_loads
 
 PAPER = {'base_radius': 0.4, 'platform_radius': 0.3, 'link_s_length': 0.3, 'link_t_length': 0.3}
 WITH_MASSES = {**PAPER, 'platform_mass': 4.0, 'link_s_mass': (1.0,) * 3, 'link_t_mass': (0.8,) * 3,

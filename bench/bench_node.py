@@ -44,11 +44,11 @@ def _cpu_seconds(pid: int) -> float:
 
 
 def driver(args: argparse.Namespace) -> None:
-    import rclpy
     from geometry_msgs.msg import WrenchStamped
+    import rclpy
     from rclpy.qos import qos_profile_sensor_data
     from rps_force_monitor import Mechanism
-    from rps_force_monitor.config import share_directory
+    from rps_force_monitor.params.share import share_directory
     from sensor_msgs.msg import JointState
 
     mechanism = Mechanism.from_params_file(share_directory() / 'config' / 'paper_3rps.yaml')
@@ -115,7 +115,7 @@ def sink(args: argparse.Namespace) -> None:
         QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     if args.all_outputs:  # a recorder's load: every output topic has a subscriber
         from geometry_msgs.msg import PoseStamped, WrenchStamped
-        from rps_force_monitor.messages import REACTION_TOPICS
+        from rps_force_monitor.monitoring.messages import REACTION_TOPICS
         others = [node.create_subscription(WrenchStamped, topic, lambda msg: None, 100)
                   for topic in REACTION_TOPICS]
         others.append(node.create_subscription(PoseStamped, 'platform_pose', lambda msg: None,
@@ -176,7 +176,7 @@ def main() -> None:
     if args.role == 'sink':
         return sink(args)
 
-    from rps_force_monitor.config import share_directory
+    from rps_force_monitor.params.share import share_directory
     env = _ros_env()
     bin_dir = Path(sys.executable).parent
     config = share_directory() / 'config' / 'paper_3rps.yaml'

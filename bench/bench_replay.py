@@ -22,10 +22,11 @@ import time
 
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-from rps_force_monitor.bags import message_types, OUTPUT_TYPES, typestore
-from rps_force_monitor.config import read_params_file, share_directory
-from rps_force_monitor.mechanism import Mechanism
-from rps_force_monitor.replay import replay
+from rps_force_monitor.bag.replay import replay
+from rps_force_monitor.bag.storage import message_types, OUTPUT_TYPES, typestore
+from rps_force_monitor.core.mechanism import Mechanism
+from rps_force_monitor.params.file import read_params_file
+from rps_force_monitor.params.share import share_directory
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
 from bag_helpers import joint_state, wrench, write_bag  # noqa: E402, I100

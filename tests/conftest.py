@@ -9,7 +9,7 @@ import pytest
 
 import rps_force_monitor
 from rps_force_monitor import Mechanism, MechanismConfig
-from rps_force_monitor.config import share_directory
+from rps_force_monitor.params.share import share_directory
 
 SOURCE_TREE = Path(__file__).resolve().parents[1]
 

@@ -7,8 +7,8 @@ import shutil
 import sys
 
 import numpy as np
-from rps_force_monitor.decoupled import main_pair_matrix
-from rps_force_monitor.kinematics import leg_state_from_poses
+from rps_force_monitor.core.decoupled import main_pair_matrix
+from rps_force_monitor.core.kinematics import leg_state_from_poses
 from scipy.optimize import brentq
 
 # Table I of the paper: the pose and the loads of its numerical example (Sec. 4).

@@ -5,8 +5,8 @@ from __future__ import annotations
 from helpers import random_dofs
 import numpy as np
 import pytest
-from rps_force_monitor.full_system import assemble_full_system, solve_full_system
-from rps_force_monitor.loads import BODY_NAMES
+from rps_force_monitor.core.full_system import assemble_full_system, solve_full_system
+from rps_force_monitor.core.loads import BODY_NAMES
 
 N_POSES = 240
 

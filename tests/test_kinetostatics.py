@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from rps_force_monitor.config import inertia_matrix
-from rps_force_monitor.kinematics import forward_kinematics_single
-from rps_force_monitor.motion import motion_of
+from rps_force_monitor.core.kinematics import forward_kinematics_single
+from rps_force_monitor.core.motion import motion_of
+from rps_force_monitor.params.validation import inertia_matrix
 from scipy.spatial.transform import Rotation
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from helpers import random_dofs
 import numpy as np
-from rps_force_monitor.mobility import analyse_mobility, grubler_kutzbach, limb_joint_screws
-from rps_force_monitor.screws import line_screw, reciprocal_product, reciprocal_system
+from rps_force_monitor.core.mobility import analyse_mobility, grubler_kutzbach, limb_joint_screws
+from rps_force_monitor.core.screws import line_screw, reciprocal_product, reciprocal_system
 
 
 def _span_contains(basis, screw, atol=1e-10):

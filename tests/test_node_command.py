@@ -15,7 +15,7 @@ import textwrap
 from helpers import installed_command
 import pytest
 from ros_helpers import MonitorProcess, Probe, unique_namespace
-from rps_force_monitor.config import MECHANISM_PARAMETERS, MONITOR_PARAMETERS
+from rps_force_monitor.params.tables import MECHANISM_PARAMETERS, MONITOR_PARAMETERS
 
 GEOMETRY = """\
     base_radius: 0.4

@@ -7,8 +7,8 @@ import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 from rps_force_monitor import ConfigError
-from rps_force_monitor.config import MECHANISM_PARAMETERS, MONITOR_PARAMETERS
-from rps_force_monitor.node import ForceMonitorNode
+from rps_force_monitor.params.tables import MECHANISM_PARAMETERS, MONITOR_PARAMETERS
+from rps_force_monitor.ros.node import ForceMonitorNode
 
 GEOMETRY = {'base_radius': 0.4, 'platform_radius': 0.3, 'link_s_length': 0.3,
             'link_t_length': 0.3}

@@ -21,8 +21,8 @@ from helpers import installed_command, TABLE1_LINK_T1_WRENCH, TABLE1_PLATFORM_WR
 import numpy as np
 import pytest
 from rps_force_monitor import SingularPoseError
+from rps_force_monitor.core.full_system import solve_full_system
 from rps_force_monitor.errors import BelowBaseError, BeyondStrokeError, PoseOutOfRangeError
-from rps_force_monitor.full_system import solve_full_system
 from scipy.spatial.transform import Rotation
 
 REASONS = {  # expected outcome -> (exception, what its one line says)

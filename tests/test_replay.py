@@ -16,8 +16,8 @@ from helpers import installed_command, singular_tilt
 import numpy as np
 import pytest
 from rps_force_monitor import Mechanism
-from rps_force_monitor.config import read_params_file
-from rps_force_monitor.replay import replay
+from rps_force_monitor.bag.replay import replay
+from rps_force_monitor.params.file import read_params_file
 
 MS = 1_000_000
 T0 = 5_000 * 1_000_000_000

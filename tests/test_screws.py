@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rps_force_monitor.screws import (free_screw, line_screw, reciprocal_product,
-                                      reciprocal_system, shift_moment)
+from rps_force_monitor.core.screws import (
+    free_screw, line_screw, reciprocal_product, reciprocal_system, shift_moment)
 
 
 def test_a_force_at_an_offset_has_the_known_moment():

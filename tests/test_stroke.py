@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 from ros_helpers import MonitorProcess, Probe, unique_namespace
 from rps_force_monitor import Mechanism, MechanismConfig, SampleStatus
+from rps_force_monitor.core.kinematics import forward_kinematics_single
 from rps_force_monitor.errors import BeyondStrokeError, KinematicsError
-from rps_force_monitor.kinematics import forward_kinematics_single
 
 SECOND = 1_000_000_000
 MS = 1_000_000

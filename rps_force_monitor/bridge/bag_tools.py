@@ -25,11 +25,11 @@ import time
 from types import FrameType
 from typing import Any
 
-from rps_force_monitor.bags import (
+from rps_force_monitor.bag.storage import (
     absolute_namespace, BagError, JOINT_STATE, output_topic, OUTPUT_TYPES, STORAGES, typestore,
     WRENCH_STAMPED)
-from rps_force_monitor.cli import ArgumentParser, UsageError
-from rps_force_monitor.outputs import check_output, StagedOutput, stop_on_signals, Terminated
+from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.cli.outputs import check_output, StagedOutput, stop_on_signals, Terminated
 
 __all__ = ['INPUT_TYPES', 'play_main', 'record_main']
 
@@ -326,10 +326,11 @@ def record_main(argv: Sequence[str] | None = None) -> int:
 def _record(args: Any, stop: _StopRequest) -> int:
     _keep_dds_on_this_host()
     import rclpy
+    from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from rps_force_monitor.node import spin_until
+    from rps_force_monitor.ros.spinning import spin_until
 
     namespace = absolute_namespace(args.namespace)
     named = _topic_names(args.topics, namespace)
@@ -360,8 +361,11 @@ def _record(args: Any, stop: _StopRequest) -> int:
         print(f'rps-bag-record: recording {len(recorder.asked)} topics into {args.output} '
               f'{until}', flush=True)
         deadline = time.monotonic() + args.duration if args.duration > 0 else math.inf
-        spin_until(executor, lambda: stop.signal is not None or recorder.error is not None
-                   or time.monotonic() >= deadline)
+        try:
+            spin_until(executor, lambda: stop.signal is not None or recorder.error is not None
+                       or time.monotonic() >= deadline)
+        except ExternalShutdownException:
+            pass  # the context shut down (rclpy's own handlers are off): stop as at a signal
         executor.shutdown()
         recorder.close()
         if recorder.error is not None:

@@ -14,7 +14,7 @@ from typing import Any, NamedTuple, Union
 
 import numpy as np
 
-from rps_force_monitor.screws import FloatArray
+from rps_force_monitor.core.screws import FloatArray
 
 __all__ = ['ARRAY', 'FLOAT', 'Backend', 'Scalar', 'Vec', 'add', 'cross', 'largest_abs',
            'pack', 'scale', 'sub', 'unpack']

@@ -22,7 +22,7 @@ from rosbags.rosbag2.errors import ReaderError, WriterError
 from rosbags.typesys import get_typestore, Stores
 
 from rps_force_monitor.errors import RpsForceMonitorError
-from rps_force_monitor.messages import MessageTypes, OUTPUT_TOPICS
+from rps_force_monitor.monitoring.messages import MessageTypes, OUTPUT_TOPICS
 
 __all__ = ['absolute_namespace', 'BagError', 'InputBag', 'OutputBag', 'OUTPUT_TYPES',
            'STORAGES', 'message_types', 'output_topic', 'typestore']

@@ -20,13 +20,16 @@ import math
 import textwrap
 from typing import Any, NamedTuple
 
-from rps_force_monitor.cli import ArgumentParser, UsageError
-from rps_force_monitor.config import (
-    check_parameter_types, check_section_names, check_sections_apply, load_params_file,
-    MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, ParameterSpec, parse_parameter_value,
-    ROS_PARAMETERS, section_applies, sensor_frame_parameters)
+from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.errors import ConfigError
-from rps_force_monitor.messages import REACTION_TOPICS
+from rps_force_monitor.monitoring.messages import REACTION_TOPICS
+from rps_force_monitor.params.file import (
+    check_section_names, check_sections_apply, load_params_file, parse_parameter_value,
+    section_applies)
+from rps_force_monitor.params.tables import (
+    MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, ParameterSpec, ROS_PARAMETERS,
+    sensor_frame_parameters)
+from rps_force_monitor.params.validation import check_parameter_types
 
 __all__ = ['NodeArguments', 'TOPICS', 'check_parameters', 'explain_rcl_failure', 'help_text',
            'read_arguments', 'read_params_files']

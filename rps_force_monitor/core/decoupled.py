@@ -17,7 +17,7 @@ Never more than six simultaneous equations:
 Output frames are SPEC.md section 1's: S in ``limb{i}_leg_top`` axes; P and R as
 (force; moment about A_i) in ``limb{i}_leg_base`` axes (u_i, v_i, w_i).
 
-Written once over component tuples (:mod:`rps_force_monitor.vectors`): floats for
+Written once over component tuples (:mod:`rps_force_monitor.core.vectors`): floats for
 one sample, (N,) arrays for a batch.
 """
 
@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from rps_force_monitor.geometry import Geometry
-from rps_force_monitor.kinematics import LegState
-from rps_force_monitor.loads import BodyLoads, Wrench, ZERO_WRENCH
-from rps_force_monitor.screws import FloatArray
-from rps_force_monitor.vectors import cross, largest_abs, pack, scale, sub, unpack
+from rps_force_monitor.core.geometry import Geometry
+from rps_force_monitor.core.kinematics import LegState
+from rps_force_monitor.core.loads import BodyLoads, Wrench, ZERO_WRENCH
+from rps_force_monitor.core.screws import FloatArray
+from rps_force_monitor.core.vectors import cross, largest_abs, pack, scale, sub, unpack
 
 __all__ = ['Reactions', 'main_pair_matrix', 'solve_decoupled']
 

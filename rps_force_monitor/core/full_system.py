@@ -19,10 +19,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from rps_force_monitor.decoupled import Reactions
-from rps_force_monitor.geometry import Geometry
-from rps_force_monitor.kinematics import Poses
-from rps_force_monitor.screws import cross, FloatArray
+from rps_force_monitor.core.decoupled import Reactions
+from rps_force_monitor.core.geometry import Geometry
+from rps_force_monitor.core.kinematics import Poses
+from rps_force_monitor.core.screws import cross, FloatArray
 
 __all__ = ['assemble_full_system', 'solve_full_system']
 

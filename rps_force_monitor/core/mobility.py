@@ -14,9 +14,9 @@ import dataclasses
 
 import numpy as np
 
-from rps_force_monitor.geometry import Geometry
-from rps_force_monitor.kinematics import Poses
-from rps_force_monitor.screws import FloatArray, free_screw, line_screw, reciprocal_system
+from rps_force_monitor.core.geometry import Geometry
+from rps_force_monitor.core.kinematics import Poses
+from rps_force_monitor.core.screws import FloatArray, free_screw, line_screw, reciprocal_system
 
 __all__ = ['MobilityAnalysis', 'analyse_mobility', 'grubler_kutzbach', 'limb_joint_screws']
 

@@ -23,16 +23,18 @@ import sys
 import time
 from typing import Any, IO
 
-from rps_force_monitor.bags import InputBag, message_types, OutputBag, STORAGES
-from rps_force_monitor.cli import ArgumentParser, UsageError
-from rps_force_monitor.config import (
-    MechanismConfig, MonitorConfig, NODE_NAME, read_params_file, share_directory)
-from rps_force_monitor.cycle import MonitorCycle, Outcome, Prepared, Refused, Solved
-from rps_force_monitor.diagnostics import MonitorDiagnostics
+from rps_force_monitor.bag.storage import InputBag, message_types, OutputBag, STORAGES
+from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import RpsForceMonitorError
-from rps_force_monitor.mechanism import Mechanism
-from rps_force_monitor.messages import (
+from rps_force_monitor.monitoring.cycle import MonitorCycle, Outcome, Prepared, Refused, Solved
+from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics
+from rps_force_monitor.monitoring.messages import (
     cycle_outputs, diagnostics_message, joint_state_input, output_messages, wrench_input)
+from rps_force_monitor.params.file import read_params_file
+from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
+from rps_force_monitor.params.share import share_directory
+from rps_force_monitor.params.tables import NODE_NAME
 
 __all__ = ['ReplaySummary', 'main', 'replay']
 
@@ -296,7 +298,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         params_file = args.params_file or share_directory() / 'config' / 'paper_3rps.yaml'
         params = read_params_file(params_file)
         if args.plot is not None:
-            from rps_force_monitor.plot import check_available
+            from rps_force_monitor.bag.plot import check_available
             check_available()
         with contextlib.ExitStack() as stack:
             table = (stack.enter_context(args.csv.open('w', newline='', encoding='utf-8'))
@@ -307,7 +309,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                              csv_stream=table, progress=None if args.quiet else sys.stderr,
                              namespace=args.namespace)
         if args.plot is not None:
-            from rps_force_monitor.plot import plot_replay
+            from rps_force_monitor.bag.plot import plot_replay
             plot_replay(summary, args.plot)
     except (UsageError, RpsForceMonitorError, OSError) as err:  # BagError, ConfigError too
         print(f'ERROR: {err}', file=sys.stderr)

@@ -20,10 +20,10 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from rps_force_monitor.geometry import Geometry
-from rps_force_monitor.kinematics import LegState
-from rps_force_monitor.loads import Wrench, ZERO_WRENCH
-from rps_force_monitor.vectors import Vec
+from rps_force_monitor.core.geometry import Geometry
+from rps_force_monitor.core.kinematics import LegState
+from rps_force_monitor.core.loads import Wrench, ZERO_WRENCH
+from rps_force_monitor.core.vectors import Vec
 
 __all__ = ['Motion', 'inertia_loads', 'motion_of']
 

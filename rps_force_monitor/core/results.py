@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 
-from rps_force_monitor.screws import FloatArray
+from rps_force_monitor.core.screws import FloatArray
 
 __all__ = ['BatchSolution', 'SampleStatus', 'Solution']
 

@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from rps_force_monitor.cli import ArgumentParser, UsageError
-from rps_force_monitor.config import share_directory
-from rps_force_monitor.mechanism import Mechanism
-from rps_force_monitor.messages import REACTION_TOPICS, stamp_ns
+from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.core.mechanism import Mechanism
+from rps_force_monitor.monitoring.messages import REACTION_TOPICS, stamp_ns
+from rps_force_monitor.params.share import share_directory
 
 __all__ = ['main']
 
@@ -43,7 +43,7 @@ def _keep_dds_on_this_host() -> None:
 def _monitor_command() -> list[str]:
     here = Path(sys.argv[0]).resolve().parent / 'rps-force-monitor'
     found = str(here) if here.exists() else shutil.which('rps-force-monitor')
-    return [found] if found else [sys.executable, '-m', 'rps_force_monitor.node']
+    return [found] if found else [sys.executable, '-m', 'rps_force_monitor.ros.node']
 
 
 def _motion(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -13,9 +13,9 @@ import dataclasses
 import enum
 import math
 
-from rps_force_monitor.config import MonitorConfig
-from rps_force_monitor.cycle import Outcome, Refusal, Refused, WrenchProblem
-from rps_force_monitor.results import Solution
+from rps_force_monitor.core.results import Solution
+from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, WrenchProblem
+from rps_force_monitor.params.records import MonitorConfig
 
 __all__ = ['JOINT_LOADS', 'Level', 'MonitorDiagnostics', 'StatusReport', 'joint_loads']
 

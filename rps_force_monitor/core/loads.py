@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from rps_force_monitor.core.geometry import Geometry
+from rps_force_monitor.core.kinematics import LegState
+from rps_force_monitor.core.screws import FloatArray
+from rps_force_monitor.core.vectors import add, cross, scale, sub, Vec
 from rps_force_monitor.errors import InputError
-from rps_force_monitor.geometry import Geometry
-from rps_force_monitor.kinematics import LegState
-from rps_force_monitor.screws import FloatArray
-from rps_force_monitor.vectors import add, cross, scale, sub, Vec
 
 __all__ = ['BODY_NAMES', 'PLATFORM_WRENCH_FRAMES', 'ZERO_WRENCH', 'BodyLoads', 'check_wrenches',
            'gather_loads', 'platform_wrench_in_base']

@@ -16,7 +16,7 @@ import os
 import re
 import sys
 import tempfile
-from typing import Any, Callable
+from typing import Any
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -30,21 +30,21 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
-from rclpy.task import Future
-from rps_force_monitor.cli import UsageError
-from rps_force_monitor.config import (
-    MECHANISM_PARAMETERS, MechanismConfig, MONITOR_PARAMETERS, MonitorConfig, NODE_NAME,
-    ParameterSpec, sensor_frame_parameters)
-from rps_force_monitor.cycle import MonitorCycle, Solved
-from rps_force_monitor.diagnostics import MonitorDiagnostics
+from rps_force_monitor.cli.arguments import UsageError
+from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
-from rps_force_monitor.mechanism import Mechanism
-from rps_force_monitor.messages import (
-    cycle_outputs, CycleOutputs, diagnostics_message, joint_state_input, MessageTypes,
-    pose_frame, reaction_arrows, reaction_frames, wrench_input)
-from rps_force_monitor.node_arguments import (
+from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved
+from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics
+from rps_force_monitor.monitoring.messages import (
+    cycle_outputs, CycleOutputs, diagnostics_message, joint_state_input, MessageTypes, pose_frame,
+    reaction_arrows, reaction_frames, wrench_input)
+from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
+from rps_force_monitor.params.tables import (
+    MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, ParameterSpec, sensor_frame_parameters)
+from rps_force_monitor.ros.arguments import (
     check_parameters, explain_rcl_failure, help_text, QOS_POLICIES, read_arguments,
     read_params_files)
+from rps_force_monitor.ros.spinning import spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
@@ -354,6 +354,8 @@ def main(args: list[str] | None = None) -> int:
     executor.add_node(node)
     try:
         spin_until(executor, lambda: False)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # SIGINT or SIGTERM: the normal way to stop
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -392,22 +394,6 @@ def _rcl_reason(err: BaseException) -> str:
         return f"unknown ROS argument(s): {str(err).strip('[]')}"
     text = re.sub(r', at \S+:\d+', '', ' '.join(str(err).split()))
     return text.removeprefix('failed to initialize rcl: ')
-
-
-def spin_until(executor: Any, done: Callable[[], bool], step: float = 0.1) -> None:
-    """
-    Spin an EventsExecutor until ``done()``, shutdown, SIGINT or SIGTERM.
-
-    In this rclpy the EventsExecutor's spin() busy-waits and runs no callbacks, and
-    spin_once() costs a round trip per event; spinning until a future only shutdown
-    ends, in steps of ``step`` seconds, runs every event with neither.
-    """
-    forever = Future()
-    try:
-        while rclpy.ok() and not done():
-            executor.spin_until_future_complete(forever, timeout_sec=step)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
 
 
 if __name__ == '__main__':  # pragma: no cover

@@ -15,7 +15,7 @@ platform has zero torsion (the constraints u_i . a_i = 0 force it; see
 z axis to the platform normal by the shortest arc, and c is the centroid of the a_i.
 
 The internal :class:`LegState` holds components that are floats (one sample) or
-(N,) arrays (a batch), see :mod:`rps_force_monitor.vectors`; :class:`Poses` is the
+(N,) arrays (a batch), see :mod:`rps_force_monitor.core.vectors`; :class:`Poses` is the
 array form the API returns.
 """
 
@@ -29,10 +29,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from rps_force_monitor.core.geometry import Geometry
+from rps_force_monitor.core.screws import FloatArray
+from rps_force_monitor.core.vectors import ARRAY, Backend, cross, FLOAT, pack, Scalar, Vec
 from rps_force_monitor.errors import ForwardKinematicsError, UnreachableLengthsError
-from rps_force_monitor.geometry import Geometry
-from rps_force_monitor.screws import FloatArray
-from rps_force_monitor.vectors import ARRAY, Backend, cross, FLOAT, pack, Scalar, Vec
 
 __all__ = [
     'FkStatus',

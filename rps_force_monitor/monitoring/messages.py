@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from rps_force_monitor.cycle import JointStateInput, Solved, WrenchInput
-from rps_force_monitor.diagnostics import StatusReport
-from rps_force_monitor.geometry import Geometry
-from rps_force_monitor.screws import rotation_from_quaternion
+from rps_force_monitor.core.geometry import Geometry
+from rps_force_monitor.core.screws import rotation_from_quaternion
+from rps_force_monitor.monitoring.cycle import JointStateInput, Solved, WrenchInput
+from rps_force_monitor.monitoring.diagnostics import StatusReport
 
 __all__ = ['CycleOutputs', 'MessageTypes', 'OUTPUT_TOPICS', 'REACTION_TOPICS', 'WrenchOutput',
            'cycle_outputs', 'diagnostics_message', 'joint_state_input', 'output_messages',

@@ -9,12 +9,12 @@ import os
 import sys
 from typing import Any
 
-from rps_force_monitor.cli import ArgumentParser, UsageError
-from rps_force_monitor.config import share_directory
+from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.core.loads import BODY_NAMES
+from rps_force_monitor.core.mechanism import Mechanism
+from rps_force_monitor.core.results import Solution
 from rps_force_monitor.errors import ConfigError, InputError, RpsForceMonitorError
-from rps_force_monitor.loads import BODY_NAMES
-from rps_force_monitor.mechanism import Mechanism
-from rps_force_monitor.results import Solution
+from rps_force_monitor.params.share import share_directory
 
 __all__ = ['main', 'solution_to_json']
 

@@ -8,9 +8,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rps_force_monitor.config import inertia_matrix, MechanismConfig
-from rps_force_monitor.screws import FloatArray
-from rps_force_monitor.vectors import Vec
+from rps_force_monitor.core.screws import FloatArray
+from rps_force_monitor.core.vectors import Vec
+from rps_force_monitor.params.records import MechanismConfig
+from rps_force_monitor.params.validation import inertia_matrix
 
 __all__ = ['Geometry', 'LinkInertia']
 

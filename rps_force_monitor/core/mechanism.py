@@ -10,21 +10,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rps_force_monitor.config import MechanismConfig, NODE_NAME
-from rps_force_monitor.decoupled import Reactions, solve_decoupled
+from rps_force_monitor.core.decoupled import Reactions, solve_decoupled
+from rps_force_monitor.core.geometry import Geometry
+from rps_force_monitor.core.kinematics import (
+    complete_leg_state, forward_kinematics, forward_kinematics_single, inverse_kinematics,
+    leg_state_from_poses, LegState, Poses, to_poses, WARM_START_RADIUS)
+from rps_force_monitor.core.loads import (
+    BODY_NAMES, check_wrenches, gather_loads, PLATFORM_WRENCH_FRAMES)
+from rps_force_monitor.core.motion import inertia_loads, motion_of
+from rps_force_monitor.core.results import BatchSolution, SampleStatus, Solution
+from rps_force_monitor.core.screws import FloatArray
+from rps_force_monitor.core.vectors import ARRAY
 from rps_force_monitor.errors import (
     BelowBaseError, BeyondStrokeError, ForwardKinematicsError, InputError, PoseOutOfRangeError,
     SingularPoseError, UnreachablePoseError)
-from rps_force_monitor.geometry import Geometry
-from rps_force_monitor.kinematics import (
-    complete_leg_state, forward_kinematics, forward_kinematics_single, inverse_kinematics,
-    leg_state_from_poses, LegState, Poses, to_poses, WARM_START_RADIUS)
-from rps_force_monitor.loads import (
-    BODY_NAMES, check_wrenches, gather_loads, PLATFORM_WRENCH_FRAMES)
-from rps_force_monitor.motion import inertia_loads, motion_of
-from rps_force_monitor.results import BatchSolution, SampleStatus, Solution
-from rps_force_monitor.screws import FloatArray
-from rps_force_monitor.vectors import ARRAY
+from rps_force_monitor.params.records import MechanismConfig
+from rps_force_monitor.params.tables import NODE_NAME
 
 __all__ = ['Mechanism', 'POSE_TOLERANCE']
 

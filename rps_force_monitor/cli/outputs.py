@@ -22,7 +22,7 @@ import signal
 import sys
 from types import FrameType
 
-from rps_force_monitor.cli import UsageError
+from rps_force_monitor.cli.arguments import UsageError
 
 __all__ = ['StagedOutput', 'Terminated', 'check_output', 'report_terminated', 'stop_on_signals']
 

@@ -1,0 +1,210 @@
+"""
+Every parameter, declared once as data: its type, default, range and description.
+
+The mechanism's (:data:`MECHANISM_PARAMETERS`, read into
+:class:`~rps_force_monitor.params.records.MechanismConfig`) and the monitoring
+cycle's (:data:`MONITOR_PARAMETERS`, read into
+:class:`~rps_force_monitor.params.records.MonitorConfig`). The node declares its ROS
+parameters from these tables and its ``--help`` lists them; the offline tools check
+the same keys and ranges, so that no two of them can disagree about a key, a value or
+a range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+
+NODE_NAME = 'rps_force_monitor'
+_INF = math.inf
+
+
+@dataclasses.dataclass(frozen=True)
+class ParameterSpec:
+    """One declared parameter: what it means and which values it admits."""
+
+    name: str
+    kind: str  # 'double', 'integer', 'bool', 'string', 'double_array' or 'string_array'
+    default: Any  # None: required
+    description: str
+    minimum: float = -_INF
+    maximum: float = _INF
+    exclusive_minimum: bool = False
+    lengths: tuple[int, ...] = ()  # admitted array lengths for 'double_array'
+    read_only: bool = True
+
+    def interval(self) -> str:
+        """Return the admitted range in interval notation, ``(0, inf)`` say."""
+        low = '(' if self.exclusive_minimum else '['
+        high = ']' if math.isfinite(self.maximum) else ')'
+        return f'{low}{self.minimum:g}, {self.maximum:g}{high}'
+
+
+MECHANISM_PARAMETERS: dict[str, ParameterSpec] = {
+    spec.name: spec
+    for spec in (
+        ParameterSpec('base_radius', 'double', None,
+                      'Circumradius R of the base triangle A1 A2 A3 (m).',
+                      minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('platform_radius', 'double', None,
+                      'Circumradius r of the platform triangle a1 a2 a3 (m).',
+                      minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('limb_angles_deg', 'double_array', [0.0, 240.0, 120.0],
+                      'Angle theta_i of limb i about the base z axis (deg); the three must be '
+                      '120 deg apart. The paper numbers them (0, 240, 120).',
+                      lengths=(3,)),
+        ParameterSpec('link_s_length', 'double', None,
+                      'Length l_s of link s, from the R joint at A_i along the leg (m).',
+                      minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('link_t_length', 'double', None,
+                      'Length l_t of link t, from the S joint at a_i back along the leg (m).',
+                      minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('leg_length_range', 'double_array', [],
+                      'Stroke of the actuators: the leg lengths L_i admitted, [min, max] (m); '
+                      'a length outside is refused as beyond_stroke. Default [0, l_s + l_t]: '
+                      'the two links of a leg must overlap to be connected.',
+                      minimum=0.0, lengths=(0, 2)),
+        ParameterSpec('platform_mass', 'double', 0.0, 'Mass of the platform (kg).',
+                      minimum=0.0),
+        ParameterSpec('link_s_mass', 'double_array', [0.0],
+                      'Mass of link s (kg): one value for all limbs or one per limb.',
+                      minimum=0.0, lengths=(1, 3)),
+        ParameterSpec('link_t_mass', 'double_array', [0.0],
+                      'Mass of link t (kg): one value for all limbs or one per limb.',
+                      minimum=0.0, lengths=(1, 3)),
+        ParameterSpec('platform_mass_centre', 'double_array', [0.0, 0.0, 0.0],
+                      'Mass centre of the platform in platform coordinates (m).',
+                      lengths=(3,)),
+        ParameterSpec('link_s_mass_centre', 'double_array', [],
+                      'Mass centre of link s in leg-frame axes from A_i (m): three values for '
+                      'all limbs or nine (limb by limb). Default (0, 0, l_s / 2).',
+                      lengths=(0, 3, 9)),
+        ParameterSpec('link_t_mass_centre', 'double_array', [],
+                      'Mass centre of link t in leg-frame axes from a_i (m): three values for '
+                      'all limbs or nine (limb by limb). Default (0, 0, -l_t / 2).',
+                      lengths=(0, 3, 9)),
+        ParameterSpec('platform_inertia', 'double_array', [0.0] * 6,
+                      'Inertia tensor of the platform about its mass centre in platform axes, '
+                      'URDF order [ixx, ixy, ixz, iyy, iyz, izz] (kg m^2).', lengths=(6,)),
+        ParameterSpec('link_s_inertia', 'double_array', [0.0] * 6,
+                      'Inertia tensor of link s about its mass centre in leg-frame axes, URDF '
+                      'order (kg m^2): six values for all limbs or eighteen (limb by limb).',
+                      lengths=(6, 18)),
+        ParameterSpec('link_t_inertia', 'double_array', [0.0] * 6,
+                      'Inertia tensor of link t about its mass centre in leg-frame axes, URDF '
+                      'order (kg m^2): six values for all limbs or eighteen (limb by limb).',
+                      lengths=(6, 18)),
+        ParameterSpec('gravity', 'double_array', [0.0, 0.0, -9.81],
+                      'Gravitational acceleration in base axes (m/s^2).', lengths=(3,)),
+        ParameterSpec('condition_number_limit', 'double', 1000.0,
+                      'Poses whose platform main-pair system has a 1-norm condition number '
+                      'above this are refused as singular.', minimum=1.0,
+                      exclusive_minimum=True),
+        ParameterSpec('fk_tolerance', 'double', 1e-12,
+                      'Forward kinematics stops when every platform side closes to this (m).',
+                      minimum=0.0, exclusive_minimum=True, maximum=1e-3),
+        ParameterSpec('fk_max_iterations', 'integer', 50,
+                      'Newton iterations forward kinematics may take before it gives up.',
+                      minimum=1, maximum=1000),
+    )
+}
+
+_RATING = 'Rated load for the diagnostics, 0 for none: '
+MONITOR_PARAMETERS: dict[str, ParameterSpec] = {
+    spec.name: spec
+    for spec in (
+        ParameterSpec('actuator_joints', 'string_array',
+                      ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic'],
+                      'Names in joint_states of the three actuated prismatic joints, limb 1 '
+                      'to 3.', lengths=(3,)),
+        ParameterSpec('length_offsets', 'double_array', [0.0, 0.0, 0.0],
+                      'Leg length L_i = joint position + offset_i (m).', lengths=(3,)),
+        ParameterSpec('wrench_timeout', 'double', 0.05,
+                      'A platform wrench is fresh for a cycle when its stamp is no older than '
+                      "this before the cycle's joint_states stamp (s).", minimum=0.0),
+        ParameterSpec('platform_wrench_required', 'bool', True,
+                      'Refuse cycles without a fresh platform wrench; false: solve with gravity '
+                      'alone until a wrench arrives, and with the last fresh one after.'),
+        ParameterSpec('sensor_frame_names', 'string_array', [],
+                      'Wrench sensor frames fixed on the platform, each given by '
+                      'sensor_frames.<name>.translation (m, platform coordinates) and '
+                      'sensor_frames.<name>.rotation_xyzw (R_platform_sensor).'),
+        ParameterSpec('frame_prefix', 'string', '',
+                      'Prefix of every published frame id (base, limb{i}_leg_top, ...).'),
+        ParameterSpec('actuator_force_rating', 'double', 0.0, _RATING + 'actuators (N).',
+                      minimum=0.0),
+        ParameterSpec('spherical_force_rating', 'double', 0.0, _RATING + 'S joints (N).',
+                      minimum=0.0),
+        ParameterSpec('prismatic_force_rating', 'double', 0.0, _RATING + 'P joint forces (N).',
+                      minimum=0.0),
+        ParameterSpec('prismatic_moment_rating', 'double', 0.0,
+                      _RATING + 'P joint moments about A_i (N m).', minimum=0.0),
+        ParameterSpec('revolute_force_rating', 'double', 0.0, _RATING + 'R joint forces (N).',
+                      minimum=0.0),
+        ParameterSpec('revolute_moment_rating', 'double', 0.0,
+                      _RATING + 'R joint moments (N m).', minimum=0.0),
+        ParameterSpec('load_warn_fraction', 'double', 0.8,
+                      'Diagnostics warn when a load exceeds this fraction of its rating.',
+                      minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('load_error_fraction', 'double', 1.0,
+                      'Diagnostics report an error above this fraction of a rating.',
+                      minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('condition_number_warn', 'double', 100.0,
+                      'Diagnostics warn above this condition number (near a singularity).',
+                      minimum=1.0),
+        ParameterSpec('diagnostics_period', 'double', 1.0,
+                      'Seconds between two /diagnostics messages.', minimum=0.01,
+                      maximum=3600.0),
+        ParameterSpec('input_timeout', 'double', 0.5,
+                      'joint_states older than this (node clock, s) are reported stale.',
+                      minimum=0.0, exclusive_minimum=True),
+        ParameterSpec('hardware_id', 'string', '3rps',
+                      'hardware_id of the diagnostic statuses.'),
+        ParameterSpec('inertia_enabled', 'bool', False,
+                      "Add every body's inertia force and moment (d'Alembert) to the loads: "
+                      'leg rates from joint_states velocities, or differentiated.'),
+        ParameterSpec('acceleration_filter_time_constant', 'double', 0.005,
+                      'Time constant of the first-order low-pass on the differentiated leg '
+                      'rates that gives the leg accelerations (s); 0 for none.', minimum=0.0,
+                      maximum=10.0),
+        ParameterSpec('publish_markers', 'bool', False,
+                      'Publish reaction forces as arrows (visualization_msgs/MarkerArray).'),
+        ParameterSpec('marker_scale', 'double', 0.002,
+                      'Arrow length per newton of the reaction markers (m/N).',
+                      minimum=0.0, exclusive_minimum=True),
+    )
+}
+
+PARAMETERS: dict[str, ParameterSpec] = {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}
+
+SENSOR_FRAME_KEYS = ('translation', 'rotation_xyzw')
+
+
+def sensor_frame_parameters(name: str) -> dict[str, ParameterSpec]:
+    """Return the two parameters of one sensor frame, translation (required) then rotation."""
+    translation, rotation = (f'sensor_frames.{name}.{key}' for key in SENSOR_FRAME_KEYS)
+    return {
+        translation: ParameterSpec(translation, 'double_array', None,
+                                   f'Origin of sensor frame {name} in platform coordinates (m).',
+                                   lengths=(3,)),
+        rotation: ParameterSpec(rotation, 'double_array', [0.0, 0.0, 0.0, 1.0],
+                                f'R_platform_sensor of sensor frame {name}, unit quaternion '
+                                '(x, y, z, w).', lengths=(4,)),
+    }
+
+
+ROS_PARAMETERS: dict[str, ParameterSpec] = {
+    spec.name: spec
+    for spec in (
+        ParameterSpec('use_sim_time', 'bool', False,
+                      'Take the time from /clock (a replay publishing it) instead of the system '
+                      'clock.'),
+        ParameterSpec('start_type_description_service', 'bool', True,
+                      'Offer the type_description service of the node (ROS 2).'),
+    )
+}
+
+
+EXECUTABLES = ('force_monitor', 'rps-force-monitor')  # the node's, as setup.py installs them

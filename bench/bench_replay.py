@@ -28,7 +28,7 @@ from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.share import share_directory
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 from bag_helpers import joint_state, wrench, write_bag  # noqa: E402, I100
 
 

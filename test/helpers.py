@@ -1,4 +1,4 @@
-"""Constants and helpers the tests share (importable: setup.cfg puts tests/ on sys.path)."""
+"""Constants and helpers the tests share (importable: setup.cfg puts test/ on sys.path)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import sys
 import numpy as np
 from rps_force_monitor.core.decoupled import main_pair_matrix
 from rps_force_monitor.core.kinematics import leg_state_from_poses
+from rps_force_monitor.params.share import share_directory
 from scipy.optimize import brentq
 
 # Table I of the paper: the pose and the loads of its numerical example (Sec. 4).
@@ -24,9 +25,12 @@ def random_dofs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
 
 
 def installed_command(name: str) -> str:
-    path = Path(sys.prefix) / 'bin' / name
-    if path.exists():
-        return str(path)
+    """Return the installed command: a colcon install space's or the environment's."""
+    prefix = share_directory().parents[1]  # the prefix the imported package was installed in
+    for path in (prefix / 'lib' / 'rps_force_monitor' / name, prefix / 'bin' / name,
+                 Path(sys.prefix) / 'bin' / name):
+        if path.exists():
+            return str(path)
     found = shutil.which(name)
     assert found, f'{name} is not installed'
     return found

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import re
 import shutil
 import subprocess
 
@@ -47,7 +48,7 @@ def test_executables_and_data_land_where_ros_expects(workspace):
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
             / 'rps_force_monitor').is_file()
     run = subprocess.run(_in_workspace(workspace, (
-        'python3 -c "import rps_force_monitor, rps_force_monitor.config as c; '
+        'python3 -c "import rps_force_monitor, rps_force_monitor.params.share as c; '
         'print(rps_force_monitor.__file__); print(c.share_directory())"')),
         capture_output=True, text=True, timeout=60, check=False, cwd=workspace,
         env={**os.environ, 'PATH': f'{Path(installed_command("colcon")).parent}:'
@@ -83,3 +84,19 @@ def test_installed_executable_runs_with_its_installed_config(workspace):
         probe.close()
         code, _, err = process.stop()
     assert code == 0, err
+
+
+def test_colcon_test_tests_the_installed_package(workspace):
+    """``colcon test`` runs pytest from the source folder; the suite tests the install space."""
+    colcon = installed_command('colcon')
+    run = subprocess.run(_in_workspace(workspace, (
+        f'"{colcon}" test --packages-select rps_force_monitor --event-handlers console_direct- '
+        '--pytest-args test/core/test_table1.py test/cli/test_solve_command.py')),
+        cwd=workspace, capture_output=True, text=True, timeout=600, check=False)
+    assert run.returncode == 0, run.stdout + run.stderr
+    result = subprocess.run([colcon, 'test-result', '--all', '--verbose'], cwd=workspace,
+                            capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 0, result.stdout + result.stderr
+    tests, errors, failures = map(int, re.search(
+        r'(\d+) tests, (\d+) errors?, (\d+) failures?', result.stdout).groups())
+    assert tests >= 10 and errors == 0 and failures == 0, result.stdout

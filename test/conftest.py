@@ -4,16 +4,21 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import sys
 
 import pytest
 
-import rps_force_monitor
-from rps_force_monitor import Mechanism, MechanismConfig
-from rps_force_monitor.params.share import share_directory
-
 SOURCE_TREE = Path(__file__).resolve().parents[1]
+# `colcon test` runs `python -m pytest` from the source folder, which puts that folder
+# first on sys.path: take it off, so that the package under test is the installed one
+# (the workspace's install space, or the project's virtual environment).
+sys.path[:] = [p for p in sys.path if Path(p or '.').resolve() != SOURCE_TREE]
 
-# SPEC.md section 5: DDS stays on this host, in a domain of this run's own. Set before
+import rps_force_monitor  # noqa: E402 (after the path is mended)
+from rps_force_monitor import Mechanism, MechanismConfig  # noqa: E402
+from rps_force_monitor.params.share import share_directory  # noqa: E402
+
+# DDS stays on this host, in a domain of this run's own (docs/interfaces.md). Set before
 # any test imports rclpy; the processes the tests start inherit it.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
@@ -25,7 +30,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     if package_dir == SOURCE_TREE / 'rps_force_monitor':
         raise pytest.UsageError(
             'rps_force_monitor was imported from the source tree, not the installed package: '
-            "run ./scripts/test (or the venv's pytest script, not python -m pytest)")
+            "run ./scripts/test, or colcon test in a workspace where it is built")
 
 
 @pytest.fixture(scope='session')

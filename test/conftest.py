@@ -30,7 +30,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     if package_dir == SOURCE_TREE / 'rps_force_monitor':
         raise pytest.UsageError(
             'rps_force_monitor was imported from the source tree, not the installed package: '
-            "run ./scripts/test, or colcon test in a workspace where it is built")
+            'run ./scripts/test, or colcon test in a workspace where it is built')
 
 
 @pytest.fixture(scope='session')

@@ -8,24 +8,31 @@ the live node fills with rclpy's.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterator
+import contextlib
 import dataclasses
 from functools import lru_cache
+import mmap
 from pathlib import Path
 import shutil
 import sqlite3
+import struct
 from typing import Any
+import zlib
 
+import apsw
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.errors import ReaderError, WriterError
+from rosbags.serde import SerdeError
 from rosbags.typesys import get_typestore, Stores
 
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.messages import MessageTypes, OUTPUT_TOPICS
 
-__all__ = ['absolute_namespace', 'BagError', 'InputBag', 'OutputBag', 'OUTPUT_TYPES',
-           'STORAGES', 'message_types', 'output_topic', 'typestore']
+__all__ = ['absolute_namespace', 'add_mcap_crcs', 'BagError', 'InputBag', 'OutputBag',
+           'OUTPUT_TYPES', 'STORAGES', 'message_types', 'output_topic', 'typestore']
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
@@ -34,6 +41,7 @@ OUTPUT_TYPES = {topic: (JOINT_STATE if topic == 'actuator_forces' else
                         WRENCH_STAMPED) for topic in OUTPUT_TOPICS}
 OUTPUT_TYPES['diagnostics'] = 'diagnostic_msgs/msg/DiagnosticArray'
 STORAGES = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
+_MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 
 def absolute_namespace(namespace: str) -> str:
@@ -74,15 +82,43 @@ def message_types() -> MessageTypes:
         floats=lambda values: np.asarray(values, dtype=np.float64), level=int)
 
 
+# What rosbags 0.11 raises on a damaged storage file besides its own ReaderError and
+# SerdeError, each found by tests/test_replay_fuzz.py (truncated, zeroed and flipped bytes of
+# sqlite3 and mcap bags): its sqlite3 reader is apsw, which raises apsw.Error (CorruptError,
+# SQLError); its mcap reader hands lengths and offsets of garbage to struct (struct.error)
+# and to read() and seek() (OverflowError past ssize_t, MemoryError for a length larger than
+# memory); a NULL blob reaches the CDR decoder as None (TypeError); text of garbage fails
+# to decode (UnicodeDecodeError, a ValueError) and a garbage key is looked up (KeyError).
+# IndexError and OSError (an unreadable disk) complete the list. The try blocks hold only
+# rosbags calls, so none of these can hide a defect of this package.
+_UNREADABLE = (ReaderError, SerdeError, apsw.Error, struct.error, OverflowError, MemoryError,
+               TypeError, ValueError, KeyError, IndexError, OSError)
+
+
+def _reason(err: BaseException) -> str:
+    return str(err) or type(err).__name__  # MemoryError() says nothing by itself
+
+
 @dataclasses.dataclass
 class InputBag:
-    """The joint_states and platform_wrench messages of a bag, in the bag's order."""
+    """
+    The joint_states and platform_wrench messages of a bag, in the bag's order, checked.
+
+    Opening checks that the joint_states topic is there with messages, and the platform
+    wrench topic too unless ``wrench_required`` is false (then :attr:`wrench_missing`
+    says what is missing: ``'topic'`` or ``'messages'``), each of its expected type.
+    Reading checks every message against what the bag's metadata promises, which
+    catches much damage the storage cannot see: its log time within the bag's span, and
+    the count of every topic, so that no cycle is ever silently lost.
+    """
 
     path: Path
     joint_topic: str
     wrench_topic: str
+    wrench_required: bool = True
     storage: str = 'sqlite3'
     message_count: int = 0
+    wrench_missing: str = ''
     _reader: Any = None
     _connections: list[Any] = dataclasses.field(default_factory=list)
 
@@ -92,38 +128,85 @@ class InputBag:
         try:
             self._reader = Reader(self.path)
             self._reader.open()
-        except (ReaderError, sqlite3.Error, OSError, ValueError, KeyError) as err:
-            raise BagError(f'input bag {str(self.path)!r} cannot be read: {err}') from err
-        self.storage = _storage_of(self.path)
-        found = {c.topic: c for c in self._reader.connections}
-        wanted = {self.joint_topic: JOINT_STATE, self.wrench_topic: WRENCH_STAMPED}
-        if self.joint_topic not in found:
-            topics = ', '.join(sorted(found)) or 'none'
-            raise BagError(f'input bag {str(self.path)!r} has no {self.joint_topic} topic '
-                           f'(topics: {topics}); --joint-states-topic names another')
-        for topic, msgtype in wanted.items():
-            connection = found.get(topic)
-            if connection is not None and connection.msgtype != msgtype:
-                raise BagError(f'{topic} in {str(self.path)!r} carries {connection.msgtype}, '
-                               f'expected {msgtype}')
-        self._connections = [found[t] for t in wanted if t in found]
-        self.message_count = sum(c.msgcount for c in self._connections)
-        if not any(c.msgcount for c in self._connections if c.topic == self.joint_topic):
-            raise BagError(f'input bag {str(self.path)!r} has no {self.joint_topic} messages')
+        except _UNREADABLE as err:
+            raise BagError(f'input bag {str(self.path)!r} cannot be read: {_reason(err)}') \
+                from err
+        try:
+            self._check_topics()
+        except BaseException:
+            self.__exit__()
+            raise
         return self
 
+    def _check_topics(self) -> None:
+        self.storage = _storage_of(self.path)
+        found: dict[str, list[Any]] = {}
+        for connection in self._reader.connections:
+            found.setdefault(connection.topic, []).append(connection)
+        topics = ', '.join(sorted(found)) or 'none'
+        joints = self._topic(found, self.joint_topic, JOINT_STATE, '--joint-states-topic',
+                             "the joint states' topic")
+        if not joints:
+            raise BagError(f'input bag {str(self.path)!r} has no {self.joint_topic} topic '
+                           f'(topics: {topics}); --joint-states-topic names another')
+        wrenches = self._topic(found, self.wrench_topic, WRENCH_STAMPED,
+                               '--platform-wrench-topic', "the platform wrench's topic")
+        if not any(c.msgcount for c in joints):
+            raise BagError(f'input bag {str(self.path)!r} has no {self.joint_topic} messages')
+        if not any(c.msgcount for c in wrenches):
+            if self.wrench_required:
+                what = 'messages' if wrenches else f'topic (topics: {topics})'
+                raise BagError(
+                    f'input bag {str(self.path)!r} has no {self.wrench_topic} {what}; '
+                    '--platform-wrench-topic names another, or platform_wrench_required: '
+                    'false solves with gravity alone')
+            self.wrench_missing = 'messages' if wrenches else 'topic'
+        # The two topics differ: the same name cannot be of both types.
+        self._connections = joints + wrenches
+        self.message_count = sum(c.msgcount for c in self._connections)
+
+    def _topic(self, found: dict[str, list[Any]], topic: str, msgtype: str, option: str,
+               what: str) -> list[Any]:
+        connections = found.get(topic, [])
+        carried = sorted({c.msgtype for c in connections} - {msgtype})
+        if carried:
+            raise BagError(f'{topic} in {str(self.path)!r} carries {", ".join(carried)}, '
+                           f'expected {msgtype} ({option} names {what})')
+        return connections
+
     def __exit__(self, *exc: object) -> None:
-        if self._reader is not None:
-            self._reader.close()
+        reader, self._reader = self._reader, None
+        if reader is not None and reader.is_open:
+            with contextlib.suppress(*_UNREADABLE):  # closing: the first error was reported
+                reader.close()
 
     def messages(self) -> Iterator[tuple[str, int, Any]]:
-        """Yield (topic, log time ns, message) in the bag's order."""
+        """Yield (topic, log time ns, message) in the bag's order; raise BagError if damaged."""
         store = typestore()
-        try:
-            for connection, timestamp, raw in self._reader.messages(self._connections):
-                yield connection.topic, timestamp, store.deserialize_cdr(raw, connection.msgtype)
-        except (ReaderError, sqlite3.Error, OSError, ValueError, KeyError, IndexError) as err:
-            raise BagError(f'input bag {str(self.path)!r} is corrupt: {err}') from err
+        start, end = self._reader.start_time, self._reader.end_time
+        stream = self._reader.messages(self._connections)
+        counts: Counter[int] = Counter()
+        while True:
+            try:
+                item = next(stream, None)
+                if item is None:
+                    break
+                connection, timestamp, raw = item
+                message = store.deserialize_cdr(raw, connection.msgtype)
+            except _UNREADABLE as err:
+                raise BagError(f'input bag {str(self.path)!r} is corrupt: {_reason(err)}') \
+                    from err
+            if not start <= timestamp < end:
+                raise BagError(f'input bag {str(self.path)!r} is corrupt: a {connection.topic} '
+                               f'message logged at {timestamp} ns, outside the span of the '
+                               f'bag [{start}, {end}) ns')
+            counts[connection.id] += 1
+            yield connection.topic, timestamp, message
+        for connection in self._connections:
+            if counts[connection.id] != connection.msgcount:
+                raise BagError(f'input bag {str(self.path)!r} is corrupt: its metadata lists '
+                               f'{connection.msgcount} {connection.topic} messages, its storage '
+                               f'gave {counts[connection.id]}')
 
 
 def _storage_of(path: Path) -> str:
@@ -133,37 +216,95 @@ def _storage_of(path: Path) -> str:
 
 
 class OutputBag:
-    """A new bag with the node's output topics; deleted again if writing fails."""
+    """
+    A new bag with the node's output topics; deleted again if writing fails.
+
+    An mcap is closed with the CRCs rosbags leaves out (:func:`add_mcap_crcs`).
+    """
 
     def __init__(self, path: Path, storage: str, namespace: str = '') -> None:
         if path.exists():
             raise BagError(f'output bag {str(path)!r} exists already: not overwriting it')
         self.path = path
+        self.storage = storage
         try:
             self._writer = Writer(path, version=Writer.VERSION_LATEST,
                                   storage_plugin=STORAGES[storage])
-            self._writer.open()
-        except (WriterError, OSError) as err:
+        except WriterError as err:
             raise BagError(f'output bag {str(path)!r} cannot be written: {err}') from err
-        self._connections = {}
-        store = typestore()
-        for topic, msgtype in OUTPUT_TYPES.items():
-            self._connections[topic] = (self._writer.add_connection(
-                output_topic(topic, namespace), msgtype, typestore=store), msgtype)
+        try:
+            self._writer.open()
+            self._connections = {}
+            store = typestore()
+            for topic, msgtype in OUTPUT_TYPES.items():
+                self._connections[topic] = (self._writer.add_connection(
+                    output_topic(topic, namespace), msgtype, typestore=store), msgtype)
+        except (WriterError, OSError, sqlite3.Error) as err:
+            self.abort()
+            raise BagError(f'output bag {str(path)!r} cannot be written: {err}') from err
+        except BaseException:
+            self.abort()
+            raise
         self.counts = dict.fromkeys(OUTPUT_TYPES, 0)
 
     def write(self, topic: str, timestamp: int, message: Any) -> None:
         connection, msgtype = self._connections[topic]
-        self._writer.write(connection, timestamp, typestore().serialize_cdr(message, msgtype))
+        try:
+            self._writer.write(connection, timestamp,
+                               typestore().serialize_cdr(message, msgtype))
+        except (WriterError, OSError, sqlite3.Error, struct.error) as err:
+            # struct.error: a stamp that does not fit its field (an mcap log time before
+            # 1970, a header stamp past 2106): the input's numbers cannot be written back.
+            raise BagError(f'output bag {str(self.path)!r} cannot be written: {topic} at '
+                           f'{timestamp} ns: {err}') from err
         self.counts[topic] += 1
 
     def close(self) -> None:
-        self._writer.close()
+        """Finish the bag: its index and metadata, and for an mcap its CRCs."""
+        try:
+            self._writer.close()
+            if self.storage == 'mcap':
+                add_mcap_crcs(self.path / f'{self.path.name}.mcap')
+        except (WriterError, OSError, sqlite3.Error) as err:
+            raise BagError(f'output bag {str(self.path)!r} cannot be written: {err}') from err
 
     def abort(self) -> None:
         """Close and delete a partial output, so no shorter bag is ever left behind."""
-        try:
-            self._writer.close()
-        except (WriterError, OSError, sqlite3.Error):
-            pass
+        with contextlib.suppress(WriterError, OSError, sqlite3.Error):
+            self._writer.abort()
         shutil.rmtree(self.path, ignore_errors=True)
+
+
+def add_mcap_crcs(path: Path) -> None:
+    """
+    Fill in the CRC32s of an mcap file that rosbags 0.11 writes as 0 ("none").
+
+    rosbags' mcap writer has no option for them: each chunk's (of its uncompressed
+    records, which a reader checks before it decodes the chunk), the data section's
+    (in the Data End record) and the summary section's (in the Footer). Written in
+    place: no offset moves. A compressed chunk (rosbags writes none here) keeps 0.
+    """
+    with path.open('r+b') as stream, mmap.mmap(stream.fileno(), 0) as data, \
+            memoryview(data) as view:
+        offset = len(_MCAP_MAGIC)
+        while True:  # the data section, record by record, up to its Data End record
+            opcode = data[offset]
+            (length,) = struct.unpack_from('<Q', data, offset + 1)
+            body = offset + 9
+            if opcode == 0x06:  # Chunk: start, end, size (uint64), CRC (uint32), compression
+                (size,) = struct.unpack_from('<I', data, body + 28)
+                compression = bytes(view[body + 32:body + 32 + size])
+                (records,) = struct.unpack_from('<Q', data, body + 32 + size)
+                first = body + 40 + size
+                if not compression:
+                    struct.pack_into('<I', data, body + 24,
+                                     zlib.crc32(view[first:first + records]))
+            elif opcode == 0x0F:  # Data End: the CRC of everything before it
+                struct.pack_into('<I', data, body, zlib.crc32(view[:offset]))
+                break
+            offset = body + length
+        # Footer (opcode, length, summary start, summary offset start, CRC), then the magic.
+        footer = len(data) - len(_MCAP_MAGIC) - 29
+        (summary,) = struct.unpack_from('<Q', data, footer + 9)
+        if summary:
+            struct.pack_into('<I', data, footer + 25, zlib.crc32(view[summary:footer + 25]))

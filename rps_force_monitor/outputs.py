@@ -9,12 +9,17 @@ SIGINT and SIGTERM become a :class:`Terminated` exception inside
 signal, and the command ends with the shell's status for it (130, 143) and no
 traceback. A run killed outright (SIGKILL) leaves only its ``.NAME.partial-PID``
 staging folder, never a file under the final name.
+
+The order of a command: :func:`check_output` (and :func:`check_apart`) for every
+output before any work, a :class:`StagedOutput` for each, the work, then
+:func:`commit_all` as its very last step.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 import contextlib
+import itertools
 import os
 from pathlib import Path
 import shutil
@@ -24,7 +29,10 @@ from types import FrameType
 
 from rps_force_monitor.cli import UsageError
 
-__all__ = ['StagedOutput', 'Terminated', 'check_output', 'report_terminated', 'stop_on_signals']
+__all__ = ['StagedOutput', 'Terminated', 'check_apart', 'check_output', 'commit_all',
+           'report_terminated', 'stop_on_signals']
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class Terminated(BaseException):
@@ -42,16 +50,27 @@ class Terminated(BaseException):
 
 @contextlib.contextmanager
 def stop_on_signals() -> Iterator[None]:
-    """Raise :class:`Terminated` on SIGINT and SIGTERM while the block runs."""
+    """
+    Raise :class:`Terminated` on SIGINT and SIGTERM while the block runs.
+
+    Only the first signal raises: later ones are ignored until the block ends, so that
+    a second Ctrl-C cannot cut short the clean-up the first one started.
+    """
     def handler(signum: int, frame: FrameType | None) -> None:
+        _ignore_signals()
         raise Terminated(signum)
 
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, handler) for s in _SIGNALS}
     try:
         yield
     finally:
         for signum, old in previous.items():
             signal.signal(signum, old)
+
+
+def _ignore_signals() -> None:
+    for signum in _SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
 
 
 def report_terminated(prog: str, err: Terminated) -> int:
@@ -88,6 +107,29 @@ def check_output(path: Path, *, option: str, inputs: Sequence[Path] = (), force:
             raise UsageError(f'{option} {str(path)!r} is a folder: not overwriting it')
 
 
+def check_apart(outputs: Mapping[str, Path | None]) -> None:
+    """Refuse two outputs (option -> path, None when not asked for) that are or hold the same."""
+    given = [(option, path) for option, path in outputs.items() if path is not None]
+    for (option, path), (other, other_path) in itertools.combinations(given, 2):
+        a, b = path.resolve(), other_path.resolve()
+        if a == b or a in b.parents or b in a.parents:
+            raise UsageError(f'{other} {str(other_path)!r} and {option} {str(path)!r} are the '
+                             'same path or one holds the other: choose two apart')
+
+
+def commit_all(outputs: Iterable[StagedOutput | None]) -> None:
+    """
+    Move every finished output into place: the last step of a run that succeeded.
+
+    Inside :func:`stop_on_signals`, SIGINT and SIGTERM are ignored from here on: a
+    signal now would report "no output written" about outputs already in place.
+    """
+    _ignore_signals()
+    for output in outputs:
+        if output is not None:
+            output.commit()
+
+
 class StagedOutput:
     """
     One output, a file or a folder, written at :attr:`temporary` and moved into place.
@@ -105,7 +147,11 @@ class StagedOutput:
 
     def __enter__(self) -> StagedOutput:
         self.discard()
-        self._staging.mkdir()
+        try:
+            self._staging.mkdir()
+        except BaseException:  # a signal just after mkdir: __exit__ will not run
+            self.discard()
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:

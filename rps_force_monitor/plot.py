@@ -7,7 +7,10 @@ from typing import Any
 
 from rps_force_monitor.errors import RpsForceMonitorError
 
-__all__ = ['check_available', 'plot_replay']
+__all__ = ['check_available', 'formats', 'plot_replay']
+
+# Formats matplotlib lists but cannot save without more than itself: pgf needs LaTeX.
+_UNSAVEABLE = {'pgf'}
 
 
 def check_available() -> None:
@@ -19,8 +22,20 @@ def check_available() -> None:
             "--plot needs matplotlib: pip install 'rps_force_monitor[plot]'") from err
 
 
+def formats() -> tuple[str, ...]:
+    """Return the suffixes a plot can be saved as (.png, .svg, .pdf, ...): Agg's formats."""
+    check_available()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    return tuple(sorted(f'.{name}' for name in FigureCanvasAgg.get_supported_filetypes()
+                        if name not in _UNSAVEABLE))
+
+
 def plot_replay(summary: Any, path: Path) -> None:
-    """Write a PNG: actuator forces against bag time above, peak loads by joint below."""
+    """
+    Write the picture: actuator forces against bag time above, peak loads by joint below.
+
+    The format follows the suffix of ``path`` (one of :func:`formats`).
+    """
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot
@@ -59,5 +74,5 @@ def plot_replay(summary: Any, path: Path) -> None:
     for bar, value in zip(bars, values):
         peaks.annotate(f'{value:.1f}', (bar.get_x() + bar.get_width() / 2, bar.get_height()),
                        ha='center', va='bottom', fontsize=8)
-    figure.savefig(path, dpi=120)
+    figure.savefig(path, dpi=120, format=path.suffix[1:].lower())
     pyplot.close(figure)

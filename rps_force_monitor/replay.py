@@ -8,6 +8,12 @@ written as the node publishes it, stamped with its cycle's ``joint_states`` stam
 and logged at that message's log time. ``/diagnostics`` goes into the output bag
 every ``diagnostics_period`` seconds of bag time, as a live node on the bag's
 ``/clock`` would publish it.
+
+The command checks every argument before it reads anything (no output may be, hold
+or lie inside an input; an existing one only with ``--force``; folders and formats
+known), writes the bag, the CSV and the plot under temporary names, and moves them
+into place only once all three are done (:mod:`rps_force_monitor.outputs`): a
+failure, SIGINT or SIGTERM leaves nothing behind.
 """
 
 from __future__ import annotations
@@ -18,12 +24,14 @@ import contextlib
 import csv
 import dataclasses
 import math
+import os
 from pathlib import Path
 import sys
 import time
 from typing import Any, IO
 
-from rps_force_monitor.bags import InputBag, message_types, OutputBag, STORAGES
+from rps_force_monitor.bags import (
+    absolute_namespace, InputBag, message_types, OutputBag, STORAGES)
 from rps_force_monitor.cli import ArgumentParser, UsageError
 from rps_force_monitor.config import (
     MechanismConfig, MonitorConfig, NODE_NAME, read_params_file, share_directory)
@@ -33,12 +41,16 @@ from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.mechanism import Mechanism
 from rps_force_monitor.messages import (
     cycle_outputs, diagnostics_message, joint_state_input, output_messages, wrench_input)
+from rps_force_monitor.outputs import (
+    check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
+    Terminated)
 
 __all__ = ['ReplaySummary', 'main', 'replay']
 
 EXIT_OK = 0
 EXIT_REFUSED = 3  # the replay completed, but some cycles were refused or time jumped
 EXIT_FAILED = 2
+PROG = 'rps-force-replay'
 BATCH = 2048  # cycles solved together: NumPy speed without holding a whole bag
 
 
@@ -58,6 +70,8 @@ class ReplaySummary:
         default_factory=list)
     written: dict[str, int] = dataclasses.field(default_factory=dict)
     seconds: float = 0.0
+    # Set when the bag has no platform wrench and the parameters allow it.
+    wrench_missing: str = ''
 
     def lines(self) -> list[str]:
         out = [f'cycles read {self.joint_states}, solved {self.solved}, refused '
@@ -71,6 +85,8 @@ class ReplaySummary:
                f'time went backwards {self.time_jumps} times (each time the cycle reset)',
                f'messages written {sum(self.written.values())} in {self.seconds:.2f} s '
                f'({self.joint_states / max(self.seconds, 1e-9):,.0f} cycles/s)']
+        if self.wrench_missing:
+            out.insert(0, self.wrench_missing)
         if self.peaks:
             out.append('peak loads (N, N m) and the stamp (s) they came at:')
             for key in sorted(self.peaks):
@@ -124,7 +140,8 @@ class _CsvWriter:
         self.writer.writerow(header)
 
     def row(self, outcome: Outcome, lengths: Sequence[float] | None) -> None:
-        stamp = f'{outcome.stamp_ns // 1_000_000_000}.{outcome.stamp_ns % 1_000_000_000:09d}'
+        seconds, nanoseconds = divmod(abs(outcome.stamp_ns), 1_000_000_000)
+        stamp = f'{"-" if outcome.stamp_ns < 0 else ""}{seconds}.{nanoseconds:09d}'
         if isinstance(outcome, Refused):  # the lengths when they were readable, no numbers
             cells = [stamp] + ([f'{x:.12g}' for x in lengths] if lengths else [''] * 3)
             self.writer.writerow(cells + [''] * (self.columns - len(cells) - 1)
@@ -147,22 +164,27 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
 
     Raises :class:`~rps_force_monitor.bags.BagError` for an unusable bag (and then
     leaves no output behind) and :class:`~rps_force_monitor.errors.ConfigError` for bad
-    parameters.
+    parameters. A bag without the platform wrench topic is replayed when
+    ``platform_wrench_required`` is false: every cycle with gravity alone.
     """
     mechanism_config = MechanismConfig.from_params(params)
     monitor_config = MonitorConfig.from_params(params)
     cycle = MonitorCycle(Mechanism(mechanism_config), monitor_config)
     summary = ReplaySummary()
     started = time.monotonic()
-    with InputBag(input_path, joint_topic, wrench_topic) as source:
+    with InputBag(input_path, joint_topic, wrench_topic,
+                  wrench_required=monitor_config.platform_wrench_required) as source:
+        if source.wrench_missing:
+            summary.wrench_missing = (f'no {wrench_topic} {source.wrench_missing} in the bag: '
+                                      'solved with gravity alone')
         output = OutputBag(output_path, storage or source.storage, namespace)
         try:
             _run(source, output, cycle, mechanism_config, monitor_config, summary,
-                 csv_stream, progress, f'{namespace.rstrip("/")}/{NODE_NAME}')
+                 csv_stream, progress, f'{absolute_namespace(namespace).rstrip("/")}/{NODE_NAME}')
+            output.close()
         except BaseException:
             output.abort()
             raise
-        output.close()
         summary.written = output.counts
     summary.time_jumps = cycle.time_jumps
     summary.seconds = time.monotonic() - started
@@ -270,11 +292,14 @@ def _parser() -> ArgumentParser:
         prog='rps-force-replay',
         description='Run the force monitor over a ROS 2 bag (sqlite3 or mcap) and write its '
                     'outputs to a new bag, exactly as the live node would publish them.',
-        epilog='Exit status: 0 every cycle solved; 3 done, but some cycles were refused or '
-               'time went backwards (see the summary); 2 bad arguments, parameters or bag.')
+        epilog='Every output is written under a temporary name and moved into place only when '
+               'the whole run succeeded. Exit status: 0 every cycle solved; 3 done, but some '
+               'cycles were refused or time went backwards (see the summary); 2 bad arguments, '
+               'parameters or bag (nothing written); 130 / 143 stopped by SIGINT / SIGTERM '
+               '(nothing written).')
     parser.add_argument('input', metavar='INPUT_BAG', type=Path)
     parser.add_argument('--output', required=True, metavar='OUTPUT_BAG', type=Path,
-                        help='the new bag to write (must not exist)')
+                        help='the new bag to write (must not exist, unless --force)')
     parser.add_argument('--params-file', metavar='FILE', type=Path,
                         help='ROS 2 parameters file (default: the installed paper_3rps.yaml)')
     parser.add_argument('--joint-states-topic', default='/joint_states', metavar='TOPIC')
@@ -282,9 +307,13 @@ def _parser() -> ArgumentParser:
     parser.add_argument('--storage', choices=sorted(STORAGES),
                         help="output storage (default: the input's)")
     parser.add_argument('--namespace', default='', help='prefix of the output topics')
-    parser.add_argument('--csv', metavar='FILE', type=Path, help='one row per cycle')
+    parser.add_argument('--csv', metavar='FILE.csv', type=Path, help='one row per cycle')
     parser.add_argument('--plot', metavar='FILE', type=Path,
-                        help="PNG: actuator forces over time and each joint's peak load")
+                        help="actuator forces over time and each joint's peak load, in the "
+                             'format of its suffix: .png, .svg, .pdf, ...')
+    parser.add_argument('--force', action='store_true',
+                        help='replace outputs that exist (never an input, never a folder that '
+                             'is not a bag)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar, no summary')
     return parser
 
@@ -292,33 +321,76 @@ def _parser() -> ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command; return its exit status."""
     try:
+        with stop_on_signals():
+            return _main(argv)
+    except Terminated as err:
+        return report_terminated(PROG, err)
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    try:
         args = _parser().parse_args(argv)
         params_file = args.params_file or share_directory() / 'config' / 'paper_3rps.yaml'
         params = read_params_file(params_file)
-        if args.plot is not None:
-            from rps_force_monitor.plot import check_available
-            check_available()
+        _check_outputs(args, params_file)
         with contextlib.ExitStack() as stack:
-            table = (stack.enter_context(args.csv.open('w', newline='', encoding='utf-8'))
-                     if args.csv is not None else None)
-            summary = replay(args.input, args.output, params=params,
+            bag = stack.enter_context(StagedOutput(args.output))
+            table, picture = (None if path is None else stack.enter_context(StagedOutput(path))
+                              for path in (args.csv, args.plot))
+            csv_stream = (None if table is None else stack.enter_context(
+                table.temporary.open('x', newline='', encoding='utf-8')))
+            summary = replay(args.input, bag.temporary, params=params,
                              joint_topic=args.joint_states_topic,
                              wrench_topic=args.platform_wrench_topic, storage=args.storage,
-                             csv_stream=table, progress=None if args.quiet else sys.stderr,
+                             csv_stream=csv_stream, progress=None if args.quiet else sys.stderr,
                              namespace=args.namespace)
-        if args.plot is not None:
-            from rps_force_monitor.plot import plot_replay
-            plot_replay(summary, args.plot)
+            if csv_stream is not None:
+                csv_stream.close()  # flushed now: a full disk is an error before the commit
+            if picture is not None:
+                from rps_force_monitor.plot import plot_replay
+                plot_replay(summary, picture.temporary)
+            commit_all([bag, table, picture])  # last: SIGINT and SIGTERM are ignored now
     except (UsageError, RpsForceMonitorError, OSError) as err:  # BagError, ConfigError too
         print(f'ERROR: {err}', file=sys.stderr)
         return EXIT_FAILED
-    if not args.quiet:
-        print('\n'.join(summary.lines()))
+    _print_summary(summary, args.quiet)
     if summary.refused or summary.time_jumps:
         print(f'WARNING: {sum(summary.refused.values())} cycles refused, time went backwards '
               f'{summary.time_jumps} times', file=sys.stderr)
         return EXIT_REFUSED
     return EXIT_OK
+
+
+def _check_outputs(args: Any, params_file: Path) -> None:
+    """Refuse, before any work, every output that could destroy an input or fail late."""
+    inputs = [args.input, params_file]
+    if args.input.is_file() and (args.input.parent / 'metadata.yaml').is_file():
+        inputs.append(args.input.parent)  # a bag's storage file: its folder is the bag
+    check_output(args.output, option='--output', inputs=inputs, force=args.force)
+    if args.output.exists() and not _is_bag_folder(args.output):  # what --force may replace
+        raise UsageError(f'--output {str(args.output)!r} exists and is not a bag (no '
+                         'metadata.yaml): not replacing it, --force or not')
+    if args.csv is not None:
+        check_output(args.csv, option='--csv', inputs=inputs, force=args.force,
+                     suffixes=('.csv',))
+    if args.plot is not None:
+        from rps_force_monitor.plot import formats
+        check_output(args.plot, option='--plot', inputs=inputs, force=args.force,
+                     suffixes=formats())
+    check_apart({'--output': args.output, '--csv': args.csv, '--plot': args.plot})
+
+
+def _is_bag_folder(path: Path) -> bool:
+    return path.is_dir() and ((path / 'metadata.yaml').is_file() or not any(path.iterdir()))
+
+
+def _print_summary(summary: ReplaySummary, quiet: bool) -> None:
+    if quiet:
+        return
+    try:
+        print('\n'.join(summary.lines()), flush=True)
+    except BrokenPipeError:  # `| head`: the outputs are in place, the reader left early
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 if __name__ == '__main__':  # pragma: no cover

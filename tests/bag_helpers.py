@@ -39,16 +39,41 @@ def wrench(stamp: int, values, frame_id: str = 'base'):
 
 def write_bag(path: Path, messages: Iterable[tuple[str, int, object]], *,
               storage: str = 'sqlite3', types: dict[str, str] | None = None) -> Path:
-    """Write (topic, log time, message) triples; ``types`` maps topic -> msgtype."""
+    """
+    Write (topic, log time, message) triples; ``types`` maps topic -> msgtype.
+
+    A message given as ``bytes`` is written as it is: a payload that is not CDR.
+    """
     types = types or {'/joint_states': JOINT_STATE, '/platform_wrench': WRENCH}
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         connections = {topic: writer.add_connection(topic, msgtype, typestore=STORE)
                        for topic, msgtype in types.items()}
         for topic, log_time, message in messages:
-            writer.write(connections[topic], log_time,
-                         STORE.serialize_cdr(message, types[topic]))
+            raw = (message if isinstance(message, bytes)
+                   else STORE.serialize_cdr(message, types[topic]))
+            writer.write(connections[topic], log_time, raw)
     return path
+
+
+def storage_file(bag: Path) -> Path:
+    """Return the one storage file (.db3 or .mcap) of a bag folder."""
+    (found,) = [p for p in bag.iterdir() if p.suffix in ('.db3', '.mcap')]
+    return found
+
+
+def damage(data: bytes, kind: str, offset: int, size: int = 16) -> bytes:
+    """Truncate at ``offset``, zero ``size`` bytes there, or flip every bit of one byte."""
+    if kind == 'truncate':
+        return data[:offset]
+    damaged = bytearray(data)
+    if kind == 'zero':
+        damaged[offset:offset + size] = bytes(len(damaged[offset:offset + size]))
+    elif kind == 'flip':
+        damaged[offset] ^= 0xFF
+    else:
+        raise ValueError(f'unknown damage {kind!r}')
+    return bytes(damaged)
 
 
 def read_bag(path: Path) -> dict[str, list[tuple[int, object]]]:

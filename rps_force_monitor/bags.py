@@ -96,7 +96,8 @@ _UNREADABLE = (ReaderError, SerdeError, apsw.Error, struct.error, OverflowError,
 
 
 def _reason(err: BaseException) -> str:
-    return str(err) or type(err).__name__  # MemoryError() says nothing by itself
+    """Return an error's text on one line (YAML errors span several); its type if it has none."""
+    return ' '.join(str(err).split()) or type(err).__name__  # MemoryError() says nothing
 
 
 @dataclasses.dataclass

@@ -351,7 +351,8 @@ def _main(argv: Sequence[str] | None) -> int:
                 plot_replay(summary, picture.temporary)
             commit_all([bag, table, picture])  # last: SIGINT and SIGTERM are ignored now
     except (UsageError, RpsForceMonitorError, OSError) as err:  # BagError, ConfigError too
-        print(f'ERROR: {err}', file=sys.stderr)
+        text = ' '.join(str(err).splitlines())  # one line, whatever a library put in it
+        print(f'ERROR: {text}', file=sys.stderr)
         return EXIT_FAILED
     _print_summary(summary, args.quiet)
     if summary.refused or summary.time_jumps:

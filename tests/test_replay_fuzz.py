@@ -112,6 +112,32 @@ def test_a_damaged_bag_is_one_error_or_a_complete_run(bags, storage, kind, count
     assert not failures, failures
 
 
+@pytest.mark.parametrize('storage, target', [
+    ('mcap', 'qos'), ('sqlite3', 'metadata'), ('mcap', 'metadata'),
+    ('sqlite3', 'metadata_half')])
+def test_damaged_text_in_a_bag_is_one_error_line(bags, storage, target):
+    """A NUL in the YAML a bag holds (QoS profiles, metadata.yaml): its errors span lines."""
+    folder, paths = bags
+    work = folder / 'text'
+    shutil.rmtree(work, ignore_errors=True)
+    bag = shutil.copytree(paths[storage], work / 'in')
+    if target == 'qos':  # a channel's offered_qos_profiles YAML in the summary (the last one)
+        data = storage_file(bag).read_bytes()
+        at = data.rindex(b'offered_qos_profiles') + len('offered_qos_profiles') + 4
+        storage_file(bag).write_bytes(damage(data, 'zero', at, 1))
+    else:
+        text = (bag / 'metadata.yaml').read_text()
+        (bag / 'metadata.yaml').write_text(text[:len(text) // 2] if target == 'metadata_half'
+                                           else text.replace('message_count', '\0', 1))
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        status = main([str(bag), '--output', str(work / 'out'), '--params-file',
+                       str(folder / 'params.yaml'), '--quiet'])
+    assert _judge(status, err.getvalue(), sorted(p.name for p in work.iterdir())) is None
+    assert status == 2, err.getvalue()
+    assert target == 'metadata_half' or 'YAML' in err.getvalue(), err.getvalue()
+
+
 def _chunk_payloads(path):
     """Return (start, end) of the message records in every chunk, by the mcap library."""
     from mcap.reader import make_reader

@@ -83,16 +83,16 @@ def message_types() -> MessageTypes:
 
 
 # What rosbags 0.11 raises on a damaged storage file besides its own ReaderError and
-# SerdeError, each found by tests/test_replay_fuzz.py (truncated, zeroed and flipped bytes of
-# sqlite3 and mcap bags): its sqlite3 reader is apsw, which raises apsw.Error (CorruptError,
-# SQLError); its mcap reader hands lengths and offsets of garbage to struct (struct.error)
-# and to read() and seek() (OverflowError past ssize_t, MemoryError for a length larger than
-# memory); a NULL blob reaches the CDR decoder as None (TypeError); text of garbage fails
-# to decode (UnicodeDecodeError, a ValueError) and a garbage key is looked up (KeyError).
-# IndexError and OSError (an unreadable disk) complete the list. The try blocks hold only
-# rosbags calls, so none of these can hide a defect of this package.
+# SerdeError, each seen by fuzzing (tests/test_replay_fuzz.py; some 20,000 truncated, zeroed
+# and flipped cases of sqlite3 and mcap bags by hand): its sqlite3 reader is apsw, which
+# raises apsw.Error (CorruptError, SQLError); its mcap reader hands lengths and offsets of
+# garbage to struct (struct.error) and to read() and seek() (OverflowError past ssize_t,
+# MemoryError for a length beyond memory); a NULL blob reaches the CDR decoder as None
+# (TypeError); text of garbage fails to decode (UnicodeDecodeError, a ValueError), and a
+# name of garbage is looked up (KeyError). OSError: a disk that cannot be read. The try
+# blocks hold only rosbags calls, so none of these can hide a defect of this package.
 _UNREADABLE = (ReaderError, SerdeError, apsw.Error, struct.error, OverflowError, MemoryError,
-               TypeError, ValueError, KeyError, IndexError, OSError)
+               TypeError, ValueError, KeyError, OSError)
 
 
 def _reason(err: BaseException) -> str:

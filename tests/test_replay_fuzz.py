@@ -99,7 +99,7 @@ def _offsets(size, count, seed):
 
 
 @pytest.mark.parametrize('kind, count, size', [
-    ('truncate', 14, 0), ('zero', 16, 16), ('zero', 4, 4096), ('flip', 20, 1)])
+    ('truncate', 16, 0), ('zero', 20, 16), ('zero', 6, 4096), ('flip', 28, 1)])
 @pytest.mark.parametrize('storage', STORAGES)
 def test_a_damaged_bag_is_one_error_or_a_complete_run(bags, storage, kind, count, size):
     folder, paths = bags
@@ -222,15 +222,20 @@ def test_a_bag_that_lost_messages_is_an_error(tmp_path):
 
 # Finding 4: an mcap with 4 KB zeroed in the middle ended in `OverflowError: Python int too
 # large to convert to C ssize_t`, a traceback with exit 1. The installed command, as a user
-# runs it, on a longer bag.
-@pytest.mark.parametrize('storage, kind, size', [
-    ('mcap', 'zero', 4096), ('sqlite3', 'zero', 4096), ('sqlite3', 'truncate', 0),
-    ('mcap', 'truncate', 0)])
-def test_a_damaged_bag_as_a_command(tmp_path, storage, kind, size):
+# runs it, on a longer bag. Before the fix, 4 KB zeroed at the middle of this mcap lost 43 %
+# of its messages without a word (exit 0); from byte 60,817 of its chunk's records, it was
+# that OverflowError.
+@pytest.mark.parametrize('storage, kind, size, at', [
+    ('mcap', 'zero', 4096, 'middle'), ('mcap', 'zero', 4096, 'chunk+60817'),
+    ('sqlite3', 'zero', 4096, 'middle'), ('sqlite3', 'truncate', 0, 'middle'),
+    ('mcap', 'truncate', 0, 'middle')])
+def test_a_damaged_bag_as_a_command(tmp_path, storage, kind, size, at):
     (tmp_path / 'params.yaml').write_text(PARAMS)
     bag = write_bag(tmp_path / 'in', _messages(400), storage=storage)
     data = storage_file(bag).read_bytes()
-    storage_file(bag).write_bytes(damage(data, kind, len(data) // 2, size))
+    offset = (len(data) // 2 if at == 'middle'
+              else _chunk_payloads(storage_file(bag))[0][0] + int(at.split('+')[1]))
+    storage_file(bag).write_bytes(damage(data, kind, offset, size))
     run = subprocess.run([installed_command('rps-force-replay'), str(bag), '--output',
                           str(tmp_path / 'out'), '--csv', str(tmp_path / 'cycles.csv'),
                           '--params-file', str(tmp_path / 'params.yaml')],

@@ -117,7 +117,7 @@ class _Progress:
             self.shown = fraction
 
     def close(self) -> None:
-        if self.tty:
+        if self.tty and self.shown >= 0:  # end the bar's line
             self.stream.write('\n')
 
 
@@ -178,13 +178,17 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
             summary.wrench_missing = (f'no {wrench_topic} {source.wrench_missing} in the bag: '
                                       'solved with gravity alone')
         output = OutputBag(output_path, storage or source.storage, namespace)
+        meter = _Progress(source.message_count, progress) if progress is not None else None
         try:
             _run(source, output, cycle, mechanism_config, monitor_config, summary,
-                 csv_stream, progress, f'{absolute_namespace(namespace).rstrip("/")}/{NODE_NAME}')
+                 csv_stream, meter, f'{absolute_namespace(namespace).rstrip("/")}/{NODE_NAME}')
             output.close()
         except BaseException:
             output.abort()
             raise
+        finally:
+            if meter is not None:  # ends the bar's line, so that an ERROR gets its own
+                meter.close()
         summary.written = output.counts
     summary.time_jumps = cycle.time_jumps
     summary.seconds = time.monotonic() - started
@@ -193,11 +197,10 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
 
 def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
          mechanism_config: MechanismConfig, monitor_config: MonitorConfig,
-         summary: ReplaySummary, csv_stream: IO[str] | None, progress_stream: IO[str] | None,
+         summary: ReplaySummary, csv_stream: IO[str] | None, progress: _Progress | None,
          node_name: str) -> None:
     types = message_types()
     table = _CsvWriter(csv_stream) if csv_stream is not None else None
-    progress = _Progress(source.message_count, progress_stream) if progress_stream else None
     diagnostics: MonitorDiagnostics | None = None
     period = int(round(monitor_config.diagnostics_period * 1e9))
     next_report = 0
@@ -277,7 +280,6 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
         summary.peaks = dict(diagnostics.peak_loads)
     if progress is not None:
         progress.update(count)
-        progress.close()
 
 
 def _account(summary: ReplaySummary, outcome: Outcome) -> None:

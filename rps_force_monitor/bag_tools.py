@@ -26,8 +26,8 @@ from types import FrameType
 from typing import Any
 
 from rps_force_monitor.bags import (
-    absolute_namespace, BagError, JOINT_STATE, output_topic, OUTPUT_TYPES, STORAGES, typestore,
-    WRENCH_STAMPED)
+    absolute_namespace, add_mcap_crcs, BagError, JOINT_STATE, output_topic, OUTPUT_TYPES, STORAGES, typestore,
+    UNREADABLE, WRENCH_STAMPED)
 from rps_force_monitor.cli import ArgumentParser, UsageError
 from rps_force_monitor.outputs import check_output, StagedOutput, stop_on_signals, Terminated
 
@@ -189,16 +189,10 @@ def _play(args: Any, progress: _Progress) -> int:
 
 
 def _reading(bag: Path, what: str, call: Callable[[], Any]) -> Any:
-    """
-    Call into rosbags on a bag's data; any error it raises becomes one BagError.
-
-    Corrupt data makes rosbags' parsers raise whatever they meet (its ReaderError,
-    apsw, struct, lz4 and zstd errors, OverflowError, IndexError, ...): each of them
-    means only that the bag cannot be read here, so none may end in a traceback.
-    """
+    """Call into rosbags on a bag's data; what a damaged bag raises becomes one BagError."""
     try:
         return call()
-    except Exception as err:  # noqa: B902 - see above: rosbags on corrupt data
+    except UNREADABLE as err:
         raise BagError(f'bag {str(bag)!r} {what}: {type(err).__name__}: {err}') from err
 
 
@@ -421,6 +415,7 @@ class _Recorder:
         self._notes: list[str] = []
         self._subscriptions: list[Any] = []
         self._last_time = 0
+        self._mcap = path / f'{path.name}.mcap' if storage == 'mcap' else None
         self._writer = Writer(path, version=Writer.VERSION_LATEST,
                               storage_plugin=STORAGES[storage])
         self._write_errors = (WriterError, OSError)
@@ -509,6 +504,8 @@ class _Recorder:
         self._subscriptions.clear()
         try:
             self._writer.close()
+            if self._mcap is not None:  # as the replay writes mcap: with every CRC
+                add_mcap_crcs(self._mcap)
         except self._write_errors as err:
             self.error = self.error or BagError(f'the bag cannot be closed: {err}')
 

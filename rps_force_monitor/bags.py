@@ -28,11 +28,17 @@ from rosbags.rosbag2.errors import ReaderError, WriterError
 from rosbags.serde import SerdeError
 from rosbags.typesys import get_typestore, Stores
 
+try:  # where rosbags takes zstd from
+    from compression.zstd import ZstdError  # type: ignore[import-not-found]
+except ImportError:
+    from backports.zstd import ZstdError  # type: ignore[import-not-found,no-redef]
+
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.messages import MessageTypes, OUTPUT_TOPICS
 
 __all__ = ['absolute_namespace', 'add_mcap_crcs', 'BagError', 'InputBag', 'OutputBag',
-           'OUTPUT_TYPES', 'STORAGES', 'message_types', 'output_topic', 'typestore']
+           'OUTPUT_TYPES', 'STORAGES', 'UNREADABLE', 'message_types', 'output_topic',
+           'typestore']
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
@@ -89,10 +95,12 @@ def message_types() -> MessageTypes:
 # garbage to struct (struct.error) and to read() and seek() (OverflowError past ssize_t,
 # MemoryError for a length beyond memory); a NULL blob reaches the CDR decoder as None
 # (TypeError); text of garbage fails to decode (UnicodeDecodeError, a ValueError), and a
-# name of garbage is looked up (KeyError). OSError: a disk that cannot be read. The try
-# blocks hold only rosbags calls, so none of these can hide a defect of this package.
-_UNREADABLE = (ReaderError, SerdeError, apsw.Error, struct.error, OverflowError, MemoryError,
-               TypeError, ValueError, KeyError, OSError)
+# name of garbage is looked up (KeyError), an index of garbage too (IndexError); a
+# compressed mcap chunk of garbage fails in lz4 (RuntimeError) or zstd (ZstdError).
+# OSError: a disk that cannot be read. The try blocks hold only rosbags calls, so none of
+# these can hide a defect of this package; rps-bag-play reads through the same list.
+UNREADABLE = (ReaderError, SerdeError, apsw.Error, struct.error, OverflowError, MemoryError,
+              TypeError, ValueError, KeyError, IndexError, RuntimeError, ZstdError, OSError)
 
 
 def _reason(err: BaseException) -> str:
@@ -129,7 +137,7 @@ class InputBag:
         try:
             self._reader = Reader(self.path)
             self._reader.open()
-        except _UNREADABLE as err:
+        except UNREADABLE as err:
             raise BagError(f'input bag {str(self.path)!r} cannot be read: {_reason(err)}') \
                 from err
         try:
@@ -178,7 +186,7 @@ class InputBag:
     def __exit__(self, *exc: object) -> None:
         reader, self._reader = self._reader, None
         if reader is not None and reader.is_open:
-            with contextlib.suppress(*_UNREADABLE):  # closing: the first error was reported
+            with contextlib.suppress(*UNREADABLE):  # closing: the first error was reported
                 reader.close()
 
     def messages(self) -> Iterator[tuple[str, int, Any]]:
@@ -194,7 +202,7 @@ class InputBag:
                     break
                 connection, timestamp, raw = item
                 message = store.deserialize_cdr(raw, connection.msgtype)
-            except _UNREADABLE as err:
+            except UNREADABLE as err:
                 raise BagError(f'input bag {str(self.path)!r} is corrupt: {_reason(err)}') \
                     from err
             if not start <= timestamp < end:

@@ -14,6 +14,7 @@ from pathlib import Path
 import signal
 import subprocess
 import time
+import zlib
 
 from bag_helpers import joint_state, read_bag, stamp_of, STORE, T, wrench, write_bag
 from helpers import installed_command
@@ -298,6 +299,13 @@ def test_record_stops_on_a_signal_with_its_bag_closed_and_kept(tmp_path, signum,
     assert _leftovers(tmp_path) == []
     data_suffix = '.db3' if storage == 'sqlite3' else '.mcap'
     assert {p.suffix for p in output.iterdir()} == {'.yaml', data_suffix}
+    if storage == 'mcap':  # closed with every chunk's CRC, which the mcap library checks
+        from mcap.records import Chunk
+        from mcap.stream_reader import StreamReader
+        with (output / f'{output.name}.mcap').open('rb') as stream:
+            chunks = [r for r in StreamReader(stream, emit_chunks=True).records
+                      if isinstance(r, Chunk)]
+        assert chunks and all(c.uncompressed_crc == zlib.crc32(c.data) != 0 for c in chunks)
     with Reader(output) as reader:
         connections = {c.topic: c for c in reader.connections}
         assert '/old' not in connections

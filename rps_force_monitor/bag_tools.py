@@ -26,8 +26,8 @@ from types import FrameType
 from typing import Any
 
 from rps_force_monitor.bags import (
-    absolute_namespace, add_mcap_crcs, BagError, JOINT_STATE, output_topic, OUTPUT_TYPES, STORAGES, typestore,
-    UNREADABLE, WRENCH_STAMPED)
+    absolute_namespace, add_mcap_crcs, BagError, JOINT_STATE, output_topic, OUTPUT_TYPES, STORAGES,
+    typestore, UNREADABLE, WRENCH_STAMPED)
 from rps_force_monitor.cli import ArgumentParser, UsageError
 from rps_force_monitor.outputs import check_output, StagedOutput, stop_on_signals, Terminated
 

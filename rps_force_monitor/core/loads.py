@@ -128,7 +128,7 @@ def gather_loads(geometry: Geometry, state: LegState, *,
     (:data:`PLATFORM_WRENCH_FRAMES`); each entry of ``body_wrenches``, keyed by a name
     of :data:`BODY_NAMES`, is in base axes with its force through that body's reference
     point. ``inertia`` adds the wrenches of
-    :func:`rps_force_monitor.motion.inertia_loads`, already in the solver's form. An
+    :func:`rps_force_monitor.core.motion.inertia_loads`, already in the solver's form. An
     unloaded link gets the shared :data:`ZERO_WRENCH`, which the solver skips.
     """
     cfg = geometry.config

@@ -238,9 +238,9 @@ def inertia_loads(geometry: Geometry, state: LegState,
     """
     Return each body's inertia wrench, ``(-m a_G; -(I alpha + omega x I omega))``.
 
-    In the solver's form (:class:`~rps_force_monitor.loads.BodyLoads`): the platform's
+    In the solver's form (:class:`~rps_force_monitor.core.loads.BodyLoads`): the platform's
     in base axes with its moment about c, each link's in its leg axes (u, v, w) with its
-    moment about A_i; a massless body gets :data:`~rps_force_monitor.loads.ZERO_WRENCH`.
+    moment about A_i; a massless body gets :data:`~rps_force_monitor.core.loads.ZERO_WRENCH`.
     In leg axes the leg turns about x = u: omega = (psi_dot, 0, 0), alpha = (psi_ddot,
     0, 0), and a point at rho from A_i accelerates by (0, -psi_ddot rho_w - psi_dot^2
     rho_v, psi_ddot rho_v - psi_dot^2 rho_w); link t adds its sliding, (0, -2 psi_dot

@@ -97,7 +97,7 @@ def read_arguments(argv: Sequence[str]) -> NodeArguments:
     Split ``argv`` (``sys.argv``: the program first) as rcl does and read both parts.
 
     The node's own arguments are only ``-h``/``--help``; anything else outside
-    ``--ros-args ... [--]`` is a :class:`~rps_force_monitor.cli.UsageError`.
+    ``--ros-args ... [--]`` is a :class:`~rps_force_monitor.cli.arguments.UsageError`.
     """
     own: list[str] = []
     ros: list[str] = []

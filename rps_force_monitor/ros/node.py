@@ -1,9 +1,9 @@
 """
 The live node ``force_monitor`` (SPEC.md section 2): runtime force monitoring over ROS 2.
 
-A thin adapter: messages in, :class:`~rps_force_monitor.cycle.MonitorCycle` in the
+A thin adapter: messages in, :class:`~rps_force_monitor.monitoring.cycle.MonitorCycle` in the
 middle, messages out. Every parameter comes from the tables of
-:mod:`rps_force_monitor.config` and goes through the same validation as the
+:mod:`rps_force_monitor.params` and goes through the same validation as the
 offline tools.
 """
 

@@ -31,7 +31,7 @@ INERTIA_ARGS = ['-p', 'inertia_enabled:=true', '-p', 'platform_mass:=4.0',
 
 
 def _ros_env() -> dict[str, str]:
-    """SPEC.md section 5: DDS on this host only, in a domain of this run's own."""
+    """docs/interfaces.md: DDS on this host only, in a domain of this run's own."""
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))

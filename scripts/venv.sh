@@ -18,6 +18,6 @@ _pip() {  # quiet pip; drop the warnings about absent local index folders some h
     "$VENV/bin/python" -m pip --quiet --disable-pip-version-check "$@" 2>&1 \
         | { grep -v "^WARNING: Location 'file:" || true; } >&2
 }
-# SPEC.md section 5: every ROS 2 process stays on this host, in a domain of its own run.
+# docs/interfaces.md: every ROS 2 process stays on this host, in a domain of its own run.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 90) + 10 ))}"

@@ -1,7 +1,7 @@
 """
 Real ROS 2 plumbing for the tests: the monitor in a process of its own, a probe node here.
 
-Every process stays on this host (SPEC.md section 5): conftest.py exports
+Every process stays on this host (docs/interfaces.md): conftest.py exports
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of this run before
 anything starts rclpy, and child processes inherit both. Each test runs its monitor
 in a namespace of its own, so tests never hear each other's topics.

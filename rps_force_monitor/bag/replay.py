@@ -1,5 +1,5 @@
 """
-``rps-force-replay``: run the node's cycle over a rosbag, offline (SPEC.md section 3).
+``rps-force-replay``: run the node's cycle over a rosbag, offline (docs/interfaces.md).
 
 The same :class:`~rps_force_monitor.monitoring.cycle.MonitorCycle` as the live node pairs
 ``joint_states`` with ``platform_wrench`` by header stamps and refuses what it

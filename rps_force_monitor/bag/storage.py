@@ -2,8 +2,9 @@
 ROS 2 bags through ``rosbags``: the Jazzy typestore, the input reader and the output writer.
 
 No ROS import: the replay tool runs without a sourced ROS. Messages are built with
-the typestore's classes through the same :class:`~rps_force_monitor.monitoring.messages.MessageTypes`
-the live node fills with rclpy's.
+the typestore's classes through the same
+:class:`~rps_force_monitor.monitoring.messages.MessageTypes` the live node fills with
+rclpy's.
 """
 
 from __future__ import annotations

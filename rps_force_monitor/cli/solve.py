@@ -1,4 +1,4 @@
-"""``rps-force-solve``: solve one pose from the command line (SPEC.md section 4)."""
+"""``rps-force-solve``: solve one pose from the command line (docs/interfaces.md)."""
 
 from __future__ import annotations
 
@@ -76,7 +76,7 @@ def _plain(values: Iterable[Any]) -> list[float]:
 
 
 def solution_to_json(solution: Solution) -> dict[str, Any]:
-    """Build the SPEC.md section 4 JSON object of one solution."""
+    """Build the docs/interfaces.md JSON object of one solution."""
     reactions: dict[str, Any] = {}
     for k in range(3):
         limb = f'limb{k + 1}'

@@ -5,7 +5,7 @@ Never more than six simultaneous equations:
 
 1. Main-pair (S joint) reactions. The R joint transmits no moment about u_i, so
    limb i's moment balance about its R axis alone gives the v_i component of its
-   S force from the loads on its links: the short cut METHOD.md gives for the
+   S force from the loads on its links: the short cut docs/method.md gives for the
    sub-mechanism analysis of Sec. 3.1.2, Eqs. (9)-(15). The other two components
    lie along the limb's two reciprocal screws with the P joint locked, Eq. (7): the
    force along u_i through a_i and the force along w_i through a_i. The platform's
@@ -14,7 +14,7 @@ Never more than six simultaneous equations:
 2. Body by body, top to bottom (Sec. 3.2): link t gives the actuator force and the
    P joint's reactions, Eq. (20); link s gives the R joint's five, Eq. (21).
 
-Output frames are SPEC.md section 1's: S in ``limb{i}_leg_top`` axes; P and R as
+Output frames are docs/conventions.md's: S in ``limb{i}_leg_top`` axes; P and R as
 (force; moment about A_i) in ``limb{i}_leg_base`` axes (u_i, v_i, w_i).
 
 Written once over component tuples (:mod:`rps_force_monitor.core.vectors`): floats for
@@ -40,7 +40,7 @@ __all__ = ['Reactions', 'main_pair_matrix', 'solve_decoupled']
 @dataclasses.dataclass(eq=False, slots=True)  # not frozen: built every cycle
 class Reactions:
     """
-    Actuator forces and joint reactions (SPEC.md section 1 frames), with or without batch N.
+    Actuator forces and joint reactions (docs/conventions.md frames), with or without batch N.
 
     ``actuator_forces`` (3,); ``spherical`` (3, 3) forces on link t from the
     platform; ``prismatic`` and ``revolute`` (3, 6) wrenches on link t from link s

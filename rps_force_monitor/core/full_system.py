@@ -113,7 +113,7 @@ def solve_full_system(geometry: Geometry, poses: Poses,
                       platform_wrench: FloatArray | None = None,
                       body_wrenches: Mapping[str, FloatArray] | None = None) -> Reactions:
     """
-    Solve the 42 x 42 system and report it in SPEC.md section 1's frames.
+    Solve the 42 x 42 system and report it in docs/conventions.md's frames.
 
     ``platform_wrench`` (N, 6) acts through c, ``body_wrenches`` (N, 6) through each
     body's reference point, all in base axes. ``residual`` is ``max |M x - b|``;

@@ -1,4 +1,4 @@
-"""The mechanism's fixed geometry (SPEC.md section 1), derived once from its configuration."""
+"""The mechanism's fixed geometry (docs/conventions.md), derived once from its configuration."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 Loads on the seven moving bodies: applied wrenches and gravity, gathered for the solver.
 
 A load is a wrench ``(force; couple)`` in base axes whose force acts through the
-body's reference point (SPEC.md section 1): its mass centre, by default the
+body's reference point (docs/conventions.md): its mass centre, by default the
 platform centre c, the middle of link t (a_i - l_t/2 w_i) and the middle of link s
 (A_i + l_s/2 w_i). Per d'Alembert (paper, Sec. 3) gravity and inertia are such
 loads too.

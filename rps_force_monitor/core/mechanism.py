@@ -1,4 +1,4 @@
-"""The public facade: a configured 3-RPS that solves one pose or a batch (SPEC.md section 6)."""
+"""The public facade: a configured 3-RPS that solves one pose or a batch (docs/interfaces.md)."""
 
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ class Mechanism:
 
     @classmethod
     def from_params_file(cls, path: str | Path, *, node_name: str = NODE_NAME) -> Mechanism:
-        """Build from a ROS 2 parameters file (SPEC.md section 2 keys)."""
+        """Build from a ROS 2 parameters file (docs/interfaces.md keys)."""
         return cls(MechanismConfig.from_params_file(path, node_name=node_name))
 
     def reset(self) -> None:

@@ -1,4 +1,4 @@
-"""Result records of the public API (SPEC.md section 6)."""
+"""Result records of the public API (docs/interfaces.md)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ class Solution:
     """
     One solved pose: actuator forces, joint reactions and the pose they hold at.
 
-    Frames follow SPEC.md section 1: ``spherical`` (3, 3) forces in
+    Frames follow docs/conventions.md: ``spherical`` (3, 3) forces in
     ``limb{i}_leg_top`` axes; ``prismatic`` and ``revolute`` (3, 6) as (force;
     torque about A_i) in ``limb{i}_leg_base`` axes. ``position`` (3,) and
     ``orientation_xyzw`` (4,) place the platform in the base frame.

@@ -1,5 +1,5 @@
 """
-The monitoring cycle shared by the live node and the replay tool (SPEC.md sections 2, 3).
+The monitoring cycle shared by the live node and the replay tool (docs/interfaces.md).
 
 ROS-free: it takes plain records built from ``joint_states`` and ``platform_wrench``
 messages and returns either a solved cycle or the reason it was refused. Pairing,

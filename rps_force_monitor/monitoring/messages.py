@@ -91,7 +91,7 @@ class WrenchOutput:
 
 @dataclasses.dataclass(frozen=True)
 class CycleOutputs:
-    """Everything one solved cycle publishes, as plain values (SPEC.md section 2)."""
+    """Everything one solved cycle publishes, as plain values (docs/interfaces.md)."""
 
     stamp_ns: int
     joint_names: tuple[str, ...]
@@ -109,7 +109,7 @@ def reaction_frames(frame_prefix: str = '') -> tuple[tuple[str, str, str, int], 
     """
     Return (topic, frame id, joint, limb index) of each reaction topic, in topic order.
 
-    Frames as SPEC.md section 1 gives them: ``limb{i}_leg_top`` for the spherical
+    Frames as docs/conventions.md gives them: ``limb{i}_leg_top`` for the spherical
     joint, ``limb{i}_leg_base`` for the prismatic and revolute ones.
     """
     frames = []

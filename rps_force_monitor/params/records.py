@@ -18,7 +18,7 @@ from rps_force_monitor.params.validation import (
 @dataclasses.dataclass(frozen=True)
 class MechanismConfig:
     """
-    The 3-RPS mechanism: geometry (SPEC.md section 1), mass properties and tolerances.
+    The 3-RPS mechanism: geometry (docs/conventions.md), mass properties and tolerances.
 
     Build it with :meth:`from_params` or :meth:`from_params_file`; the constructor
     validates every field and names the offending key.
@@ -48,7 +48,7 @@ class MechanismConfig:
         check_fields(self, MECHANISM_PARAMETERS)
         self._check_limb_angles()
         self._check_leg_length_range()
-        # Fill the link mass-centre defaults (SPEC.md section 1: mid-link).
+        # Fill the link mass-centre defaults (docs/conventions.md: mid-link).
         if not self.link_s_mass_centre:
             object.__setattr__(self, 'link_s_mass_centre',
                                ((0.0, 0.0, self.link_s_length / 2),) * 3)

@@ -6,7 +6,7 @@ then plays a simulated machine in this one: a scripted motion (heave and a
 precessing tilt) carrying a payload, published as ``joint_states`` and
 ``platform_wrench`` over DDS. It prints the actuator forces and the most loaded
 joints as they arrive, and a summary at the end. Everything stays on this host
-(SPEC.md section 5).
+(docs/interfaces.md).
 """
 
 from __future__ import annotations

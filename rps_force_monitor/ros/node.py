@@ -1,5 +1,5 @@
 """
-The live node ``force_monitor`` (SPEC.md section 2): runtime force monitoring over ROS 2.
+The live node ``force_monitor`` (docs/interfaces.md): runtime force monitoring over ROS 2.
 
 A thin adapter: messages in, :class:`~rps_force_monitor.monitoring.cycle.MonitorCycle` in the
 middle, messages out. Every parameter comes from the tables of

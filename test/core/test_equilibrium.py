@@ -2,7 +2,7 @@
 Each of the seven bodies' six equilibrium equations, rebuilt from the published numbers alone.
 
 The check uses only what a user receives (pose, leg lengths, the reactions in their
-SPEC.md frames) and its own geometry: nothing from the solver's internals.
+docs/conventions.md frames) and its own geometry: nothing from the solver's internals.
 """
 
 from __future__ import annotations

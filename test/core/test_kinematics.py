@@ -28,7 +28,7 @@ def test_inverse_kinematics_satisfies_the_joint_constraints(paper):
     rng = np.random.default_rng(1)
     poses = paper.inverse_kinematics(*random_dofs(rng, 500))
     g = paper.geometry
-    # Each sphere centre lies in its R joint's plane: u_i . (a_i - A_i) = 0 (SPEC.md sec. 1).
+    # Each sphere centre lies in its R joint's plane: u_i . (a_i - A_i) = 0 (docs/conventions.md).
     legs = poses.sphere_centres - g.base_joints
     np.testing.assert_allclose(np.sum(legs * g.revolute_axis, axis=-1), 0.0, atol=1e-15)
     np.testing.assert_allclose(np.linalg.norm(legs, axis=-1), poses.lengths, atol=1e-15)

@@ -119,7 +119,7 @@ def test_outputs_equal_the_api_and_carry_the_input_stamp(monitor, params_file):
         probe.spin_until(lambda: False, 0.01)
         probe.send_joints(stamp, positions, velocities=velocities)
         outputs = probe.wait_cycle(stamp)
-        # The base frame's torque is about O (SPEC.md section 2).
+        # The base frame's torque is about O (docs/interfaces.md).
         expected = reference.solve(poses.lengths[k], wrench, platform_wrench_frame='base')
         _assert_cycle_matches(outputs, expected, positions, velocities)
         assert all(stamp_ns(m) == stamp for m in outputs.values())

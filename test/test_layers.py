@@ -1,0 +1,45 @@
+"""The layers' one-way imports, checked in a fresh interpreter as a user would import them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+FORBIDDEN = ('rclpy', 'rosbags', 'yaml', 'matplotlib')
+PROBE = """
+import json, sys
+for module in sys.argv[1:]:
+    __import__(module)
+print(json.dumps(sorted({name.split('.')[0] for name in sys.modules})))
+"""
+
+
+def _loaded(*modules: str) -> set[str]:
+    run = subprocess.run([sys.executable, '-c', PROBE, *modules], capture_output=True,
+                         text=True, timeout=120, check=True)
+    return set(json.loads(run.stdout))
+
+
+@pytest.mark.parametrize('modules', [
+    ('rps_force_monitor',),
+    ('rps_force_monitor.core.mechanism', 'rps_force_monitor.core.full_system',
+     'rps_force_monitor.core.mobility'),
+    ('rps_force_monitor.monitoring.cycle', 'rps_force_monitor.monitoring.diagnostics',
+     'rps_force_monitor.monitoring.messages', 'rps_force_monitor.monitoring.rates'),
+    ('rps_force_monitor.params.records', 'rps_force_monitor.params.validation'),
+    ('rps_force_monitor.cli.solve',),
+], ids=['facade', 'core', 'monitoring', 'params', 'solve'])
+def test_the_core_and_the_cycle_load_no_ros_bags_yaml_or_plots(modules):
+    loaded = _loaded(*modules)
+    assert 'numpy' in loaded  # the probe did import something real
+    assert not loaded & set(FORBIDDEN), sorted(loaded & set(FORBIDDEN))
+
+
+def test_the_bag_layer_loads_no_rclpy_and_the_ros_layer_no_rosbags():
+    bag = _loaded('rps_force_monitor.bag.replay', 'rps_force_monitor.bag.storage')
+    assert 'rosbags' in bag and 'rclpy' not in bag
+    ros = _loaded('rps_force_monitor.ros.node', 'rps_force_monitor.ros.demo')
+    assert 'rclpy' in ros and 'rosbags' not in ros

@@ -17,6 +17,8 @@
   <!-- rps-force-replay reads and writes bags with rosbags (>=0.11,<0.12), from pip:
        setup.py declares it; rosdep has no key for it. -->
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>

@@ -43,3 +43,31 @@ def test_the_bag_layer_loads_no_rclpy_and_the_ros_layer_no_rosbags():
     assert 'rosbags' in bag and 'rclpy' not in bag
     ros = _loaded('rps_force_monitor.ros.node', 'rps_force_monitor.ros.demo')
     assert 'rclpy' in ros and 'rosbags' not in ros
+
+
+def test_package_xml_declares_every_ros_package_the_code_imports():
+    """A ROS user's rosdep installs what package.xml names: every ROS import must be there."""
+    import ast
+    from pathlib import Path
+    import xml.etree.ElementTree as ElementTree
+
+    root = Path(__file__).resolve().parents[1]
+    declared = {e.text for e in ElementTree.parse(root / 'package.xml').getroot()
+                if e.tag in ('depend', 'exec_depend')}
+    imported = set()
+    for path in (root / 'rps_force_monitor').rglob('*.py'):
+        for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+            if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                imported.add(node.module.split('.')[0])
+            elif isinstance(node, ast.Import):
+                imported |= {alias.name.split('.')[0] for alias in node.names}
+    ros = {name for name in imported if name in _ROS_PACKAGES}
+    assert {'rclpy', 'sensor_msgs'} <= ros  # the scan found the ROS imports
+    assert ros <= declared, sorted(ros - declared)
+
+
+# The ROS 2 packages this code could import (rosdep keys of the same name).
+_ROS_PACKAGES = frozenset({
+    'rclpy', 'rcl_interfaces', 'ament_index_python', 'builtin_interfaces', 'std_msgs',
+    'sensor_msgs', 'geometry_msgs', 'diagnostic_msgs', 'visualization_msgs', 'rosgraph_msgs',
+    'lifecycle_msgs', 'std_srvs', 'tf2_msgs', 'rosidl_runtime_py', 'rosbag2_py'})

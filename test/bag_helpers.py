@@ -8,6 +8,7 @@ from typing import Iterable
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
+from rps_force_monitor.monitoring.messages import stamp_ns, time_of
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types
@@ -17,9 +18,7 @@ ACTUATORS = ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
 
 
 def header(stamp: int, frame_id: str = ''):
-    sec, nanosec = divmod(stamp, 1_000_000_000)
-    return T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=sec,
-                                                                           nanosec=nanosec),
+    return T['std_msgs/msg/Header'](stamp=time_of(T['builtin_interfaces/msg/Time'], stamp),
                                     frame_id=frame_id)
 
 
@@ -87,4 +86,4 @@ def read_bag(path: Path) -> dict[str, list[tuple[int, object]]]:
 
 
 def stamp_of(message) -> int:
-    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+    return stamp_ns(message.header.stamp)

@@ -17,6 +17,7 @@ import subprocess
 import time
 from typing import Any, Callable
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from helpers import installed_command
@@ -25,6 +26,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
+from rps_force_monitor.monitoring import messages
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
@@ -40,11 +42,11 @@ def unique_namespace(prefix: str = 'test') -> str:
 
 
 def stamp_ns(msg: Any) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return messages.stamp_ns(msg.header.stamp)
 
 
 def set_stamp(msg: Any, ns: int) -> None:
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+    msg.header.stamp = messages.time_of(Time, ns)
 
 
 class MonitorProcess:

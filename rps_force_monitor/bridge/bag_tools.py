@@ -30,6 +30,7 @@ from rps_force_monitor.bag.storage import (
     STORAGES, typestore, UNREADABLE, WRENCH_STAMPED)
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import check_output, StagedOutput, stop_on_signals, Terminated
+from rps_force_monitor.monitoring.messages import time_of
 
 __all__ = ['INPUT_TYPES', 'play_main', 'record_main']
 
@@ -253,8 +254,7 @@ def _wait_for_subscribers(publishers: dict[str, Any], seconds: float, count: int
 
 def _clock(clock_type: Any, stamp: int) -> Any:
     from builtin_interfaces.msg import Time
-    sec, nanosec = divmod(stamp, 1_000_000_000)
-    return clock_type(clock=Time(sec=sec, nanosec=nanosec))
+    return clock_type(clock=time_of(Time, stamp))
 
 
 # --- rps-bag-record -----------------------------------------------------------------------

@@ -57,6 +57,12 @@ def stamp_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def time_of(time_type: Any, stamp: int) -> Any:
+    """Build a builtin_interfaces/Time of ``time_type`` (rclpy's or rosbags') from nanoseconds."""
+    sec, nanosec = divmod(stamp, 1_000_000_000)
+    return time_type(sec=sec, nanosec=nanosec)
+
+
 def joint_state_input(msg: Any) -> JointStateInput:
     """Read a sensor_msgs/JointState."""
     return JointStateInput(stamp_ns(msg.header.stamp), list(msg.name), list(msg.position),
@@ -71,8 +77,7 @@ def wrench_input(msg: Any) -> WrenchInput:
 
 
 def _header(types: MessageTypes, stamp: int, frame_id: str) -> Any:
-    sec, nanosec = divmod(stamp, 1_000_000_000)
-    return types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
+    return types.Header(stamp=time_of(types.Time, stamp), frame_id=frame_id)
 
 
 def _vector(types: MessageTypes, values: Sequence[float]) -> Any:

@@ -25,7 +25,7 @@ import numpy as np
 
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.core.mechanism import Mechanism
-from rps_force_monitor.monitoring.messages import REACTION_TOPICS, stamp_ns
+from rps_force_monitor.monitoring.messages import REACTION_TOPICS, stamp_ns, time_of
 from rps_force_monitor.params.share import share_directory
 
 __all__ = ['main']
@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.experimental import EventsExecutor
     from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
     from rclpy.task import Future
+    from builtin_interfaces.msg import Time
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
 
@@ -164,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
             stamp = time.time_ns()
             wrench = _process_force(tick * period)
             w = WrenchStamped()
-            w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            w.header.stamp = time_of(Time, stamp)
             w.header.frame_id = 'base'
             (w.wrench.force.x, w.wrench.force.y, w.wrench.force.z, w.wrench.torque.x,
              w.wrench.torque.y, w.wrench.torque.z) = (float(x) for x in wrench)

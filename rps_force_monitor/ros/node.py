@@ -37,7 +37,7 @@ from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved
 from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics
 from rps_force_monitor.monitoring.messages import (
     cycle_outputs, CycleOutputs, diagnostics_message, joint_state_input, MessageTypes, pose_frame,
-    reaction_arrows, reaction_frames, wrench_input)
+    reaction_arrows, reaction_frames, time_of, wrench_input)
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.tables import (
     MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, ParameterSpec, sensor_frame_parameters)
@@ -118,8 +118,7 @@ class _OutputMessages:
                 or any(publisher.subscriptions for _, publisher in self.wrenches))
 
     def publish(self, outputs: CycleOutputs) -> None:
-        sec, nanosec = divmod(outputs.stamp_ns, 1_000_000_000)
-        stamp = Time(sec=sec, nanosec=nanosec)
+        stamp = time_of(Time, outputs.stamp_ns)
         if self.joint_publisher.subscriptions:
             joints = self.joint_states
             joints.header.stamp = stamp

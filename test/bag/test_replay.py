@@ -149,7 +149,7 @@ def test_output_mcap_is_a_standard_bag(tmp_path, params_file, mechanism):
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             if channel.topic == '/actuator_forces':
                 assert schema.name == 'sensor_msgs/msg/JointState'
-                stamp = decoded.header.stamp.sec * 1_000_000_000 + decoded.header.stamp.nanosec
+                stamp = stamp_of(decoded)
                 lengths, load = next((e[1], e[2]) for e in expected if e and e[0] == stamp)
                 want = mechanism.solve(lengths, load, platform_wrench_frame='base')
                 np.testing.assert_allclose(decoded.effort, want.actuator_forces, atol=1e-9)

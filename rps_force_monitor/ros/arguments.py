@@ -249,7 +249,7 @@ def _parser() -> ArgumentParser:
 
 
 def help_text() -> str:
-    """Return ``--help``: usage, topics and every parameter from the tables of config.py."""
+    """Return ``--help``: usage, topics and every parameter from the tables of params."""
     return _parser().format_help()
 
 

@@ -48,6 +48,9 @@ _MAX_STEP = 0.3  # rad: Newton steps are clipped so a poor start cannot jump ass
 # rad: how far a warm-started solution may move from its start and still count as the
 # continuation of the previous pose; a 1 kHz cycle moves a leg far less.
 WARM_START_RADIUS = 0.05
+# The home guess raises each leg at least this fraction of its length above the base
+# plane (sqrt(0.01) = 0.1 rad), so a leg shorter than R - r still starts upwards.
+_HOME_MIN_RISE_SQUARED = 0.01
 
 
 class FkStatus(enum.IntEnum):
@@ -231,7 +234,7 @@ def home_leg_angles(geometry: Geometry, lengths: list[Any], backend: Backend) ->
     guesses = []
     for length in lengths:
         rise = backend.sqrt(np.maximum(length * length - offset * offset,
-                                       0.01 * length * length))
+                                       _HOME_MIN_RISE_SQUARED * length * length))
         guess = np.arctan2(rise, offset)
         guesses.append(guess if backend.batched else float(guess))
     return guesses

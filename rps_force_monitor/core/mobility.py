@@ -16,7 +16,8 @@ import numpy as np
 
 from rps_force_monitor.core.geometry import Geometry
 from rps_force_monitor.core.kinematics import Poses
-from rps_force_monitor.core.screws import FloatArray, free_screw, line_screw, reciprocal_system
+from rps_force_monitor.core.screws import (
+    FloatArray, free_screw, line_screw, RANK_TOLERANCE, reciprocal_system)
 
 __all__ = ['MobilityAnalysis', 'analyse_mobility', 'grubler_kutzbach', 'limb_joint_screws']
 
@@ -67,19 +68,23 @@ class MobilityAnalysis:
     limb_constraints: tuple[FloatArray, ...]
 
 
-def analyse_mobility(geometry: Geometry, poses: Poses, sample: int = 0) -> MobilityAnalysis:
+def analyse_mobility(geometry: Geometry, poses: Poses, sample: int = 0, *,
+                     rank_tolerance: float = RANK_TOLERANCE) -> MobilityAnalysis:
     """
     Mobility of the 3-RPS at one pose from its joint screws.
 
     lambda counts the screws reciprocal to all 15 joint twists (common
     constraints); nu the limb constraints that are linearly dependent on the others
-    (redundant ones), beyond the common ones.
+    (redundant ones), beyond the common ones. ``rank_tolerance`` decides when screws
+    count as dependent (:data:`~rps_force_monitor.core.screws.RANK_TOLERANCE`).
     """
     joint_screws = [limb_joint_screws(geometry, poses, k, sample) for k in range(3)]
-    common = reciprocal_system(np.concatenate(joint_screws)).shape[0]
-    constraints = tuple(reciprocal_system(s) for s in joint_screws)
+    common = reciprocal_system(np.concatenate(joint_screws),
+                               rank_tolerance=rank_tolerance).shape[0]
+    constraints = tuple(reciprocal_system(s, rank_tolerance=rank_tolerance)
+                        for s in joint_screws)
     stacked = np.concatenate(constraints)
-    rank = int(np.linalg.matrix_rank(stacked, tol=1e-9)) if stacked.size else 0
+    rank = int(np.linalg.matrix_rank(stacked, tol=rank_tolerance)) if stacked.size else 0
     redundant = stacked.shape[0] - rank - common * (len(constraints) - 1)
     freedoms = sum(s.shape[0] for s in joint_screws)
     links, joints = 8, 9  # base, platform, 3 x (link s, link t); 3 x (R, P, S)

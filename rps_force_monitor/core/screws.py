@@ -12,16 +12,19 @@ Every function accepts leading batch dimensions.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from rps_force_monitor.errors import InputError
 
 # NumPy's dtype inference is too coarse for float64 annotations to check: arrays of
 # the package are float64 by construction (and int8 for status codes).
 FloatArray = NDArray[Any]
 
 __all__ = [
+    'RANK_TOLERANCE',
     'cross',
     'free_screw',
     'line_screw',
@@ -82,7 +85,14 @@ def reciprocal_product(a: ArrayLike, b: ArrayLike) -> FloatArray:
     )
 
 
-def reciprocal_system(screws: ArrayLike, *, rank_tolerance: float = 1e-9) -> FloatArray:
+# Singular values of a set of unit screws below this (relative to the largest) count as
+# zero: rounding leaves about 1e-15, while screws a real pose makes independent stay far
+# above it until the pose is within about 1e-9 rad of a singularity.
+RANK_TOLERANCE = 1e-9
+
+
+def reciprocal_system(screws: ArrayLike, *,
+                      rank_tolerance: float = RANK_TOLERANCE) -> FloatArray:
     """
     Orthonormal basis of the screws reciprocal to every screw in ``screws``.
 
@@ -121,14 +131,24 @@ def shift_moment(wrench: FloatArray, from_point: FloatArray, to_point: FloatArra
 
 def rotation_from_quaternion(quaternion_xyzw: ArrayLike) -> FloatArray:
     """
-    Rotation matrix of a unit quaternion (x, y, z, w).
+    Rotation matrix of a quaternion (x, y, z, w), normalised first as SciPy's does.
+
+    Raises :class:`~rps_force_monitor.errors.InputError` for another shape than (4,),
+    a non-finite component or a zero quaternion (which is no rotation).
 
     >>> rotation_from_quaternion([0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)]).round(12)
     array([[ 0., -1.,  0.],
            [ 1.,  0.,  0.],
            [ 0.,  0.,  1.]])
     """
-    x, y, z, w = (float(c) for c in np.asarray(quaternion_xyzw, dtype=float))
+    q = np.asarray(quaternion_xyzw, dtype=float)
+    if q.shape != (4,):
+        raise InputError(f'Expected `quaternion_xyzw` to have shape (4,), got {q.shape}.')
+    norm = float(np.linalg.norm(q))
+    if not math.isfinite(norm) or norm == 0.0:
+        raise InputError(f'`quaternion_xyzw` {q.tolist()} is not a rotation: it must be '
+                         'finite and non-zero')
+    x, y, z, w = (float(c) / norm for c in q)
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],

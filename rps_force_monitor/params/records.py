@@ -15,6 +15,14 @@ from rps_force_monitor.params.validation import (
     check_fields, check_inertia, coerce, known_values, per_limb_rows)
 
 
+# deg: the limbs must be 120 deg apart for the zero-torsion inverse kinematics to hold;
+# this admits angles typed with a few decimals of rounding, nothing a design could differ by.
+LIMB_ANGLE_TOLERANCE = 1e-9
+# A sensor frame's rotation must be a unit quaternion: six digits of a typed quaternion
+# (a value read off a CAD tool, say) are enough, a sloppier one is a mistake to report.
+QUATERNION_NORM_TOLERANCE = 1e-6
+
+
 @dataclasses.dataclass(frozen=True)
 class MechanismConfig:
     """
@@ -73,7 +81,7 @@ class MechanismConfig:
             raise ConfigError(f"parameter 'limb_angles_deg' = {list(angles)}: expected 3 values")
         for i in range(3):
             gap = (angles[(i + 1) % 3] - angles[i]) % 360.0
-            if min(abs(gap - 120.0), abs(gap - 240.0)) > 1e-9:
+            if min(abs(gap - 120.0), abs(gap - 240.0)) > LIMB_ANGLE_TOLERANCE:
                 raise ConfigError(
                     f"parameter 'limb_angles_deg' = {list(angles)}: the limbs must be 120 deg "
                     'apart (a symmetric 3-RPS), for example [0, 240, 120]')
@@ -178,7 +186,7 @@ class MonitorConfig:
                 raise ConfigError(f'sensor frame {name!r}: translation needs 3 finite values, '
                                   'rotation_xyzw 4')
             norm = math.sqrt(sum(x * x for x in q))
-            if abs(norm - 1.0) > 1e-6:
+            if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
                 raise ConfigError(f"parameter 'sensor_frames.{name}.rotation_xyzw' = "
                                   f'{list(q)}: not a unit quaternion (norm {norm:.6g})')
 

@@ -25,13 +25,19 @@ def inertia_matrix(urdf: Sequence[float]) -> list[list[float]]:
     return [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]
 
 
+# Relative to the largest principal moment: how far rounding in a tensor's given digits
+# may take a moment below zero or past the sum of the other two (a rod's tensor, say,
+# meets the triangle inequality with equality).
+INERTIA_TOLERANCE = 1e-9
+
+
 def check_inertia(name: str, urdf: Sequence[float]) -> None:
     """Check a tensor is physical: positive semi-definite, its principal moments a triangle."""
     if len(urdf) != 6:
         raise ConfigError(f'parameter {name!r}: expected 6 values per tensor, got {len(urdf)}')
     moments = sorted(float(x) for x in np.linalg.eigvalsh(np.array(inertia_matrix(urdf))))
-    scale = max(abs(moments[-1]), 1e-12)
-    if moments[0] < -1e-9 * scale or moments[2] > moments[0] + moments[1] + 1e-9 * scale:
+    slack = INERTIA_TOLERANCE * abs(moments[-1])  # 0 for a massless body's zero tensor
+    if moments[0] < -slack or moments[2] > moments[0] + moments[1] + slack:
         raise ConfigError(f'parameter {name!r} = {list(urdf)}: not a physical inertia tensor '
                           f'(principal moments {", ".join(f"{m:.4g}" for m in moments)} must be '
                           '>= 0, none larger than the sum of the other two)')

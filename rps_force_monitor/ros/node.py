@@ -213,9 +213,24 @@ class ForceMonitorNode(Node):
         values = {k: v for k, v in params.items() if v is not None}
         # rclpy ignores overrides nobody declares; pass their names on so that the shared
         # validation can catch a misspelt key ('platform_radiu' for 'platform_radius').
-        for name, parameter in getattr(self, '_parameter_overrides', {}).items():
+        for name, parameter in self._overrides().items():
             values.setdefault(name, parameter.value)
         return values
+
+    def _overrides(self) -> dict[str, Any]:
+        """
+        Return every parameter override the node was given, declared or not.
+
+        rclpy has no public route to the overrides nobody declares (declaring every key
+        from them would clash with the typed, read-only declarations), so this reads
+        ``Node._parameter_overrides``, here only. It raises if rclpy renames it, rather
+        than letting a misspelt key pass unseen; the parameter tests catch both.
+        """
+        overrides = getattr(self, '_parameter_overrides', None)
+        if not isinstance(overrides, dict):
+            raise RuntimeError('this rclpy keeps no Node._parameter_overrides: the check for '
+                               'unknown parameters needs another route to the overrides')
+        return overrides
 
     def _check_qos_overrides(self, topics: list[str]) -> None:
         """
@@ -227,7 +242,7 @@ class ForceMonitorNode(Node):
         choices = {'history': [p.name.lower() for p in HistoryPolicy if p.name != 'UNKNOWN'],
                    'reliability': [p.name.lower() for p in ReliabilityPolicy
                                    if p.name != 'UNKNOWN']}
-        overrides = getattr(self, '_parameter_overrides', {})
+        overrides = self._overrides()
         for topic in topics:
             prefix = f'qos_overrides.{self.resolve_topic_name(topic)}.subscription.'
             for name, parameter in overrides.items():

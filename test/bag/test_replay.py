@@ -11,41 +11,14 @@ import csv
 import math
 import subprocess
 
-from bag_helpers import joint_state, read_bag, stamp_of, wrench, write_bag
+from bag_helpers import (
+    joint_state, MS, read_bag, REPLAY_PARAMS as PARAMS, stamp_of, T0, wrench, write_bag)
 from helpers import installed_command, singular_tilt
 import numpy as np
 import pytest
 from rps_force_monitor import Mechanism
 from rps_force_monitor.bag.replay import replay
 from rps_force_monitor.params.file import read_params_file
-
-MS = 1_000_000
-T0 = 5_000 * 1_000_000_000
-PARAMS = """\
-/**:
-  ros__parameters:
-    base_radius: 0.4
-    platform_radius: 0.3
-    link_s_length: 0.25
-    link_t_length: 0.3
-    platform_mass: 2.5
-    link_t_mass: [0.5]
-    length_offsets: [0.3, 0.3, 0.3]
-    wrench_timeout: 0.005
-    diagnostics_period: 0.1
-"""
-
-
-@pytest.fixture()
-def params_file(tmp_path):
-    path = tmp_path / 'params.yaml'
-    path.write_text(PARAMS)
-    return path
-
-
-@pytest.fixture()
-def mechanism(params_file):
-    return Mechanism.from_params_file(params_file)
 
 
 def _scenario(mechanism, n=240, seed=3):

@@ -18,14 +18,12 @@ import sqlite3
 import subprocess
 import zlib
 
-from bag_helpers import damage, joint_state, storage_file, wrench, write_bag
+from bag_helpers import damage, joint_state, MS, storage_file, T0, wrench, write_bag
 from helpers import installed_command
 import numpy as np
 import pytest
 from rps_force_monitor.bag.replay import main
 
-MS = 1_000_000
-T0 = 5_000 * 1_000_000_000
 PARAMS = """\
 /**:
   ros__parameters:

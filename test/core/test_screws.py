@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from rps_force_monitor.core.screws import (
-    free_screw, line_screw, reciprocal_product, reciprocal_system, shift_moment)
+    free_screw, line_screw, reciprocal_product, reciprocal_system, rotation_from_quaternion,
+    shift_moment)
+from rps_force_monitor.errors import InputError
 
 
 def test_a_force_at_an_offset_has_the_known_moment():
@@ -42,3 +43,20 @@ def test_reciprocal_system_dimensions():
         np.testing.assert_allclose(f[3:], np.cross([0.1, 0.2, 0.3], f[:3]), atol=1e-12)
     with pytest.raises(ValueError, match=r'shape \(k, 6\)'):
         reciprocal_system(np.zeros((2, 5)))
+
+
+def test_a_quaternion_is_normalised_as_scipy_does():
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(7)
+    for q in rng.normal(size=(20, 4)) * rng.uniform(0.01, 100.0, size=(20, 1)):
+        np.testing.assert_allclose(rotation_from_quaternion(q),
+                                   Rotation.from_quat(q).as_matrix(), atol=1e-12)
+
+
+@pytest.mark.parametrize('quaternion, message', [
+    ([0.0, 0.0, 0.0, 0.0], 'non-zero'), ([0.0, 0.0, np.nan, 1.0], 'finite'),
+    ([0.0, 0.0, np.inf, 1.0], 'finite'), ([0.0, 0.0, 1.0], 'shape (4,)'),
+    ([[0.0, 0.0, 0.0, 1.0]], 'shape (4,)')])
+def test_a_quaternion_that_is_no_rotation_is_refused(quaternion, message):
+    with pytest.raises(InputError, match=message.replace('(', r'\(').replace(')', r'\)')):
+        rotation_from_quaternion(quaternion)

@@ -96,3 +96,14 @@ def test_missing_geometry_fails_start_up(context):
 def test_unknown_keys_fail_start_up(context, values, message):
     with pytest.raises(ConfigError, match=message):
         _node(context, **values)
+
+
+def test_the_overrides_the_unknown_key_check_reads_are_still_where_rclpy_keeps_them(context):
+    """ForceMonitorNode._overrides reads a private rclpy attribute: fail here if it moves."""
+    node = _node(context, wrench_timeout=0.02)
+    try:
+        overrides = node._overrides()
+        assert overrides['wrench_timeout'].value == 0.02
+        assert overrides['base_radius'].value == GEOMETRY['base_radius']
+    finally:
+        node.destroy_node()

@@ -31,6 +31,10 @@ from rps_force_monitor.params.share import share_directory
 __all__ = ['main']
 
 PAYLOAD_KG = 8.0
+# Cycles the simulated machine may send before their actuator forces are back: fewer than
+# the monitor's output history (10) holds, and many times the latency of a machine that
+# keeps up (one cycle).
+MAX_AHEAD = 8
 RATINGS = {'actuator_force': 150.0, 'spherical_force': 150.0, 'prismatic_force': 60.0,
            'prismatic_moment': 10.0, 'revolute_force': 150.0, 'revolute_moment': 10.0}
 
@@ -161,6 +165,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for tick, lengths in enumerate(script):
             spin_for(start + tick * period - time.monotonic())
+            # A machine too loaded to keep up slows the script down rather than let the
+            # monitor's input queue or its outputs' history overflow (cycles lost).
+            give_up = time.monotonic() + 2.0
+            while len(sent) - len(received) > MAX_AHEAD and time.monotonic() < give_up:
+                spin_for(0.001)
             now = time.monotonic()
             stamp = time.time_ns()
             wrench = _process_force(tick * period)

@@ -103,3 +103,14 @@ def read_bag(path: Path) -> dict[str, list[tuple[int, object]]]:
 
 def stamp_of(message) -> int:
     return stamp_ns(message.header.stamp)
+
+
+def output_values(msg):
+    """Return the numbers of an output message: positions and efforts, a pose, a wrench."""
+    if hasattr(msg, 'effort'):
+        return np.concatenate((msg.position, msg.effort))
+    if hasattr(msg, 'pose'):
+        p, q = msg.pose.position, msg.pose.orientation
+        return [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
+    f, t = msg.wrench.force, msg.wrench.torque
+    return [f.x, f.y, f.z, t.x, t.y, t.z]

@@ -192,3 +192,17 @@ class Probe:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
+
+
+def latest_status(probe: Any, suffix: str) -> Any:
+    """Return the newest /diagnostics status of the probe's monitor ending in ``suffix``."""
+    for msg in reversed(probe.received['/diagnostics']):
+        for status in msg.status:
+            if status.name.endswith(suffix) and probe.node.get_namespace() in status.name:
+                return status
+    return None
+
+
+def status_values(status: Any) -> dict[str, str]:
+    """Return a diagnostic status's key-values as a mapping."""
+    return {kv.key: kv.value for kv in status.values}

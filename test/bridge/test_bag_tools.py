@@ -16,7 +16,8 @@ import subprocess
 import time
 import zlib
 
-from bag_helpers import joint_state, read_bag, stamp_of, STORE, T, wrench, write_bag
+from bag_helpers import (
+    joint_state, output_values, read_bag, stamp_of, STORE, T, wrench, write_bag)
 from helpers import installed_command
 import numpy as np
 import pytest
@@ -217,17 +218,8 @@ def test_record_inputs_so_that_the_session_replays_to_the_live_outputs(tmp_path)
         assert [stamp_of(m) for m in recorded] == [stamp_of(m) for m in replayed], topic
         assert len(recorded) == n, topic
         for a, b in zip(recorded, replayed):
-            np.testing.assert_allclose(_values(a), _values(b), rtol=0, atol=1e-9, err_msg=topic)
-
-
-def _values(msg):
-    if hasattr(msg, 'effort'):
-        return np.concatenate((msg.position, msg.effort))
-    if hasattr(msg, 'pose'):
-        p, q = msg.pose.position, msg.pose.orientation
-        return [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
-    f, t = msg.wrench.force, msg.wrench.torque
-    return [f.x, f.y, f.z, t.x, t.y, t.z]
+            np.testing.assert_allclose(output_values(a), output_values(b), rtol=0, atol=1e-9,
+                                       err_msg=topic)
 
 
 def _strings(topic: str, n: int, period_ms: int = 10):

@@ -14,7 +14,7 @@ import signal
 import subprocess
 import time
 
-from bag_helpers import joint_state, read_bag, stamp_of, wrench, write_bag
+from bag_helpers import joint_state, output_values, read_bag, stamp_of, wrench, write_bag
 from helpers import installed_command
 import numpy as np
 from ros_helpers import MonitorProcess, unique_namespace
@@ -92,14 +92,5 @@ def test_live_node_and_offline_replay_agree(tmp_path):
         assert stamps == [stamp_of(m) for m in replayed], topic
         assert len(stamps) == len(set(stamps)) == n - 1
         for a, b in zip(live, replayed):
-            np.testing.assert_allclose(_values(a), _values(b), rtol=0, atol=1e-9, err_msg=topic)
-
-
-def _values(msg):
-    if hasattr(msg, 'effort'):
-        return np.concatenate((msg.position, msg.effort))
-    if hasattr(msg, 'pose'):
-        p, q = msg.pose.position, msg.pose.orientation
-        return [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
-    f, t = msg.wrench.force, msg.wrench.torque
-    return [f.x, f.y, f.z, t.x, t.y, t.z]
+            np.testing.assert_allclose(output_values(a), output_values(b), rtol=0, atol=1e-9,
+                                       err_msg=topic)

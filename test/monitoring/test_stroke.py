@@ -16,7 +16,7 @@ from bag_helpers import joint_state, read_bag, stamp_of, wrench, write_bag
 from helpers import installed_command
 import numpy as np
 import pytest
-from ros_helpers import MonitorProcess, Probe, unique_namespace
+from ros_helpers import latest_status, MonitorProcess, Probe, status_values, unique_namespace
 from rps_force_monitor import Mechanism, MechanismConfig, SampleStatus
 from rps_force_monitor.core.kinematics import forward_kinematics_single
 from rps_force_monitor.errors import BeyondStrokeError, KinematicsError
@@ -113,18 +113,6 @@ def test_solve_command_refuses_lengths_beyond_the_stroke(paper_params_file):
         'leg_length_range [0, 0.6] m']
 
 
-def _latest_status(probe, suffix):
-    for msg in reversed(probe.received['/diagnostics']):
-        for status in msg.status:
-            if status.name.endswith(suffix) and probe.node.get_namespace() in status.name:
-                return status
-    return None
-
-
-def _values(status):
-    return {kv.key: kv.value for kv in status.values}
-
-
 def test_live_node_refuses_a_cycle_beyond_the_stroke_and_goes_on(params_file, mechanism):
     namespace = unique_namespace('stroke')
     process = MonitorProcess(params_file, namespace)
@@ -144,10 +132,10 @@ def test_live_node_refuses_a_cycle_beyond_the_stroke_and_goes_on(params_file, me
                                    rtol=0, atol=1e-9)
 
         def reported():
-            inputs = _latest_status(probe, ': inputs')
-            return inputs is not None and _values(inputs).get('cycles_solved') == '1'
+            inputs = latest_status(probe, ': inputs')
+            return inputs is not None and status_values(inputs).get('cycles_solved') == '1'
         assert probe.spin_until(reported, 5.0)
-        inputs = _values(_latest_status(probe, ': inputs'))
+        inputs = status_values(latest_status(probe, ': inputs'))
         assert inputs['refused_beyond_stroke'] == '1' and inputs['cycles_refused'] == '1'
 
         def kinematics_error():

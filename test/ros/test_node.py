@@ -15,7 +15,8 @@ import textwrap
 from helpers import installed_command, singular_tilt
 import numpy as np
 import pytest
-from ros_helpers import ACTUATORS, MonitorProcess, Probe, stamp_ns, unique_namespace
+from ros_helpers import (
+    ACTUATORS, latest_status, MonitorProcess, Probe, stamp_ns, status_values, unique_namespace)
 from rps_force_monitor import Mechanism
 from scipy.spatial.transform import Rotation
 
@@ -180,18 +181,6 @@ def test_platform_and_sensor_frames(monitor, params_file):
                           lengths - 0.3)
 
 
-def _latest_status(probe, suffix):
-    for msg in reversed(probe.received['/diagnostics']):
-        for status in msg.status:
-            if status.name.endswith(suffix) and probe.node.get_namespace() in status.name:
-                return status
-    return None
-
-
-def _values(status):
-    return {kv.key: kv.value for kv in status.values}
-
-
 def test_every_bad_input_is_reported_and_survived(monitor, params_file):
     probe = monitor()
     reference = Mechanism.from_params_file(params_file)
@@ -246,14 +235,14 @@ def test_every_bad_input_is_reported_and_survived(monitor, params_file):
                 'wrench_rejected_non_finite': '1', 'time_jumps': '1', 'cycles_solved': '9'}
 
     def reported():
-        status = _latest_status(probe, ': inputs')
-        return status is not None and all(_values(status).get(k) == v
+        status = latest_status(probe, ': inputs')
+        return status is not None and all(status_values(status).get(k) == v
                                           for k, v in expected.items())
-    assert probe.spin_until(reported, 5.0), _values(_latest_status(probe, ': inputs'))
-    inputs = _latest_status(probe, ': inputs')
+    assert probe.spin_until(reported, 5.0), status_values(latest_status(probe, ': inputs'))
+    inputs = latest_status(probe, ': inputs')
     assert inputs.hardware_id == '3rps'
-    assert float(_values(inputs)['joint_states_rate_hz']) >= 0.0
-    kinematics = _values(_latest_status(probe, ': kinematics'))
+    assert float(status_values(inputs)['joint_states_rate_hz']) >= 0.0
+    kinematics = status_values(latest_status(probe, ': kinematics'))
     assert kinematics['fk_failures'] == '1' and kinematics['singular_poses'] == '1'
 
 
@@ -275,10 +264,10 @@ def test_diagnostics_report_loads_against_ratings(monitor, params_file, tmp_path
     assert peak > 40.0  # over the rating: an error
 
     def loads_error():
-        status = _latest_status(probe, ': loads')
+        status = latest_status(probe, ': loads')
         return status is not None and status.level == b'\x02'
     assert probe.spin_until(loads_error, 5.0)
-    values = _values(_latest_status(probe, ': loads'))
+    values = status_values(latest_status(probe, ': loads'))
     worst = max(float(values[f'limb{i}_actuator_force']) for i in (1, 2, 3))
     assert worst == pytest.approx(peak, rel=1e-5)
     assert float(values['limb1_actuator_force_fraction']) == pytest.approx(
@@ -289,10 +278,10 @@ def test_inputs_go_stale_without_joint_states(monitor):
     probe = monitor()
 
     def stale():
-        status = _latest_status(probe, ': inputs')
+        status = latest_status(probe, ': inputs')
         return status is not None and status.level == b'\x03'
     assert probe.spin_until(stale, 5.0)
-    assert 'no joint_states received' in _latest_status(probe, ': inputs').message
+    assert 'no joint_states received' in latest_status(probe, ': inputs').message
 
 
 def test_inertia_from_joint_state_velocities(monitor, tmp_path):

@@ -1,24 +1,62 @@
 #!/usr/bin/env python3
 """
-Benchmark the live node at 1 kHz: driver, node and sink each in a process of its own.
+Benchmark the live node under a recorder's load, against a do-nothing reference node.
 
-The driver publishes ``platform_wrench`` and ``joint_states`` at ``--rate`` Hz for
-``--duration`` s along a smooth motion, each stamped with the wall clock when it is
-sent; the sink records when each ``actuator_forces`` arrives. Prints lost and
-duplicated cycles, end-to-end latency percentiles and the node's CPU use.
-Run with the project's environment: ``.venv/bin/python bench/bench_node.py``.
+Three processes per measurement: a *driver* publishes ``platform_wrench`` and
+``joint_states`` at ``--rate`` Hz for ``--duration`` s along a smooth motion, each
+stamped with the wall clock when it is sent; the *node*; and a *sink* that, as a C++
+recorder does, takes the node's outputs as serialised bytes (``raw=True``
+subscriptions, so that the sink is not the bottleneck) and notes when each arrives.
+The sink finds the outputs in the node's graph (``get_publisher_names_and_types_by_node``):
+by default all of them but ``/rosout``, ``/parameter_events`` and ``/diagnostics``
+(``actuator_forces``, the nine ``reactions/...``, ``platform_pose``, and
+``reaction_markers`` when enabled), each with its publisher's reliability and
+durability; ``--outputs actuator_forces`` takes that one alone.
+
+Two nodes are measured one after the other, with the same driver and sink:
+
+- *real*: the installed entry point, ``.venv/bin/rps-force-monitor --ros-args
+  --params-file .../paper_3rps.yaml -r __ns:=/NS ...``, as a user runs it;
+- *reference*: ``bench/null_node.py``, the same topics, types and QoS with no work
+  (it publishes pre-serialised outputs with the input's stamp patched in).
+
+For each node it prints: the node's CPU use (% of one core) and the driver's and
+sink's; cycles lost and duplicated, by stamp, on ``actuator_forces`` and on any
+output; the latency from the driver's send to the sink's receipt of
+``actuator_forces`` and of a cycle's last output (p50, p90, p99, max); the driver's
+lateness against its schedule (p50, p99, max, and sends over one period late); the
+node's resident memory (VmRSS) when the driver starts, after the first minute (runs
+longer than a minute) and at the end; then the ratios real/reference of CPU and p99
+latency. ``--repeat N`` measures both nodes N times and prints medians; ``--json``
+prints every figure of every run as JSON instead. A benchmark, not a test: nothing
+here passes or fails on a time.
+
+Run with the project's environment, e.g.::
+
+    .venv/bin/python bench/bench_node.py --pin-cores
+    .venv/bin/python bench/bench_node.py --pin-cores --outputs actuator_forces
+    .venv/bin/python bench/bench_node.py --pin-cores --duration 600   # RSS over 10 min
 """
 
 from __future__ import annotations
 
 import argparse
+import array
+import dataclasses
+import gc
+import importlib
 import json
 import os
 from pathlib import Path
+import select
 import signal
+import statistics
+import struct
 import subprocess
 import sys
+import tempfile
 import time
+from typing import Any, Callable
 
 import numpy as np
 
@@ -28,6 +66,16 @@ INERTIA_ARGS = ['-p', 'inertia_enabled:=true', '-p', 'platform_mass:=4.0',
                 '-p', 'platform_inertia:=[0.06, 0.0, 0.0, 0.06, 0.0, 0.11]',
                 '-p', 'link_s_inertia:=[0.01, 0.0, 0.0, 0.01, 0.0, 0.002]',
                 '-p', 'link_t_inertia:=[0.008, 0.0, 0.0, 0.008, 0.0, 0.001]']
+# Not the node's outputs: rcl's own topics, and the 1 Hz domain-wide /diagnostics
+# (the reference node has none).
+EXCLUDED_TOPICS = ('/diagnostics', '/parameter_events', '/rosout')
+FOCUS_TOPIC = 'actuator_forces'
+INPUT_TOPICS = ('joint_states', 'platform_wrench')
+STAMP = struct.Struct('<iI')  # header.stamp, after the 4-byte CDR encapsulation header
+SINK_DEPTH = 1000  # a second of backlog per topic at 1 kHz before the sink itself drops
+RSS_PERIOD = 10.0  # s between the node's VmRSS samples
+SETTLE = 1.0  # s for discovery to settle on every side before the first send
+BENCH_DIR = Path(__file__).resolve().parent
 
 
 def _ros_env() -> dict[str, str]:
@@ -39,11 +87,41 @@ def _ros_env() -> dict[str, str]:
 
 
 def _cpu_seconds(pid: int) -> float:
+    """User and system time of every thread of a process."""
     fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+def _rss_mb(pid: int) -> float:
+    """Return the resident memory (VmRSS) of a process, in MB (10^6 bytes)."""
+    for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1]) * 1024 / 1e6
+    raise RuntimeError(f'no VmRSS for process {pid}')
+
+
+def _core_ticks() -> np.ndarray:
+    """
+    Return the clock ticks of every core from /proc/stat: rows of (busy, steal, all).
+
+    Busy is user, nice, system, irq and softirq; steal is time the hypervisor gave
+    another guest while this one's core wanted to run.
+    """
+    rows = []
+    for line in Path('/proc/stat').read_text().splitlines():
+        name, *values = line.split()
+        if name.startswith('cpu') and name != 'cpu':
+            user, nice, system, idle, iowait, irq, softirq, steal = map(int, values[:8])
+            busy = user + nice + system + irq + softirq
+            rows.append((busy, steal, busy + idle + iowait + steal))
+    return np.array(rows, dtype=float)
+
+
+# --- the driver and the sink, each run as a process of its own (--role) -------------
+
+
 def driver(args: argparse.Namespace) -> None:
+    """Publish the inputs on schedule; save each send's stamp and lateness to ``args.out``."""
     from geometry_msgs.msg import WrenchStamped
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
@@ -56,6 +134,8 @@ def driver(args: argparse.Namespace) -> None:
     t = np.arange(n) / args.rate
     lengths = mechanism.inverse_kinematics(0.35 + 0.04 * np.sin(1.1 * t), 0.8 * t,
                                            np.radians(10.0) * np.abs(np.sin(0.5 * t))).lengths
+    stamps = np.zeros(n, dtype=np.int64)
+    lateness = np.zeros(n, dtype=np.int64)
     rclpy.init()
     node = rclpy.create_node('bench_driver', namespace=args.namespace)
     joints = node.create_publisher(JointState, 'joint_states', qos_profile_sensor_data)
@@ -63,173 +143,536 @@ def driver(args: argparse.Namespace) -> None:
     while joints.get_subscription_count() == 0 or (
             args.wrench and wrenches.get_subscription_count() == 0):
         time.sleep(0.05)
-    time.sleep(1.0)  # discovery settles on the node's side too
+    time.sleep(SETTLE)
+    # Messages are refilled, not rebuilt: publish() serialises at once.
+    wrench = WrenchStamped()
+    wrench.header.frame_id = 'base'
+    wrench.wrench.force.z = -78.2
+    joint_state = JointState(name=ACTUATORS)
+    gc.collect()
+    gc.freeze()
     print('ready', flush=True)
-    period = 1.0 / args.rate
-    start = time.monotonic()
-    late = 0
+    period = round(1e9 / args.rate)
+    start = time.monotonic_ns()
     for k in range(n):
-        next_tick = start + k * period
-        pause = next_tick - time.monotonic()
+        scheduled = start + k * period
+        pause = scheduled - time.monotonic_ns()
         if pause > 0:
-            time.sleep(pause)
-        elif pause < -period:
-            late += 1
-        stamp = time.time_ns()
-        w = WrenchStamped()
-        w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-        w.header.frame_id = 'base'
-        w.wrench.force.z = -78.2
+            time.sleep(pause * 1e-9)
+        lateness[k] = time.monotonic_ns() - scheduled
+        stamp = stamps[k] = time.time_ns()
+        sec, nanosec = divmod(stamp, 1_000_000_000)
         if args.wrench:
-            wrenches.publish(w)
-        j = JointState()
-        j.header.stamp = w.header.stamp
-        j.name = ACTUATORS
-        j.position = lengths[k].tolist()
-        joints.publish(j)
-    elapsed = time.monotonic() - start
-    print(json.dumps({'sent': n, 'elapsed': elapsed, 'late': late}), flush=True)
+            wrench.header.stamp.sec, wrench.header.stamp.nanosec = sec, nanosec
+            wrenches.publish(wrench)
+        joint_state.header.stamp.sec, joint_state.header.stamp.nanosec = sec, nanosec
+        joint_state.position = lengths[k].tolist()
+        joints.publish(joint_state)
+    elapsed = (time.monotonic_ns() - start) * 1e-9
+    np.savez(args.out, stamps=stamps, lateness_ns=lateness, period_ns=period)
+    print(json.dumps({'sent': n, 'elapsed_s': elapsed}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
 
 
+def _message_type(name: str) -> Any:
+    """Import a message class from its type name, 'sensor_msgs/msg/JointState'."""
+    package, kind, message = name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), message)
+
+
+def _node_graph(node: Any, name: str, namespace: str) -> dict[str, Any]:
+    """
+    Return the publishers and input subscriptions of a remote node: type, reliability, durability.
+
+    Topics are relative to ``namespace`` when under it. Empty until the node is discovered.
+    """
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+
+    def relative(topic: str) -> str:
+        return topic[len(namespace) + 1:] if topic.startswith(namespace + '/') else topic
+
+    def endpoint(topic: str, types: list[str], infos: list[Any]) -> dict[str, Any]:
+        mine = [i for i in infos if (i.node_name, i.node_namespace) == (name, namespace)]
+        qos = mine[0].qos_profile if mine else None
+        return {'type': types[0] if len(types) == 1 else types,
+                'reliability': qos.reliability.name.lower() if qos else None,
+                'durability': qos.durability.name.lower() if qos else None}
+
+    try:
+        publishers = node.get_publisher_names_and_types_by_node(name, namespace)
+        subscriptions = node.get_subscriber_names_and_types_by_node(name, namespace)
+    except rclpy_implementation.NodeNameNonExistentError:
+        return {'publishers': {}, 'subscriptions': {}}
+    return {
+        'publishers': {relative(topic): endpoint(topic, types,
+                                                 node.get_publishers_info_by_topic(topic))
+                       for topic, types in publishers},
+        'subscriptions': {relative(topic): endpoint(topic, types,
+                                                    node.get_subscriptions_info_by_topic(topic))
+                          for topic, types in subscriptions if relative(topic) in INPUT_TOPICS}}
+
+
 def sink(args: argparse.Namespace) -> None:
+    """
+    Take the node's outputs as bytes until SIGUSR1; save stamps and receipt times to ``args.out``.
+
+    Prints one JSON line, the node's graph, when every subscription has matched.
+    """
     import rclpy
     from rclpy.experimental import EventsExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-
-    latencies: list[int] = []
-    stamps: set[int] = set()
-
-    def on_forces(msg: JointState) -> None:
-        now = time.time_ns()
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        latencies.append(now - stamp)
-        stamps.add(stamp)
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rps_force_monitor.ros.spinning import spin_until
 
     rclpy.init()
     node = rclpy.create_node('bench_sink', namespace=args.namespace)
-    subscription = node.create_subscription(
-        JointState, 'actuator_forces', on_forces,
-        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    if args.all_outputs:  # a recorder's load: every output topic has a subscriber
-        from geometry_msgs.msg import PoseStamped, WrenchStamped
-        from rps_force_monitor.monitoring.messages import REACTION_TOPICS
-        others = [node.create_subscription(WrenchStamped, topic, lambda msg: None, 100)
-                  for topic in REACTION_TOPICS]
-        others.append(node.create_subscription(PoseStamped, 'platform_pose', lambda msg: None,
-                                               100))
     executor = EventsExecutor()
     executor.add_node(node)
-    while subscription.get_publisher_count() == 0:
-        executor.spin_once(timeout_sec=0.05)
-    print('ready', flush=True)
+    graph: dict[str, Any] = {'publishers': {}}
+    stable_since, deadline = time.monotonic(), time.monotonic() + 30.0
+
+    def discovered() -> bool:
+        """Wait for the node's graph to hold its outputs and inputs, unchanged for SETTLE s."""
+        nonlocal graph, stable_since
+        now = time.monotonic()
+        if now > deadline:
+            raise RuntimeError(f'the graph of {args.node_name} never settled: {graph}')
+        latest = _node_graph(node, args.node_name, args.namespace)
+        if latest != graph:
+            graph, stable_since = latest, now
+        complete = (FOCUS_TOPIC in graph['publishers'] and all(
+            graph['publishers'][t]['reliability'] for t in graph['publishers'])
+            and set(graph['subscriptions']) == set(INPUT_TOPICS))
+        return complete and now - stable_since >= SETTLE
+
+    spin_until(executor, discovered, step=0.1)
+    outputs = sorted(t for t in graph['publishers'] if t not in EXCLUDED_TOPICS)
+    if args.outputs != 'all':
+        wanted = args.outputs.split(',')
+        missing = sorted(set(wanted) - set(outputs))
+        if missing:
+            raise RuntimeError(f'{args.node_name} does not publish {", ".join(missing)}; it '
+                               f'publishes {", ".join(outputs)}')
+        outputs = [t for t in outputs if t in wanted]
+    # Arrays of int64, not lists of ints: 6.6 million messages in ten minutes.
+    received = {topic: (array.array('q'), array.array('q')) for topic in outputs}
+
+    def taker(stamps: array.array, receipts: array.array) -> Callable[[bytes], None]:
+        unpack, append_stamp, append_receipt = STAMP.unpack_from, stamps.append, receipts.append
+
+        def on_message(data: bytes) -> None:
+            append_receipt(time.time_ns())
+            sec, nanosec = unpack(data, 4)
+            append_stamp(sec * 1_000_000_000 + nanosec)
+        return on_message
+
+    subscriptions = []
+    for topic in outputs:
+        endpoint = graph['publishers'][topic]
+        qos = QoSProfile(depth=SINK_DEPTH,
+                         reliability=ReliabilityPolicy[endpoint['reliability'].upper()],
+                         durability=DurabilityPolicy[endpoint['durability'].upper()])
+        subscriptions.append(node.create_subscription(
+            _message_type(endpoint['type']), f'{args.namespace}/{topic}', taker(*received[topic]),
+            qos, raw=True))
+    spin_until(executor, lambda: all(s.get_publisher_count() for s in subscriptions), step=0.05)
+    gc.collect()
+    gc.freeze()
+    print(json.dumps({'graph': graph}), flush=True)
     stop = False
 
     def on_signal(*_: object) -> None:
         nonlocal stop
         stop = True
     signal.signal(signal.SIGUSR1, on_signal)
-    while not stop:
-        executor.spin_once(timeout_sec=0.05)
-    values = np.array(latencies, dtype=float) * 1e-6
-    print(json.dumps({'received': len(latencies), 'unique': len(stamps),
-                      'p50_ms': float(np.percentile(values, 50)) if values.size else None,
-                      'p99_ms': float(np.percentile(values, 99)) if values.size else None,
-                      'max_ms': float(values.max()) if values.size else None}), flush=True)
+    spin_until(executor, lambda: stop)
+    np.savez(args.out, topics=np.array(outputs),
+             **{f'stamps_{i}': np.frombuffer(received[t][0], dtype=np.int64)
+                for i, t in enumerate(outputs)},
+             **{f'receipts_{i}': np.frombuffer(received[t][1], dtype=np.int64)
+                for i, t in enumerate(outputs)})
+    print('done', flush=True)
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
 
 
-def _readline(process: subprocess.Popen[str], timeout: float) -> str:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        line = process.stdout.readline() if process.stdout else ''
-        if line:
-            return line.strip()
-        if process.poll() is not None:
-            raise RuntimeError('process exited: '
-                               + (process.stderr.read() if process.stderr else ''))
-    raise RuntimeError('timed out waiting for a child process')
+# --- measuring one node: the same code for the real one and the reference ------------
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeUnderTest:
+    """A node to measure: its label, its ROS name, and how to start it in a namespace."""
+
+    label: str
+    name: str
+    command: Callable[[str], list[str]]
+
+
+def nodes_under_test(args: argparse.Namespace) -> list[NodeUnderTest]:
+    """Return the installed entry point, as a user runs it, and the reference node."""
+    from null_node import NODE_NAME as NULL_NODE_NAME
+    from rps_force_monitor.params.share import share_directory
+    from rps_force_monitor.params.tables import NODE_NAME
+
+    entry_point = Path(sys.executable).parent / 'rps-force-monitor'
+    if not entry_point.exists():
+        raise SystemExit(f'ERROR: {entry_point} is not installed: pip install the package first')
+    config = share_directory() / 'config' / 'paper_3rps.yaml'
+    extra = ['-p', f'platform_wrench_required:={str(args.wrench).lower()}'] + (
+        INERTIA_ARGS if args.inertia else [])
+    return [
+        NodeUnderTest('real', NODE_NAME, lambda ns: [
+            str(entry_point), '--ros-args', '--params-file', str(config), '-r', f'__ns:={ns}']
+            + extra),
+        NodeUnderTest('reference', NULL_NODE_NAME, lambda ns: [
+            sys.executable, str(BENCH_DIR / 'null_node.py'), '--ros-args', '-r', f'__ns:={ns}'])]
+
+
+class _Child:
+    """A child process: its stdout read line by line with a timeout, its stderr in a file."""
+
+    def __init__(self, name: str, command: list[str], folder: Path, cores: set[int] | None,
+                 stdout: bool = True) -> None:
+        self.name = name
+        self.stderr_path = folder / f'{name}.stderr'
+        with open(self.stderr_path, 'wb') as stderr:
+            self.process = subprocess.Popen(
+                command, env=_ros_env(), stdin=subprocess.DEVNULL, stderr=stderr,
+                stdout=subprocess.PIPE if stdout else subprocess.DEVNULL, bufsize=0,
+                preexec_fn=(lambda: os.sched_setaffinity(0, cores)) if cores else None)
+        self.pid = self.process.pid
+        self._buffer = b''
+
+    def failure(self, what: str) -> RuntimeError:
+        text = self.stderr_path.read_text(errors='replace').strip().splitlines()[-20:]
+        return RuntimeError(f'{self.name}: {what}' + ''.join(f'\n  {line}' for line in text))
+
+    def read_line(self, timeout: float) -> str | None:
+        """Return the next line of stdout, or None after ``timeout`` s without one."""
+        deadline = time.monotonic() + timeout
+        while b'\n' not in self._buffer:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            if not select.select([self.process.stdout], [], [], remaining)[0]:
+                return None
+            chunk = os.read(self.process.stdout.fileno(), 65536)  # type: ignore[union-attr]
+            if not chunk:
+                raise self.failure(f'exited with status {self.process.wait()}')
+            self._buffer += chunk
+        line, self._buffer = self._buffer.split(b'\n', 1)
+        return line.decode()
+
+    def expect_line(self, timeout: float) -> str:
+        line = self.read_line(timeout)
+        if line is None:
+            raise self.failure(f'nothing on stdout for {timeout:g} s')
+        return line
+
+    def stop(self, sig: int = signal.SIGINT) -> None:
+        if self.process.poll() is None:
+            self.process.send_signal(sig)
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+
+
+def _percentiles(values_ns: np.ndarray, prefix: str, quantiles: tuple[int, ...]) -> dict:
+    if not values_ns.size:
+        return {f'{prefix}_p{q}_ms': None for q in quantiles} | {f'{prefix}_max_ms': None}
+    values = values_ns * 1e-6
+    return {f'{prefix}_p{q}_ms': float(np.percentile(values, q)) for q in quantiles} | {
+        f'{prefix}_max_ms': float(values.max())}
+
+
+def analyse(sent: np.ndarray, lateness_ns: np.ndarray, period_ns: int,
+            received: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, Any]:
+    """
+    Match every topic's stamps to the cycles sent; return losses, duplicates and latencies.
+
+    A cycle is lost on a topic when none of its messages carries the cycle's stamp,
+    duplicated by every further message with that stamp; its latency is from the send
+    to the first receipt. A cycle's last output is the latest first receipt over every
+    topic, for the cycles that reached every topic.
+    """
+    order = np.argsort(sent, kind='stable')
+    sent_sorted = sent[order]
+    first = np.full((sent.size, len(received)), -1, dtype=np.int64)
+    figures: dict[str, Any] = {'cycles_sent': int(sent.size)}
+    duplicated = unknown = 0
+    for column, (topic, (stamps, receipts)) in enumerate(received.items()):
+        unique, index = np.unique(stamps, return_index=True)  # index: first receipt
+        where = np.minimum(np.searchsorted(sent_sorted, unique), sent.size - 1)
+        known = sent_sorted[where] == unique
+        first[order[where[known]], column] = receipts[index[known]]
+        duplicated += stamps.size - unique.size
+        unknown += int((~known).sum())
+        if topic == FOCUS_TOPIC:
+            figures['focus_lost'] = int(sent.size - known.sum())
+            figures['focus_duplicated'] = int(stamps.size - unique.size)
+    complete = (first >= 0).all(axis=1)
+    figures['any_lost'] = int(sent.size - complete.sum())
+    figures['any_duplicated'] = int(duplicated)
+    figures['unknown_stamps'] = unknown
+    quantiles = (50, 90, 99)
+    focus = first[:, list(received).index(FOCUS_TOPIC)]
+    figures |= _percentiles(focus[focus >= 0] - sent[focus >= 0], 'latency_focus', quantiles)
+    if len(received) > 1:
+        figures |= _percentiles(first[complete].max(axis=1) - sent[complete], 'latency_last',
+                                quantiles)
+    figures |= _percentiles(lateness_ns, 'lateness', (50, 99))
+    figures['late_sends'] = int((lateness_ns > period_ns).sum())
+    return figures
+
+
+def measure(args: argparse.Namespace, target: NodeUnderTest, namespace: str,
+            folder: Path) -> dict[str, Any]:
+    """Start the node, the sink and the driver; measure one run; stop them; return its figures."""
+    node_cores = others = None
+    if args.pin_cores:
+        cores = sorted(os.sched_getaffinity(0))
+        if len(cores) > 1:
+            node_cores, others = {cores[-1]}, set(cores[:-1])
+    me = [sys.executable, str(Path(__file__).resolve()), '--namespace', namespace]
+    children = []
+    try:
+        node = _Child(target.label, target.command(namespace), folder, node_cores, stdout=False)
+        children.append(node)
+        sink_child = _Child('sink', me + [
+            '--role', 'sink', '--node-name', target.name, '--outputs', args.outputs,
+            '--out', str(folder / 'sink.npz')], folder, others)
+        children.append(sink_child)
+        ready = json.loads(sink_child.expect_line(60))
+        driver_child = _Child('driver', me + [
+            '--role', 'driver', '--rate', str(args.rate), '--duration', str(args.duration),
+            '--out', str(folder / 'driver.npz')] + ([] if args.wrench else ['--no-wrench']),
+            folder, others)
+        children.append(driver_child)
+        if driver_child.expect_line(120) != 'ready':
+            raise driver_child.failure('did not say ready')
+        pids = {'node': node.pid, 'driver': driver_child.pid, 'sink': sink_child.pid}
+        ticks = _core_ticks()
+        cpu_start, start = {k: _cpu_seconds(p) for k, p in pids.items()}, time.monotonic()
+        rss = [(0.0, _rss_mb(node.pid))]
+        while True:
+            next_sample = start + len(rss) * RSS_PERIOD
+            line = driver_child.read_line(max(0.0, next_sample - time.monotonic()))
+            if line is not None:
+                break
+            if node.process.poll() is not None:
+                raise node.failure(f'exited with status {node.process.returncode} during the run')
+            rss.append((time.monotonic() - start, _rss_mb(node.pid)))
+            if time.monotonic() - start > args.duration + 120:
+                raise driver_child.failure('still sending long after its duration')
+        wall = time.monotonic() - start
+        cpu = {k: 100 * (_cpu_seconds(p) - cpu_start[k]) / wall for k, p in pids.items()}
+        ticks = _core_ticks() - ticks
+        rss.append((wall, _rss_mb(node.pid)))
+        time.sleep(1.0)  # the last outputs in flight
+        sink_child.process.send_signal(signal.SIGUSR1)
+        if sink_child.expect_line(120) != 'done':
+            raise sink_child.failure('did not say done')
+    finally:
+        for child in reversed(children):
+            child.stop()
+    sent = json.loads(line)
+    with np.load(folder / 'driver.npz') as sends, np.load(folder / 'sink.npz') as taken:
+        topics = [str(t) for t in taken['topics']]
+        figures = analyse(sends['stamps'], sends['lateness_ns'], int(sends['period_ns']),
+                          {t: (taken[f'stamps_{i}'], taken[f'receipts_{i}'])
+                           for i, t in enumerate(topics)})
+    later = np.array([(t, mb) for t, mb in rss if t >= 60.0 - RSS_PERIOD / 2])
+    # The least-squares slope over the samples from the first minute on.
+    growth = float(np.polyfit(later[:, 0] / 60, later[:, 1], 1)[0]) if len(later) > 1 else None
+    figures |= {
+        'cpu_percent': cpu['node'], 'driver_cpu_percent': cpu['driver'],
+        'sink_cpu_percent': cpu['sink'],
+        # Everything else on the machine (this script's other process and the kernel's
+        # interrupt work included) and the hypervisor's steal: how much of the machine
+        # the benchmark did not have.
+        'others_cpu_percent': 100 * (ticks[:, 0] / ticks[:, 2]).sum() - sum(cpu.values()),
+        'steal_percent': 100 * ticks[:, 1].sum() / ticks[:, 2].sum(),
+        'core_busy_percent': (100 * ticks[:, 0] / ticks[:, 2]).round(1).tolist(),
+        'core_steal_percent': (100 * ticks[:, 1] / ticks[:, 2]).round(1).tolist(),
+        'achieved_rate_hz': sent['sent'] / sent['elapsed_s'],
+        'rss_start_mb': rss[0][1], 'rss_end_mb': rss[-1][1],
+        'rss_1min_mb': float(later[0, 1]) if args.duration > 60 and len(later) else None,
+        'rss_growth_mb_per_min': growth if args.duration > 60 else None,
+        'rss_samples': [[round(t, 1), mb] for t, mb in rss],
+        'topics': topics, 'graph': ready['graph']}
+    return figures
+
+
+# --- the report ----------------------------------------------------------------------
+
+
+def medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """
+    Take the median of every numeric figure over runs (None when a run lacks it).
+
+    The topics and the graph are the first run's; the per-run series (RSS samples,
+    per-core use) are left to the runs.
+    """
+    out: dict[str, Any] = {'topics': runs[0]['topics'], 'graph': runs[0]['graph']}
+    for key, value in runs[0].items():
+        values = [run.get(key) for run in runs]
+        if key not in out and not isinstance(value, list):
+            out[key] = (statistics.median(values) if all(isinstance(v, (int, float))
+                                                          for v in values) else None)
+    return out
+
+
+def _ratio(real: Any, reference: Any) -> float | None:
+    return real / reference if real is not None and reference else None
+
+
+def shape_differences(real: dict[str, Any], reference: dict[str, Any]) -> list[str]:
+    """Where the reference node's graph differs from the real one's, outside EXCLUDED_TOPICS."""
+    differences = []
+    for side in ('publishers', 'subscriptions'):
+        a, b = ({t: e for t, e in g[side].items() if t not in EXCLUDED_TOPICS}
+                for g in (real, reference))
+        for topic in sorted(set(a) | set(b)):
+            if a.get(topic) != b.get(topic):
+                differences.append(f'{side[:-1]} {topic}: real {a.get(topic)}, '
+                                   f'reference {b.get(topic)}')
+    return differences
+
+
+ROWS = [  # label, keys joined by ' / ', format, ratio real/reference
+    ('CPU of the node, % of one core', ('cpu_percent',), '{:.1f}', True),
+    ('CPU of driver / sink, % of one core', ('driver_cpu_percent', 'sink_cpu_percent'),
+     '{:.0f}', False),
+    ('CPU of everything else, % of one core', ('others_cpu_percent',), '{:.0f}', False),
+    ('steal by the hypervisor, % of the cores', ('steal_percent',), '{:.1f}', False),
+    ('cycles sent', ('cycles_sent',), '{:.0f}', False),
+    (f'cycles lost / duplicated, {FOCUS_TOPIC}', ('focus_lost', 'focus_duplicated'), '{:.0f}',
+     False),
+    ('cycles lost / duplicated, any output', ('any_lost', 'any_duplicated'), '{:.0f}', False),
+    (f'latency to {FOCUS_TOPIC}, ms: p50 / p90', ('latency_focus_p50_ms', 'latency_focus_p90_ms'),
+     '{:.3f}', False),
+    ('    p99', ('latency_focus_p99_ms',), '{:.3f}', True),
+    ('    max', ('latency_focus_max_ms',), '{:.2f}', False),
+    ('latency to the last output, ms: p50 / p90', ('latency_last_p50_ms', 'latency_last_p90_ms'),
+     '{:.3f}', False),
+    ('    p99', ('latency_last_p99_ms',), '{:.3f}', True),
+    ('    max', ('latency_last_max_ms',), '{:.2f}', False),
+    ('driver lateness, ms: p50 / p99 / max',
+     ('lateness_p50_ms', 'lateness_p99_ms', 'lateness_max_ms'), '{:.2f}', False),
+    ('driver sends over one period late', ('late_sends',), '{:.0f}', False),
+    ('achieved rate, Hz', ('achieved_rate_hz',), '{:.1f}', False),
+    ('node RSS, MB: start / 1 min / end', ('rss_start_mb', 'rss_1min_mb', 'rss_end_mb'),
+     '{:.1f}', False),
+    ('node RSS growth after 1 min, MB per minute', ('rss_growth_mb_per_min',), '{:+.3f}', False),
+]
+
+
+def print_report(args: argparse.Namespace, summary: dict[str, dict[str, Any]],
+                 differences: list[str], runs: int) -> None:
+    real, reference = summary['real'], summary['reference']
+    inputs = 'joint_states and platform_wrench' if args.wrench else 'joint_states only'
+    pinned = ('node on a core of its own, driver and sink on the other(s)' if args.pin_cores
+              else 'not pinned')
+    print(f'machine: {os.cpu_count()} cores; other work on it is not controlled (see the rows '
+          '"everything else" and "steal")')
+    print(f'driver: {inputs} at {args.rate:g} Hz for {args.duration:g} s; '
+          + ('real node with the inertia terms; ' if args.inertia else '') + f'cores: {pinned}')
+    print(f'sink: {len(real["topics"])} output(s) as bytes: {", ".join(real["topics"])} '
+          f'(not taken: {", ".join(EXCLUDED_TOPICS)})')
+    print('reference node: ' + ('the same topics, types and QoS as the real node'
+                                if not differences else 'differs from the real node:'))
+    for line in differences:
+        print(f'  {line}')
+    for label, side in (('real', real), ('reference', reference)):
+        if side['unknown_stamps']:
+            print(f'{label} node: {side["unknown_stamps"]:g} messages carried a stamp the driver '
+                  'never sent')
+    if runs > 1:
+        print(f'medians of {runs} runs of each node, measured one after the other')
+    table = [('', 'real', 'reference', 'real/ref')]
+    for label, keys, fmt, with_ratio in ROWS:
+        if all(real.get(k) is None for k in keys):
+            continue
+        cells = [' / '.join('-' if side.get(k) is None else fmt.format(side[k]) for k in keys)
+                 for side in (real, reference)]
+        ratio = _ratio(real[keys[0]], reference[keys[0]]) if with_ratio else None
+        table.append((label, *cells, '' if ratio is None else f'{ratio:.2f}'))
+    widths = [max(len(row[i]) for row in table) for i in range(4)]
+    print()
+    for row in table:
+        print((f'{row[0]:{widths[0]}s}' + ''.join(
+            f'   {cell:>{width}s}' for cell, width in zip(row[1:], widths[1:]))).rstrip())
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument('--rate', type=float, default=1000.0)
-    parser.add_argument('--duration', type=float, default=30.0)
-    parser.add_argument('--role', choices=('driver', 'sink'))
-    parser.add_argument('--namespace', default=f'/bench_{os.getpid()}')
-    parser.add_argument('--all-outputs', action='store_true',
-                        help='the sink subscribes to all eleven outputs, not actuator_forces only')
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--rate', type=float, default=1000.0,
+                        help='joint_states (and platform_wrench) per second (default 1000)')
+    parser.add_argument('--duration', type=float, default=30.0,
+                        help='seconds the driver sends for, per node and run (default 30)')
+    parser.add_argument('--repeat', type=int, default=1, metavar='N',
+                        help='measure each node N times, one after the other, and print '
+                             'medians (default 1)')
+    parser.add_argument('--outputs', default='all',
+                        help="'all' (default): every output the node publishes, found in its "
+                             f"graph, but {', '.join(EXCLUDED_TOPICS)}; or a comma-separated "
+                             f'list of topics relative to its namespace, which must name '
+                             f'{FOCUS_TOPIC} (e.g. --outputs {FOCUS_TOPIC})')
     parser.add_argument('--inertia', action='store_true',
-                        help='masses, inertia tensors and inertia_enabled on the node')
+                        help='masses, inertia tensors and inertia_enabled on the real node')
     parser.add_argument('--pin-cores', action='store_true',
-                        help='pin the node to the last core and driver and sink to the others, '
-                             'as a 1 kHz deployment would')
+                        help='start the node on the last core alone and the driver and sink on '
+                             'the others, as a 1 kHz deployment would (taskset -c 1 ...)')
     parser.add_argument('--no-wrench', dest='wrench', action='store_false',
-                        help='publish joint_states only (the node then runs on gravity alone)')
+                        help='publish joint_states only (the real node then runs on gravity '
+                             'alone: platform_wrench_required false)')
+    parser.add_argument('--json', action='store_true',
+                        help='print every figure of every run, the medians and the ratios as '
+                             'JSON instead of the table')
+    parser.add_argument('--namespace', default=f'/bench_{os.getpid()}',
+                        help='prefix of the namespaces of the runs (default /bench_PID)')
+    # The script runs itself as the driver and the sink with these.
+    parser.add_argument('--role', choices=('driver', 'sink'), help=argparse.SUPPRESS)
+    parser.add_argument('--node-name', help=argparse.SUPPRESS)
+    parser.add_argument('--out', help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role == 'driver':
         return driver(args)
     if args.role == 'sink':
         return sink(args)
+    if args.outputs != 'all' and FOCUS_TOPIC not in args.outputs.split(','):
+        parser.error(f'--outputs must name {FOCUS_TOPIC}: its latency is the one measured')
+    if args.repeat < 1 or args.duration <= 0 or args.rate <= 0:
+        parser.error('--repeat, --duration and --rate must be positive')
 
-    from rps_force_monitor.params.share import share_directory
-    env = _ros_env()
-    bin_dir = Path(sys.executable).parent
-    config = share_directory() / 'config' / 'paper_3rps.yaml'
-    node = subprocess.Popen([str(bin_dir / 'rps-force-monitor'), '--ros-args', '--params-file',
-                             str(config), '-r', f'__ns:={args.namespace}', '-p',
-                             f'platform_wrench_required:={str(args.wrench).lower()}']
-                            + (INERTIA_ARGS if args.inertia else []),
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    me = [sys.executable, __file__, '--namespace', args.namespace, '--rate', str(args.rate),
-          '--duration', str(args.duration)] + ([] if args.wrench else ['--no-wrench']) + (
-              ['--all-outputs'] if args.all_outputs else [])
-    sink_process = subprocess.Popen(me + ['--role', 'sink'], env=env, stdout=subprocess.PIPE,
-                                    stderr=subprocess.PIPE, text=True)
-    driver_process = subprocess.Popen(me + ['--role', 'driver'], env=env,
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    if args.pin_cores and (os.cpu_count() or 1) > 1:
-        cores = sorted(os.sched_getaffinity(0))
-        os.sched_setaffinity(node.pid, {cores[-1]})
-        for process in (sink_process, driver_process):
-            os.sched_setaffinity(process.pid, set(cores[:-1]))
-    try:
-        _readline(sink_process, 30)
-        _readline(driver_process, 30)
-        pids = {'node': node.pid, 'driver': driver_process.pid, 'sink': sink_process.pid}
-        cpu_start, wall_start = {k: _cpu_seconds(p) for k, p in pids.items()}, time.monotonic()
-        sent = json.loads(_readline(driver_process, args.duration + 60))
-        wall = time.monotonic() - wall_start
-        cpu = {k: (_cpu_seconds(p) - cpu_start[k]) / wall for k, p in pids.items()}
-        time.sleep(1.0)  # the last outputs in flight
-        sink_process.send_signal(signal.SIGUSR1)
-        got = json.loads(_readline(sink_process, 30))
-    finally:
-        for process in (driver_process, sink_process, node):
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-                try:
-                    process.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    process.kill()
-    print(f'machine: {os.cpu_count()} cores')
-    print(f'driver: {sent["sent"]} cycles at {args.rate:g} Hz in {sent["elapsed"]:.2f} s '
-          f'(achieved {sent["sent"] / sent["elapsed"]:.1f} Hz, {sent["late"]} sent late)')
-    print(f'sink: {got["unique"]} cycles received, {sent["sent"] - got["unique"]} lost, '
-          f'{got["received"] - got["unique"]} duplicated')
-    print(f'latency joint_states sent -> actuator_forces received: p50 {got["p50_ms"]:.3f} ms, '
-          f'p99 {got["p99_ms"]:.3f} ms, max {got["max_ms"]:.3f} ms')
-    print(f'CPU, % of one core: node {100 * cpu["node"]:.0f}, driver {100 * cpu["driver"]:.0f}, '
-          f'sink {100 * cpu["sink"]:.0f}')
-    print(('inertia terms on; ' if args.inertia else '') + 'inputs: joint_states'
-          + (' and platform_wrench' if args.wrench else ' only')
-          + f' at {args.rate:g} Hz; sink subscribed to '
-          + ('all eleven outputs' if args.all_outputs else 'actuator_forces')
-          + ('; node pinned to a core of its own' if args.pin_cores else ''))
+    sys.path.insert(0, str(BENCH_DIR))
+    targets = nodes_under_test(args)
+    runs: dict[str, list[dict[str, Any]]] = {t.label: [] for t in targets}
+    with tempfile.TemporaryDirectory(prefix='bench_node_') as tmp:
+        for repeat in range(args.repeat):
+            for target in targets:
+                print(f'run {repeat + 1}/{args.repeat}: {target.label} node, '
+                      f'{args.duration:g} s at {args.rate:g} Hz', file=sys.stderr, flush=True)
+                folder = Path(tmp) / f'{target.label}{repeat}'
+                folder.mkdir()
+                runs[target.label].append(measure(
+                    args, target, f'{args.namespace}_{target.label}{repeat}', folder))
+    summary = {label: medians(figures) for label, figures in runs.items()}
+    differences = shape_differences(summary['real']['graph'], summary['reference']['graph'])
+    ratios = {key: _ratio(summary['real'].get(key), summary['reference'].get(key))
+              for key in ('cpu_percent', 'latency_focus_p99_ms', 'latency_last_p99_ms')}
+    if args.json:
+        print(json.dumps({'settings': {k: v for k, v in vars(args).items()
+                                       if k not in ('role', 'node_name', 'out')},
+                          'cores': os.cpu_count(), 'excluded_topics': list(EXCLUDED_TOPICS),
+                          'runs': runs, 'medians': summary, 'ratios_real_to_reference': ratios,
+                          'shape_differences': differences}, indent=1))
+    else:
+        print_report(args, summary, differences, args.repeat)
 
 
 if __name__ == '__main__':

@@ -11,7 +11,11 @@ The sink finds the outputs in the node's graph (``get_publisher_names_and_types_
 by default all of them but ``/rosout``, ``/parameter_events`` and ``/diagnostics``
 (``actuator_forces``, the nine ``reactions/...``, ``platform_pose``, and
 ``reaction_markers`` when enabled), each with its publisher's reliability and
-durability; ``--outputs actuator_forces`` takes that one alone.
+durability; ``--outputs actuator_forces`` takes that one alone. A receipt is timed
+when the sink's callback runs, so a sink that falls behind adds its own backlog: its
+CPU, and the driver's lateness on the core they share under ``--pin-cores``, tell
+when it does. (The rmw's source and reception timestamps would split the latency,
+but this rclpy's EventsExecutor fails on callbacks that take a MessageInfo.)
 
 Two nodes are measured one after the other, with the same driver and sink:
 
@@ -20,16 +24,20 @@ Two nodes are measured one after the other, with the same driver and sink:
 - *reference*: ``bench/null_node.py``, the same topics, types and QoS with no work
   (it publishes pre-serialised outputs with the input's stamp patched in).
 
-For each node it prints: the node's CPU use (% of one core) and the driver's and
-sink's; cycles lost and duplicated, by stamp, on ``actuator_forces`` and on any
-output; the latency from the driver's send to the sink's receipt of
-``actuator_forces`` and of a cycle's last output (p50, p90, p99, max); the driver's
-lateness against its schedule (p50, p99, max, and sends over one period late); the
-node's resident memory (VmRSS) when the driver starts, after the first minute (runs
-longer than a minute) and at the end; then the ratios real/reference of CPU and p99
-latency. ``--repeat N`` measures both nodes N times and prints medians; ``--json``
-prints every figure of every run as JSON instead. A benchmark, not a test: nothing
-here passes or fails on a time.
+For each node it prints: the node's CPU use (% of one core, and ms per cycle
+delivered, which stays comparable when a node saturates its core), the driver's and
+the sink's, everything else's on the machine and the hypervisor's steal (this
+script does not control the machine: those say how much of it the run had); cycles
+lost and duplicated, by stamp, on ``actuator_forces`` and on any output; the latency
+from the driver's send to the sink's receipt of ``actuator_forces`` and of a
+cycle's last output (p50, p90, p99, max); the driver's lateness against its
+schedule (p50, p99, max, and sends over one period late); the node's resident
+memory (VmRSS, sampled every 10 s) when the driver starts, after the first minute
+(runs longer than a minute) and at the end, and its slope after the first minute;
+then the ratios real/reference of CPU, CPU per cycle and p99 latency. ``--repeat N``
+measures both nodes N times and prints medians; ``--json`` prints every figure of
+every run as JSON instead. A benchmark, not a test: nothing here passes or fails on
+a time.
 
 Run with the project's environment, e.g.::
 
@@ -470,7 +478,8 @@ def measure(args: argparse.Namespace, target: NodeUnderTest, namespace: str,
         wall = time.monotonic() - start
         cpu = {k: 100 * (_cpu_seconds(p) - cpu_start[k]) / wall for k, p in pids.items()}
         ticks = _core_ticks() - ticks
-        rss.append((wall, _rss_mb(node.pid)))
+        if wall - rss[-1][0] > 1.0:  # unless a sample was just taken
+            rss.append((wall, _rss_mb(node.pid)))
         time.sleep(1.0)  # the last outputs in flight
         sink_child.process.send_signal(signal.SIGUSR1)
         if sink_child.expect_line(120) != 'done':
@@ -487,8 +496,12 @@ def measure(args: argparse.Namespace, target: NodeUnderTest, namespace: str,
     later = np.array([(t, mb) for t, mb in rss if t >= 60.0 - RSS_PERIOD / 2])
     # The least-squares slope over the samples from the first minute on.
     growth = float(np.polyfit(later[:, 0] / 60, later[:, 1], 1)[0]) if len(later) > 1 else None
+    delivered = figures['cycles_sent'] - figures['focus_lost']
     figures |= {
-        'cpu_percent': cpu['node'], 'driver_cpu_percent': cpu['driver'],
+        'cpu_percent': cpu['node'],
+        # Comparable when a node saturates its core, where its CPU use is capped at 100 %.
+        'cpu_ms_per_cycle': 10 * cpu['node'] * wall / delivered if delivered else None,
+        'driver_cpu_percent': cpu['driver'],
         'sink_cpu_percent': cpu['sink'],
         # Everything else on the machine (this script's other process and the kernel's
         # interrupt work included) and the hypervisor's steal: how much of the machine
@@ -519,9 +532,9 @@ def medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {'topics': runs[0]['topics'], 'graph': runs[0]['graph']}
     for key, value in runs[0].items():
         values = [run.get(key) for run in runs]
+        numbers = all(isinstance(v, (int, float)) for v in values)
         if key not in out and not isinstance(value, list):
-            out[key] = (statistics.median(values) if all(isinstance(v, (int, float))
-                                                          for v in values) else None)
+            out[key] = statistics.median(values) if numbers else None
     return out
 
 
@@ -544,6 +557,7 @@ def shape_differences(real: dict[str, Any], reference: dict[str, Any]) -> list[s
 
 ROWS = [  # label, keys joined by ' / ', format, ratio real/reference
     ('CPU of the node, % of one core', ('cpu_percent',), '{:.1f}', True),
+    (f'    ms per cycle delivered to {FOCUS_TOPIC}', ('cpu_ms_per_cycle',), '{:.3f}', True),
     ('CPU of driver / sink, % of one core', ('driver_cpu_percent', 'sink_cpu_percent'),
      '{:.0f}', False),
     ('CPU of everything else, % of one core', ('others_cpu_percent',), '{:.0f}', False),
@@ -605,6 +619,10 @@ def print_report(args: argparse.Namespace, summary: dict[str, dict[str, Any]],
     for row in table:
         print((f'{row[0]:{widths[0]}s}' + ''.join(
             f'   {cell:>{width}s}' for cell, width in zip(row[1:], widths[1:]))).rstrip())
+    if real['any_lost'] or reference['any_lost']:
+        print('\ncycles were lost: a node that cannot keep up has its CPU capped at its core and '
+              'its latency\nat its input queue (100 messages), so compare CPU per cycle delivered '
+              'rather than CPU or p99')
 
 
 def main() -> None:
@@ -664,7 +682,8 @@ def main() -> None:
     summary = {label: medians(figures) for label, figures in runs.items()}
     differences = shape_differences(summary['real']['graph'], summary['reference']['graph'])
     ratios = {key: _ratio(summary['real'].get(key), summary['reference'].get(key))
-              for key in ('cpu_percent', 'latency_focus_p99_ms', 'latency_last_p99_ms')}
+              for key in ('cpu_percent', 'cpu_ms_per_cycle', 'latency_focus_p99_ms',
+                          'latency_last_p99_ms')}
     if args.json:
         print(json.dumps({'settings': {k: v for k, v in vars(args).items()
                                        if k not in ('role', 'node_name', 'out')},

@@ -96,13 +96,13 @@ class NullForceMonitor(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
+        self.wrench: WrenchStamped | None = None
         self.outputs = [_Output(self, topic, msg_type, data)
                         for topic, msg_type, data in output_templates()]
         self.create_subscription(JointState, 'joint_states', self.joint_states_callback,
                                  INPUT_QOS)
         self.create_subscription(WrenchStamped, 'platform_wrench', self.platform_wrench_callback,
                                  INPUT_QOS)
-        self.wrench: WrenchStamped | None = None
 
     def platform_wrench_callback(self, msg: WrenchStamped) -> None:
         """Hold the wrench, as the live node does, and use it for nothing."""

@@ -13,6 +13,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- rps-force-replay reads and writes bags with rosbags (>=0.11,<0.12), from pip:
        setup.py declares it; rosdep has no key for it. -->

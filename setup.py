@@ -23,7 +23,9 @@ setup(
     ],
     python_requires='>=3.10',
     # rosbags is pure Python with no ROS dependency; its API changed in 0.11.
-    install_requires=['setuptools', 'numpy>=1.24', 'PyYAML>=6', 'rosbags>=0.11,<0.12',
+    # numba: the compiled kernels (binary wheels, no compiler needed; it brings llvmlite).
+    install_requires=['setuptools', 'numpy>=1.24', 'numba>=0.60', 'PyYAML>=6',
+                      'rosbags>=0.11,<0.12',
                       'apsw'],  # rosbags reads sqlite3 through apsw; its errors are caught
     extras_require={
         # A ROS user has these from their distribution; on a bare machine, PyPI has them.

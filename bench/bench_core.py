@@ -1,8 +1,11 @@
 #!/usr/bin/env python3
 """
-Benchmark the core: one monitoring cycle, a 100,000-sample batch, decoupled vs 42 unknowns.
+Benchmark the core: one monitoring cycle, a 1,000,000-sample batch, decoupled vs 42 unknowns.
 
-Prints medians. Run it with the project's environment: ``.venv/bin/python bench/bench_core.py``.
+The compiled kernels are warmed up (compiled or loaded from their cache) before any
+timing; the batch runs on Numba's threads, one per core unless ``NUMBA_NUM_THREADS``
+says otherwise. Prints medians. Run it with the project's environment:
+``.venv/bin/python bench/bench_core.py``.
 """
 
 from __future__ import annotations
@@ -13,12 +16,10 @@ import platform
 import statistics
 import time
 
+import numba
 import numpy as np
 from rps_force_monitor import Mechanism, MechanismConfig
-from rps_force_monitor.core.decoupled import solve_decoupled
 from rps_force_monitor.core.full_system import solve_full_system
-from rps_force_monitor.core.kinematics import forward_kinematics_single, leg_state_from_poses
-from rps_force_monitor.core.loads import gather_loads
 
 PAPER = {'base_radius': 0.4, 'platform_radius': 0.3, 'link_s_length': 0.3, 'link_t_length': 0.3}
 WITH_MASSES = {**PAPER, 'platform_mass': 4.0, 'link_s_mass': (1.0,) * 3, 'link_t_mass': (0.8,) * 3,
@@ -46,6 +47,7 @@ def bench_cycle(config: MechanismConfig, n: int) -> tuple[float, float]:
     Interleaving makes the ratio robust to the machine's speed drifting during the run.
     """
     static, moving = Mechanism(config), Mechanism(config)
+    static.warm_up(batch=False)
     lengths = smooth_path(static, n)
     rates = np.gradient(lengths, 1e-3, axis=0).tolist()
     accelerations = np.gradient(rates, 1e-3, axis=0).tolist()
@@ -64,6 +66,7 @@ def bench_cycle(config: MechanismConfig, n: int) -> tuple[float, float]:
 def bench_batch(config: MechanismConfig, n: int, repeats: int,
                 moving: bool = False) -> float:
     mechanism = Mechanism(config)
+    mechanism.warm_up()
     lengths = smooth_path(mechanism, n)
     motion = {}
     if moving:
@@ -92,16 +95,14 @@ def bench_methods(config: MechanismConfig, n_single: int, n_batch: int,
     link_wrench = rng.normal(0.0, 5.0, (n_batch, 6))
     out: dict[str, float] = {}
 
-    # One sample: the decoupled float path and the reference with N = 1.
+    # One sample: the decoupled path and the reference with N = 1, each through its API.
+    mechanism.warm_up()
     dec, ref = [], []
     for k in range(n_single):
-        state = forward_kinematics_single(geometry, poses.lengths[k])
-        pw, lw = platform_wrench[k].tolist(), link_wrench[k].tolist()
-        start = time.perf_counter()
-        loads = gather_loads(geometry, state, platform_wrench=pw, body_wrenches={'limb1_t': lw})
-        solve_decoupled(geometry, state, loads)
-        dec.append(time.perf_counter() - start)
         one = _take(poses, k)
+        start = time.perf_counter()
+        mechanism.solve_poses(one, platform_wrench[k], {'limb1_t': link_wrench[k]})
+        dec.append(time.perf_counter() - start)
         start = time.perf_counter()
         solve_full_system(geometry, one, platform_wrench[k:k + 1],
                           {'limb1_t': link_wrench[k:k + 1]})
@@ -109,15 +110,10 @@ def bench_methods(config: MechanismConfig, n_single: int, n_batch: int,
     out['single_decoupled_us'] = median_us(dec)
     out['single_reference_us'] = median_us(ref)
 
-    state = leg_state_from_poses(geometry, poses)
-    columns = list(np.ascontiguousarray(platform_wrench.T))
-    link_columns = list(np.ascontiguousarray(link_wrench.T))
     dec, ref = [], []
     for _ in range(repeats):
         start = time.perf_counter()
-        loads = gather_loads(geometry, state, platform_wrench=columns,
-                             body_wrenches={'limb1_t': link_columns})
-        solve_decoupled(geometry, state, loads)
+        mechanism.solve_poses(poses, platform_wrench, {'limb1_t': link_wrench})
         dec.append(time.perf_counter() - start)
         start = time.perf_counter()
         solve_full_system(geometry, poses, platform_wrench, {'limb1_t': link_wrench})
@@ -136,19 +132,20 @@ def _take(poses, k):  # type: ignore[no-untyped-def]
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--cycles', type=int, default=20000)
-    parser.add_argument('--batch', type=int, default=100000)
+    parser.add_argument('--batch', type=int, default=1000000)
     parser.add_argument('--repeats', type=int, default=7)
     parser.add_argument('--method-batch', type=int, default=10000)
     args = parser.parse_args()
     print(f'machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, '
-          f'Python {platform.python_version()}, NumPy {np.__version__}')
+          f'Python {platform.python_version()}, NumPy {np.__version__}, Numba '
+          f'{numba.__version__} with {numba.get_num_threads()} threads')
     for name, kwargs in (('paper mechanism, platform wrench only', PAPER),
                          ('with masses on all seven bodies', WITH_MASSES)):
         config = MechanismConfig(**kwargs)  # type: ignore[arg-type]
         cycle, moving = bench_cycle(config, args.cycles)
         batch = bench_batch(config, args.batch, args.repeats)
         print(f'[{name}]')
-        print(f'  Mechanism.solve along a smooth path (FK warm start + solve + outputs): '
+        print(f'  Mechanism.solve along a smooth path (FK warm start + solve + record): '
               f'median {cycle:.1f} us over {args.cycles} cycles')
         print(f'  Mechanism.solve_batch N={args.batch}: median {batch * 1e3:.0f} ms '
               f'= {args.batch / batch:,.0f} samples/s (FK included)')

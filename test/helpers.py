@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 from rps_force_monitor.core.decoupled import main_pair_matrix
-from rps_force_monitor.core.kinematics import leg_state_from_poses
+from rps_force_monitor.core.kinematics import complete_leg_state, STATE_ROWS
 from rps_force_monitor.params.share import share_directory
 from scipy.optimize import brentq
 
@@ -40,6 +40,9 @@ def singular_tilt(mechanism):
     """Find the tilt at which leg 1 lies in the platform plane: Eq. (8) is singular."""
     def det(tilt):
         poses = mechanism.inverse_kinematics([0.35], [0.0], [tilt])
-        state = leg_state_from_poses(mechanism.geometry, poses)
-        return np.linalg.det(main_pair_matrix(mechanism.geometry, state))[0]
+        state, matrix = np.zeros((STATE_ROWS, 3)), np.zeros((6, 6))
+        complete_leg_state(mechanism.geometry.kernel, poses.lengths[0], poses.leg_angles[0],
+                           state)
+        main_pair_matrix(mechanism.geometry.kernel, state, matrix)
+        return np.linalg.det(matrix)
     return brentq(det, 0.5, 0.8, xtol=1e-15)

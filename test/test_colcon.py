@@ -27,7 +27,22 @@ def workspace(tmp_path_factory):
                           'console_direct-'], cwd=ws, capture_output=True, text=True,
                          timeout=300, check=False)
     assert run.returncode == 0, run.stdout + run.stderr
+    # The kernels' cache is per installed source file: a new install compiles them afresh,
+    # tens of seconds, as a ROS user's first start would. Once here, not within a test's
+    # wait for the node.
+    warm = subprocess.run(_in_workspace(ws, (
+        'python3 -c "from rps_force_monitor import Mechanism; '
+        'from rps_force_monitor.params.share import share_directory as s; '
+        "Mechanism.from_params_file(s() / 'config' / 'paper_3rps.yaml').warm_up()\"")),
+        capture_output=True, text=True, timeout=900, check=False, cwd=ws, env=_venv_path())
+    assert warm.returncode == 0, warm.stderr
     return ws
+
+
+def _venv_path():
+    """Return the environment with the project's virtual environment first on PATH."""
+    return {**os.environ,
+            'PATH': f'{Path(installed_command("colcon")).parent}:' + os.environ['PATH']}
 
 
 def _in_workspace(ws, command):
@@ -51,8 +66,7 @@ def test_executables_and_data_land_where_ros_expects(workspace):
         'python3 -c "import rps_force_monitor, rps_force_monitor.params.share as c; '
         'print(rps_force_monitor.__file__); print(c.share_directory())"')),
         capture_output=True, text=True, timeout=60, check=False, cwd=workspace,
-        env={**os.environ, 'PATH': f'{Path(installed_command("colcon")).parent}:'
-             + os.environ['PATH']})
+        env=_venv_path())
     assert run.returncode == 0, run.stderr
     module_file, share = run.stdout.split()
     # The workspace's copy is the one imported, and the ament index finds its share folder.

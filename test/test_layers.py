@@ -9,17 +9,23 @@ import sys
 import pytest
 
 FORBIDDEN = ('rclpy', 'rosbags', 'yaml', 'matplotlib')
+# Imports the modules with the forbidden ones made unimportable: Numba tries PyYAML for
+# its own configuration and does without; the package's modules must do without all four.
 PROBE = """
 import json, sys
-for module in sys.argv[1:]:
+for blocked in sys.argv[1].split(','):
+    sys.modules[blocked] = None
+for module in sys.argv[2:]:
     __import__(module)
-print(json.dumps(sorted({name.split('.')[0] for name in sys.modules})))
+print(json.dumps(sorted({name.split('.')[0] for name in sys.modules
+                         if sys.modules[name] is not None})))
 """
 
 
-def _loaded(*modules: str) -> set[str]:
-    run = subprocess.run([sys.executable, '-c', PROBE, *modules], capture_output=True,
-                         text=True, timeout=120, check=True)
+def _loaded(*modules: str, blocked: tuple[str, ...] = ()) -> set[str]:
+    run = subprocess.run([sys.executable, '-c', PROBE, ','.join(blocked), *modules],
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == 0, run.stderr
     return set(json.loads(run.stdout))
 
 
@@ -33,7 +39,7 @@ def _loaded(*modules: str) -> set[str]:
     ('rps_force_monitor.cli.solve',),
 ], ids=['facade', 'core', 'monitoring', 'params', 'solve'])
 def test_the_core_and_the_cycle_load_no_ros_bags_yaml_or_plots(modules):
-    loaded = _loaded(*modules)
+    loaded = _loaded(*modules, blocked=FORBIDDEN)
     assert 'numpy' in loaded  # the probe did import something real
     assert not loaded & set(FORBIDDEN), sorted(loaded & set(FORBIDDEN))
 

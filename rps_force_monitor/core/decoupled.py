@@ -17,33 +17,38 @@ Never more than six simultaneous equations:
 Output frames are docs/conventions.md's: S in ``limb{i}_leg_top`` axes; P and R as
 (force; moment about A_i) in ``limb{i}_leg_base`` axes (u_i, v_i, w_i).
 
-Written once over component tuples (:mod:`rps_force_monitor.core.vectors`): floats for
-one sample, (N,) arrays for a batch.
+Compiled kernels (:mod:`rps_force_monitor.core.compiled`), one sample at a time. The 6x6
+system is solved by Gauss-Jordan elimination written out here rather than by
+``np.linalg``: Numba's LAPACK route would make SciPy a run-time dependency and costs
+more in call overhead than the arithmetic of a 6x6, and an exactly singular matrix
+comes back flagged (an infinite condition number) instead of raised.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
 
-from rps_force_monitor.core.geometry import Geometry
-from rps_force_monitor.core.kinematics import LegState
-from rps_force_monitor.core.loads import BodyLoads, Wrench, ZERO_WRENCH
+from rps_force_monitor.core.compiled import kernel
+from rps_force_monitor.core.geometry import COS_THETA, PLATFORM_RADIUS, SIN_THETA
+from rps_force_monitor.core.kinematics import (
+    from_leg, LEG_AXIS, LEG_NORMAL, LENGTHS, POSITION, SPHERE)
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.core.vectors import cross, largest_abs, pack, scale, sub, unpack
+from rps_force_monitor.core.vectors import cross, scale, sub, Vec
 
-__all__ = ['Reactions', 'main_pair_matrix', 'solve_decoupled']
+__all__ = ['Reactions', 'invert', 'main_pair_matrix', 'solve_reactions']
 
 
-@dataclasses.dataclass(eq=False, slots=True)  # not frozen: built every cycle
+@dataclasses.dataclass(eq=False, slots=True)
 class Reactions:
     """
-    Actuator forces and joint reactions (docs/conventions.md frames), with or without batch N.
+    Actuator forces and joint reactions (docs/conventions.md frames), with a leading N.
 
-    ``actuator_forces`` (3,); ``spherical`` (3, 3) forces on link t from the
-    platform; ``prismatic`` and ``revolute`` (3, 6) wrenches on link t from link s
+    ``actuator_forces`` (N, 3); ``spherical`` (N, 3, 3) forces on link t from the
+    platform; ``prismatic`` and ``revolute`` (N, 3, 6) wrenches on link t from link s
     (actuator force excluded) and on link s from the base. ``condition_number`` is
     the 1-norm condition number of the scaled Eq. (8) matrix; ``residual`` the
     largest equilibrium error (N or N m) over the seven bodies.
@@ -57,9 +62,10 @@ class Reactions:
     residual: Any
 
 
-def main_pair_matrix(geometry: Geometry, state: LegState) -> FloatArray:
+@kernel
+def main_pair_matrix(g: FloatArray, state: FloatArray, matrix: FloatArray) -> None:
     """
-    Build the platform's main-pair matrix of Eq. (8): (6, 6), or (N, 6, 6) for a batch.
+    Fill ``matrix`` (6, 6) with the platform's main-pair matrix of Eq. (8).
 
     Columns, limb by limb: the unit force along u_i through a_i and the unit force
     along w_i through a_i (the reciprocal screws of Eq. (7)), moments about c
@@ -67,102 +73,149 @@ def main_pair_matrix(geometry: Geometry, state: LegState) -> FloatArray:
     order one and the condition number depends neither on units nor on where the
     base origin is.
     """
-    inv_r = 1.0 / geometry.config.platform_radius
-    columns = []
+    inv_r = 1.0 / g[PLATFORM_RADIUS]
     for k in range(3):
-        arm = scale(inv_r, sub(state.sphere_centres[k], state.position))
-        for direction in (geometry.revolute_axes[k], state.leg_axis[k]):
-            columns.append(direction + cross(arm, direction))
-    return pack(list(zip(*columns)), state.backend)
+        arm = scale(inv_r, _arm(state, k))
+        u = (g[SIN_THETA + k], -g[COS_THETA + k], 0.0)
+        w = (state[LEG_AXIS + k, 0], state[LEG_AXIS + k, 1], state[LEG_AXIS + k, 2])
+        moment_u, moment_w = cross(arm, u), cross(arm, w)
+        for j in range(3):
+            matrix[j, 2 * k] = u[j]
+            matrix[3 + j, 2 * k] = moment_u[j]
+            matrix[j, 2 * k + 1] = w[j]
+            matrix[3 + j, 2 * k + 1] = moment_w[j]
 
 
-def _inverse(matrix: FloatArray) -> FloatArray:
-    """Inverse of one or N matrices; an exactly singular one becomes inf, never an exception."""
-    try:
-        return np.linalg.inv(matrix)
-    except np.linalg.LinAlgError:
-        if matrix.ndim == 2:
-            return np.full_like(matrix, np.inf)
-        return np.stack([_inverse(m) for m in matrix])
+@kernel
+def _arm(state: FloatArray, k: int) -> Vec:
+    """Return a_i - c."""
+    return sub((state[SPHERE + k, 0], state[SPHERE + k, 1], state[SPHERE + k, 2]),
+               (state[POSITION, 0], state[POSITION, 1], state[POSITION, 2]))
 
 
-def solve_decoupled(geometry: Geometry, state: LegState, loads: BodyLoads) -> Reactions:
-    """Actuator forces and all joint reactions by force decoupling (Secs. 3.1 and 3.2)."""
-    backend = state.backend
-    r = geometry.config.platform_radius
-    v = state.leg_normal
-    lengths = state.lengths
-    arm = [sub(state.sphere_centres[k], state.position) for k in range(3)]
+@kernel
+def _norm_1(matrix: FloatArray) -> float:
+    """Return the 1-norm of a square matrix: its largest column sum of magnitudes."""
+    size = matrix.shape[0]
+    largest = 0.0
+    for j in range(size):
+        total = 0.0
+        for i in range(size):
+            total += abs(matrix[i, j])
+        largest = max(largest, total)
+    return largest
 
+
+@kernel
+def invert(matrix: FloatArray, inverse: FloatArray) -> float:
+    """
+    Invert a square ``matrix`` into ``inverse`` by Gauss-Jordan with partial pivoting.
+
+    Returns the 1-norm condition number ``|A|_1 |A^-1|_1``, infinite (and the
+    inverse all inf) when a pivot is exactly zero or not finite: a singular matrix
+    is flagged, never raised.
+    """
+    size = matrix.shape[0]
+    work = matrix.copy()
+    inverse[:, :] = 0.0
+    for i in range(size):
+        inverse[i, i] = 1.0
+    for col in range(size):
+        pivot, best = col, abs(work[col, col])
+        for row in range(col + 1, size):
+            if abs(work[row, col]) > best:
+                pivot, best = row, abs(work[row, col])
+        if not (best > 0.0 and math.isfinite(best)):
+            inverse[:, :] = math.inf
+            return math.inf
+        if pivot != col:
+            for j in range(size):
+                work[col, j], work[pivot, j] = work[pivot, j], work[col, j]
+                inverse[col, j], inverse[pivot, j] = inverse[pivot, j], inverse[col, j]
+        scale_by = 1.0 / work[col, col]
+        for j in range(size):
+            work[col, j] *= scale_by
+            inverse[col, j] *= scale_by
+        for row in range(size):
+            factor = work[row, col]
+            if row == col or factor == 0.0:
+                continue
+            for j in range(size):
+                work[row, j] -= factor * work[col, j]
+                inverse[row, j] -= factor * inverse[col, j]
+    return _norm_1(matrix) * _norm_1(inverse)
+
+
+@kernel
+def solve_reactions(g: FloatArray, state: FloatArray, platform: FloatArray, links: FloatArray,
+                    out: FloatArray) -> tuple[float, float]:
+    """
+    Actuator forces and all joint reactions by force decoupling (Secs. 3.1 and 3.2).
+
+    ``platform`` (6,) is the platform's load (base axes, moment about c); ``links``
+    (2, 3, 6) the links' s and t (leg axes, moment about A_i), as
+    :func:`~rps_force_monitor.core.loads.applied_loads` gives them. Writes the
+    actuator forces (3), then S (3 x 3), P (3 x 6) and R (3 x 6) limb by limb into
+    ``out[:48]``; returns the condition number and the largest equilibrium residual.
+    """
+    r = g[PLATFORM_RADIUS]
     # Sec. 3.1.2 short cut: limb i's moment balance about its R axis fixes S_i . v_i.
-    load_t = [_wrench_to_leg(state, k, loads.link_t[k]) for k in range(3)]
-    load_s = [_wrench_to_leg(state, k, loads.link_s[k]) for k in range(3)]
-    if loads.link_t_leg is not None:  # loads given in leg axes already (the inertia terms)
-        load_t = [_plus(x, y) for x, y in zip(load_t, loads.link_t_leg)]
-    if loads.link_s_leg is not None:
-        load_s = [_plus(x, y) for x, y in zip(load_s, loads.link_s_leg)]
-    s_v = [(load_t[k][3] + load_s[k][3]) / lengths[k] for k in range(3)]  # (M_t + M_s) . u / L
+    s_v = np.empty(3)
+    for k in range(3):  # (M_t + M_s) . u / L
+        s_v[k] = (links[1, k, 3] + links[0, k, 3]) / state[LENGTHS, k]
 
     # Eq. (8): sum_i (-S_i at a_i) + W_platform = 0, with the v parts moved to the right.
-    rhs = list(loads.platform)
+    rhs = np.empty(6)
+    for j in range(6):
+        rhs[j] = platform[j]
     for k in range(3):
-        force = scale(s_v[k], v[k])
-        moment = cross(arm[k], force)
+        force = scale(s_v[k], (state[LEG_NORMAL + k, 0], state[LEG_NORMAL + k, 1],
+                               state[LEG_NORMAL + k, 2]))
+        moment = cross(_arm(state, k), force)
         for j in range(3):
-            rhs[j] = rhs[j] - force[j]
-            rhs[3 + j] = rhs[3 + j] - moment[j]
-    rhs[3:] = [x * (1.0 / r) for x in rhs[3:]]
-    matrix = main_pair_matrix(geometry, state)
-    inverse = _inverse(matrix)
-    magnitudes = unpack((inverse @ pack(rhs, backend)[..., None])[..., 0], backend)
-    condition = (np.abs(matrix).sum(axis=-2).max(axis=-1)
-                 * np.abs(inverse).sum(axis=-2).max(axis=-1))
+            rhs[j] -= force[j]
+            rhs[3 + j] -= moment[j]
+    for j in range(3, 6):
+        rhs[j] *= 1.0 / r
+    matrix = np.empty((6, 6))
+    inverse = np.empty((6, 6))
+    main_pair_matrix(g, state, matrix)
+    condition = invert(matrix, inverse)
+    magnitudes = np.zeros(6)  # inverse @ rhs, written out: np.dot would need BLAS
+    for i in range(6):
+        for j in range(6):
+            magnitudes[i] += inverse[i, j] * rhs[j]
 
-    actuator, spherical, prismatic, revolute, residuals = [], [], [], [], []
-    platform_residual = list(loads.platform)
+    residual_p = np.empty(6)
+    for j in range(6):
+        residual_p[j] = platform[j]
+    residual = 0.0
     for k in range(3):
         s_u, s_w = magnitudes[2 * k], magnitudes[2 * k + 1]
-        s_leg = [s_u, s_v[k], s_w]
-        s_base = state.from_leg(k, s_u, s_v[k], s_w)
-        s_moment = cross(arm[k], s_base)
+        s_base = from_leg(g, state, k, (s_u, s_v[k], s_w))
+        s_moment = cross(_arm(state, k), s_base)
         for j in range(3):
-            platform_residual[j] = platform_residual[j] - s_base[j]
-            platform_residual[3 + j] = platform_residual[3 + j] - s_moment[j]
-
+            residual_p[j] -= s_base[j]
+            residual_p[3 + j] -= s_moment[j]
         # Eq. (20), link t in leg axes about A_i: K = S + W_t; A = -K_w, P = -K, P_fw = 0.
         # S acts at a_i = A_i + L w, so its moment about A_i is L w x S = L (s_u v - s_v u).
-        t = load_t[k]
-        known = [t[0] + s_u, t[1] + s_v[k], t[2] + s_w,
-                 t[3] - lengths[k] * s_v[k], t[4] + lengths[k] * s_u, t[5]]
-        force_a = -known[2]
-        p = [-known[0], -known[1], 0.0 * force_a, -known[3], -known[4], -known[5]]
-
-        # Eq. (21), link s: R - (P + A w) + W_s = 0. R transmits no moment about u_i.
-        s = load_s[k]
-        r_full = [p[0] - s[0], p[1] - s[1], force_a - s[2], p[3] - s[3], p[4] - s[4], p[5] - s[5]]
-        # The u moment R cannot carry is link s's equilibrium error: it checks the short
-        # cut above. Link t and the other five equations of link s close exactly (x - x).
-        residuals.append(r_full[3])
-        r_full[3] = 0.0 * force_a
-        actuator.append(force_a)
-        spherical.append(s_leg)
-        prismatic.append(p)
-        revolute.append(r_full)
-
-    residual = largest_abs(platform_residual + residuals, backend)
-    return Reactions(actuator_forces=pack(actuator, backend), spherical=pack(spherical, backend),
-                     prismatic=pack(prismatic, backend), revolute=pack(revolute, backend),
-                     condition_number=condition, residual=residual)
-
-
-def _plus(a: list[Any], b: Wrench) -> list[Any]:
-    if b is ZERO_WRENCH:
-        return a
-    return [a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3], a[4] + b[4], a[5] + b[5]]
-
-
-def _wrench_to_leg(state: LegState, limb: int, wrench: Wrench) -> list[Any]:
-    """Project a base-axes wrench on one limb's leg axes (u, v, w)."""
-    if wrench is ZERO_WRENCH:
-        return list(ZERO_WRENCH)
-    return state.to_leg(limb, wrench[:3]) + state.to_leg(limb, wrench[3:])
+        t, s, length = links[1, k], links[0, k], state[LENGTHS, k]
+        force_a = -(t[2] + s_w)
+        p = (-(t[0] + s_u), -(t[1] + s_v[k]), 0.0, -(t[3] - length * s_v[k]),
+             -(t[4] + length * s_u), -t[5])
+        # Eq. (21), link s: R - (P + A w) + W_s = 0. R transmits no moment about u_i:
+        # the u moment it cannot carry is link s's equilibrium error, the check of the
+        # short cut above. Link t and the other five equations of link s close exactly.
+        residual = max(residual, abs(p[3] - s[3]))
+        out[k] = force_a
+        out[3 + 3 * k], out[4 + 3 * k], out[5 + 3 * k] = s_u, s_v[k], s_w
+        prismatic, revolute = 12 + 6 * k, 30 + 6 * k
+        for j in range(6):
+            out[prismatic + j] = p[j]
+        out[revolute], out[revolute + 1], out[revolute + 2] = p[0] - s[0], p[1] - s[1], (
+            force_a - s[2])
+        out[revolute + 3] = 0.0
+        out[revolute + 4], out[revolute + 5] = p[4] - s[4], p[5] - s[5]
+    for j in range(6):
+        residual = max(residual, abs(residual_p[j]))
+    return condition, residual

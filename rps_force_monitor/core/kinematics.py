@@ -14,43 +14,43 @@ platform has zero torsion (the constraints u_i . a_i = 0 force it; see
 :func:`inverse_kinematics`), so its orientation is the rotation that takes the base
 z axis to the platform normal by the shortest arc, and c is the centroid of the a_i.
 
-The internal :class:`LegState` holds components that are floats (one sample) or
-(N,) arrays (a batch), see :mod:`rps_force_monitor.core.vectors`; :class:`Poses` is the
-array form the API returns.
+Forward kinematics is a compiled kernel (:mod:`rps_force_monitor.core.compiled`), one
+sample at a time, into a state array (``STATE_ROWS``, 3); inverse kinematics is NumPy
+over whole arrays, and :class:`Poses` is the array form the API returns.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 import dataclasses
 import enum
-from typing import Any
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rps_force_monitor.core.geometry import Geometry
+from rps_force_monitor.core.compiled import kernel
+from rps_force_monitor.core.geometry import (
+    BASE_RADIUS, COS_THETA, FK_MAX_ITERATIONS, FK_TOLERANCE, Geometry, HOME_OFFSET, NORMAL_SIGN,
+    SIDE_COS, SIDE_ERROR_SCALE, SIDE_SQUARED, SIN_THETA, WARM_RADIUS, WARM_START_RADIUS)
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.core.vectors import ARRAY, Backend, cross, FLOAT, pack, Scalar, Vec
+from rps_force_monitor.core.vectors import cross, sub, Vec
 from rps_force_monitor.errors import ForwardKinematicsError, UnreachableLengthsError
 
 __all__ = [
-    'FkStatus',
-    'LegState',
-    'Poses',
-    'forward_kinematics',
-    'forward_kinematics_single',
-    'inverse_kinematics',
-    'leg_state_from_poses',
+    'COLD', 'FIXED', 'GIVEN', 'WARM', 'WARM_START_RADIUS', 'FkStatus', 'LegState', 'Poses',
+    'complete_leg_state', 'fk_error', 'forward_kinematics', 'forward_kinematics_single',
+    'from_leg', 'inverse_kinematics', 'orientation_of', 'rotation_of', 'to_leg',
 ]
 
 _MAX_STEP = 0.3  # rad: Newton steps are clipped so a poor start cannot jump assembly modes
-# rad: how far a warm-started solution may move from its start and still count as the
-# continuation of the previous pose; a 1 kHz cycle moves a leg far less.
-WARM_START_RADIUS = 0.05
 # The home guess raises each leg at least this fraction of its length above the base
 # plane (sqrt(0.01) = 0.1 rad), so a leg shorter than R - r still starts upwards.
 _HOME_MIN_RISE_SQUARED = 0.01
+
+# Where forward kinematics starts (the kernels' ``mode``): from the home assembly
+# mode's guess; from the last solutions (extrapolated), then from home; from the given
+# leg angles only; or not at all, the given leg angles being the solution.
+COLD, WARM, GIVEN, FIXED = 0, 1, 2, 3
 
 
 class FkStatus(enum.IntEnum):
@@ -62,57 +62,59 @@ class FkStatus(enum.IntEnum):
     INVALID_LENGTHS = 3
 
 
-@dataclasses.dataclass(eq=False, slots=True)  # not frozen: built every cycle
+# As plain ints for the kernels.
+_OK, _NOT_CONVERGED, _OTHER_ASSEMBLY_MODE, _INVALID_LENGTHS = (int(x) for x in FkStatus)
+
+
+# The rows of a state array (STATE_ROWS, 3), the kernels' form of a configuration in
+# the base frame: limb i's scalars in column i - 1; its sphere centre a_i, leg axis w_i
+# and leg normal v_i in row SPHERE + i - 1 (LEG_AXIS, LEG_NORMAL); c and the platform's
+# z axis in POSITION and NORMAL.
+LENGTHS, LEG_ANGLES, COS_PSI, SIN_PSI = 0, 1, 2, 3
+SPHERE, LEG_AXIS, LEG_NORMAL = 4, 7, 10
+POSITION, NORMAL = 13, 14
+STATE_ROWS = 15
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
 class LegState:
-    """
-    A solved configuration in component form: lists over the three limbs.
+    """One configuration, as arrays: what :func:`forward_kinematics_single` returns."""
 
-    ``normal`` is the platform z axis in base axes; ``position`` the platform
-    centre c; everything in the base frame.
-    """
+    array: FloatArray  # (STATE_ROWS, 3)
 
-    backend: Backend
-    cos_theta: tuple[float, float, float]
-    sin_theta: tuple[float, float, float]
-    lengths: list[Any]
-    leg_angles: list[Any]
-    cos_psi: list[Any]
-    sin_psi: list[Any]
-    sphere_centres: list[Vec]
-    leg_axis: list[Vec]
-    leg_normal: list[Vec]
-    position: Vec
-    normal: Vec
+    @property
+    def lengths(self) -> FloatArray:
+        return self.array[LENGTHS]
 
-    def to_leg(self, limb: int, vector: Any) -> list[Any]:
-        """Project a base-axes vector on limb ``limb``'s leg axes (u, v, w)."""
-        ct, st = self.cos_theta[limb], self.sin_theta[limb]
-        cp, sp = self.cos_psi[limb], self.sin_psi[limb]
-        x, y, z = vector
-        radial = x * ct + y * st  # along n_i; u = (st, -ct, 0), v = sp n - cp z, w = cp n + sp z
-        return [x * st - y * ct, sp * radial - cp * z, cp * radial + sp * z]
+    @property
+    def leg_angles(self) -> FloatArray:
+        return self.array[LEG_ANGLES]
 
-    def from_leg(self, limb: int, along_u: Any, along_v: Any, along_w: Any) -> Vec:
-        """Return the base-axes vector ``along_u u + along_v v + along_w w`` of one limb."""
-        ct, st = self.cos_theta[limb], self.sin_theta[limb]
-        cp, sp = self.cos_psi[limb], self.sin_psi[limb]
-        radial = along_v * sp + along_w * cp
-        return (along_u * st + radial * ct, radial * st - along_u * ct,
-                along_w * sp - along_v * cp)
+    @property
+    def sphere_centres(self) -> FloatArray:
+        return self.array[SPHERE:SPHERE + 3]
 
-    def rotation(self) -> list[list[Scalar]]:
-        """R_base_platform: the shortest-arc rotation from z to ``normal`` (zero torsion)."""
-        nx, ny, nz = self.normal
-        k = 1.0 / (1.0 + nz)
-        return [[1.0 - k * nx * nx, -k * nx * ny, nx],
-                [-k * nx * ny, 1.0 - k * ny * ny, ny],
-                [-nx, -ny, nz]]
+    @property
+    def leg_axis(self) -> FloatArray:
+        return self.array[LEG_AXIS:LEG_AXIS + 3]
 
-    def orientation_xyzw(self) -> list[Scalar]:
-        """Return the quaternion of :meth:`rotation`: ``(-n_y, n_x, 0, 1 + n_z) / |...|``."""
-        nx, ny, nz = self.normal
-        k = 1.0 / self.backend.sqrt(2.0 * (1.0 + nz))
-        return [-ny * k, nx * k, 0.0 * nx, (1.0 + nz) * k]
+    @property
+    def leg_normal(self) -> FloatArray:
+        return self.array[LEG_NORMAL:LEG_NORMAL + 3]
+
+    @property
+    def position(self) -> FloatArray:
+        return self.array[POSITION]
+
+    @property
+    def normal(self) -> FloatArray:
+        return self.array[NORMAL]
+
+    def orientation_xyzw(self) -> FloatArray:
+        """Return the platform's quaternion: the shortest-arc rotation from z to the normal."""
+        quaternion = np.empty(4)
+        orientation_of(self.array, quaternion)
+        return quaternion
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -138,54 +140,234 @@ class Poses:
         return int(self.lengths.shape[0])
 
 
-def complete_leg_state(geometry: Geometry, lengths: list[Any], leg_angles: list[Any],
-                       backend: Backend) -> LegState:
-    """Sphere centres, leg frames, platform centre and normal from lengths and leg angles."""
-    radius = geometry.config.base_radius
-    cos_psi = [backend.cos(x) for x in leg_angles]
-    sin_psi = [backend.sin(x) for x in leg_angles]
-    a: list[Vec] = []
-    w: list[Vec] = []
-    v: list[Vec] = []
+@kernel
+def complete_leg_state(g: FloatArray, lengths: FloatArray, psi: FloatArray,
+                       state: FloatArray) -> None:
+    """Fill ``state`` from lengths and leg angles: sphere centres, leg frames, c, normal."""
     for k in range(3):
-        ct, st = geometry.cos_theta[k], geometry.sin_theta[k]
-        cp, sp = cos_psi[k], sin_psi[k]
-        rho = radius + lengths[k] * cp
-        a.append((rho * ct, rho * st, lengths[k] * sp))
-        w.append((cp * ct, cp * st, sp))
-        v.append((sp * ct, sp * st, -cp))
-    position = tuple((a[0][j] + a[1][j] + a[2][j]) * (1.0 / 3.0) for j in range(3))
-    e1 = tuple(a[1][j] - a[0][j] for j in range(3))
-    e2 = tuple(a[2][j] - a[0][j] for j in range(3))
-    n = cross(e1, e2)  # type: ignore[arg-type]
-    inv_norm = geometry.normal_sign / backend.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-    normal = (n[0] * inv_norm, n[1] * inv_norm, n[2] * inv_norm)
-    return LegState(backend=backend, cos_theta=geometry.cos_theta, sin_theta=geometry.sin_theta,
-                    lengths=list(lengths), leg_angles=list(leg_angles),
-                    cos_psi=cos_psi, sin_psi=sin_psi, sphere_centres=a, leg_axis=w,
-                    leg_normal=v, position=position, normal=normal)  # type: ignore[arg-type]
+        length, c, s = lengths[k], math.cos(psi[k]), math.sin(psi[k])
+        ct, st = g[COS_THETA + k], g[SIN_THETA + k]
+        rho = g[BASE_RADIUS] + length * c
+        state[LENGTHS, k], state[LEG_ANGLES, k] = length, psi[k]
+        state[COS_PSI, k], state[SIN_PSI, k] = c, s
+        state[SPHERE + k, 0], state[SPHERE + k, 1], state[SPHERE + k, 2] = (
+            rho * ct, rho * st, length * s)
+        state[LEG_AXIS + k, 0], state[LEG_AXIS + k, 1], state[LEG_AXIS + k, 2] = (
+            c * ct, c * st, s)
+        state[LEG_NORMAL + k, 0], state[LEG_NORMAL + k, 1], state[LEG_NORMAL + k, 2] = (
+            s * ct, s * st, -c)
+    for j in range(3):
+        state[POSITION, j] = (state[SPHERE, j] + state[SPHERE + 1, j]
+                              + state[SPHERE + 2, j]) * (1.0 / 3.0)
+    a0 = (state[SPHERE, 0], state[SPHERE, 1], state[SPHERE, 2])
+    n = cross(sub((state[SPHERE + 1, 0], state[SPHERE + 1, 1], state[SPHERE + 1, 2]), a0),
+              sub((state[SPHERE + 2, 0], state[SPHERE + 2, 1], state[SPHERE + 2, 2]), a0))
+    norm_squared = n[0] * n[0] + n[1] * n[1] + n[2] * n[2]
+    # Collinear sphere centres have no normal: zero, which no home pose has.
+    inv_norm = g[NORMAL_SIGN] / math.sqrt(norm_squared) if norm_squared > 0.0 else 0.0
+    for j in range(3):
+        state[NORMAL, j] = n[j] * inv_norm
 
 
-def to_poses(state: LegState) -> Poses:
-    """Convert a :class:`LegState` to its array form."""
-    b = state.backend
-    return Poses(
-        lengths=pack(state.lengths, b),
-        leg_angles=pack(state.leg_angles, b),
-        position=pack(list(state.position), b),
-        rotation=pack(state.rotation(), b),
-        orientation_xyzw=pack(state.orientation_xyzw(), b),
-        sphere_centres=pack([list(x) for x in state.sphere_centres], b),
-        leg_axis=pack([list(x) for x in state.leg_axis], b),
-        leg_normal=pack([list(x) for x in state.leg_normal], b),
-    )
+@kernel
+def rotation_of(state: FloatArray, rotation: FloatArray) -> None:
+    """Fill R_base_platform (3, 3): the shortest-arc rotation from z to the normal."""
+    nx, ny, nz = state[NORMAL, 0], state[NORMAL, 1], state[NORMAL, 2]
+    k = 1.0 / (1.0 + nz)  # nz > 0 in the home assembly mode
+    rotation[0, 0], rotation[0, 1], rotation[0, 2] = 1.0 - k * nx * nx, -k * nx * ny, nx
+    rotation[1, 0], rotation[1, 1], rotation[1, 2] = -k * nx * ny, 1.0 - k * ny * ny, ny
+    rotation[2, 0], rotation[2, 1], rotation[2, 2] = -nx, -ny, nz
 
 
-def leg_state_from_poses(geometry: Geometry, poses: Poses) -> LegState:
-    """Component form of array poses (from :func:`inverse_kinematics`, say)."""
-    lengths = list(np.ascontiguousarray(poses.lengths.T))
-    angles = list(np.ascontiguousarray(poses.leg_angles.T))
-    return complete_leg_state(geometry, lengths, angles, ARRAY)
+@kernel
+def orientation_of(state: FloatArray, quaternion: FloatArray) -> None:
+    """Fill the quaternion (x, y, z, w) of :func:`rotation_of`: ``(-n_y, n_x, 0, 1 + n_z)``."""
+    nx, ny, nz = state[NORMAL, 0], state[NORMAL, 1], state[NORMAL, 2]
+    k = 1.0 / math.sqrt(2.0 * (1.0 + nz))
+    quaternion[0], quaternion[1], quaternion[2], quaternion[3] = (
+        -ny * k, nx * k, 0.0, (1.0 + nz) * k)
+
+
+@kernel
+def to_leg(g: FloatArray, state: FloatArray, k: int, vector: Vec) -> Vec:
+    """Project a base-axes vector on limb ``k``'s leg axes (u, v, w)."""
+    ct, st = g[COS_THETA + k], g[SIN_THETA + k]
+    cp, sp = state[COS_PSI, k], state[SIN_PSI, k]
+    x, y, z = vector
+    radial = x * ct + y * st  # along n_i; u = (st, -ct, 0), v = sp n - cp z, w = cp n + sp z
+    return (x * st - y * ct, sp * radial - cp * z, cp * radial + sp * z)
+
+
+@kernel
+def from_leg(g: FloatArray, state: FloatArray, k: int, vector: Vec) -> Vec:
+    """Return the base-axes vector of limb ``k``'s leg-axes (u, v, w) components."""
+    ct, st = g[COS_THETA + k], g[SIN_THETA + k]
+    cp, sp = state[COS_PSI, k], state[SIN_PSI, k]
+    along_u, along_v, along_w = vector
+    radial = along_v * sp + along_w * cp
+    return (along_u * st + radial * ct, radial * st - along_u * ct, along_w * sp - along_v * cp)
+
+
+@kernel
+def home_leg_angles(g: FloatArray, lengths: FloatArray, psi: FloatArray) -> None:
+    """Cold-start guess: each sphere centre straight above its platform point's radius r."""
+    offset = g[HOME_OFFSET]
+    for k in range(3):
+        length = lengths[k]
+        rise = math.sqrt(max(length * length - offset * offset,
+                             _HOME_MIN_RISE_SQUARED * length * length))
+        psi[k] = math.atan2(rise, offset)
+
+
+@kernel
+def _side(c: float, side_squared: float, radius: float, rho_k: float, rho_j: float,
+          h_k: float, h_j: float) -> tuple[float, float, float]:
+    """
+    Side k's residual f_k = |a_k - a_k+1|^2 - d_k^2 and its Newton terms alpha_k, beta_k.
+
+    ``alpha_k = df_k / dpsi_k`` and ``beta_k = df_k / dpsi_k+1``, from
+    ``|a_i - a_j|^2 = rho_i^2 + rho_j^2 - 2 rho_i rho_j cos(theta_j - theta_i)
+    + (h_i - h_j)^2`` with radius ``rho = R + L cos psi`` and height ``h = L sin psi``;
+    ``c`` is the cosine of the side's angle, ``side_squared`` d_k^2.
+    """
+    dh = h_k - h_j
+    residual = rho_k * rho_k + rho_j * rho_j - 2.0 * c * rho_k * rho_j + dh * dh - side_squared
+    alpha = -2.0 * h_k * (rho_k - c * rho_j) + 2.0 * dh * (rho_k - radius)
+    beta = -2.0 * h_j * (rho_j - c * rho_k) - 2.0 * dh * (rho_j - radius)
+    return residual, alpha, beta
+
+
+@kernel
+def _clip(x: float) -> float:
+    return _MAX_STEP if x > _MAX_STEP else -_MAX_STEP if x < -_MAX_STEP else x
+
+
+@kernel
+def close_platform(g: FloatArray, lengths: FloatArray, psi: FloatArray) -> bool:
+    """
+    Close the platform triangle by Newton's method, from and into leg angles ``psi``.
+
+    Side k involves legs k and k + 1 only, so the Jacobian is cyclic,
+    [[a0, b0, 0], [0, a1, b1], [b2, 0, a2]], and Cramer's rule solves it. Steps are
+    clipped to 0.3 rad. Returns whether the side-length error fell to
+    ``fk_tolerance`` (m): on convergence the step just taken polishes to rounding
+    level, so every start ends at the same pose.
+    """
+    radius = g[BASE_RADIUS]
+    l0, l1, l2 = lengths[0], lengths[1], lengths[2]
+    p0, p1, p2 = psi[0], psi[1], psi[2]
+    converged = False
+    for _ in range(int(g[FK_MAX_ITERATIONS]) + 1):
+        rho0, rho1, rho2 = (radius + l0 * math.cos(p0), radius + l1 * math.cos(p1),
+                            radius + l2 * math.cos(p2))
+        h0, h1, h2 = l0 * math.sin(p0), l1 * math.sin(p1), l2 * math.sin(p2)
+        f0, a0, b0 = _side(g[SIDE_COS], g[SIDE_SQUARED], radius, rho0, rho1, h0, h1)
+        f1, a1, b1 = _side(g[SIDE_COS + 1], g[SIDE_SQUARED + 1], radius, rho1, rho2, h1, h2)
+        f2, a2, b2 = _side(g[SIDE_COS + 2], g[SIDE_SQUARED + 2], radius, rho2, rho0, h2, h0)
+        det = a0 * a1 * a2 + b0 * b1 * b2
+        if not (det != 0.0 and math.isfinite(det)):
+            break
+        inv_det = 1.0 / det
+        p0 += _clip((-a1 * a2 * f0 + b0 * a2 * f1 - b0 * b1 * f2) * inv_det)
+        p1 += _clip((-b1 * b2 * f0 - a0 * a2 * f1 + a0 * b1 * f2) * inv_det)
+        p2 += _clip((a1 * b2 * f0 - b0 * b2 * f1 - a0 * a1 * f2) * inv_det)
+        error = max(abs(f0) * g[SIDE_ERROR_SCALE], abs(f1) * g[SIDE_ERROR_SCALE + 1],
+                    abs(f2) * g[SIDE_ERROR_SCALE + 2])
+        if error <= g[FK_TOLERANCE]:
+            converged = True
+            break
+    psi[0], psi[1], psi[2] = p0, p1, p2
+    return converged
+
+
+@kernel
+def _is_home(state: FloatArray) -> bool:
+    """Home assembly mode: every sphere centre above the base, the platform facing up."""
+    return (state[SPHERE, 2] > 0.0 and state[SPHERE + 1, 2] > 0.0
+            and state[SPHERE + 2, 2] > 0.0 and state[NORMAL, 2] > 0.0)
+
+
+@kernel
+def _warm_start(memory: FloatArray, count: int, radius: float, start: FloatArray) -> None:
+    """Start from the last solution, or at a steady rate from the last two extrapolated."""
+    steady = count >= 2
+    for k in range(3):
+        if abs(memory[0, k] - memory[1, k]) >= radius:
+            steady = False
+    for k in range(3):
+        # One Newton iteration closer than the last solution alone.
+        start[k] = 2.0 * memory[0, k] - memory[1, k] if steady else memory[0, k]
+
+
+@kernel
+def forward_kinematics(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArray,
+                       count: int, state: FloatArray) -> int:
+    """
+    Forward kinematics of one sample into ``state``; return an :class:`FkStatus` code.
+
+    ``mode`` says where to start (:data:`COLD`, :data:`WARM`, :data:`GIVEN`,
+    :data:`FIXED`); ``memory`` (2, 3) holds the last two solutions, ``count`` how
+    many of them are set (WARM), or the given leg angles in its first row. A warm
+    start counts only if Newton's method ends within ``warm_start_radius`` (rad,
+    every leg) of it: from farther away it may have crossed to another of the
+    mechanism's assembly modes, several of which have the platform above the base.
+    The state of a failed sample is meaningless.
+    """
+    if not (lengths[0] > 0.0 and lengths[1] > 0.0 and lengths[2] > 0.0):  # NaN fails too
+        return _INVALID_LENGTHS
+    start = np.empty(3)
+    psi = np.empty(3)
+    if mode == FIXED:
+        complete_leg_state(g, lengths, memory[0], state)
+        return _OK
+    warm_first = mode == GIVEN or (mode == WARM and count > 0)
+    attempts = 2 if warm_first and mode != GIVEN else 1
+    status = _NOT_CONVERGED
+    for attempt in range(attempts):
+        warm = warm_first and attempt == 0
+        if not warm:
+            home_leg_angles(g, lengths, start)
+        elif mode == GIVEN:
+            for k in range(3):
+                start[k] = memory[0, k]
+        else:
+            _warm_start(memory, count, g[WARM_RADIUS], start)
+        for k in range(3):  # element by element: a slice copy compiles shape checks
+            psi[k] = start[k]
+        status = _NOT_CONVERGED
+        if not close_platform(g, lengths, psi):
+            continue
+        if warm and max(abs(psi[0] - start[0]), abs(psi[1] - start[1]),
+                        abs(psi[2] - start[2])) > g[WARM_RADIUS]:
+            continue  # a jump, not a continuation: start cold
+        complete_leg_state(g, lengths, psi, state)
+        if _is_home(state):
+            return _OK
+        status = _OTHER_ASSEMBLY_MODE
+    return status
+
+
+def forward_kinematics_single(geometry: Geometry, lengths: ArrayLike,
+                              initial_leg_angles: ArrayLike | None = None, *,
+                              cold_start: bool = True) -> LegState:
+    """
+    Forward kinematics of one sample (lengths (3,)); raises on failure.
+
+    Warm-started from ``initial_leg_angles`` when given, then (unless
+    ``cold_start`` is False) from the home assembly mode's guess, as
+    :func:`forward_kinematics` does.
+    """
+    values = np.array(lengths, dtype=float).reshape(3)
+    memory = np.zeros((2, 3))
+    mode = COLD
+    if initial_leg_angles is not None:
+        memory[0] = initial_leg_angles
+        mode = WARM if cold_start else GIVEN
+    state = np.zeros((STATE_ROWS, 3))
+    status = forward_kinematics(geometry.kernel, values, mode, memory, 1, state)
+    if status != FkStatus.OK:
+        raise fk_error(geometry, lengths, FkStatus(status))
+    return LegState(state)
 
 
 def inverse_kinematics(geometry: Geometry, height: ArrayLike, tilt_azimuth: ArrayLike,
@@ -217,180 +399,15 @@ def inverse_kinematics(geometry: Geometry, height: ArrayLike, tilt_azimuth: Arra
     leg = sphere_centres - geometry.base_joints
     lengths = np.linalg.norm(leg, axis=-1)
     leg_angles = np.arctan2(leg[..., 2], np.sum(leg * geometry.radial, axis=-1))
-    state = complete_leg_state(geometry, list(lengths.T), list(leg_angles.T), ARRAY)
+    c, s = np.cos(leg_angles)[..., None], np.sin(leg_angles)[..., None]
+    z_axis = np.array([0.0, 0.0, 1.0])
     half = 0.5 * beta
     quaternion = np.stack((-sp * np.sin(half), cp * np.sin(half), 0.0 * half, np.cos(half)),
                           axis=-1)
     return Poses(lengths=lengths, leg_angles=leg_angles, position=position, rotation=rotation,
                  orientation_xyzw=quaternion, sphere_centres=sphere_centres,
-                 leg_axis=pack([list(x) for x in state.leg_axis], ARRAY),
-                 leg_normal=pack([list(x) for x in state.leg_normal], ARRAY))
-
-
-def home_leg_angles(geometry: Geometry, lengths: list[Any], backend: Backend) -> list[Any]:
-    """Cold-start guess: each sphere centre straight above its platform point's radius r."""
-    cfg = geometry.config
-    offset = cfg.platform_radius - cfg.base_radius
-    guesses = []
-    for length in lengths:
-        rise = backend.sqrt(np.maximum(length * length - offset * offset,
-                                       _HOME_MIN_RISE_SQUARED * length * length))
-        guess = np.arctan2(rise, offset)
-        guesses.append(guess if backend.batched else float(guess))
-    return guesses
-
-
-def closure_terms(geometry: Geometry, lengths: list[Any], leg_angles: list[Any],
-                  backend: Backend) -> tuple[list[Any], list[Any], list[Any]]:
-    """
-    Side residuals f_k = |a_k - a_k+1|^2 - d_k^2 and the Jacobian terms of Newton's method.
-
-    ``alpha_k = df_k / dpsi_k`` and ``beta_k = df_k / dpsi_k+1``, from
-    ``|a_i - a_j|^2 = rho_i^2 + rho_j^2 - 2 rho_i rho_j cos(theta_j - theta_i)
-    + (h_i - h_j)^2`` with radius ``rho = R + L cos psi`` and height ``h = L sin psi``.
-    """
-    radius = geometry.config.base_radius
-    rho = [radius + lengths[k] * backend.cos(leg_angles[k]) for k in range(3)]
-    h = [lengths[k] * backend.sin(leg_angles[k]) for k in range(3)]
-    residual, alpha, beta = [], [], []
-    for k in range(3):
-        j = (k + 1) % 3
-        c = geometry.side_cos[k]
-        dh = h[k] - h[j]
-        residual.append(rho[k] * rho[k] + rho[j] * rho[j] - 2.0 * c * rho[k] * rho[j]
-                        + dh * dh - geometry.side_squared[k])
-        alpha.append(-2.0 * h[k] * (rho[k] - c * rho[j]) + 2.0 * dh * (rho[k] - radius))
-        beta.append(-2.0 * h[j] * (rho[j] - c * rho[k]) - 2.0 * dh * (rho[j] - radius))
-    return residual, alpha, beta
-
-
-def solve_cyclic(alpha: list[Any], beta: list[Any], rhs: list[Any]) -> list[Any]:
-    """
-    Solve the cyclic system [[a0, b0, 0], [0, a1, b1], [b2, 0, a2]] x = rhs by Cramer's rule.
-
-    The structure of the closure equations: side k involves legs k and k + 1 only.
-    """
-    a0, a1, a2 = alpha
-    b0, b1, b2 = beta
-    g0, g1, g2 = rhs
-    inv_det = 1.0 / (a0 * a1 * a2 + b0 * b1 * b2)
-    return [(a1 * a2 * g0 - b0 * a2 * g1 + b0 * b1 * g2) * inv_det,
-            (b1 * b2 * g0 + a0 * a2 * g1 - a0 * b1 * g2) * inv_det,
-            (-a1 * b2 * g0 + b0 * b2 * g1 + a0 * a1 * g2) * inv_det]
-
-
-def newton_step(residual: list[Any], alpha: list[Any], beta: list[Any],
-                backend: Backend) -> list[Any]:
-    """Return the clipped Newton step on the leg angles for the closure residuals."""
-    step = solve_cyclic(alpha, beta, [-f for f in residual])
-    return [backend.clip(x, _MAX_STEP) for x in step]
-
-
-def _closure_error(geometry: Geometry, residual: list[Any]) -> Any:
-    """Largest side-length error in metres, ``|f_k| / (2 d_k)`` to first order."""
-    e0, e1, e2 = (abs(residual[k]) * geometry.side_error_scale[k] for k in range(3))
-    if isinstance(e0, np.ndarray):
-        return np.maximum(np.maximum(e0, e1), e2)
-    return max(e0, e1, e2)
-
-
-def _is_home(state: LegState) -> Any:
-    """Home assembly mode: every sphere centre above the base, the platform facing up."""
-    a = state.sphere_centres
-    return (a[0][2] > 0.0) & (a[1][2] > 0.0) & (a[2][2] > 0.0) & (state.normal[2] > 0.0)
-
-
-def forward_kinematics_single(geometry: Geometry, lengths: FloatArray,
-                              initial_leg_angles: Sequence[float] | None = None, *,
-                              warm_start_radius: float = WARM_START_RADIUS,
-                              cold_start: bool = True) -> LegState:
-    """
-    Forward kinematics of one sample (lengths (3,)) in floats; raises on failure.
-
-    Warm-started from ``initial_leg_angles`` when given. A warm start counts only
-    if Newton's method ends within ``warm_start_radius`` (rad, every leg) of it:
-    from farther away it may have crossed to another of the mechanism's assembly
-    modes, several of which have the platform above the base. Otherwise, and when
-    the warm start fails, it solves from the home assembly mode's guess, as the
-    batch does -- unless ``cold_start`` is False: then only the warm start counts.
-    """
-    values = [float(x) for x in lengths]
-    if not all(x > 0.0 for x in values):  # NaN fails this too
-        raise fk_error(geometry, lengths, FkStatus.INVALID_LENGTHS)
-    starts: list[list[float] | None] = [None] if cold_start or initial_leg_angles is None else []
-    if initial_leg_angles is not None:
-        starts.insert(0, [float(x) for x in initial_leg_angles])
-    status = FkStatus.NOT_CONVERGED
-    for start in starts:
-        psi = home_leg_angles(geometry, values, FLOAT) if start is None else start
-        status = FkStatus.NOT_CONVERGED
-        try:
-            for _ in range(geometry.config.fk_max_iterations + 1):
-                residual, alpha, beta = closure_terms(geometry, values, psi, FLOAT)
-                step = newton_step(residual, alpha, beta, FLOAT)
-                psi = [psi[k] + step[k] for k in range(3)]
-                if _closure_error(geometry, residual) <= geometry.config.fk_tolerance:
-                    # Converged: the step just taken polishes to rounding level, so every
-                    # start (warm or cold, one sample or a batch) ends at the same pose.
-                    status = FkStatus.OK
-                    break
-        except (ZeroDivisionError, ValueError, OverflowError):
-            continue
-        if status == FkStatus.OK and start is not None and max(
-                abs(psi[k] - start[k]) for k in range(3)) > warm_start_radius:
-            status = FkStatus.NOT_CONVERGED  # a jump, not a continuation: start cold
-            continue
-        if status == FkStatus.OK:
-            state = complete_leg_state(geometry, values, psi, FLOAT)
-            if _is_home(state):
-                return state
-            status = FkStatus.OTHER_ASSEMBLY_MODE
-    raise fk_error(geometry, lengths, status)
-
-
-def forward_kinematics(geometry: Geometry, lengths: ArrayLike) -> tuple[LegState, FloatArray]:
-    """
-    Forward kinematics of N samples (lengths (N, 3)) from the home guess, vectorised.
-
-    Returns the component-form state and an :class:`FkStatus` code (N,) per sample;
-    the state of a failed sample is meaningless. Samples leave the Newton loop as
-    they converge, so one bad sample does not slow the rest.
-    """
-    cfg = geometry.config
-    lengths = np.asarray(lengths, dtype=float)
-    if lengths.ndim != 2 or lengths.shape[1] != 3:
-        raise ValueError(f'Expected `lengths` to have shape (N, 3), got {lengths.shape}.')
-    n = lengths.shape[0]
-    valid = np.all(lengths > 0.0, axis=1)  # NaN fails this too
-    safe = np.where(valid[:, None], lengths, 1.0)
-    columns = [np.ascontiguousarray(safe[:, k]) for k in range(3)]
-    psi = home_leg_angles(geometry, columns, ARRAY)
-    converged = np.zeros(n, dtype=bool)
-    work = np.flatnonzero(valid)
-    work_lengths = [c[work] for c in columns]
-    work_psi = [p[work] for p in psi]
-    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-        for _ in range(cfg.fk_max_iterations + 1):
-            residual, alpha, beta = closure_terms(geometry, work_lengths, work_psi, ARRAY)
-            step = newton_step(residual, alpha, beta, ARRAY)
-            work_psi = [work_psi[k] + step[k] for k in range(3)]  # for the done ones: a polish
-            done = _closure_error(geometry, residual) <= cfg.fk_tolerance
-            if done.any():
-                for k in range(3):
-                    psi[k][work[done]] = work_psi[k][done]
-                converged[work[done]] = True
-                keep = ~done
-                work = work[keep]
-                work_lengths = [x[keep] for x in work_lengths]
-                work_psi = [x[keep] for x in work_psi]
-            if work.size == 0:
-                break
-        state = complete_leg_state(geometry, columns, psi, ARRAY)
-    status = np.full(n, FkStatus.OK, dtype=np.int8)
-    status[~_is_home(state)] = FkStatus.OTHER_ASSEMBLY_MODE
-    status[~converged] = FkStatus.NOT_CONVERGED
-    status[~valid] = FkStatus.INVALID_LENGTHS
-    return state, status
+                 leg_axis=c * geometry.radial + s * z_axis,
+                 leg_normal=s * geometry.radial - c * z_axis)
 
 
 def fk_error(geometry: Geometry, lengths: ArrayLike, status: FkStatus) -> ForwardKinematicsError:

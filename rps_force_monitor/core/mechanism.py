@@ -5,25 +5,27 @@ from __future__ import annotations
 from collections.abc import Mapping
 import math
 from pathlib import Path
+import time
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rps_force_monitor.core.decoupled import Reactions, solve_decoupled
+from rps_force_monitor.core.decoupled import Reactions
 from rps_force_monitor.core.geometry import Geometry
 from rps_force_monitor.core.kinematics import (
-    complete_leg_state, forward_kinematics, forward_kinematics_single, inverse_kinematics,
-    leg_state_from_poses, LegState, Poses, to_poses, WARM_START_RADIUS)
-from rps_force_monitor.core.loads import (
-    BODY_NAMES, check_wrenches, gather_loads, PLATFORM_WRENCH_FRAMES)
-from rps_force_monitor.core.motion import inertia_loads, motion_of
-from rps_force_monitor.core.results import BatchSolution, SampleStatus, Solution
+    COLD, fk_error, FkStatus, GIVEN, inverse_kinematics, Poses, WARM)
+from rps_force_monitor.core.loads import BODY_NAMES, check_wrenches, PLATFORM_WRENCH_FRAMES
+from rps_force_monitor.core.results import (
+    ACTUATOR, BatchSolution, CONDITION, NORMAL, POSITION, PRISMATIC, RESIDUAL, REVOLUTE, ROW,
+    SampleStatus, Solution, SPHERICAL)
+from rps_force_monitor.core.sample import (
+    IN_ACCELERATIONS, IN_BODIES, IN_LENGTHS, IN_RATES, IN_WRENCH, INPUTS, solve_one,
+    solve_samples)
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.core.vectors import ARRAY
 from rps_force_monitor.errors import (
-    BelowBaseError, BeyondStrokeError, ForwardKinematicsError, InputError, PoseOutOfRangeError,
-    SingularPoseError, UnreachablePoseError)
+    BelowBaseError, BeyondStrokeError, InputError, PoseOutOfRangeError, SingularPoseError,
+    UnreachablePoseError)
 from rps_force_monitor.params.records import MechanismConfig
 from rps_force_monitor.params.tables import NODE_NAME
 
@@ -33,9 +35,9 @@ __all__ = ['Mechanism', 'POSE_TOLERANCE']
 # returns may lie from the pose asked of solve_pose: rounding, far below any physical scale.
 POSE_TOLERANCE = 1e-9
 
-_SAMPLE_STATUS = np.array([SampleStatus.OK, SampleStatus.UNREACHABLE,
-                           SampleStatus.OTHER_ASSEMBLY_MODE, SampleStatus.UNREACHABLE],
-                          dtype=np.int8)  # indexed by FkStatus
+_OK, _NON_FINITE, _OTHER_MODE, _SINGULAR, _BEYOND_STROKE = (
+    SampleStatus.OK, SampleStatus.NON_FINITE_INPUT, SampleStatus.OTHER_ASSEMBLY_MODE,
+    SampleStatus.SINGULAR, SampleStatus.BEYOND_STROKE)
 
 
 class Mechanism:
@@ -51,9 +53,20 @@ class Mechanism:
     def __init__(self, config: MechanismConfig) -> None:
         self.config = config
         self.geometry = Geometry.from_config(config)
-        # The last two leg-angle solutions of solve(): the next start extrapolates them.
-        self._warm_leg_angles: list[float] | None = None
-        self._previous_leg_angles: list[float] | None = None
+        # The last two leg-angle solutions of solve() (rows), of which _count are set:
+        # the next start extrapolates them.
+        self._memory = np.zeros((2, 3))
+        self._count = 0
+        # One sample's inputs, packed as the kernel takes them and refilled at every call;
+        # the body wrenches are zeroed only when a call has left some.
+        self._inputs = np.zeros(INPUTS)
+        self._views = {'lengths': self._inputs[IN_LENGTHS],
+                       'platform_wrench': self._inputs[IN_WRENCH],
+                       'leg_rates': self._inputs[IN_RATES],
+                       'leg_accelerations': self._inputs[IN_ACCELERATIONS],
+                       'body_wrenches': self._inputs[IN_BODIES].reshape(7, 6)}
+        self._bodies_loaded = False
+        self._moved = False
 
     @classmethod
     def from_params_file(cls, path: str | Path, *, node_name: str = NODE_NAME) -> Mechanism:
@@ -62,8 +75,25 @@ class Mechanism:
 
     def reset(self) -> None:
         """Forget the warm start: the next :meth:`solve` starts from the home assembly mode."""
-        self._warm_leg_angles = None
-        self._previous_leg_angles = None
+        self._count = 0
+
+    def warm_up(self, *, batch: bool = True) -> float:
+        """
+        Compile the kernels, or load them from the cache, before the first real solve.
+
+        A monitor calls this before it subscribes, so that no cycle pays for it. With
+        ``batch`` False only :meth:`solve`'s kernel. Returns the seconds it took.
+        """
+        start = time.perf_counter()
+        g = self.geometry.kernel
+        inputs = np.zeros(INPUTS)
+        inputs[IN_LENGTHS] = 1.0
+        solve_one(g, inputs, COLD, np.zeros((2, 3)), 0, 0, False, np.empty(ROW))
+        if batch:
+            solve_samples(g, np.ones((1, 3)), np.zeros((0, 3)), np.zeros((1, 6)), 0,
+                          np.zeros((1, 7, 6)), np.zeros((1, 3)), np.zeros((1, 3)), False,
+                          np.empty((1, ROW)), np.empty(1, dtype=np.int8))
+        return time.perf_counter() - start
 
     def inverse_kinematics(self, height: ArrayLike, tilt_azimuth: ArrayLike,
                            tilt: ArrayLike) -> Poses:
@@ -92,23 +122,14 @@ class Mechanism:
         first), :class:`~rps_force_monitor.errors.SingularPoseError` above
         ``condition_number_limit``.
         """
-        lengths_arr = _as_floats('lengths', lengths, (3,))
-        _finite('lengths', lengths_arr)
-        platform, bodies, motion = _single_loads(platform_wrench, body_wrenches, leg_rates,
-                                                 leg_accelerations)
-        start = self._warm_leg_angles
-        previous = self._previous_leg_angles
-        if start is not None and previous is not None and max(
-                abs(x - y) for x, y in zip(start, previous)) < WARM_START_RADIUS:
-            # At a steady control rate the linear extrapolation of the last two
-            # solutions starts one Newton iteration closer than the last one alone.
-            start = [2.0 * x - y for x, y in zip(start, previous)]
-        state = forward_kinematics_single(self.geometry, lengths_arr, start)
-        self._check_stroke(lengths_arr)  # before it is remembered: no pose to continue from
-        self._previous_leg_angles = self._warm_leg_angles
-        self._warm_leg_angles = state.leg_angles
-        return self._solution(state, lengths_arr, platform, bodies, platform_wrench_frame,
-                              motion)
+        frame, moving = self._single_inputs(lengths, platform_wrench, body_wrenches,
+                                            platform_wrench_frame, leg_rates, leg_accelerations)
+        out = np.empty(ROW)
+        status = solve_one(self.geometry.kernel, self._inputs, WARM, self._memory, self._count,
+                           frame, moving, out)
+        if status == _OK or status == _SINGULAR:  # the pose is remembered, singular or not
+            self._count = min(self._count + 1, 2)
+        return self._solution(status, out)
 
     def solve_pose(self, height: float, tilt_azimuth: float, tilt: float,
                    platform_wrench: ArrayLike | None = None,
@@ -155,25 +176,27 @@ class Mechanism:
                 f'{heights[low]:.6g} m, and every sphere centre must be above the base (z > 0)')
         lengths = poses.lengths[0]
         self._check_stroke(lengths)
-        platform, bodies, motion = _single_loads(platform_wrench, body_wrenches, leg_rates,
-                                                 leg_accelerations)
-        try:
-            state: LegState | None = forward_kinematics_single(
-                self.geometry, lengths, poses.leg_angles[0].tolist(), cold_start=False)
-        except ForwardKinematicsError:
-            state = None
-        deviation = math.inf if state is None else _pose_deviation(state, poses)
-        if state is None or not deviation <= pose_tolerance:
+        frame, moving = self._single_inputs(lengths, platform_wrench, body_wrenches,
+                                            platform_wrench_frame, leg_rates, leg_accelerations)
+        memory = np.zeros((2, 3))
+        memory[0] = poses.leg_angles[0]
+        out = np.empty(ROW)
+        status = solve_one(self.geometry.kernel, self._inputs, GIVEN, memory, 1, frame, moving,
+                           out)
+        closed = status == _OK or status == _SINGULAR
+        asked = np.concatenate((poses.position[0], poses.rotation[0][:, 2]))
+        deviation = float(np.max(np.abs(np.concatenate((out[POSITION], out[NORMAL])) - asked))
+                          ) if closed else math.inf
+        if not deviation <= pose_tolerance:
             # Where the lengths do not pin the pose down, the pose is singular.
             self._check_condition(float(self.solve_poses(poses).condition_number[0]), lengths,
                                   pose)
-            ending = ('does not converge' if state is None else
+            ending = ('does not converge' if not closed else
                       f'ends {deviation:.3g} away, beyond pose_tolerance {pose_tolerance:g}')
             raise UnreachablePoseError(
                 f'{pose} is unreachable: forward kinematics at its leg lengths '
                 f'({_shown(lengths)}) m, started from the pose, {ending}')
-        return self._solution(state, lengths, platform, bodies, platform_wrench_frame, motion,
-                              pose)
+        return self._solution(status, out, pose)
 
     def solve_batch(self, lengths: ArrayLike, platform_wrench: ArrayLike | None = None,
                     body_wrenches: Mapping[str, ArrayLike] | None = None, *,
@@ -181,65 +204,20 @@ class Mechanism:
                     leg_rates: ArrayLike | None = None,
                     leg_accelerations: ArrayLike | None = None) -> BatchSolution:
         """
-        Solve N poses at once: ``lengths`` (N, 3); wrenches (N, 6), or (6,) for all.
+        Solve N poses at once, in parallel over the cores: ``lengths`` (N, 3).
 
-        Every sample starts forward kinematics from the home assembly mode, so a
-        result does not depend on the order of the samples. A sample that cannot be
-        solved never raises: ``ok`` is False, ``status`` says why, its numbers are NaN.
-        ``leg_rates`` and ``leg_accelerations`` are (N, 3), as in :meth:`solve`.
+        Wrenches are (N, 6), or (6,) for all. Every sample starts forward kinematics
+        from the home assembly mode, so a result does not depend on the order of the
+        samples. A sample that cannot be solved never raises: ``ok`` is False,
+        ``status`` says why, its numbers are NaN. ``leg_rates`` and
+        ``leg_accelerations`` are (N, 3), as in :meth:`solve`.
         """
-        lengths_arr = _as_floats('lengths', lengths, (-1, 3))
-        n = lengths_arr.shape[0]
-        platform = None if platform_wrench is None else check_wrenches(
-            'platform_wrench', platform_wrench, n)
-        bodies = _check_bodies(body_wrenches, n)
-        motion = _motion_inputs(leg_rates, leg_accelerations, n)
-        finite = np.all(np.isfinite(lengths_arr), axis=1)
-        for values in (([] if platform is None else [platform]) + list(bodies.values())
-                       + list(motion or ())):
-            finite &= np.all(np.isfinite(values), axis=1)
-
-        state, fk_status = forward_kinematics(self.geometry, lengths_arr)
-        status = np.where(finite, _SAMPLE_STATUS[fk_status], SampleStatus.NON_FINITE_INPUT)
-        shortest, longest = self.config.leg_length_range
-        beyond = np.any((lengths_arr < shortest) | (lengths_arr > longest), axis=1)
-        status[(status == SampleStatus.OK) & beyond] = SampleStatus.BEYOND_STROKE
-        solved = np.flatnonzero(status == SampleStatus.OK)
-        if solved.size < n:  # solve only what closed: no NaN through the linear algebra
-            state = _take(self.geometry, state, solved)
-        reactions = self._solve_state(
-            state,
-            None if platform is None else _columns(platform[solved]),
-            {name: _columns(wrench[solved]) for name, wrench in bodies.items()},
-            platform_wrench_frame,
-            None if motion is None else [_columns(m[solved]) for m in motion])
-        singular = ~(reactions.condition_number <= self.config.condition_number_limit)
-        status[solved[singular]] = SampleStatus.SINGULAR
-        ok = status == SampleStatus.OK
-        poses = to_poses(state)
-
-        def spread(values: FloatArray) -> FloatArray:
-            if solved.size == n and not singular.any():
-                return values
-            out = np.full((n,) + values.shape[1:], np.nan)
-            out[solved] = values
-            out[~ok] = np.nan
-            return out
-
-        return BatchSolution(
-            lengths=lengths_arr,
-            actuator_forces=spread(reactions.actuator_forces),
-            spherical=spread(reactions.spherical),
-            prismatic=spread(reactions.prismatic),
-            revolute=spread(reactions.revolute),
-            position=spread(poses.position),
-            orientation_xyzw=spread(poses.orientation_xyzw),
-            condition_number=spread(reactions.condition_number),
-            residual=spread(reactions.residual),
-            leg_angles=spread(poses.leg_angles),
-            ok=ok,
-            status=status,
-        )
+        lengths_arr = _for_kernel(_as_floats('lengths', lengths, (-1, 3)))
+        out, status = self._solve_many(lengths_arr, np.zeros((0, 3)), platform_wrench,
+                                       body_wrenches, platform_wrench_frame, leg_rates,
+                                       leg_accelerations)
+        out[status == _SINGULAR] = np.nan
+        return BatchSolution(lengths=lengths_arr, rows=out, ok=status == _OK, status=status)
 
     def solve_poses(self, poses: Poses, platform_wrench: ArrayLike | None = None,
                     body_wrenches: Mapping[str, ArrayLike] | None = None) -> Reactions:
@@ -249,12 +227,93 @@ class Mechanism:
         The returned fields have a leading N; ``condition_number`` tells singular
         poses apart.
         """
+        angles = _for_kernel(poses.leg_angles)
+        out, _ = self._solve_many(_for_kernel(poses.lengths), angles,
+                                  platform_wrench, body_wrenches, 'base_axes_at_c', None, None)
         n = len(poses)
-        platform = None if platform_wrench is None else _columns(
+        return Reactions(actuator_forces=out[:, ACTUATOR],
+                         spherical=out[:, SPHERICAL].reshape(n, 3, 3),
+                         prismatic=out[:, PRISMATIC].reshape(n, 3, 6),
+                         revolute=out[:, REVOLUTE].reshape(n, 3, 6),
+                         condition_number=out[:, CONDITION], residual=out[:, RESIDUAL])
+
+    def _single_inputs(self, lengths: ArrayLike, platform_wrench: ArrayLike | None,
+                       body_wrenches: Mapping[str, ArrayLike] | None, frame_name: str,
+                       rates: ArrayLike | None, accelerations: ArrayLike | None,
+                       ) -> tuple[int, bool]:
+        """
+        Copy one sample's inputs into the kernel's buffer; raise InputError if malformed.
+
+        Returns the frame's index and whether the legs move. The kernel checks that the
+        inputs are finite (:meth:`_solution` says which is not).
+        """
+        frame = _frame_index(frame_name)
+        views = self._views
+        _fill('lengths', views['lengths'], lengths)
+        _fill('platform_wrench', views['platform_wrench'], platform_wrench)
+        if body_wrenches or self._bodies_loaded:
+            bodies = views['body_wrenches']
+            bodies[:] = 0.0
+            for name, wrench in (body_wrenches or {}).items():
+                _fill(f'body_wrenches[{name!r}]', bodies[_body_index(name)], wrench)
+            self._bodies_loaded = bool(body_wrenches)
+        moving = rates is not None or accelerations is not None
+        if moving or self._moved:
+            _fill('leg_rates', views['leg_rates'], rates)
+            _fill('leg_accelerations', views['leg_accelerations'], accelerations)
+            self._moved = moving
+        return frame, moving
+
+    def _solve_many(self, lengths: FloatArray, leg_angles: FloatArray,
+                    platform_wrench: ArrayLike | None,
+                    body_wrenches: Mapping[str, ArrayLike] | None, frame_name: str,
+                    rates: ArrayLike | None, accelerations: ArrayLike | None,
+                    ) -> tuple[FloatArray, FloatArray]:
+        """Check N samples' inputs and solve them all: (N, ROW) numbers, (N,) statuses."""
+        frame = _frame_index(frame_name)
+        n = lengths.shape[0]
+        wrenches = np.zeros((1, 6)) if platform_wrench is None else _rows(
             check_wrenches('platform_wrench', platform_wrench, n))
-        bodies = {name: _columns(w) for name, w in _check_bodies(body_wrenches, n).items()}
-        return self._solve_state(leg_state_from_poses(self.geometry, poses), platform, bodies,
-                                 'base_axes_at_c', None)
+        bodies = np.zeros((1, 7, 6))
+        if body_wrenches:
+            bodies = np.zeros((n, 7, 6))
+            for name, wrench in body_wrenches.items():
+                bodies[:, _body_index(name)] = check_wrenches(f'body_wrenches[{name!r}]',
+                                                              wrench, n)
+        moving = rates is not None or accelerations is not None
+        motion = []
+        for name, value in (('leg_rates', rates), ('leg_accelerations', accelerations)):
+            array = np.zeros((1, 3)) if value is None else _as_floats(name, value, (-1, 3))
+            if value is not None and array.shape[0] != n:
+                raise InputError(f'Expected `{name}` to have shape (N, 3) with N = {n}, '
+                                 f'got {array.shape}.')
+            motion.append(_for_kernel(array))
+        out = np.empty((n, ROW))
+        status = np.empty(n, dtype=np.int8)
+        solve_samples(self.geometry.kernel, lengths, leg_angles, wrenches, frame, bodies,
+                      motion[0], motion[1], moving, out, status)
+        return out, status
+
+    def _solution(self, status: int, out: FloatArray, pose: str | None = None) -> Solution:
+        """Build the record of one solved sample, or raise what its status says."""
+        lengths = self._inputs[:3].copy()
+        if status == _OK:
+            return Solution(lengths, out)
+        if status == _NON_FINITE:
+            named = [(name, view) for name, view in self._views.items() if name != 'body_wrenches']
+            named += [(f'body_wrenches[{body!r}]', row)
+                      for body, row in zip(BODY_NAMES, self._views['body_wrenches'])]
+            for name, buffer in named:
+                if not np.all(np.isfinite(buffer)):
+                    raise InputError(f'`{name}` must be finite, got {buffer.tolist()}')
+        if status == _SINGULAR:
+            self._check_condition(float(out[CONDITION]), lengths, pose)
+        if status == _BEYOND_STROKE:
+            self._check_stroke(lengths)
+        if status == _OTHER_MODE:
+            raise fk_error(self.geometry, lengths, FkStatus.OTHER_ASSEMBLY_MODE)
+        raise fk_error(self.geometry, lengths, FkStatus.INVALID_LENGTHS if not np.all(
+            lengths > 0.0) else FkStatus.NOT_CONVERGED)
 
     def _check_stroke(self, lengths: FloatArray) -> None:
         shortest, longest = self.config.leg_length_range
@@ -272,41 +331,6 @@ class Mechanism:
             raise SingularPoseError(f'{pose} is singular: condition number {condition:.3g} '
                                     f'exceeds condition_number_limit {limit:g}', condition)
 
-    def _solution(self, state: LegState, lengths: FloatArray, platform: list[float] | None,
-                  bodies: Mapping[str, list[float]], platform_wrench_frame: str,
-                  motion: list[list[float]] | None, pose: str | None = None) -> Solution:
-        """Solve one forward-kinematics state; refuse it above ``condition_number_limit``."""
-        reactions = self._solve_state(state, platform, bodies, platform_wrench_frame, motion)
-        condition = float(reactions.condition_number)
-        self._check_condition(condition, lengths, pose)
-        return Solution(
-            lengths=lengths,
-            actuator_forces=reactions.actuator_forces,
-            spherical=reactions.spherical,
-            prismatic=reactions.prismatic,
-            revolute=reactions.revolute,
-            position=np.array(state.position),
-            orientation_xyzw=np.array(state.orientation_xyzw()),
-            condition_number=condition,
-            residual=float(reactions.residual),
-            leg_angles=np.array(state.leg_angles),
-        )
-
-    def _solve_state(self, state: LegState, platform: list[Any] | None,
-                     bodies: Mapping[str, list[Any]], platform_wrench_frame: str,
-                     motion: list[list[Any]] | None) -> Reactions:
-        if platform_wrench_frame not in PLATFORM_WRENCH_FRAMES:
-            raise InputError(f'unknown platform_wrench_frame {platform_wrench_frame!r}: '
-                             f'expected one of {", ".join(PLATFORM_WRENCH_FRAMES)}')
-        inertia = None
-        if motion is not None:  # d'Alembert: the inertia wrenches are loads like any other
-            inertia = inertia_loads(self.geometry, state,
-                                    motion_of(self.geometry, state, motion[0], motion[1]))
-        loads = gather_loads(self.geometry, state, platform_wrench=platform,
-                             platform_wrench_frame=platform_wrench_frame, body_wrenches=bodies,
-                             inertia=inertia)
-        return solve_decoupled(self.geometry, state, loads)
-
 
 def _as_floats(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
     try:
@@ -320,7 +344,53 @@ def _as_floats(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArra
     return array
 
 
-_MOTION = ('leg_rates', 'leg_accelerations')
+def _fill(name: str, buffer: FloatArray, value: ArrayLike | None) -> None:
+    """Copy one sample's vector (zero for None) into its buffer, checking its shape."""
+    if value is None:
+        buffer[:] = 0.0
+    elif type(value) in (tuple, list) and len(value) == buffer.shape[0]:  # type: ignore
+        try:  # a cycle's own floats: no intermediate array
+            buffer[:] = value
+        except (TypeError, ValueError) as err:
+            raise InputError(f'`{name}` must be numbers, got {value!r}') from err
+    else:
+        buffer[:] = _as_floats(name, value, buffer.shape)
+
+
+_FRAME_INDEX = {name: k for k, name in enumerate(PLATFORM_WRENCH_FRAMES)}
+
+
+def _frame_index(name: str) -> int:
+    try:
+        return _FRAME_INDEX[name]
+    except (KeyError, TypeError):
+        raise InputError(f'unknown platform_wrench_frame {name!r}: expected one of '
+                         f'{", ".join(PLATFORM_WRENCH_FRAMES)}') from None
+
+
+def _body_index(name: str) -> int:
+    try:
+        return BODY_NAMES.index(name)
+    except ValueError:
+        raise InputError(f'unknown body {name!r}: expected one of '
+                         f'{", ".join(BODY_NAMES)}') from None
+
+
+def _rows(wrenches: FloatArray) -> FloatArray:
+    """(N, 6) wrenches as the batch kernel takes them: one row when all are the same."""
+    if wrenches.strides[0] == 0:  # (6,) broadcast by check_wrenches
+        wrenches = wrenches[:1]
+    return _for_kernel(wrenches)
+
+
+def _for_kernel(array: ArrayLike) -> FloatArray:
+    """
+    Float64, C-contiguous and writeable: the one array type the kernels are compiled for.
+
+    Numba compiles afresh for another layout, and a read-only array (a broadcast, say)
+    is another type to it: the first call with one would pay seconds of compilation.
+    """
+    return np.require(array, dtype=np.float64, requirements=['C_CONTIGUOUS', 'WRITEABLE'])
 
 
 def _shown(values: FloatArray) -> str:
@@ -332,85 +402,3 @@ def _finite_scalar(name: str, value: Any) -> float:
     if not math.isfinite(number):
         raise InputError(f'`{name}` must be finite, got {number}')
     return number
-
-
-def _pose_deviation(state: LegState, poses: Poses) -> float:
-    """Largest difference of c (m) and of the platform normal (rad) between two poses."""
-    asked = list(poses.position[0]) + list(poses.rotation[0][:, 2])
-    solved = list(state.position) + list(state.normal)
-    return max(abs(float(x) - float(y)) for x, y in zip(solved, asked))
-
-
-def _single_loads(platform_wrench: ArrayLike | None,
-                  body_wrenches: Mapping[str, ArrayLike] | None, leg_rates: ArrayLike | None,
-                  leg_accelerations: ArrayLike | None,
-                  ) -> tuple[list[float] | None, dict[str, list[float]], list[list[float]] | None]:
-    """One sample's loads, checked: platform wrench, body wrenches, leg motion."""
-    platform = None
-    if platform_wrench is not None:
-        platform = _finite('platform_wrench',
-                           check_wrenches('platform_wrench', platform_wrench, None))
-    bodies = {name: _finite(f'body_wrenches[{name!r}]', wrench)
-              for name, wrench in _check_bodies(body_wrenches, None).items()}
-    return platform, bodies, _single_motion(leg_rates, leg_accelerations)
-
-
-def _single_motion(rates: ArrayLike | None,
-                   accelerations: ArrayLike | None) -> list[list[float]] | None:
-    """One sample's leg rates and accelerations as floats, zero for the one not given."""
-    if rates is None and accelerations is None:
-        return None
-    values = []
-    for name, x in zip(_MOTION, (rates, accelerations)):
-        if x is None:
-            values.append([0.0, 0.0, 0.0])
-        elif isinstance(x, (tuple, list)) and len(x) == 3 and type(x[0]) is type(
-                x[1]) is type(x[2]) is float and math.isfinite(x[0] + x[1] + x[2]):
-            values.append(list(x))  # a cycle's own finite floats: no NumPy round trip
-        else:
-            values.append(_finite(name, _as_floats(name, x, (3,))))
-    return values
-
-
-def _motion_inputs(rates: ArrayLike | None, accelerations: ArrayLike | None,
-                   count: int) -> tuple[FloatArray, FloatArray] | None:
-    """N samples' leg rates and accelerations as arrays, zero for the one not given."""
-    if rates is None and accelerations is None:
-        return None
-    values = [np.zeros((count, 3)) if x is None else _as_floats(name, x, (-1, 3))
-              for name, x in zip(_MOTION, (rates, accelerations))]
-    for name, x in zip(_MOTION, values):
-        if x.shape[0] != count:
-            raise InputError(f'Expected `{name}` to have shape (N, 3) with N = {count}, '
-                             f'got {x.shape}.')
-    return values[0], values[1]
-
-
-def _finite(name: str, array: FloatArray) -> list[float]:
-    """Return the values as floats (single-sample components), if all are finite."""
-    values = array.tolist()
-    if not all(map(math.isfinite, values)):
-        raise InputError(f'`{name}` must be finite, got {values}')
-    return values  # type: ignore[no-any-return]
-
-
-def _check_bodies(body_wrenches: Mapping[str, ArrayLike] | None,
-                  count: int | None) -> dict[str, FloatArray]:
-    checked = {}
-    for name, wrench in (body_wrenches or {}).items():
-        if name not in BODY_NAMES:
-            raise InputError(f'unknown body {name!r}: expected one of {", ".join(BODY_NAMES)}')
-        checked[name] = check_wrenches(f'body_wrenches[{name!r}]', wrench, count)
-    return checked
-
-
-def _columns(array: FloatArray) -> list[FloatArray]:
-    """(N, k) -> k contiguous (N,) components."""
-    return list(np.ascontiguousarray(np.asarray(array).T))
-
-
-def _take(geometry: Geometry, state: LegState, index: FloatArray) -> LegState:
-    """Keep the samples ``index`` of a batch state."""
-    lengths = [x[index] for x in state.lengths]
-    angles = [x[index] for x in state.leg_angles]
-    return complete_leg_state(geometry, lengths, angles, ARRAY)

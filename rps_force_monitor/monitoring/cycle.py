@@ -271,11 +271,6 @@ class MonitorCycle:
                     outcomes[k] = Refused(item.stamp_ns, _SAMPLE_REFUSAL[status],
                                           f'batch status {status.name.lower()}')
                     continue
-                outcomes[k] = Solved(item.stamp_ns, item.positions, item.velocities, Solution(
-                    lengths=batch.lengths[row], actuator_forces=batch.actuator_forces[row],
-                    spherical=batch.spherical[row], prismatic=batch.prismatic[row],
-                    revolute=batch.revolute[row], position=batch.position[row],
-                    orientation_xyzw=batch.orientation_xyzw[row],
-                    condition_number=float(batch.condition_number[row]),
-                    residual=float(batch.residual[row]), leg_angles=batch.leg_angles[row]))
+                outcomes[k] = Solved(item.stamp_ns, item.positions, item.velocities,
+                                     batch.solution(row))
         return outcomes  # type: ignore[return-value]

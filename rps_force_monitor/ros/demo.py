@@ -87,6 +87,13 @@ def main(argv: list[str] | None = None) -> int:
 
     config = share_directory() / 'config' / 'paper_3rps.yaml'
     mechanism = Mechanism.from_params_file(config)
+    # Compile the kernels into their cache now (the first run after an install takes tens
+    # of seconds), so that the monitor starts from the cache within the wait below.
+    print('rps-force-demo: preparing the compiled kernels', flush=True)
+    seconds = mechanism.warm_up(batch=False)
+    if seconds > 2.0:
+        print(f'rps-force-demo: compiled them in {seconds:.0f} s, once for this install',
+              flush=True)
     namespace = f'/rps_demo_{os.getpid()}'
     ratings = [arg for name, value in RATINGS.items()
                for arg in ('-p', f'{name}_rating:={value}')]

@@ -31,6 +31,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rps_force_monitor.cli.arguments import UsageError
+from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved
@@ -162,6 +163,12 @@ class ForceMonitorNode(Node):
         self.config = MonitorConfig.from_params(params)
         self._check_qos_overrides(['joint_states', 'platform_wrench'])
         self.mechanism = Mechanism(mechanism_config)
+        # Compile (or load from the cache) before subscribing: no cycle pays for it, and no
+        # input queues up behind it.
+        ready = self.mechanism.warm_up(batch=False)
+        cache = cache_directory()
+        self.get_logger().info(f'compiled kernels ready in {ready:.2f} s ' + (
+            f'(cache {cache})' if cache else '(no cache: compiled in memory)'))
         self.cycle = MonitorCycle(self.mechanism, self.config)
         self.diagnostics = MonitorDiagnostics(
             self.config, name=self.get_fully_qualified_name(),

@@ -1,0 +1,110 @@
+"""
+Compiled kernels: one source, run by Numba in nopython mode or as plain Python.
+
+The per-sample arithmetic (forward kinematics, loads, motion and inertia, the
+decoupled solve) is written once over floats, tuples and small arrays, and the
+decorators here compile it. With ``NUMBA_DISABLE_JIT=1`` the same functions run as
+plain Python (the test suite runs the core tests both ways).
+
+Compiled code is cached on disk, so that only the first start after an install pays
+for compilation. Numba invalidates a cached function when its own file changes but
+not when a kernel it calls from another file does; so every kernel of the package is
+cached in a folder named after a hash of the core's sources and the versions of
+Python and Numba: any change to any of them compiles afresh. The folder is
+``$RPS_FORCE_MONITOR_CACHE`` when set, else ``rps_force_monitor`` in the user's cache
+folder (``$XDG_CACHE_HOME`` or ``~/.cache``). Where it cannot be written (a read-only
+home, say), the kernels are compiled in memory at every start, and a warning says so
+once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import hashlib
+import os
+from pathlib import Path
+import sys
+import tempfile
+from typing import Any, TypeVar
+import warnings
+
+import numba
+
+__all__ = ['CACHE_ENVIRONMENT', 'JIT_ENABLED', 'CacheWarning', 'cache_directory', 'kernel',
+           'parallel_kernel', 'parallel_range']
+
+F = TypeVar('F', bound=Callable[..., Any])
+
+CACHE_ENVIRONMENT = 'RPS_FORCE_MONITOR_CACHE'
+JIT_ENABLED = not numba.config.DISABLE_JIT  # type: ignore[attr-defined]
+# Iterations a parallel kernel spreads over its threads (plain range when interpreted).
+parallel_range = numba.prange
+
+
+class CacheWarning(UserWarning):
+    """The compiled kernels cannot be cached on disk: every start compiles them again."""
+
+
+def _source_key() -> str:
+    """Hash the core's sources and the versions that decide what Numba compiles."""
+    digest = hashlib.sha256(f'{sys.version} numba {numba.__version__}'.encode())
+    for path in sorted(Path(__file__).parent.glob('*.py')):
+        digest.update(path.name.encode() + b'\0' + path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _find_cache_directory() -> tuple[Path | None, str]:
+    root = os.environ.get(CACHE_ENVIRONMENT)
+    if root:
+        base = Path(root)
+    else:
+        base = Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache') / (
+            'rps_force_monitor')
+    path = base / _source_key()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=path).close()  # writable, not only present
+    except OSError as err:
+        return None, f'{path}: {err.strerror or err}'
+    return path, ''
+
+
+_CACHE, _CACHE_PROBLEM = _find_cache_directory() if JIT_ENABLED else (None, '')
+if JIT_ENABLED and _CACHE is None:
+    warnings.warn(
+        f'rps_force_monitor cannot cache its compiled kernels ({_CACHE_PROBLEM}): they are '
+        f'compiled at every start instead, which takes seconds; set {CACHE_ENVIRONMENT} to a '
+        'writable folder to keep them', CacheWarning, stacklevel=2)
+
+
+def cache_directory() -> Path | None:
+    """Return the folder the compiled kernels are cached in, or None when there is none."""
+    return _CACHE
+
+
+def _compile(function: F, **options: Any) -> F:
+    if not JIT_ENABLED:
+        return function
+    # error_model 'numpy': a division by zero gives inf or NaN, as NumPy's, without a check
+    # on every division; the kernels test what they divide by where it matters.
+    options.update(nogil=True, error_model='numpy')
+    if _CACHE is None:
+        return numba.njit(**options)(function)  # type: ignore[no-any-return]
+    # Numba's user-provided cache locator reads its folder when a function is decorated.
+    config: Any = numba.config  # type: ignore[attr-defined]
+    saved = config.CACHE_DIR
+    config.CACHE_DIR = str(_CACHE)
+    try:
+        return numba.njit(cache=True, **options)(function)  # type: ignore[no-any-return]
+    finally:
+        config.CACHE_DIR = saved
+
+
+def kernel(function: F) -> F:
+    """Compile a per-sample function (or return it as it is when the JIT is disabled)."""
+    return _compile(function)
+
+
+def parallel_kernel(function: F) -> F:
+    """Compile a function whose :data:`parallel_range` loops run over all the cores."""
+    return _compile(function, parallel=True)

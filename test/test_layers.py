@@ -28,7 +28,8 @@ def _loaded(*modules: str) -> set[str]:
     ('rps_force_monitor.core.mechanism', 'rps_force_monitor.core.full_system',
      'rps_force_monitor.core.mobility'),
     ('rps_force_monitor.monitoring.cycle', 'rps_force_monitor.monitoring.diagnostics',
-     'rps_force_monitor.monitoring.messages', 'rps_force_monitor.monitoring.rates'),
+     'rps_force_monitor.monitoring.messages', 'rps_force_monitor.monitoring.rates',
+     'rps_force_monitor.monitoring.wire'),
     ('rps_force_monitor.params.records', 'rps_force_monitor.params.validation'),
     ('rps_force_monitor.cli.solve',),
 ], ids=['facade', 'core', 'monitoring', 'params', 'solve'])

@@ -1,0 +1,425 @@
+"""
+The outputs of a solved cycle as serialised CDR, written into templates (docs/interfaces.md).
+
+ROS-free: the serialiser and the deserialiser are callables (rclpy's
+``serialize_message`` and ``deserialize_message`` in the node; rosbags' CDR functions
+can be given as well), and the messages are built by
+:func:`~rps_force_monitor.monitoring.messages.output_messages`, the same function
+that builds the message objects, so the layout and the content of the bytes cannot
+drift from them.
+
+At construction, for each layout of each output (``actuator_forces`` with and without
+echoed velocities, each reaction, ``platform_pose``), a reference cycle whose every
+number is a distinct sentinel is laid out and serialised, and the byte offset of each
+sentinel is found (exactly once, else :class:`TemplateError`). The serialised
+reference is walked field by field as CDR lays it out, so that its alignment padding,
+which serialisers leave as their buffer held it, can be zeroed and anything past its
+last field cut off: that is the template, and the offsets are where each cycle's
+numbers go. The templates are then checked with a second cycle of ordinary values:
+their bytes must equal the serialiser's for that cycle's message objects, padding
+aside, and deserialise back to the same fields. Each cycle then copies its numbers
+into a preallocated buffer holding every template back to back, in one gather, and
+cuts the bytes of the topics asked for out of it.
+"""
+
+from __future__ import annotations
+
+import array
+from collections.abc import Callable, Sequence
+import dataclasses
+import struct
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from rps_force_monitor.core.results import Solution
+from rps_force_monitor.errors import RpsForceMonitorError
+from rps_force_monitor.monitoring.cycle import Solved
+from rps_force_monitor.monitoring.messages import (
+    cycle_outputs, MessageTypes, output_messages, OUTPUT_TOPICS)
+
+__all__ = ['ALL_OUTPUTS', 'OutputWire', 'TemplateError']
+
+ALL_OUTPUTS = (1 << len(OUTPUT_TOPICS)) - 1  # a ``wanted`` mask: bit i is OUTPUT_TOPICS[i]
+
+# Where each number of a cycle sits in the per-cycle source vector (one 8-byte word each).
+# Word 0 is the stamp: builtin_interfaces/Time's sec (int32) then nanosec (uint32), which
+# CDR writes as one 8-aligned word at the start of every message body.
+_STAMP = 0
+_FIELDS: tuple[tuple[str, int, tuple[int, ...]], ...] = (
+    ('positions', 1, (3,)), ('velocities', 4, (3,)), ('actuator_forces', 7, (3,)),
+    ('spherical', 10, (3, 3)), ('prismatic', 19, (3, 6)), ('revolute', 37, (3, 6)),
+    ('position', 55, (3,)), ('orientation_xyzw', 58, (4,)))
+_WORDS = 62
+_VELOCITIES = range(4, 7)
+_OTHERS = 10  # words from here on are the reactions' and the pose's
+
+_CDR_LE = b'\x00\x01\x00\x00'  # the encapsulation header of little-endian plain CDR
+_HEADER = len(_CDR_LE)
+_BILLION = 1_000_000_000
+_INT32 = 1 << 31
+
+# The reference cycle's stamp: distinct bytes, a valid int32 sec and nanosec < 10**9.
+_STAMP_SEC = 0x3A5CE1F7
+_STAMP_NANOSEC = 0x2F1D9B63
+# A second cycle, of ordinary values, checks the templates.
+_CHECK_STAMP_NS = 1_718_000_000 * _BILLION + 123_456_789
+_CHECK_SEED = 20240607
+
+
+def _sentinels() -> npt.NDArray[np.float64]:
+    """
+    Return one sentinel per source word (word 0, the stamp's, unused).
+
+    Finite float64s of one binade whose 52 mantissa bits are a multiplicative hash of
+    the word's index, so that no two share a byte pattern with each other or with what
+    else a message holds (lengths, ASCII names, zeros).
+    """
+    mantissas = [((k * 0x9E3779B97F4A7C15) >> 12) & ((1 << 52) - 1) for k in range(_WORDS)]
+    bits = np.array([0x4000_0000_0000_0000 | m for m in mantissas], dtype='<u8')
+    return bits.view('<f8')
+
+
+def _word_names() -> list[str]:
+    names = ['stamp']
+    for field, _, shape in _FIELDS:
+        names += [f'{field}[{", ".join(map(str, index))}]' for index in np.ndindex(*shape)]
+    return names
+
+
+class TemplateError(RpsForceMonitorError):
+    """A serialiser whose output cannot be made a template, or whose template fails its check."""
+
+
+def _solved(values: npt.NDArray[np.float64], stamp_ns: int, velocities: bool) -> Solved:
+    """Make a cycle of the numbers in ``values``, laid out as the source vector."""
+    def field(name: str) -> npt.NDArray[np.float64]:
+        _, start, shape = next(f for f in _FIELDS if f[0] == name)
+        return values[start:start + int(np.prod(shape))].reshape(shape).copy()
+
+    solution = Solution(
+        lengths=np.ones(3), actuator_forces=field('actuator_forces'),
+        spherical=field('spherical'), prismatic=field('prismatic'), revolute=field('revolute'),
+        position=field('position'), orientation_xyzw=field('orientation_xyzw'),
+        condition_number=1.0, residual=0.0, leg_angles=np.zeros(3))
+    return Solved(stamp_ns=stamp_ns,
+                  positions=tuple(field('positions').tolist()),  # type: ignore[arg-type]
+                  velocities=(tuple(field('velocities').tolist())  # type: ignore[arg-type]
+                              if velocities else None),
+                  solution=solution)
+
+
+def _occurrences(data: bytes, pattern: bytes) -> list[int]:
+    found: list[int] = []
+    start = data.find(pattern)
+    while start >= 0:
+        found.append(start)
+        start = data.find(pattern, start + 1)
+    return found
+
+
+def _field_names(msg: Any) -> list[str] | None:
+    """Return the fields of an rclpy or a rosbags message; None for anything else."""
+    if dataclasses.is_dataclass(msg) and not isinstance(msg, type):
+        # rosbags declares __msgtype__ among them; a ROS field name starts with a letter.
+        return [f.name for f in dataclasses.fields(msg) if f.name[0].isalpha()]
+    fields = getattr(type(msg), 'get_fields_and_field_types', None)
+    return list(fields()) if fields is not None else None
+
+
+def _differences(expected: Any, got: Any, path: str) -> list[str]:
+    """Name every field where ``got`` differs from ``expected`` (floats compared exactly)."""
+    names = _field_names(expected)
+    if names is not None:
+        if _field_names(got) != names:
+            return [f'{path} (a {type(got).__name__})']
+        return [d for name in names
+                for d in _differences(getattr(expected, name), getattr(got, name),
+                                      f'{path}.{name}')]
+    if isinstance(expected, (str, bytes)):
+        return [] if isinstance(got, type(expected)) and got == expected else [path]
+    if isinstance(expected, (int, float)):
+        return [] if isinstance(got, (int, float)) and got == expected else [path]
+    try:
+        expected, got = list(expected), list(got)
+    except TypeError:
+        return [] if expected == got else [path]
+    if len(expected) != len(got):
+        return [f'{path} (length {len(got)}, expected {len(expected)})']
+    return [d for k, (e, g) in enumerate(zip(expected, got))
+            for d in _differences(e, g, f'{path}[{k}]')]
+
+
+class _Walk:
+    """
+    Explain a serialiser's bytes for a message, field by field, as XCDR1 lays them out.
+
+    CDR leaves alignment padding undefined, and serialisers leave it as their buffer
+    held it: rclpy's ``serialize_message`` returns heap garbage there (and, for a
+    JointState, 8 bytes of it past the end), where publishing the message object
+    writes zeros. So every byte must be explained: strings (length, UTF-8, NUL) and
+    sequence counts at 4-byte boundaries, float64s at 8-byte boundaries, the stamp's
+    two 32-bit integers where its sentinel was found, all with the bytes the message's
+    values encode to; what lies between is padding, and the message ends after its
+    last field. Anything else (another type, another encoding) is a TemplateError.
+    """
+
+    def __init__(self, data: bytes, topic: str, stamp: int) -> None:
+        self.data, self.topic, self.stamp = data, topic, stamp
+        self.pos = _HEADER
+        self.padding: list[int] = []
+
+    def _align(self, size: int) -> None:
+        aligned = self.pos + (_HEADER - self.pos) % size
+        self.padding.extend(range(self.pos, aligned))
+        self.pos = aligned
+
+    def _expect(self, size: int, encoded: bytes, what: str) -> None:
+        self._align(size)
+        found = self.data[self.pos:self.pos + len(encoded)]
+        if found != encoded:
+            raise TemplateError(f'{self.topic}: {what} expected at byte {self.pos} as '
+                                f'{encoded.hex()}, the serialiser wrote {found.hex()}')
+        self.pos += len(encoded)
+
+    def field(self, value: Any, path: str) -> None:
+        names = _field_names(value)
+        if names is not None:
+            for name in names:
+                self.field(getattr(value, name), f'{path}.{name}')
+        elif isinstance(value, str):
+            encoded = value.encode()
+            self._expect(4, struct.pack('<I', len(encoded) + 1) + encoded + b'\0', path)
+        elif isinstance(value, float):
+            self._expect(8, struct.pack('<d', value), path)
+        elif isinstance(value, int) and not isinstance(value, bool):
+            # Only the stamp's sec (int32) and nanosec (uint32) are integers here; their
+            # width is known from where the stamp's sentinel was found.
+            self._align(4)
+            if not self.stamp <= self.pos < self.stamp + 8:
+                raise TemplateError(f'{self.topic}: {path} is an integer outside the stamp: '
+                                    'no template can place it')
+            self._expect(4, struct.pack('<i' if self.pos == self.stamp else '<I', value), path)
+        elif isinstance(value, (list, tuple, array.array, np.ndarray)):
+            self._expect(4, struct.pack('<I', len(value)), f'{path} (its length)')
+            for k, item in enumerate(value):
+                self.field(item, f'{path}[{k}]')
+        else:
+            raise TemplateError(f'{self.topic}: {path} is a {type(value).__name__}: no '
+                                'template can place it')
+
+
+@dataclasses.dataclass(frozen=True)
+class _Template:
+    """Where one layout of one topic sits in the buffer, and what each cycle writes into it."""
+
+    start: int  # byte offset in the buffer, 4 mod 8: the body's 8-aligned words are aligned
+    size: int
+    words: tuple[tuple[int, int], ...]  # (source word, buffer word) of every number
+    padding: tuple[int, ...]  # offsets in the template where the serialiser's bytes were zeroed
+
+
+@dataclasses.dataclass(frozen=True)
+class _Plan:
+    """What one cycle of one layout, for one set of wanted topics, writes and cuts out."""
+
+    joints: bool  # whether any of words 1 to 9 is used
+    others: bool  # whether any word from _OTHERS on is used
+    sources: npt.NDArray[np.intp]
+    destinations: npt.NDArray[np.intp]
+    views: tuple[tuple[int, memoryview], ...]  # (index in OUTPUT_TOPICS, template bytes)
+
+
+_Serialised = tuple[bytes, tuple[tuple[int, int], ...], tuple[int, ...]]
+
+
+class OutputWire:
+    """
+    Serialise the outputs of solved cycles through templates checked against a serialiser.
+
+    ``types`` are the message constructors :func:`output_messages` builds with,
+    ``serialise(msg)`` returns the CDR bytes of a message (its 4-byte encapsulation
+    header first) and ``deserialise(data, msg_type)`` reads them back as a
+    ``msg_type``. Construction raises :class:`TemplateError` when the serialiser is not
+    little-endian CDR, when a number's sentinel or the stamp's is not found exactly
+    once, when the serialiser's bytes do not read back as their message, or when the
+    templates filled with a second cycle differ from the serialiser's bytes for it
+    (padding aside) or do not deserialise to the same fields.
+    """
+
+    def __init__(self, types: MessageTypes, serialise: Callable[[Any], bytes],
+                 deserialise: Callable[[bytes, Any], Any], actuator_joints: Sequence[str],
+                 frame_prefix: str = '') -> None:
+        self._joints = tuple(actuator_joints)
+        self._prefix = frame_prefix
+        sentinels = _sentinels()
+        indices: dict[_Serialised, int] = {}
+        layouts: dict[tuple[bool, int], int] = {}
+        for velocities in (True, False):
+            serialised = self._serialised(types, serialise, deserialise, sentinels, velocities)
+            for topic, template in enumerate(serialised):
+                layouts[velocities, topic] = indices.setdefault(template, len(indices))
+        # Every template starts at 4 mod 8, so that its body's float64s are aligned words.
+        starts, end = [], 0
+        for data, _, _ in indices:
+            start = end + (_HEADER - end) % 8
+            starts.append(start)
+            end = start + len(data)
+        self._buffer = np.zeros((end + 7) // 8, dtype='<u8')
+        octets = self._buffer.view(np.uint8)
+        unique = list(indices)
+        for (data, _, _), start in zip(unique, starts):
+            octets[start:start + len(data)] = np.frombuffer(data, dtype=np.uint8)
+        self._octets = memoryview(octets)  # type: ignore[arg-type]
+        self._templates: dict[tuple[bool, int], _Template] = {}
+        for key, index in layouts.items():
+            data, words, padding = unique[index]
+            start = starts[index]
+            self._templates[key] = _Template(
+                start, len(data), tuple((w, (start + offset) // 8) for w, offset in words),
+                padding)
+        self._source = np.zeros(_WORDS, dtype='<f8')
+        self._source_words = self._source.view('<u8')
+        views = {name: self._source[start:start + int(np.prod(shape))].reshape(shape)
+                 for name, start, shape in _FIELDS}
+        self._others = tuple(views[name] for name in (
+            'spherical', 'prismatic', 'revolute', 'position', 'orientation_xyzw'))
+        self._plans: dict[tuple[bool, int], _Plan] = {}
+        self._check(types, serialise, deserialise)
+
+    def _serialised(self, types: MessageTypes, serialise: Callable[[Any], bytes],
+                    deserialise: Callable[[bytes, Any], Any], sentinels: npt.NDArray[np.float64],
+                    velocities: bool) -> list[_Serialised]:
+        """Serialise the sentinel cycle; return each topic's template, (word, offset)s, padding."""
+        names = _word_names()
+        stamp = np.array([_STAMP_SEC | _STAMP_NANOSEC << 32], dtype='<u8').tobytes()
+        wanted = [k for k in range(1, _WORDS) if velocities or k not in _VELOCITIES]
+        solved = _solved(sentinels, _STAMP_SEC * _BILLION + _STAMP_NANOSEC, velocities)
+        messages = output_messages(types, cycle_outputs(solved, self._joints, self._prefix))
+        if [topic for topic, _ in messages] != list(OUTPUT_TOPICS):
+            raise TemplateError(f'output_messages gave topics {[t for t, _ in messages]}, '
+                                f'expected {list(OUTPUT_TOPICS)}')
+        layout = 'with' if velocities else 'without'
+        located: list[tuple[str, Any, bytes, list[tuple[int, int]]]] = []
+        found: dict[int, list[tuple[str, int]]] = {k: [] for k in wanted}
+        for topic, msg in messages:
+            data = bytes(serialise(msg))
+            if data[:_HEADER] != _CDR_LE:
+                raise TemplateError(f'{topic}: the serialiser wrote encapsulation '
+                                    f'{data[:_HEADER].hex()}, not little-endian CDR '
+                                    f'({_CDR_LE.hex()})')
+            at = _occurrences(data, stamp)
+            if len(at) != 1:
+                raise TemplateError(f'{topic} ({layout} velocities): the stamp sentinel occurs '
+                                    f'{len(at)} times in its serialised bytes, expected once')
+            words = [(_STAMP, at[0])]
+            for k in wanted:
+                for offset in _occurrences(data, sentinels[k:k + 1].tobytes()):
+                    found[k].append((topic, offset))
+                    words.append((k, offset))
+            for word, offset in words:
+                if (offset - _HEADER) % 8:
+                    raise TemplateError(f'{topic}: {names[word]} at byte {offset}, not on an '
+                                        '8-byte boundary of the CDR body')
+            located.append((topic, msg, data, words))
+        for k, places in found.items():
+            if len(places) != 1:
+                where = ', '.join(f'{t} byte {o}' for t, o in places) or 'nowhere'
+                raise TemplateError(f'the sentinel of {names[k]} occurs {len(places)} times in '
+                                    f'the serialised outputs ({layout} velocities: {where}), '
+                                    'expected exactly once')
+        out = []
+        for topic, msg, data, words in located:
+            walk = _Walk(data, topic, stamp=words[0][1])
+            walk.field(msg, topic)
+            template = bytearray(data[:walk.pos])
+            for k in walk.padding:
+                template[k] = 0
+            wrong = _differences(msg, deserialise(bytes(template), type(msg)), topic)
+            if wrong:
+                raise TemplateError(f'{topic}: the template deserialises with other values in '
+                                    f'{", ".join(wrong)}')
+            out.append((bytes(template), tuple(words), tuple(walk.padding)))
+        return out
+
+    def _check(self, types: MessageTypes, serialise: Callable[[Any], bytes],
+               deserialise: Callable[[bytes, Any], Any]) -> None:
+        """Fill the templates with a cycle of ordinary values and hold them to the serialiser."""
+        values = np.random.default_rng(_CHECK_SEED).normal(0.0, 50.0, _WORDS)
+        for velocities in (True, False):
+            solved = _solved(values, _CHECK_STAMP_NS, velocities)
+            messages = output_messages(types, cycle_outputs(solved, self._joints, self._prefix))
+            encoded = self.encode(solved)
+            if [OUTPUT_TOPICS[k] for k, _ in encoded] != [t for t, _ in messages]:
+                raise TemplateError(f'the templates gave {[k for k, _ in encoded]}, expected '
+                                    'every output topic')
+            for index, ((topic, msg), (_, data)) in enumerate(zip(messages, encoded)):
+                template = self._templates[velocities, index]
+                expected = bytearray(serialise(msg))
+                for k in template.padding:
+                    expected[k] = 0
+                if data != expected[:template.size]:
+                    first = next((k for k, (a, b) in enumerate(zip(data, expected)) if a != b),
+                                 min(len(data), len(expected)))
+                    raise TemplateError(
+                        f'{topic}: the template filled with a check cycle differs from the '
+                        f"serialiser's bytes from byte {first} on ({len(data)} bytes, the "
+                        f'serialiser {len(expected)})')
+                wrong = _differences(msg, deserialise(data, type(msg)), topic)
+                if wrong:
+                    raise TemplateError(f'{topic}: the filled template deserialises with other '
+                                        f'values in {", ".join(wrong)}')
+
+    def _plan(self, velocities: bool, wanted: int) -> _Plan:
+        sources, destinations, views = [], [], []
+        for topic in range(len(OUTPUT_TOPICS)):
+            if not wanted >> topic & 1:
+                continue
+            template = self._templates[velocities, topic]
+            for source, destination in template.words:
+                sources.append(source)
+                destinations.append(destination)
+            views.append((topic, self._octets[template.start:template.start + template.size]))
+        plan = _Plan(joints=any(0 < k < _OTHERS for k in sources),
+                     others=any(k >= _OTHERS for k in sources),
+                     sources=np.array(sources, dtype=np.intp),
+                     destinations=np.array(destinations, dtype=np.intp), views=tuple(views))
+        self._plans[velocities, wanted] = plan
+        return plan
+
+    def encode(self, solved: Solved, wanted: int = ALL_OUTPUTS) -> list[tuple[int, bytes]]:
+        """
+        Return (index in OUTPUT_TOPICS, CDR bytes) of each wanted output of a solved cycle.
+
+        ``wanted`` is a mask, bit i for ``OUTPUT_TOPICS[i]``; a topic not wanted costs
+        nothing, and the reactions and the pose are not even laid out when none of them
+        is wanted. The bytes are the serialiser's for the message objects
+        :func:`output_messages` builds from :func:`cycle_outputs` of the same cycle,
+        with zero padding.
+        """
+        velocities = bool(solved.velocities)
+        key = velocities, wanted & ALL_OUTPUTS
+        plan = self._plans.get(key) or self._plan(*key)
+        if not plan.views:
+            return []
+        source, solution = self._source, solved.solution
+        if plan.joints:
+            if velocities:
+                source[1:7] = solved.positions + solved.velocities  # type: ignore[operator]
+            else:
+                source[1:4] = solved.positions
+            source[7:10] = solution.actuator_forces
+        if plan.others:
+            spherical, prismatic, revolute, position, orientation = self._others
+            spherical[...] = solution.spherical
+            prismatic[...] = solution.prismatic
+            revolute[...] = solution.revolute
+            position[...] = solution.position
+            orientation[...] = solution.orientation_xyzw
+        sec, nanosec = divmod(solved.stamp_ns, _BILLION)
+        if not -_INT32 <= sec < _INT32:
+            raise ValueError(f'stamp {solved.stamp_ns} ns: seconds out of the int32 range')
+        self._source_words[_STAMP] = (sec & 0xFFFF_FFFF) | nanosec << 32
+        self._buffer[plan.destinations] = self._source_words[plan.sources]
+        return [(topic, bytes(view)) for topic, view in plan.views]

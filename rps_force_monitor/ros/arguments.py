@@ -291,7 +291,8 @@ def _epilog() -> str:
         '      name, /NS/joint_states).',
         '',
         'exit status: 0 stopped by SIGINT or SIGTERM, 1 a bad, missing or unknown parameter,',
-        '2 bad arguments or a parameters file rcl cannot read.',
+        '2 bad arguments or a parameters file rcl cannot read, 3 output templates that cannot',
+        "be built from rclpy's serialiser or fail their check.",
     ]
     return '\n'.join(lines)
 

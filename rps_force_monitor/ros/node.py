@@ -16,7 +16,7 @@ import os
 import re
 import sys
 import tempfile
-from typing import Any
+from typing import Any, Callable
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -30,14 +30,16 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.serialization import deserialize_message, serialize_message
 from rps_force_monitor.cli.arguments import UsageError
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved
 from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics
 from rps_force_monitor.monitoring.messages import (
-    cycle_outputs, CycleOutputs, diagnostics_message, joint_state_input, MessageTypes, pose_frame,
-    reaction_arrows, reaction_frames, time_of, wrench_input)
+    diagnostics_message, joint_state_input, MessageTypes, OUTPUT_TOPICS, reaction_arrows,
+    wrench_input)
+from rps_force_monitor.monitoring.wire import OutputWire, TemplateError
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.tables import (
     MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, ParameterSpec, sensor_frame_parameters)
@@ -71,77 +73,60 @@ class _Publisher:
     A publisher that knows how many subscriptions it has without asking rmw each cycle.
 
     The count follows the publisher's matched events, and :meth:`refresh` (called at
-    the diagnostics rate) reads it afresh in case an event was missed.
+    the diagnostics rate) reads it afresh in case an event was missed; ``on_change`` is
+    called whenever it is set.
     """
 
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> None:
         self.subscriptions = 0
+        self.on_change: Callable[[], None] = lambda: None
         self.publisher = node.create_publisher(
             msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=self._matched))
         self.refresh()
 
     def _matched(self, info: Any) -> None:
         self.subscriptions = info.current_count
+        self.on_change()
 
     def refresh(self) -> None:
         self.subscriptions = self.publisher.get_subscription_count()
+        self.on_change()
 
 
-class _OutputMessages:
+class _Outputs:
     """
-    One message per output topic, refilled and published every cycle.
+    The eleven output topics, published as serialised CDR cut from templates.
 
-    Filling an rclpy message costs a fraction of constructing one (whose every field
-    default is built first), and publish() serialises at once, so reuse is safe. The
-    frame ids and joint names never change: they are set here once. A topic nobody
-    subscribes to is not serialised at all, and its content not even laid out: with
-    volatile durability no late joiner could receive it anyway.
+    :class:`~rps_force_monitor.monitoring.wire.OutputWire` builds the templates from
+    rclpy's own serialisation of the messages ``output_messages`` builds (as the replay
+    does), checks them at start-up, and each cycle writes the numbers into them: the
+    bytes publishing those message objects would send, without building or serialising
+    any message. ``wanted`` has bit i set when ``OUTPUT_TOPICS[i]`` has a subscriber: a
+    topic nobody subscribes to is not serialised, and the reactions and the pose are not
+    even laid out when nobody takes any of them (with volatile durability no late joiner
+    could receive them anyway).
     """
 
     def __init__(self, node: Node, config: MonitorConfig, qos: QoSProfile) -> None:
-        self.joint_states = JointState(name=list(config.actuator_joints))
-        self.joint_publisher = _Publisher(node, JointState, 'actuator_forces', qos)
-        self.wrenches = []
-        for topic, frame_id, _, _ in reaction_frames(config.frame_prefix):
-            msg = WrenchStamped()
-            msg.header.frame_id = frame_id
-            self.wrenches.append((msg, _Publisher(node, WrenchStamped, topic, qos)))
-        self.pose = PoseStamped()
-        self.pose.header.frame_id = pose_frame(config.frame_prefix)
-        self.pose_publisher = _Publisher(node, PoseStamped, 'platform_pose', qos)
-        self.publishers = [self.joint_publisher, self.pose_publisher] + [
-            publisher for _, publisher in self.wrenches]
+        self.wire = OutputWire(RCLPY_TYPES, serialize_message, deserialize_message,
+                               config.actuator_joints, config.frame_prefix)
+        types = {'actuator_forces': JointState, 'platform_pose': PoseStamped}
+        self.publishers = [_Publisher(node, types.get(topic, WrenchStamped), topic, qos)
+                           for topic in OUTPUT_TOPICS]
+        self._publish = [publisher.publisher.publish for publisher in self.publishers]
+        self.wanted = 0
+        for publisher in self.publishers:
+            publisher.on_change = self._count
+        self._count()
 
-    def wanted(self) -> tuple[bool, bool]:
-        """Say whether anybody takes actuator_forces, and anybody any other output."""
-        return (self.joint_publisher.subscriptions > 0, self.pose_publisher.subscriptions > 0
-                or any(publisher.subscriptions for _, publisher in self.wrenches))
+    def _count(self) -> None:
+        self.wanted = sum(1 << k for k, publisher in enumerate(self.publishers)
+                          if publisher.subscriptions)
 
-    def publish(self, outputs: CycleOutputs) -> None:
-        stamp = time_of(Time, outputs.stamp_ns)
-        if self.joint_publisher.subscriptions:
-            joints = self.joint_states
-            joints.header.stamp = stamp
-            joints.position = array.array('d', outputs.positions)
-            joints.velocity = array.array('d', outputs.velocities)
-            joints.effort = array.array('d', outputs.efforts)
-            self.joint_publisher.publisher.publish(joints)
-        for (msg, publisher), reaction in zip(self.wrenches, outputs.reactions):
-            if not publisher.subscriptions:
-                continue
-            msg.header.stamp = stamp
-            force, torque = msg.wrench.force, msg.wrench.torque
-            force.x, force.y, force.z = reaction.force
-            torque.x, torque.y, torque.z = reaction.torque
-            publisher.publisher.publish(msg)
-        if not self.pose_publisher.subscriptions:
-            return
-        pose = self.pose
-        pose.header.stamp = stamp
-        position, orientation = pose.pose.position, pose.pose.orientation
-        position.x, position.y, position.z = outputs.position
-        orientation.x, orientation.y, orientation.z, orientation.w = outputs.orientation_xyzw
-        self.pose_publisher.publisher.publish(pose)
+    def publish(self, solved: Solved) -> None:
+        publish = self._publish
+        for topic, data in self.wire.encode(solved, self.wanted):
+            publish[topic](data)
 
 
 def _range_text(spec: ParameterSpec) -> str:
@@ -170,7 +155,7 @@ class ForceMonitorNode(Node):
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         overrides = QoSOverridingOptions.with_default_policies()
-        self.outputs = _OutputMessages(self, self.config, reliable)
+        self.outputs = _Outputs(self, self.config, reliable)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                            reliable)
         self.marker_publisher = (self.create_publisher(MarkerArray, 'reaction_markers', reliable)
@@ -285,10 +270,8 @@ class ForceMonitorNode(Node):
             self.get_logger().error(f'joint_states: {err}', throttle_duration_sec=1.0)
             return
         if isinstance(outcome, Solved):  # publish first: the bookkeeping can wait
-            joints, others = self.outputs.wanted()
-            if joints or others:
-                self.outputs.publish(cycle_outputs(outcome, self.config.actuator_joints,
-                                                   self.config.frame_prefix, reactions=others))
+            if self.outputs.wanted:
+                self.outputs.publish(outcome)
             if self.marker_publisher is not None:
                 self.marker_publisher.publish(self._markers(outcome, msg.header))
         else:
@@ -326,7 +309,8 @@ def main(args: list[str] | None = None) -> int:
 
     ``args`` is an ``argv`` (the program first), ``sys.argv`` by default. Exit status
     1: a bad, missing or unknown parameter; 2: bad arguments or a parameters file rcl
-    cannot read. Every refusal is one ``ERROR:`` line.
+    cannot read; 3: output templates that cannot be built from rclpy's serialiser or
+    fail their check. Every refusal is one ``ERROR:`` line.
     """
     from rclpy.experimental import EventsExecutor
 
@@ -358,6 +342,10 @@ def main(args: list[str] | None = None) -> int:
         print(f'ERROR: {err}', file=sys.stderr)
         rclpy.try_shutdown()
         return 1
+    except TemplateError as err:  # never expected: this rclpy serialises as no other did
+        print(f'ERROR: the output templates: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 3
     # The EventsExecutor keeps up with 1 kHz where the SingleThreadedExecutor drops
     # inputs (spin_until says how to spin it).
     # Everything built at start-up lives as long as the node: keep it out of the cyclic

@@ -80,7 +80,7 @@ def _wrench_of(msg):
     return np.array([f.x, f.y, f.z, t.x, t.y, t.z])
 
 
-def _assert_cycle_matches(outputs, expected, positions, velocities=None):
+def _assert_cycle_matches(outputs, expected, positions, velocities=None, prefix=''):
     forces = outputs['actuator_forces']
     assert list(forces.name) == ACTUATORS
     np.testing.assert_allclose(forces.position, positions, rtol=0, atol=1e-12)
@@ -91,38 +91,40 @@ def _assert_cycle_matches(outputs, expected, positions, velocities=None):
     for k in range(3):
         limb = f'limb{k + 1}'
         for joint, want, frame in (
-                ('revolute', expected.revolute[k], f'{limb}_leg_base'),
-                ('prismatic', expected.prismatic[k], f'{limb}_leg_base'),
+                ('revolute', expected.revolute[k], f'{prefix}{limb}_leg_base'),
+                ('prismatic', expected.prismatic[k], f'{prefix}{limb}_leg_base'),
                 ('spherical', np.concatenate((expected.spherical[k], [0, 0, 0])),
-                 f'{limb}_leg_top')):
+                 f'{prefix}{limb}_leg_top')):
             msg = outputs[f'reactions/{limb}_{joint}']
             assert msg.header.frame_id == frame
             np.testing.assert_allclose(_wrench_of(msg), want, rtol=0, atol=1e-9 * scale,
                                        err_msg=f'{limb} {joint}')
     pose = outputs['platform_pose']
-    assert pose.header.frame_id == 'base'
+    assert pose.header.frame_id == f'{prefix}base'
     p, q = pose.pose.position, pose.pose.orientation
     np.testing.assert_allclose([p.x, p.y, p.z], expected.position, atol=1e-12)
     np.testing.assert_allclose([q.x, q.y, q.z, q.w], expected.orientation_xyzw, atol=1e-12)
 
 
 def test_outputs_equal_the_api_and_carry_the_input_stamp(monitor, params_file):
-    probe = monitor()
+    """All eleven topics, as the node's templates serialise them, with and without velocities."""
+    probe = monitor('-p', 'frame_prefix:=cell_2/')
     reference = Mechanism.from_params_file(params_file)
     poses = _poses(reference, 15, seed=1)
     rng = np.random.default_rng(2)
     for k in range(15):
-        stamp = 1000 * SECOND + k * 10 * MS
+        stamp = 1000 * SECOND + k * 10 * MS + k  # nanoseconds too
         wrench = rng.normal(0.0, [20, 20, 40, 3, 3, 3])
-        velocities = rng.normal(0.0, 0.01, 3)
+        # Echoed velocities, or none: actuator_forces has two layouts.
+        velocities = rng.normal(0.0, 0.01, 3) if k % 3 else None
         positions = poses.lengths[k] - 0.3  # length_offsets
-        probe.send_wrench(stamp - 2 * MS, wrench, 'base')
+        probe.send_wrench(stamp - 2 * MS, wrench, 'cell_2/base')
         probe.spin_until(lambda: False, 0.01)
-        probe.send_joints(stamp, positions, velocities=velocities)
+        probe.send_joints(stamp, positions, velocities=() if velocities is None else velocities)
         outputs = probe.wait_cycle(stamp)
         # The base frame's torque is about O (docs/interfaces.md).
         expected = reference.solve(poses.lengths[k], wrench, platform_wrench_frame='base')
-        _assert_cycle_matches(outputs, expected, positions, velocities)
+        _assert_cycle_matches(outputs, expected, positions, velocities, prefix='cell_2/')
         assert all(stamp_ns(m) == stamp for m in outputs.values())
 
 

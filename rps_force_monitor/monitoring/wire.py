@@ -58,7 +58,9 @@ _OTHERS = 10  # words from here on are the reactions' and the pose's
 _CDR_LE = b'\x00\x01\x00\x00'  # the encapsulation header of little-endian plain CDR
 _HEADER = len(_CDR_LE)
 _BILLION = 1_000_000_000
-_INT32 = 1 << 31
+_TIME = struct.Struct('<iI')  # builtin_interfaces/Time: sec, nanosec
+_THREE = struct.Struct('<3d')
+_SIX = struct.Struct('<6d')
 
 # The reference cycle's stamp: distinct bytes, a valid int32 sec and nanosec < 10**9.
 _STAMP_SEC = 0x3A5CE1F7
@@ -228,7 +230,7 @@ class _Plan:
     others: bool  # whether any word from _OTHERS on is used
     sources: npt.NDArray[np.intp]
     destinations: npt.NDArray[np.intp]
-    views: tuple[tuple[int, memoryview], ...]  # (index in OUTPUT_TOPICS, template bytes)
+    spans: tuple[tuple[int, int, int], ...]  # (index in OUTPUT_TOPICS, first byte, end)
 
 
 _Serialised = tuple[bytes, tuple[tuple[int, int], ...], tuple[int, ...]]
@@ -271,7 +273,6 @@ class OutputWire:
         unique = list(indices)
         for (data, _, _), start in zip(unique, starts):
             octets[start:start + len(data)] = np.frombuffer(data, dtype=np.uint8)
-        self._octets = memoryview(octets)  # type: ignore[arg-type]
         self._templates: dict[tuple[bool, int], _Template] = {}
         for key, index in layouts.items():
             data, words, padding = unique[index]
@@ -279,7 +280,10 @@ class OutputWire:
             self._templates[key] = _Template(
                 start, len(data), tuple((w, (start + offset) // 8) for w, offset in words),
                 padding)
-        self._source = np.zeros(_WORDS, dtype='<f8')
+        # The source vector: the stamp and the positions (velocities) are packed into it
+        # from Python numbers, the rest assigned from the solution's arrays.
+        self._source_bytes = bytearray(_WORDS * 8)
+        self._source = np.frombuffer(self._source_bytes, dtype='<f8')
         self._source_words = self._source.view('<u8')
         views = {name: self._source[start:start + int(np.prod(shape))].reshape(shape)
                  for name, start, shape in _FIELDS}
@@ -372,7 +376,7 @@ class OutputWire:
                                         f'values in {", ".join(wrong)}')
 
     def _plan(self, velocities: bool, wanted: int) -> _Plan:
-        sources, destinations, views = [], [], []
+        sources, destinations, spans = [], [], []
         for topic in range(len(OUTPUT_TOPICS)):
             if not wanted >> topic & 1:
                 continue
@@ -380,11 +384,11 @@ class OutputWire:
             for source, destination in template.words:
                 sources.append(source)
                 destinations.append(destination)
-            views.append((topic, self._octets[template.start:template.start + template.size]))
+            spans.append((topic, template.start, template.start + template.size))
         plan = _Plan(joints=any(0 < k < _OTHERS for k in sources),
                      others=any(k >= _OTHERS for k in sources),
                      sources=np.array(sources, dtype=np.intp),
-                     destinations=np.array(destinations, dtype=np.intp), views=tuple(views))
+                     destinations=np.array(destinations, dtype=np.intp), spans=tuple(spans))
         self._plans[velocities, wanted] = plan
         return plan
 
@@ -398,17 +402,30 @@ class OutputWire:
         :func:`output_messages` builds from :func:`cycle_outputs` of the same cycle,
         with zero padding.
         """
+        octets, spans = self.fill(solved, wanted)
+        return [(topic, octets[first:end]) for topic, first, end in spans]
+
+    def fill(self, solved: Solved,
+             wanted: int = ALL_OUTPUTS) -> tuple[bytes, tuple[tuple[int, int, int], ...]]:
+        """
+        Write a cycle into the templates; return their bytes and where each wanted one lies.
+
+        The spans are (index in OUTPUT_TOPICS, first byte, end): ``octets[first:end]``
+        is that topic's message, as :meth:`encode` returns it (which this saves a list
+        of tuples per cycle).
+        """
         velocities = bool(solved.velocities)
         key = velocities, wanted & ALL_OUTPUTS
         plan = self._plans.get(key) or self._plan(*key)
-        if not plan.views:
-            return []
+        if not plan.spans:
+            return b'', ()
         source, solution = self._source, solved.solution
         if plan.joints:
             if velocities:
-                source[1:7] = solved.positions + solved.velocities  # type: ignore[operator]
+                _SIX.pack_into(self._source_bytes, 8, *solved.positions,
+                               *solved.velocities)  # type: ignore[misc]
             else:
-                source[1:4] = solved.positions
+                _THREE.pack_into(self._source_bytes, 8, *solved.positions)
             source[7:10] = solution.actuator_forces
         if plan.others:
             spherical, prismatic, revolute, position, orientation = self._others
@@ -417,9 +434,10 @@ class OutputWire:
             revolute[...] = solution.revolute
             position[...] = solution.position
             orientation[...] = solution.orientation_xyzw
-        sec, nanosec = divmod(solved.stamp_ns, _BILLION)
-        if not -_INT32 <= sec < _INT32:
-            raise ValueError(f'stamp {solved.stamp_ns} ns: seconds out of the int32 range')
-        self._source_words[_STAMP] = (sec & 0xFFFF_FFFF) | nanosec << 32
+        try:
+            _TIME.pack_into(self._source_bytes, 0, *divmod(solved.stamp_ns, _BILLION))
+        except struct.error:
+            raise ValueError(f'stamp {solved.stamp_ns} ns: seconds out of the int32 '
+                             'range') from None
         self._buffer[plan.destinations] = self._source_words[plan.sources]
-        return [(topic, bytes(view)) for topic, view in plan.views]
+        return self._buffer.tobytes(), plan.spans

@@ -125,8 +125,9 @@ class _Outputs:
 
     def publish(self, solved: Solved) -> None:
         publish = self._publish
-        for topic, data in self.wire.encode(solved, self.wanted):
-            publish[topic](data)
+        octets, spans = self.wire.fill(solved, self.wanted)
+        for topic, first, end in spans:
+            publish[topic](octets[first:end])
 
 
 def _range_text(spec: ParameterSpec) -> str:

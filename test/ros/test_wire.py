@@ -62,7 +62,7 @@ def _random_cycle(rng, velocities):
         revolute=_awkward(rng, _numbers(rng, (3, 6))), position=_numbers(rng, 3),
         orientation_xyzw=_awkward(rng, _numbers(rng, 4)), condition_number=4.5, residual=0.0,
         leg_angles=np.zeros(3))
-    stamp = int(rng.integers(0, 2**31)) * SECOND + int(rng.integers(0, SECOND))
+    stamp = int(rng.integers(-2**31, 2**31)) * SECOND + int(rng.integers(0, SECOND))
     return Solved(stamp_ns=stamp, positions=tuple(_numbers(rng, 3).tolist()),
                   velocities=tuple(_numbers(rng, 3).tolist()) if velocities else None,
                   solution=solution)
@@ -117,6 +117,17 @@ def test_wanted_topics_only_and_the_layout_follows_the_velocities():
     message = deserialize_message(joints[0][1], type(RCLPY_TYPES.JointState()))
     assert list(message.velocity) == [] and list(message.name) == list(JOINTS)
     assert dict(wire.encode(moving, ALL_OUTPUTS)) == everything  # nothing left over
+
+
+def test_a_stamp_beyond_int32_seconds_is_refused_not_wrapped():
+    """Refuse what rclpy's serialiser would wrap (2**31 s to -2**31 s): no input stamp can be."""
+    wire = _wire()
+    solved = _random_cycle(np.random.default_rng(5), velocities=False)
+    for stamp in (2**31 * SECOND, -2**31 * SECOND - 1):
+        with pytest.raises(ValueError, match='seconds out of the int32 range'):
+            wire.encode(Solved(stamp, solved.positions, None, solved.solution))
+    octets, spans = wire.fill(solved, 1)
+    assert [(0, octets[a:b]) for _, a, b in spans] == wire.encode(solved, 1)
 
 
 def _pose_corrupted(change):

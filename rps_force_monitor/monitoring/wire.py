@@ -219,7 +219,7 @@ class _Template:
     start: int  # byte offset in the buffer, 4 mod 8: the body's 8-aligned words are aligned
     size: int
     words: tuple[tuple[int, int], ...]  # (source word, buffer word) of every number
-    padding: tuple[int, ...]  # offsets in the template where the serialiser's bytes were zeroed
+    padding: tuple[int, ...]  # offsets of the alignment padding (zero in the template)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -93,6 +93,19 @@ def test_bytes_equal_the_serialisers_of_the_message_objects(prefix):
             assert deserialize_message(data, type(msg)) == msg, topic
 
 
+def test_rosbags_serialiser_builds_the_same_templates_for_the_replay():
+    """The module is ROS-free: with rosbags' CDR functions it writes the same bytes."""
+    store = typestore()
+    bags = OutputWire(message_types(), lambda msg: store.serialize_cdr(msg, msg.__msgtype__),
+                      lambda data, msg_type: store.deserialize_cdr(data, msg_type.__msgtype__),
+                      JOINTS, 'robot1/')
+    wire = _wire('robot1/')
+    rng = np.random.default_rng(13)
+    for k in range(20):
+        solved = _random_cycle(rng, velocities=k % 2 == 0)
+        assert bags.encode(solved) == wire.encode(solved)
+
+
 def test_a_padded_layout_zeroes_what_rclpy_leaves_as_garbage():
     """The templates must not carry rclpy's heap garbage: its padding is never theirs."""
     wire = _wire('robot1/')  # 'robot1/limb1_leg_base' leaves 7 bytes of padding

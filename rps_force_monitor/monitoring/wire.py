@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from rps_force_monitor.core import results
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.cycle import Solved
@@ -52,6 +53,14 @@ _FIELDS: tuple[tuple[str, int, tuple[int, ...]], ...] = (
     ('spherical', 10, (3, 3)), ('prismatic', 19, (3, 6)), ('revolute', 37, (3, 6)),
     ('position', 55, (3,)), ('orientation_xyzw', 58, (4,)))
 _WORDS = 62
+# The actuator forces to the orientation, as the kernel's row (core.results) lays them out.
+_ROW_NUMBERS = slice(results.ACTUATOR.start, results.ORIENTATION.stop)
+_NUMBERS = slice(7, _WORDS)
+_ROW_SLICES = {'actuator_forces': results.ACTUATOR, 'spherical': results.SPHERICAL,
+               'prismatic': results.PRISMATIC, 'revolute': results.REVOLUTE,
+               'position': results.POSITION, 'orientation_xyzw': results.ORIENTATION}
+assert all(start - _NUMBERS.start == _ROW_SLICES[name].start
+           for name, start, _ in _FIELDS[2:]), 'the source vector must follow the row'
 _VELOCITIES = range(4, 7)
 _OTHERS = 10  # words from here on are the reactions' and the pose's
 
@@ -100,11 +109,9 @@ def _solved(values: npt.NDArray[np.float64], stamp_ns: int, velocities: bool) ->
         _, start, shape = next(f for f in _FIELDS if f[0] == name)
         return values[start:start + int(np.prod(shape))].reshape(shape).copy()
 
-    solution = Solution(
-        lengths=np.ones(3), actuator_forces=field('actuator_forces'),
-        spherical=field('spherical'), prismatic=field('prismatic'), revolute=field('revolute'),
-        position=field('position'), orientation_xyzw=field('orientation_xyzw'),
-        condition_number=1.0, residual=0.0, leg_angles=np.zeros(3))
+    row = np.zeros(results.ROW)
+    row[_ROW_NUMBERS] = values[_NUMBERS]
+    solution = Solution(lengths=np.ones(3), row=row)
     return Solved(stamp_ns=stamp_ns,
                   positions=tuple(field('positions').tolist()),  # type: ignore[arg-type]
                   velocities=(tuple(field('velocities').tolist())  # type: ignore[arg-type]
@@ -285,10 +292,6 @@ class OutputWire:
         self._source_bytes = bytearray(_WORDS * 8)
         self._source = np.frombuffer(self._source_bytes, dtype='<f8')
         self._source_words = self._source.view('<u8')
-        views = {name: self._source[start:start + int(np.prod(shape))].reshape(shape)
-                 for name, start, shape in _FIELDS}
-        self._others = tuple(views[name] for name in (
-            'spherical', 'prismatic', 'revolute', 'position', 'orientation_xyzw'))
         self._plans: dict[tuple[bool, int], _Plan] = {}
         self._check(types, serialise, deserialise)
 
@@ -426,14 +429,8 @@ class OutputWire:
                                *solved.velocities)  # type: ignore[misc]
             else:
                 _THREE.pack_into(self._source_bytes, 8, *solved.positions)
-            source[7:10] = solution.actuator_forces
-        if plan.others:
-            spherical, prismatic, revolute, position, orientation = self._others
-            spherical[...] = solution.spherical
-            prismatic[...] = solution.prismatic
-            revolute[...] = solution.revolute
-            position[...] = solution.position
-            orientation[...] = solution.orientation_xyzw
+        # The solution's row holds its numbers in the source's order: one copy for all.
+        source[_NUMBERS] = solution.row[_ROW_NUMBERS]
         try:
             _TIME.pack_into(self._source_bytes, 0, *divmod(solved.stamp_ns, _BILLION))
         except struct.error:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rps_force_monitor.bag.storage import message_types, typestore
-from rps_force_monitor.core.results import Solution
+from rps_force_monitor.core.results import ROW, Solution
 from rps_force_monitor.monitoring.cycle import Solved
 from rps_force_monitor.monitoring.messages import cycle_outputs, output_messages, OUTPUT_TOPICS
 from rps_force_monitor.monitoring.wire import ALL_OUTPUTS, OutputWire, TemplateError
@@ -42,26 +42,10 @@ def _numbers(rng, shape):
     return values
 
 
-def _awkward(rng, array):
-    """Return the values in an array that is no contiguous view: strided, or in F order."""
-    kind = rng.integers(3)
-    if kind == 0:
-        return np.asfortranarray(array)
-    if kind == 1:
-        wide = np.empty(array.shape + (2,))
-        wide[..., 1] = array
-        return wide[..., 1]
-    return array.T.copy().T
-
-
 def _random_cycle(rng, velocities):
-    solution = Solution(
-        lengths=rng.uniform(0.3, 0.5, 3), actuator_forces=_awkward(rng, _numbers(rng, 3)),
-        spherical=_awkward(rng, _numbers(rng, (3, 3))),
-        prismatic=_awkward(rng, _numbers(rng, (3, 6))),
-        revolute=_awkward(rng, _numbers(rng, (3, 6))), position=_numbers(rng, 3),
-        orientation_xyzw=_awkward(rng, _numbers(rng, 4)), condition_number=4.5, residual=0.0,
-        leg_angles=np.zeros(3))
+    # A row as the kernel writes it, every number drawn (the wire reads the solution's
+    # numbers from its row).
+    solution = Solution(lengths=rng.uniform(0.3, 0.5, 3), row=_numbers(rng, ROW))
     stamp = int(rng.integers(-2**31, 2**31)) * SECOND + int(rng.integers(0, SECOND))
     return Solved(stamp_ns=stamp, positions=tuple(_numbers(rng, 3).tolist()),
                   velocities=tuple(_numbers(rng, 3).tolist()) if velocities else None,

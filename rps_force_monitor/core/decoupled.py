@@ -30,8 +30,6 @@ import dataclasses
 import math
 from typing import Any
 
-import numpy as np
-
 from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.geometry import COS_THETA, PLATFORM_RADIUS, SIN_THETA
 from rps_force_monitor.core.kinematics import (
@@ -39,7 +37,9 @@ from rps_force_monitor.core.kinematics import (
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.core.vectors import cross, scale, sub, Vec
 
-__all__ = ['Reactions', 'invert', 'main_pair_matrix', 'solve_reactions']
+__all__ = ['SOLVE_WORK', 'Reactions', 'invert', 'main_pair_matrix', 'solve_reactions']
+
+SOLVE_WORK = 129  # the scratch space of solve_reactions
 
 
 @dataclasses.dataclass(eq=False, slots=True)
@@ -107,19 +107,19 @@ def _norm_1(matrix: FloatArray) -> float:
 
 
 @kernel
-def invert(matrix: FloatArray, inverse: FloatArray) -> float:
+def invert(matrix: FloatArray, inverse: FloatArray, work: FloatArray) -> float:
     """
     Invert a square ``matrix`` into ``inverse`` by Gauss-Jordan with partial pivoting.
 
     Returns the 1-norm condition number ``|A|_1 |A^-1|_1``, infinite (and the
     inverse all inf) when a pivot is exactly zero or not finite: a singular matrix
-    is flagged, never raised.
+    is flagged, never raised. ``work`` is scratch space of the matrix's shape.
     """
     size = matrix.shape[0]
-    work = matrix.copy()
-    inverse[:, :] = 0.0
-    for i in range(size):
-        inverse[i, i] = 1.0
+    for i in range(size):  # element by element: a slice copy compiles shape checks
+        for j in range(size):
+            work[i, j] = matrix[i, j]
+            inverse[i, j] = 1.0 if i == j else 0.0
     for col in range(size):
         pivot, best = col, abs(work[col, col])
         for row in range(col + 1, size):
@@ -148,7 +148,7 @@ def invert(matrix: FloatArray, inverse: FloatArray) -> float:
 
 @kernel
 def solve_reactions(g: FloatArray, state: FloatArray, platform: FloatArray, links: FloatArray,
-                    out: FloatArray) -> tuple[float, float]:
+                    out: FloatArray, work: FloatArray) -> tuple[float, float]:
     """
     Actuator forces and all joint reactions by force decoupling (Secs. 3.1 and 3.2).
 
@@ -157,15 +157,19 @@ def solve_reactions(g: FloatArray, state: FloatArray, platform: FloatArray, link
     :func:`~rps_force_monitor.core.loads.applied_loads` gives them. Writes the
     actuator forces (3), then S (3 x 3), P (3 x 6) and R (3 x 6) limb by limb into
     ``out[:48]``; returns the condition number and the largest equilibrium residual.
+    ``work`` (:data:`SOLVE_WORK`,) is scratch space.
     """
+    # Views of one scratch array: the kernels allocate once per sample.
+    matrix, inverse = work[:36].reshape(6, 6), work[36:72].reshape(6, 6)
+    elimination = work[72:108].reshape(6, 6)
+    s_v, rhs, magnitudes, residual_p = work[108:111], work[111:117], work[117:123], work[
+        123:129]
     r = g[PLATFORM_RADIUS]
     # Sec. 3.1.2 short cut: limb i's moment balance about its R axis fixes S_i . v_i.
-    s_v = np.empty(3)
     for k in range(3):  # (M_t + M_s) . u / L
         s_v[k] = (links[1, k, 3] + links[0, k, 3]) / state[LENGTHS, k]
 
     # Eq. (8): sum_i (-S_i at a_i) + W_platform = 0, with the v parts moved to the right.
-    rhs = np.empty(6)
     for j in range(6):
         rhs[j] = platform[j]
     for k in range(3):
@@ -177,16 +181,13 @@ def solve_reactions(g: FloatArray, state: FloatArray, platform: FloatArray, link
             rhs[3 + j] -= moment[j]
     for j in range(3, 6):
         rhs[j] *= 1.0 / r
-    matrix = np.empty((6, 6))
-    inverse = np.empty((6, 6))
     main_pair_matrix(g, state, matrix)
-    condition = invert(matrix, inverse)
-    magnitudes = np.zeros(6)  # inverse @ rhs, written out: np.dot would need BLAS
-    for i in range(6):
+    condition = invert(matrix, inverse, elimination)
+    for i in range(6):  # inverse @ rhs, written out: np.dot would need BLAS
+        magnitudes[i] = 0.0
         for j in range(6):
             magnitudes[i] += inverse[i, j] * rhs[j]
 
-    residual_p = np.empty(6)
     for j in range(6):
         residual_p[j] = platform[j]
     residual = 0.0

@@ -301,7 +301,7 @@ def _warm_start(memory: FloatArray, count: int, radius: float, start: FloatArray
 
 @kernel
 def forward_kinematics(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArray,
-                       count: int, state: FloatArray) -> int:
+                       count: int, state: FloatArray, work: FloatArray) -> int:
     """
     Forward kinematics of one sample into ``state``; return an :class:`FkStatus` code.
 
@@ -311,12 +311,11 @@ def forward_kinematics(g: FloatArray, lengths: FloatArray, mode: int, memory: Fl
     start counts only if Newton's method ends within ``warm_start_radius`` (rad,
     every leg) of it: from farther away it may have crossed to another of the
     mechanism's assembly modes, several of which have the platform above the base.
-    The state of a failed sample is meaningless.
+    The state of a failed sample is meaningless; ``work`` (6,) is scratch space.
     """
     if not (lengths[0] > 0.0 and lengths[1] > 0.0 and lengths[2] > 0.0):  # NaN fails too
         return _INVALID_LENGTHS
-    start = np.empty(3)
-    psi = np.empty(3)
+    start, psi = work[:3], work[3:6]  # views: the kernels allocate once per sample
     if mode == FIXED:
         complete_leg_state(g, lengths, memory[0], state)
         return _OK
@@ -364,7 +363,7 @@ def forward_kinematics_single(geometry: Geometry, lengths: ArrayLike,
         memory[0] = initial_leg_angles
         mode = WARM if cold_start else GIVEN
     state = np.zeros((STATE_ROWS, 3))
-    status = forward_kinematics(geometry.kernel, values, mode, memory, 1, state)
+    status = forward_kinematics(geometry.kernel, values, mode, memory, 1, state, np.empty(6))
     if status != FkStatus.OK:
         raise fk_error(geometry, lengths, FkStatus(status))
     return LegState(state)

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from rps_force_monitor.core.compiled import kernel, parallel_kernel, parallel_range
-from rps_force_monitor.core.decoupled import solve_reactions
+from rps_force_monitor.core.decoupled import solve_reactions, SOLVE_WORK
 from rps_force_monitor.core.geometry import CONDITION_LIMIT, LONGEST, SHORTEST
 from rps_force_monitor.core.kinematics import (
     COLD, FIXED, FkStatus, forward_kinematics, LEG_ANGLES as STATE_LEG_ANGLES,
@@ -39,6 +39,16 @@ IN_RATES = slice(9, 12)
 IN_ACCELERATIONS = slice(12, 15)
 IN_BODIES = slice(15, 57)
 INPUTS = 57
+
+# The scratch space of one sample: forward kinematics' (6), the state, the rotation, the
+# platform's and the links' loads, the motion, then solve_reactions'.
+_STATE = 6
+_ROTATION = _STATE + 3 * STATE_ROWS
+_PLATFORM = _ROTATION + 9
+_LINKS = _PLATFORM + 6
+_MOTION = _LINKS + 36
+_SOLVE = _MOTION + 3 * MOTION_ROWS
+_WORK = _SOLVE + SOLVE_WORK
 
 _OK, _NON_FINITE, _UNREACHABLE, _OTHER_MODE, _SINGULAR, _BEYOND_STROKE = (
     int(SampleStatus.OK), int(SampleStatus.NON_FINITE_INPUT), int(SampleStatus.UNREACHABLE),
@@ -76,23 +86,24 @@ def solve_sample(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArr
     if not (_all_finite(lengths) and _all_finite(wrench) and _all_finite(bodies)
             and (not moving or (_all_finite(rates) and _all_finite(accelerations)))):
         return _NON_FINITE
-    state = np.empty((STATE_ROWS, 3))
-    fk_status = forward_kinematics(g, lengths, mode, memory, count, state)
+    # One allocation per sample, viewed as every array the kernels fill.
+    work = np.empty(_WORK)
+    state = work[_STATE:_STATE + 3 * STATE_ROWS].reshape(STATE_ROWS, 3)
+    fk_status = forward_kinematics(g, lengths, mode, memory, count, state, work[:_STATE])
     if fk_status != _FK_OK:
         return _OTHER_MODE if fk_status == _FK_OTHER_MODE else _UNREACHABLE
     for k in range(3):  # given leg angles are a pose given, as it is
         if mode != FIXED and not g[SHORTEST] <= lengths[k] <= g[LONGEST]:
             return _BEYOND_STROKE
-    rotation = np.empty((3, 3))
+    rotation = work[_ROTATION:_PLATFORM].reshape(3, 3)
     rotation_of(state, rotation)
-    platform = np.empty(6)
-    links = np.empty((2, 3, 6))
+    platform, links = work[_PLATFORM:_LINKS], work[_LINKS:_MOTION].reshape(2, 3, 6)
     applied_loads(g, state, rotation, wrench, frame, bodies, platform, links)
     if moving:  # d'Alembert: the inertia wrenches are loads like any other
-        motion = np.empty((MOTION_ROWS, 3))
+        motion = work[_MOTION:_SOLVE].reshape(MOTION_ROWS, 3)
         leg_motion(g, state, rates, accelerations, motion)
         inertia_loads(g, state, rotation, motion, platform, links)
-    condition, residual = solve_reactions(g, state, platform, links, out)
+    condition, residual = solve_reactions(g, state, platform, links, out, work[_SOLVE:])
     orientation_of(state, out[ORIENTATION])
     for j in range(3):
         out[POSITION.start + j] = state[STATE_POSITION, j]

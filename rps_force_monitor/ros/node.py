@@ -16,6 +16,7 @@ import os
 import re
 import sys
 import tempfile
+import time
 from typing import Any, Callable
 
 from builtin_interfaces.msg import Time
@@ -23,6 +24,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
+from rclpy.clock import ROSClock
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
@@ -144,6 +146,7 @@ class ForceMonitorNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        self._ros_time = self._uses_ros_time()
         params = self._declare_parameters()
         mechanism_config = MechanismConfig.from_params(params)
         self.config = MonitorConfig.from_params(params)
@@ -254,8 +257,17 @@ class ForceMonitorNode(Node):
                     raise ConfigError(f'parameter {name!r} = {value!r}: expected one of '
                                       f'{", ".join(choices[policy])}')
 
+    def _uses_ros_time(self) -> bool:
+        clock = self.get_clock()
+        return isinstance(clock, ROSClock) and clock.ros_time_is_active
+
     def _now_ns(self) -> int:
-        return int(self.get_clock().now().nanoseconds)
+        # The node's clock reads the system clock unless ROS time (use_sim_time) is active,
+        # which the diagnostics timer looks up: Clock.now() costs 14 us and the lookup 4 us,
+        # every call, at 1 kHz.
+        if self._ros_time:
+            return int(self.get_clock().now().nanoseconds)
+        return time.time_ns()
 
     def platform_wrench_callback(self, msg: WrenchStamped) -> None:
         """Hold the wrench for the next cycles (or count why not)."""
@@ -290,6 +302,7 @@ class ForceMonitorNode(Node):
 
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""
+        self._ros_time = self._uses_ros_time()
         now = self._now_ns()
         for publisher in self.outputs.publishers:
             publisher.refresh()

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from rps_force_monitor.core.compiled import kernel
 
-__all__ = ['Vec', 'add', 'cross', 'dot', 'scale', 'sub']
+__all__ = ['Vec', 'add', 'cross', 'scale', 'sub']
 
 Vec = tuple[float, float, float]
 
@@ -27,11 +27,6 @@ def sub(a: Vec, b: Vec) -> Vec:
 @kernel
 def scale(k: float, a: Vec) -> Vec:
     return (k * a[0], k * a[1], k * a[2])
-
-
-@kernel
-def dot(a: Vec, b: Vec) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 @kernel

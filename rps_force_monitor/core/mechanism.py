@@ -89,10 +89,8 @@ class Mechanism:
         inputs = np.zeros(INPUTS)
         inputs[IN_LENGTHS] = 1.0
         solve_one(g, inputs, COLD, np.zeros((2, 3)), 0, 0, False, np.empty(ROW))
-        if batch:
-            solve_samples(g, np.ones((1, 3)), np.zeros((0, 3)), np.zeros((1, 6)), 0,
-                          np.zeros((1, 7, 6)), np.zeros((1, 3)), np.zeros((1, 3)), False,
-                          np.empty((1, ROW)), np.empty(1, dtype=np.int8))
+        if batch:  # through solve_batch: the very argument types every batch passes
+            self.solve_batch(np.ones((1, 3)))
         return time.perf_counter() - start
 
     def inverse_kinematics(self, height: ArrayLike, tilt_azimuth: ArrayLike,

@@ -37,9 +37,11 @@ from rps_force_monitor.core.kinematics import (
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.core.vectors import cross, scale, sub, Vec
 
-__all__ = ['SOLVE_WORK', 'Reactions', 'invert', 'main_pair_matrix', 'solve_reactions']
+__all__ = ['SOLVE_VECTORS', 'Reactions', 'invert', 'main_pair_matrix', 'solve_reactions']
 
-SOLVE_WORK = 129  # the scratch space of solve_reactions
+# The rows of solve_reactions' scratch vectors (SOLVE_VECTORS, 6).
+_PIVOTS, _S_V, _RHS, _MAGNITUDES, _RESIDUAL = range(5)
+SOLVE_VECTORS = 5
 
 
 @dataclasses.dataclass(eq=False, slots=True)
@@ -95,8 +97,8 @@ def _arm(state: FloatArray, k: int) -> Vec:
 
 @kernel
 def _norm_1(matrix: FloatArray) -> float:
-    """Return the 1-norm of a square matrix: its largest column sum of magnitudes."""
-    size = matrix.shape[0]
+    """Return the 1-norm of a 6 x 6 matrix: its largest column sum of magnitudes."""
+    size = 6
     largest = 0.0
     for j in range(size):
         total = 0.0
@@ -107,48 +109,56 @@ def _norm_1(matrix: FloatArray) -> float:
 
 
 @kernel
-def invert(matrix: FloatArray, inverse: FloatArray, work: FloatArray) -> float:
+def invert(matrix: FloatArray, inverse: FloatArray, pivots: FloatArray) -> float:
     """
-    Invert a square ``matrix`` into ``inverse`` by Gauss-Jordan with partial pivoting.
+    Invert a 6 x 6 ``matrix`` into ``inverse`` by Gauss-Jordan with partial pivoting.
 
     Returns the 1-norm condition number ``|A|_1 |A^-1|_1``, infinite (and the
     inverse all inf) when a pivot is exactly zero or not finite: a singular matrix
-    is flagged, never raised. ``work`` is scratch space of the matrix's shape.
+    is flagged, never raised. In place in ``inverse``, n^3 multiply-adds: the column
+    an elimination step empties takes the step's column of the inverse, and the row
+    swaps of partial pivoting become column swaps of the inverse at the end.
+    ``pivots`` (6,) is scratch space. The size is a constant so that the compiler
+    unrolls the loops (a third faster than reading it from the matrix).
     """
-    size = matrix.shape[0]
+    size = 6  # a constant, so that the loops unroll
     for i in range(size):  # element by element: a slice copy compiles shape checks
         for j in range(size):
-            work[i, j] = matrix[i, j]
-            inverse[i, j] = 1.0 if i == j else 0.0
+            inverse[i, j] = matrix[i, j]
     for col in range(size):
-        pivot, best = col, abs(work[col, col])
+        pivot, best = col, abs(inverse[col, col])
         for row in range(col + 1, size):
-            if abs(work[row, col]) > best:
-                pivot, best = row, abs(work[row, col])
+            if abs(inverse[row, col]) > best:
+                pivot, best = row, abs(inverse[row, col])
         if not (best > 0.0 and math.isfinite(best)):
             inverse[:, :] = math.inf
             return math.inf
+        pivots[col] = pivot
         if pivot != col:
             for j in range(size):
-                work[col, j], work[pivot, j] = work[pivot, j], work[col, j]
                 inverse[col, j], inverse[pivot, j] = inverse[pivot, j], inverse[col, j]
-        scale_by = 1.0 / work[col, col]
+        scale_by = 1.0 / inverse[col, col]
+        inverse[col, col] = 1.0
         for j in range(size):
-            work[col, j] *= scale_by
             inverse[col, j] *= scale_by
         for row in range(size):
-            factor = work[row, col]
-            if row == col or factor == 0.0:
-                continue
-            for j in range(size):
-                work[row, j] -= factor * work[col, j]
-                inverse[row, j] -= factor * inverse[col, j]
+            if row != col:
+                factor = inverse[row, col]
+                inverse[row, col] = 0.0
+                for j in range(size):
+                    inverse[row, j] -= factor * inverse[col, j]
+    for col in range(size - 1, -1, -1):
+        pivot = int(pivots[col])
+        if pivot != col:
+            for i in range(size):
+                inverse[i, col], inverse[i, pivot] = inverse[i, pivot], inverse[i, col]
     return _norm_1(matrix) * _norm_1(inverse)
 
 
 @kernel
 def solve_reactions(g: FloatArray, state: FloatArray, platform: FloatArray, links: FloatArray,
-                    out: FloatArray, work: FloatArray) -> tuple[float, float]:
+                    out: FloatArray, matrix: FloatArray, inverse: FloatArray,
+                    vectors: FloatArray) -> tuple[float, float]:
     """
     Actuator forces and all joint reactions by force decoupling (Secs. 3.1 and 3.2).
 
@@ -157,66 +167,65 @@ def solve_reactions(g: FloatArray, state: FloatArray, platform: FloatArray, link
     :func:`~rps_force_monitor.core.loads.applied_loads` gives them. Writes the
     actuator forces (3), then S (3 x 3), P (3 x 6) and R (3 x 6) limb by limb into
     ``out[:48]``; returns the condition number and the largest equilibrium residual.
-    ``work`` (:data:`SOLVE_WORK`,) is scratch space.
+    ``matrix`` and ``inverse`` (6, 6) and ``vectors`` (:data:`SOLVE_VECTORS`, 6) are
+    scratch space, given rather than cut from one array: every view a kernel makes
+    costs a reference count, about a tenth of the sample in all.
     """
-    # Views of one scratch array: the kernels allocate once per sample.
-    matrix, inverse = work[:36].reshape(6, 6), work[36:72].reshape(6, 6)
-    elimination = work[72:108].reshape(6, 6)
-    s_v, rhs, magnitudes, residual_p = work[108:111], work[111:117], work[117:123], work[
-        123:129]
     r = g[PLATFORM_RADIUS]
     # Sec. 3.1.2 short cut: limb i's moment balance about its R axis fixes S_i . v_i.
     for k in range(3):  # (M_t + M_s) . u / L
-        s_v[k] = (links[1, k, 3] + links[0, k, 3]) / state[LENGTHS, k]
+        vectors[_S_V, k] = (links[1, k, 3] + links[0, k, 3]) / state[LENGTHS, k]
 
     # Eq. (8): sum_i (-S_i at a_i) + W_platform = 0, with the v parts moved to the right.
     for j in range(6):
-        rhs[j] = platform[j]
+        vectors[_RHS, j] = platform[j]
     for k in range(3):
-        force = scale(s_v[k], (state[LEG_NORMAL + k, 0], state[LEG_NORMAL + k, 1],
-                               state[LEG_NORMAL + k, 2]))
+        force = scale(vectors[_S_V, k], (state[LEG_NORMAL + k, 0],
+                                         state[LEG_NORMAL + k, 1], state[LEG_NORMAL + k, 2]))
         moment = cross(_arm(state, k), force)
         for j in range(3):
-            rhs[j] -= force[j]
-            rhs[3 + j] -= moment[j]
+            vectors[_RHS, j] -= force[j]
+            vectors[_RHS, 3 + j] -= moment[j]
     for j in range(3, 6):
-        rhs[j] *= 1.0 / r
+        vectors[_RHS, j] *= 1.0 / r
     main_pair_matrix(g, state, matrix)
-    condition = invert(matrix, inverse, elimination)
+    condition = invert(matrix, inverse, vectors[_PIVOTS])
     for i in range(6):  # inverse @ rhs, written out: np.dot would need BLAS
-        magnitudes[i] = 0.0
+        vectors[_MAGNITUDES, i] = 0.0
         for j in range(6):
-            magnitudes[i] += inverse[i, j] * rhs[j]
+            vectors[_MAGNITUDES, i] += inverse[i, j] * vectors[_RHS, j]
 
     for j in range(6):
-        residual_p[j] = platform[j]
+        vectors[_RESIDUAL, j] = platform[j]
     residual = 0.0
     for k in range(3):
-        s_u, s_w = magnitudes[2 * k], magnitudes[2 * k + 1]
-        s_base = from_leg(g, state, k, (s_u, s_v[k], s_w))
+        s_u, s_v = vectors[_MAGNITUDES, 2 * k], vectors[_S_V, k]
+        s_w = vectors[_MAGNITUDES, 2 * k + 1]
+        s_base = from_leg(g, state, k, (s_u, s_v, s_w))
         s_moment = cross(_arm(state, k), s_base)
         for j in range(3):
-            residual_p[j] -= s_base[j]
-            residual_p[3 + j] -= s_moment[j]
+            vectors[_RESIDUAL, j] -= s_base[j]
+            vectors[_RESIDUAL, 3 + j] -= s_moment[j]
         # Eq. (20), link t in leg axes about A_i: K = S + W_t; A = -K_w, P = -K, P_fw = 0.
         # S acts at a_i = A_i + L w, so its moment about A_i is L w x S = L (s_u v - s_v u).
-        t, s, length = links[1, k], links[0, k], state[LENGTHS, k]
-        force_a = -(t[2] + s_w)
-        p = (-(t[0] + s_u), -(t[1] + s_v[k]), 0.0, -(t[3] - length * s_v[k]),
-             -(t[4] + length * s_u), -t[5])
+        length = state[LENGTHS, k]
+        force_a = -(links[1, k, 2] + s_w)
+        p = (-(links[1, k, 0] + s_u), -(links[1, k, 1] + s_v), 0.0,
+             -(links[1, k, 3] - length * s_v), -(links[1, k, 4] + length * s_u),
+             -links[1, k, 5])
         # Eq. (21), link s: R - (P + A w) + W_s = 0. R transmits no moment about u_i:
         # the u moment it cannot carry is link s's equilibrium error, the check of the
         # short cut above. Link t and the other five equations of link s close exactly.
-        residual = max(residual, abs(p[3] - s[3]))
+        residual = max(residual, abs(p[3] - links[0, k, 3]))
         out[k] = force_a
-        out[3 + 3 * k], out[4 + 3 * k], out[5 + 3 * k] = s_u, s_v[k], s_w
+        out[3 + 3 * k], out[4 + 3 * k], out[5 + 3 * k] = s_u, s_v, s_w
         prismatic, revolute = 12 + 6 * k, 30 + 6 * k
         for j in range(6):
             out[prismatic + j] = p[j]
-        out[revolute], out[revolute + 1], out[revolute + 2] = p[0] - s[0], p[1] - s[1], (
-            force_a - s[2])
+        out[revolute], out[revolute + 1], out[revolute + 2] = (
+            p[0] - links[0, k, 0], p[1] - links[0, k, 1], force_a - links[0, k, 2])
         out[revolute + 3] = 0.0
-        out[revolute + 4], out[revolute + 5] = p[4] - s[4], p[5] - s[5]
+        out[revolute + 4], out[revolute + 5] = p[4] - links[0, k, 4], p[5] - links[0, k, 5]
     for j in range(6):
-        residual = max(residual, abs(residual_p[j]))
+        residual = max(residual, abs(vectors[_RESIDUAL, j]))
     return condition, residual

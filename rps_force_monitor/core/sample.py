@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from rps_force_monitor.core.compiled import kernel, parallel_kernel, parallel_range
-from rps_force_monitor.core.decoupled import solve_reactions, SOLVE_WORK
+from rps_force_monitor.core.decoupled import solve_reactions, SOLVE_VECTORS
 from rps_force_monitor.core.geometry import CONDITION_LIMIT, LONGEST, SHORTEST
 from rps_force_monitor.core.kinematics import (
     COLD, FIXED, FkStatus, forward_kinematics, LEG_ANGLES as STATE_LEG_ANGLES,
@@ -29,7 +29,7 @@ from rps_force_monitor.core.results import (
 from rps_force_monitor.core.screws import FloatArray
 
 __all__ = ['IN_ACCELERATIONS', 'IN_BODIES', 'IN_LENGTHS', 'IN_RATES', 'IN_WRENCH', 'INPUTS',
-           'solve_one', 'solve_sample', 'solve_samples']
+           'new_scratch', 'solve_one', 'solve_sample', 'solve_samples']
 
 # The packed inputs of solve_one: lengths, platform wrench, rates, accelerations, and the
 # body wrenches (7, 6) row by row.
@@ -40,15 +40,7 @@ IN_ACCELERATIONS = slice(12, 15)
 IN_BODIES = slice(15, 57)
 INPUTS = 57
 
-# The scratch space of one sample: forward kinematics' (6), the state, the rotation, the
-# platform's and the links' loads, the motion, then solve_reactions'.
-_STATE = 6
-_ROTATION = _STATE + 3 * STATE_ROWS
-_PLATFORM = _ROTATION + 9
-_LINKS = _PLATFORM + 6
-_MOTION = _LINKS + 36
-_SOLVE = _MOTION + 3 * MOTION_ROWS
-_WORK = _SOLVE + SOLVE_WORK
+_CHUNK = 256  # samples solved one after another by a thread of solve_samples
 
 _OK, _NON_FINITE, _UNREACHABLE, _OTHER_MODE, _SINGULAR, _BEYOND_STROKE = (
     int(SampleStatus.OK), int(SampleStatus.NON_FINITE_INPUT), int(SampleStatus.UNREACHABLE),
@@ -59,17 +51,32 @@ _FK_OK, _FK_OTHER_MODE = int(FkStatus.OK), int(FkStatus.OTHER_ASSEMBLY_MODE)
 
 @kernel
 def _all_finite(values: FloatArray) -> bool:
-    for x in values.ravel():
+    for x in values.flat:  # no view, unlike ravel
         if not math.isfinite(x):
             return False
     return True
 
 
 @kernel
+def new_scratch() -> tuple[FloatArray, ...]:
+    """
+    Allocate the scratch space of one sample, an array for each thing the kernels fill.
+
+    Separate arrays rather than views of one: every view a kernel makes costs a
+    reference count and a reshape, about a tenth of a sample in all. In order:
+    forward kinematics' (6,), the state, the rotation, the platform's and the links'
+    loads, the motion, and :func:`~rps_force_monitor.core.decoupled.solve_reactions`'.
+    """
+    return (np.empty(6), np.empty((STATE_ROWS, 3)), np.empty((3, 3)), np.empty(6),
+            np.empty((2, 3, 6)), np.empty((MOTION_ROWS, 3)), np.empty((6, 6)),
+            np.empty((6, 6)), np.empty((SOLVE_VECTORS, 6)))
+
+
+@kernel
 def solve_sample(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArray,
                  count: int, wrench: FloatArray, frame: int, bodies: FloatArray,
                  rates: FloatArray, accelerations: FloatArray, moving: bool,
-                 out: FloatArray) -> int:
+                 out: FloatArray, scratch: tuple[FloatArray, ...]) -> int:
     """
     Solve one sample into ``out`` (:data:`ROW`,); return its SampleStatus code.
 
@@ -81,29 +88,26 @@ def solve_sample(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArr
     ``rates`` and ``accelerations`` (3,) of the legs add the inertia terms. The
     checks come in the order the statuses are reported: non-finite input,
     forward kinematics, the stroke (not for FIXED leg angles), the condition number.
-    ``out`` is written in full for a solved or singular sample only.
+    ``out`` is written in full for a solved or singular sample only. ``scratch`` is
+    :func:`new_scratch`'s.
     """
     if not (_all_finite(lengths) and _all_finite(wrench) and _all_finite(bodies)
             and (not moving or (_all_finite(rates) and _all_finite(accelerations)))):
         return _NON_FINITE
-    # One allocation per sample, viewed as every array the kernels fill.
-    work = np.empty(_WORK)
-    state = work[_STATE:_STATE + 3 * STATE_ROWS].reshape(STATE_ROWS, 3)
-    fk_status = forward_kinematics(g, lengths, mode, memory, count, state, work[:_STATE])
+    fk_work, state, rotation, platform, links, motion, matrix, inverse, vectors = scratch
+    fk_status = forward_kinematics(g, lengths, mode, memory, count, state, fk_work)
     if fk_status != _FK_OK:
         return _OTHER_MODE if fk_status == _FK_OTHER_MODE else _UNREACHABLE
     for k in range(3):  # given leg angles are a pose given, as it is
         if mode != FIXED and not g[SHORTEST] <= lengths[k] <= g[LONGEST]:
             return _BEYOND_STROKE
-    rotation = work[_ROTATION:_PLATFORM].reshape(3, 3)
     rotation_of(state, rotation)
-    platform, links = work[_PLATFORM:_LINKS], work[_LINKS:_MOTION].reshape(2, 3, 6)
     applied_loads(g, state, rotation, wrench, frame, bodies, platform, links)
     if moving:  # d'Alembert: the inertia wrenches are loads like any other
-        motion = work[_MOTION:_SOLVE].reshape(MOTION_ROWS, 3)
         leg_motion(g, state, rates, accelerations, motion)
         inertia_loads(g, state, rotation, motion, platform, links)
-    condition, residual = solve_reactions(g, state, platform, links, out, work[_SOLVE:])
+    condition, residual = solve_reactions(g, state, platform, links, out, matrix, inverse,
+                                          vectors)
     orientation_of(state, out[ORIENTATION])
     for j in range(3):
         out[POSITION.start + j] = state[STATE_POSITION, j]
@@ -128,7 +132,7 @@ def solve_one(g: FloatArray, inputs: FloatArray, mode: int, memory: FloatArray, 
     """
     return solve_sample(g, inputs[IN_LENGTHS], mode, memory, count, inputs[IN_WRENCH], frame,
                         inputs[IN_BODIES].reshape(7, 6), inputs[IN_RATES],
-                        inputs[IN_ACCELERATIONS], moving, out)
+                        inputs[IN_ACCELERATIONS], moving, out, new_scratch())
 
 
 @parallel_kernel
@@ -151,14 +155,18 @@ def solve_samples(g: FloatArray, lengths: FloatArray, leg_angles: FloatArray,
     # Row i of an input, or its only row for all: i times 1 or 0.
     each_wrench, each_body = int(wrenches.shape[0] > 1), int(bodies.shape[0] > 1)
     each_rate, each_acceleration = int(rates.shape[0] > 1), int(accelerations.shape[0] > 1)
-    for i in parallel_range(n):
+    # Chunks of samples, each with its own scratch space: an allocation per sample
+    # costs about a tenth of the sample's arithmetic.
+    for chunk in parallel_range((n + _CHUNK - 1) // _CHUNK):
+        scratch = new_scratch()
         memory = np.zeros((2, 3))
-        if fixed:
-            for j in range(3):
-                memory[0, j] = leg_angles[i, j]
-        code = solve_sample(g, lengths[i], mode, memory, 0, wrenches[i * each_wrench], frame,
-                            bodies[i * each_body], rates[i * each_rate],
-                            accelerations[i * each_acceleration], moving, out[i])
-        status[i] = code
-        if code != _OK and code != _SINGULAR:
-            out[i, :] = math.nan
+        for i in range(chunk * _CHUNK, min(n, (chunk + 1) * _CHUNK)):
+            if fixed:
+                for j in range(3):
+                    memory[0, j] = leg_angles[i, j]
+            code = solve_sample(g, lengths[i], mode, memory, 0, wrenches[i * each_wrench],
+                                frame, bodies[i * each_body], rates[i * each_rate],
+                                accelerations[i * each_acceleration], moving, out[i], scratch)
+            status[i] = code
+            if code != _OK and code != _SINGULAR:
+                out[i, :] = math.nan

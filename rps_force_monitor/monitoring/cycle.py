@@ -24,6 +24,7 @@ from rps_force_monitor.core.screws import FloatArray, rotation_from_quaternion, 
 from rps_force_monitor.errors import (
     BeyondStrokeError, ForwardKinematicsError, InputError, SingularPoseError,
     UnreachableLengthsError)
+from rps_force_monitor.monitoring.conditioning import WrenchConditioner
 from rps_force_monitor.monitoring.rates import LegRateEstimator
 from rps_force_monitor.params.records import MonitorConfig
 
@@ -137,37 +138,59 @@ class MonitorCycle:
 
     def __init__(self, mechanism: Mechanism, config: MonitorConfig) -> None:
         self.mechanism = mechanism
-        self.config = config
         prefix = config.frame_prefix
-        # A sensor frame maps to its pose on the platform, its rotation built once here
-        # rather than from the quaternion at every wrench message.
-        self._frames: dict[str, str | tuple[FloatArray, tuple[float, float, float]]] = {}
-        for name in ('base', 'platform'):
-            self._frames[name] = self._frames[prefix + name] = name
+        # Every accepted frame id, with and without the prefix, maps to its name; a name
+        # to the solver's frame, or a sensor's pose on the platform, its rotation built
+        # once here rather than from the quaternion at every wrench message.
+        names = {config.base_frame: 'base', config.platform_frame: 'platform'}
+        self._frames: dict[str, str | tuple[FloatArray, tuple[float, float, float]]] = dict(
+            names.items())
         for name, frame in config.sensor_frames.items():
-            self._frames[name] = self._frames[prefix + name] = (
-                rotation_from_quaternion(frame.rotation_xyzw), frame.translation)
-        self._timeout_ns = int(round(config.wrench_timeout * 1e9))
+            names[name] = name
+            self._frames[name] = (rotation_from_quaternion(frame.rotation_xyzw),
+                                  frame.translation)
+        self._names = {key: name for name in names for key in (name, prefix + name)}
+        self.wrench_conditioner = WrenchConditioner(config, self._names)
         self.rates = LegRateEstimator(config.acceleration_filter_time_constant)
+        self.retune(config)
         self._wrench: _HeldWrench | None = None
         self._last_stamp_ns: int | None = None
         self.time_jumps = 0
 
+    def retune(self, config: MonitorConfig) -> None:
+        """
+        Take settings changed while running (:meth:`MonitorConfig.retuned`).
+
+        The frames, joints and offsets it was built with stay: those are read-only.
+        """
+        self.config = config
+        self._timeout_ns = int(round(config.wrench_timeout * 1e9))
+        self.rates.time_constant = config.acceleration_filter_time_constant
+        self.wrench_conditioner.retune(config)
+
     def reset(self) -> None:
-        """Forget the held wrench, the last stamp, the warm start and the leg rates."""
+        """Forget the held wrench, the last stamp, the filter, the warm start and the rates."""
         self._wrench = None
         self._last_stamp_ns = None
+        self.wrench_conditioner.reset()
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the warm start and the leg rates: the next cycle starts afresh."""
         self.mechanism.reset()
         self.rates.reset()
 
     def on_wrench(self, message: WrenchInput) -> WrenchProblem | None:
         """Hold a platform wrench for the cycles to come; say why if it is not taken."""
-        frame = self._frames.get(message.frame_id.lstrip('/'))
-        if frame is None:
+        name = self._names.get(message.frame_id.lstrip('/'))
+        if name is None:
             return WrenchProblem.UNKNOWN_FRAME
         values = tuple(float(x) for x in message.force) + tuple(float(x) for x in message.torque)
         if len(values) != 6 or not all(map(math.isfinite, values)):
             return WrenchProblem.NON_FINITE
+        values = self.wrench_conditioner.condition(name, message.stamp_ns,
+                                                   values)  # type: ignore[arg-type]
+        frame = self._frames[name]
         if not isinstance(frame, str):  # a sensor fixed on the platform: move it there now
             values = tuple(transform_wrench(values, *frame).tolist())
             frame = 'platform'
@@ -179,8 +202,7 @@ class MonitorCycle:
         stamp = message.stamp_ns
         if self._last_stamp_ns is not None and stamp < self._last_stamp_ns:
             self.time_jumps += 1
-            self.mechanism.reset()
-            self.rates.reset()
+            self.restart()
             if self._wrench is not None and self._wrench.stamp_ns > stamp:
                 self._wrench = None
         self._last_stamp_ns = stamp

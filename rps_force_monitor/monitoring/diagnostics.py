@@ -17,7 +17,8 @@ from rps_force_monitor.core.results import Solution
 from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, WrenchProblem
 from rps_force_monitor.params.records import MonitorConfig
 
-__all__ = ['JOINT_LOADS', 'Level', 'MonitorDiagnostics', 'StatusReport', 'joint_loads']
+__all__ = ['JOINT_LOADS', 'Level', 'MonitorDiagnostics', 'StatusReport', 'joint_loads',
+           'peak_load_fraction']
 
 _INPUT_REFUSALS = (Refusal.NON_FINITE_INPUT, Refusal.MISSING_JOINT, Refusal.MISMATCHED_ARRAYS,
                    Refusal.NO_WRENCH, Refusal.STALE_WRENCH)
@@ -36,6 +37,7 @@ JOINT_LOADS = (
 
 
 _LIMB_KEYS = tuple(tuple(f'limb{i}_{load}' for load, _ in JOINT_LOADS) for i in (1, 2, 3))
+_RATING_OF = {key: rating for limb in _LIMB_KEYS for key, (_, rating) in zip(limb, JOINT_LOADS)}
 
 
 class Level(enum.IntEnum):
@@ -79,6 +81,21 @@ def joint_loads(solution: Solution) -> dict[str, float]:
     return loads
 
 
+def peak_load_fraction(loads: dict[str, float], config: MonitorConfig) -> float:
+    """
+    Return the largest fraction of its rating any rated load of :func:`joint_loads` reaches.
+
+    0 when no rating is configured. A cycle is overloaded when this exceeds
+    ``load_error_fraction``: what the ``overload`` output says, cycle by cycle.
+    """
+    worst = 0.0
+    for key, value in loads.items():
+        rating = getattr(config, _RATING_OF[key])
+        if rating > 0.0 and value / rating > worst:
+            worst = value / rating
+    return worst
+
+
 def _number(x: float) -> str:
     return f'{x:.6g}'
 
@@ -101,11 +118,24 @@ class MonitorDiagnostics:
         self.solved_total = 0
         self.time_jumps = 0
         self.peak_loads: dict[str, tuple[float, int]] = {}  # over the whole run: value, stamp
-        self._ratings = {load: getattr(config, rating) for load, rating in JOINT_LOADS}
+        self.retune(config)
+        self.changes: list[str] = []  # parameters set while running, for the next report
         self._last_joint_ns: int | None = None
         self._last_wrench_ns: int | None = None
         self._last_condition = math.nan
         self._new_period(start_ns)
+
+    def retune(self, config: MonitorConfig, changed: list[str] | None = None) -> None:
+        """Take settings changed while running; ``changed`` ('key = value') go in the report."""
+        self.config = config
+        self._ratings = {load: getattr(config, rating) for load, rating in JOINT_LOADS}
+        if changed:
+            self.changes.extend(changed)
+
+    def reset_peaks(self) -> None:
+        """Forget the peaks of the run and of the period."""
+        self.peak_loads = {}
+        self._period_peaks.clear()
 
     def _new_period(self, now_ns: int) -> None:
         self._period_start = now_ns
@@ -149,6 +179,11 @@ class MonitorDiagnostics:
         """Return the three statuses for the period ending now, and start a new period."""
         span = max((now_ns - self._period_start) * 1e-9, 1e-9)
         reports = [self._inputs(now_ns, span), self._kinematics(), self._loads()]
+        if self.changes:
+            reports.append(self._status(
+                Level.OK, 'parameters', f'{len(self.changes)} set while running: '
+                + '; '.join(self.changes), [('changed', '; '.join(self.changes))]))
+            self.changes = []
         self._new_period(now_ns)
         return reports
 
@@ -173,6 +208,8 @@ class MonitorDiagnostics:
         values += [(f'refused_{r.value}', str(self.refused_total[r])) for r in Refusal]
         values += [(f'wrench_rejected_{p.value}', str(self.wrench_problems_total[p]))
                    for p in WrenchProblem]
+        values += [('wrench_bias', ' '.join(_number(x) for x in self.config.wrench_bias)),
+                   ('wrench_bias_frame', self.config.wrench_bias_frame)]
         if age > self.config.input_timeout:
             level, message = Level.STALE, (
                 'no joint_states received' if self._last_joint_ns is None

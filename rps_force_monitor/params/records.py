@@ -12,7 +12,7 @@ from rps_force_monitor.errors import ConfigError
 from rps_force_monitor.params.tables import (
     MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, sensor_frame_parameters)
 from rps_force_monitor.params.validation import (
-    check_fields, check_inertia, coerce, known_values, per_limb_rows)
+    check_fields, check_inertia, coerce, known_values, per_limb_rows, spec_of)
 
 
 # deg: the limbs must be 120 deg apart for the zero-torsion inverse kinematics to hold;
@@ -161,6 +161,15 @@ class MonitorConfig:
     acceleration_filter_time_constant: float = 0.005
     publish_markers: bool = False
     marker_scale: float = 0.002
+    base_frame: str = 'base'
+    platform_frame: str = 'platform'
+    wrench_bias: tuple[float, ...] = (0.0,) * 6
+    wrench_bias_frame: str = ''
+    zero_wrench_samples: int = 100
+    wrench_filter_time_constant: float = 0.0
+    publish_tf: bool = True
+    tf_period: float = 0.0
+    autostart: bool = True
     sensor_frames: Mapping[str, SensorFrame] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -172,8 +181,17 @@ class MonitorConfig:
             raise ConfigError(f"parameter 'load_error_fraction' = {self.load_error_fraction}: "
                               f"must not be below 'load_warn_fraction' = "
                               f'{self.load_warn_fraction}')
+        if not self.base_frame or not self.platform_frame or (
+                self.base_frame == self.platform_frame):
+            raise ConfigError(f"parameters 'base_frame' = {self.base_frame!r} and "
+                              f"'platform_frame' = {self.platform_frame!r}: expected two "
+                              'distinct, non-empty frame names')
+        if any(self.wrench_bias) and not self.wrench_bias_frame:
+            raise ConfigError(f"parameter 'wrench_bias' = {list(self.wrench_bias)}: "
+                              "'wrench_bias_frame' must name the frame of the readings it "
+                              'applies to')
         for name in self.sensor_frame_names:
-            if name in ('platform', 'base', ''):
+            if name in (self.platform_frame, self.base_frame, ''):
                 raise ConfigError(f"parameter 'sensor_frame_names': {name!r} is built in and "
                                   'cannot be redefined')
             if name not in self.sensor_frames:
@@ -189,6 +207,27 @@ class MonitorConfig:
             if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
                 raise ConfigError(f"parameter 'sensor_frames.{name}.rotation_xyzw' = "
                                   f'{list(q)}: not a unit quaternion (norm {norm:.6g})')
+
+    def retuned(self, changes: Mapping[str, Any]) -> MonitorConfig:
+        """
+        Return this configuration with ``changes`` (key -> value) applied, all or none.
+
+        Only keys whose spec is not read-only may change; each value is coerced and
+        range-checked by its table as at start-up, and the result is checked whole
+        (the error fraction not below the warn fraction, say). Raises
+        :class:`~rps_force_monitor.errors.ConfigError` naming the first bad key.
+        """
+        kwargs: dict[str, Any] = {}
+        for key, raw in changes.items():
+            spec = MONITOR_PARAMETERS.get(key)
+            if spec is None or spec.read_only:
+                what = 'is not known' if spec_of(key) is None else 'is read-only'
+                raise ConfigError(f'parameter {key!r} {what}: only the ratings, fractions, '
+                                  'timeouts, filters, bias, markers and /tf settings can be '
+                                  'set while the node runs')
+            value = coerce(spec, raw, key)
+            kwargs[key] = tuple(value) if isinstance(value, list) else value
+        return dataclasses.replace(self, **kwargs)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> MonitorConfig:

@@ -33,6 +33,8 @@ class ParameterSpec:
     maximum: float = _INF
     exclusive_minimum: bool = False
     lengths: tuple[int, ...] = ()  # admitted array lengths for 'double_array'
+    # Read once at start-up (geometry, masses, layout); False: can be set while the node
+    # runs, validated by the same table.
     read_only: bool = True
 
     def interval(self) -> str:
@@ -123,10 +125,12 @@ MONITOR_PARAMETERS: dict[str, ParameterSpec] = {
                       'Leg length L_i = joint position + offset_i (m).', lengths=(3,)),
         ParameterSpec('wrench_timeout', 'double', 0.05,
                       'A platform wrench is fresh for a cycle when its stamp is no older than '
-                      "this before the cycle's joint_states stamp (s).", minimum=0.0),
+                      "this before the cycle's joint_states stamp (s).", minimum=0.0,
+                      read_only=False),
         ParameterSpec('platform_wrench_required', 'bool', True,
                       'Refuse cycles without a fresh platform wrench; false: solve with gravity '
-                      'alone until a wrench arrives, and with the last fresh one after.'),
+                      'alone until a wrench arrives, and with the last fresh one after.',
+                      read_only=False),
         ParameterSpec('sensor_frame_names', 'string_array', [],
                       'Wrench sensor frames fixed on the platform, each given by '
                       'sensor_frames.<name>.translation (m, platform coordinates) and '
@@ -134,46 +138,76 @@ MONITOR_PARAMETERS: dict[str, ParameterSpec] = {
         ParameterSpec('frame_prefix', 'string', '',
                       'Prefix of every published frame id (base, limb{i}_leg_top, ...).'),
         ParameterSpec('actuator_force_rating', 'double', 0.0, _RATING + 'actuators (N).',
-                      minimum=0.0),
+                      minimum=0.0, read_only=False),
         ParameterSpec('spherical_force_rating', 'double', 0.0, _RATING + 'S joints (N).',
-                      minimum=0.0),
+                      minimum=0.0, read_only=False),
         ParameterSpec('prismatic_force_rating', 'double', 0.0, _RATING + 'P joint forces (N).',
-                      minimum=0.0),
+                      minimum=0.0, read_only=False),
         ParameterSpec('prismatic_moment_rating', 'double', 0.0,
-                      _RATING + 'P joint moments about A_i (N m).', minimum=0.0),
+                      _RATING + 'P joint moments about A_i (N m).', minimum=0.0, read_only=False),
         ParameterSpec('revolute_force_rating', 'double', 0.0, _RATING + 'R joint forces (N).',
-                      minimum=0.0),
+                      minimum=0.0, read_only=False),
         ParameterSpec('revolute_moment_rating', 'double', 0.0,
-                      _RATING + 'R joint moments (N m).', minimum=0.0),
+                      _RATING + 'R joint moments (N m).', minimum=0.0, read_only=False),
         ParameterSpec('load_warn_fraction', 'double', 0.8,
                       'Diagnostics warn when a load exceeds this fraction of its rating.',
-                      minimum=0.0, exclusive_minimum=True),
+                      minimum=0.0, exclusive_minimum=True, read_only=False),
         ParameterSpec('load_error_fraction', 'double', 1.0,
                       'Diagnostics report an error above this fraction of a rating.',
-                      minimum=0.0, exclusive_minimum=True),
+                      minimum=0.0, exclusive_minimum=True, read_only=False),
         ParameterSpec('condition_number_warn', 'double', 100.0,
                       'Diagnostics warn above this condition number (near a singularity).',
-                      minimum=1.0),
+                      minimum=1.0, read_only=False),
         ParameterSpec('diagnostics_period', 'double', 1.0,
                       'Seconds between two /diagnostics messages.', minimum=0.01,
-                      maximum=3600.0),
+                      maximum=3600.0, read_only=False),
         ParameterSpec('input_timeout', 'double', 0.5,
                       'joint_states older than this (node clock, s) are reported stale.',
-                      minimum=0.0, exclusive_minimum=True),
+                      minimum=0.0, exclusive_minimum=True, read_only=False),
         ParameterSpec('hardware_id', 'string', '3rps',
-                      'hardware_id of the diagnostic statuses.'),
+                      'hardware_id of the diagnostic statuses.', read_only=False),
         ParameterSpec('inertia_enabled', 'bool', False,
                       "Add every body's inertia force and moment (d'Alembert) to the loads: "
                       'leg rates from joint_states velocities, or differentiated.'),
         ParameterSpec('acceleration_filter_time_constant', 'double', 0.005,
                       'Time constant of the first-order low-pass on the differentiated leg '
                       'rates that gives the leg accelerations (s); 0 for none.', minimum=0.0,
-                      maximum=10.0),
+                      maximum=10.0, read_only=False),
         ParameterSpec('publish_markers', 'bool', False,
-                      'Publish reaction forces as arrows (visualization_msgs/MarkerArray).'),
+                      'Publish reaction forces as arrows (visualization_msgs/MarkerArray).',
+                      read_only=False),
         ParameterSpec('marker_scale', 'double', 0.002,
                       'Arrow length per newton of the reaction markers (m/N).',
-                      minimum=0.0, exclusive_minimum=True),
+                      minimum=0.0, exclusive_minimum=True, read_only=False),
+        ParameterSpec('base_frame', 'string', 'base',
+                      'Frame id of the base (after frame_prefix): the parent of every '
+                      'transform on /tf and the frame of platform_pose.'),
+        ParameterSpec('platform_frame', 'string', 'platform',
+                      'Frame id of the platform (after frame_prefix), at c with the '
+                      "platform's axes."),
+        ParameterSpec('wrench_bias', 'double_array', [0.0] * 6,
+                      'Bias subtracted from every platform_wrench reading in '
+                      'wrench_bias_frame, before the filter: [fx, fy, fz, tx, ty, tz] (N, N m). '
+                      '~/zero_wrench sets it.', lengths=(6,), read_only=False),
+        ParameterSpec('wrench_bias_frame', 'string', '',
+                      'frame_id of the readings wrench_bias applies to, as they arrive; empty '
+                      'with a zero bias.', read_only=False),
+        ParameterSpec('zero_wrench_samples', 'integer', 100,
+                      'Platform wrench readings ~/zero_wrench averages: the last ones received.',
+                      minimum=1, maximum=100000, read_only=False),
+        ParameterSpec('wrench_filter_time_constant', 'double', 0.0,
+                      'Time constant of the first-order low-pass on platform_wrench, per '
+                      'message from header stamps (s); 0 for none.', minimum=0.0,
+                      maximum=10.0, read_only=False),
+        ParameterSpec('publish_tf', 'bool', True,
+                      'Publish base -> platform and the six leg frames on /tf (when tf2_msgs '
+                      'is installed).', read_only=False),
+        ParameterSpec('tf_period', 'double', 0.0,
+                      'Seconds between two /tf messages, by the cycle stamps; 0: every cycle.',
+                      minimum=0.0, maximum=3600.0, read_only=False),
+        ParameterSpec('autostart', 'bool', True,
+                      'Configure and activate the (lifecycle) node at start-up; false: wait '
+                      'in the unconfigured state for lifecycle transitions.'),
     )
 }
 

@@ -157,6 +157,11 @@ class MonitorCycle:
         self._last_stamp_ns: int | None = None
         self.time_jumps = 0
 
+    @property
+    def held_wrench(self) -> tuple[str, tuple[float, ...]] | None:
+        """Return the wrench the next cycles take (after bias and filter) and its frame."""
+        return None if self._wrench is None else (self._wrench.frame, self._wrench.wrench)
+
     def retune(self, config: MonitorConfig) -> None:
         """
         Take settings changed while running (:meth:`MonitorConfig.retuned`).

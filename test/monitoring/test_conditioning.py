@@ -55,7 +55,7 @@ def _solve(cycle, stamp_ns):
 
 
 def _held(cycle):
-    """The wrench the cycle holds for its next cycles, in the solver's frame."""
+    """Return the wrench the cycle holds for its next cycles, in the solver's frame."""
     return cycle.held_wrench[1]
 
 

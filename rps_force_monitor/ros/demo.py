@@ -61,6 +61,18 @@ def _process_force(t: float) -> np.ndarray:
     return np.array([push, 0.4 * push, -9.81 * PAYLOAD_KG - 0.5 * push, 0.0, 0.3, 0.1 * push])
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def _end_with_parent() -> None:
+    """In the monitor's process before it starts: end it if the demo dies (SIGKILL too)."""
+    if sys.platform.startswith('linux'):
+        import ctypes
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; return its exit status."""
     parser = ArgumentParser(prog='rps-force-demo', description=__doc__.split('\n\n')[1])
@@ -101,7 +113,11 @@ def main(argv: list[str] | None = None) -> int:
         _monitor_command() + ['--ros-args', '--params-file', str(config),
                               '-r', f'__ns:={namespace}', '-p', 'diagnostics_period:=0.5',
                               '-p', 'wrench_timeout:=0.02', *ratings],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        preexec_fn=_end_with_parent)
+    # SIGTERM (a terminal closed, a CI job cancelled) ends the demo as Ctrl-C does, through
+    # the clean-up below that stops the monitor.
+    signal.signal(signal.SIGTERM, _interrupt)
     rclpy.init()
     node = rclpy.create_node('simulated_3rps', namespace=namespace)
     # The EventsExecutor takes every message as it comes, at a fraction of the
@@ -201,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
         while time.monotonic() < end and (len(received) < len(sent) or not complete
                                           or complete[-1][0] < max(sent)):
             spin_for(0.05)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop the monitor, say what came back
+        print('rps-force-demo: interrupted', flush=True)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

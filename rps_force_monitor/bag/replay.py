@@ -5,9 +5,11 @@ The same :class:`~rps_force_monitor.monitoring.cycle.MonitorCycle` as the live n
 ``joint_states`` with ``platform_wrench`` by header stamps and refuses what it
 cannot trust; the prepared cycles are solved in vectorised batches; every output is
 written as the node publishes it, stamped with its cycle's ``joint_states`` stamp
-and logged at that message's log time. ``/diagnostics`` goes into the output bag
-every ``diagnostics_period`` seconds of bag time, as a live node on the bag's
-``/clock`` would publish it.
+and logged at that message's log time, and with it the cycle's ``overload`` and
+``peak_load_fraction`` and (with ``publish_tf``, every ``tf_period`` of stamps) its
+seven transforms on ``/tf`` (:mod:`rps_force_monitor.monitoring.frames`).
+``/diagnostics`` goes into the output bag every ``diagnostics_period`` seconds of bag
+time, as a live node on the bag's ``/clock`` would publish it.
 
 The command checks every argument before it reads anything (no output may be, hold
 or lie inside an input; an existing one only with ``--force``; folders and formats
@@ -31,7 +33,8 @@ import time
 from typing import Any, IO
 
 from rps_force_monitor.bag.storage import (
-    absolute_namespace, InputBag, message_types, OutputBag, STORAGES)
+    absolute_namespace, InputBag, message_types, output_topic, OutputBag, REPLAY_TYPES,
+    STORAGES)
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
@@ -39,9 +42,12 @@ from rps_force_monitor.cli.outputs import (
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Outcome, Prepared, Refused, Solved
-from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics
+from rps_force_monitor.monitoring.diagnostics import (
+    joint_loads, MonitorDiagnostics, peak_load_fraction)
+from rps_force_monitor.monitoring.frames import cycle_transforms, TfSchedule
 from rps_force_monitor.monitoring.messages import (
-    cycle_outputs, diagnostics_message, joint_state_input, output_messages, wrench_input)
+    cycle_outputs, diagnostics_message, joint_state_input, load_messages, output_messages,
+    tf_message, wrench_input)
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.share import share_directory
@@ -70,7 +76,7 @@ class ReplaySummary:
     # (stamp ns, A1, A2, A3) of every solved cycle, for the plot.
     actuator_series: list[tuple[int, float, float, float]] = dataclasses.field(
         default_factory=list)
-    written: dict[str, int] = dataclasses.field(default_factory=dict)
+    written: dict[str, int] = dataclasses.field(default_factory=dict)  # by full topic name
     seconds: float = 0.0
     # Set when the bag has no platform wrench and the parameters allow it.
     wrench_missing: str = ''
@@ -87,6 +93,8 @@ class ReplaySummary:
                f'time went backwards {self.time_jumps} times (each time the cycle reset)',
                f'messages written {sum(self.written.values())} in {self.seconds:.2f} s '
                f'({self.joint_states / max(self.seconds, 1e-9):,.0f} cycles/s)']
+        if self.written:
+            out.append('  ' + ', '.join(f'{topic} {n}' for topic, n in self._by_topic()))
         if self.wrench_missing:
             out.insert(0, self.wrench_missing)
         if self.peaks:
@@ -95,6 +103,15 @@ class ReplaySummary:
                 value, stamp = self.peaks[key]
                 out.append(f'  {key:24s} {value:10.3f}  at {stamp * 1e-9:.6f}')
         return out
+
+    def _by_topic(self) -> list[tuple[str, int]]:
+        """Return (topic, messages) written, the nine reaction topics as one."""
+        grouped: dict[str, int] = {}
+        for topic, count in self.written.items():
+            head, found, _ = topic.rpartition('/reactions/')
+            key = f'{head}/reactions/* (9 topics)' if found else topic
+            grouped[key] = grouped.get(key, 0) + count
+        return list(grouped.items())
 
 
 class _Progress:
@@ -179,7 +196,10 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
         if source.wrench_missing:
             summary.wrench_missing = (f'no {wrench_topic} {source.wrench_missing} in the bag: '
                                       'solved with gravity alone')
-        output = OutputBag(output_path, storage or source.storage, namespace)
+        topics = dict(REPLAY_TYPES)
+        if not monitor_config.publish_tf:
+            del topics['tf']
+        output = OutputBag(output_path, storage or source.storage, namespace, topics)
         meter = _Progress(source.message_count, progress) if progress is not None else None
         try:
             _run(source, output, cycle, mechanism_config, monitor_config, summary,
@@ -191,7 +211,8 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
         finally:
             if meter is not None:  # ends the bar's line, so that an ERROR gets its own
                 meter.close()
-        summary.written = output.counts
+        summary.written = {output_topic(topic, namespace): n
+                           for topic, n in output.counts.items()}
     summary.time_jumps = cycle.time_jumps
     summary.seconds = time.monotonic() - started
     return summary
@@ -202,6 +223,10 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
          summary: ReplaySummary, csv_stream: IO[str] | None, progress: _Progress | None,
          node_name: str) -> None:
     types = message_types()
+    geometry = cycle.mechanism.geometry
+    prefix, base = monitor_config.frame_prefix, monitor_config.base_frame
+    platform, error_fraction = monitor_config.platform_frame, monitor_config.load_error_fraction
+    tf = TfSchedule(monitor_config.tf_period) if monitor_config.publish_tf else None
     table = _CsvWriter(csv_stream) if csv_stream is not None else None
     diagnostics: MonitorDiagnostics | None = None
     period = int(round(monitor_config.diagnostics_period * 1e9))
@@ -238,12 +263,19 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
             if table is not None:
                 table.row(outcome, lengths[value])
             if isinstance(outcome, Solved):
-                outputs = cycle_outputs(outcome, monitor_config.actuator_joints,
-                                        monitor_config.frame_prefix)
+                outputs = cycle_outputs(outcome, monitor_config.actuator_joints, prefix,
+                                        base_frame=base)
                 summary.actuator_series.append(
                     (outcome.stamp_ns, *outputs.efforts))  # type: ignore[arg-type]
                 for topic, message in output_messages(types, outputs):
                     output.write(topic, log_time, message)
+                fraction = peak_load_fraction(joint_loads(outcome.solution), monitor_config)
+                for topic, message in load_messages(types, fraction, error_fraction):
+                    output.write(topic, log_time, message)
+                if tf is not None and tf.due(outcome.stamp_ns):
+                    output.write('tf', log_time, tf_message(types, outcome.stamp_ns, (
+                        cycle_transforms(geometry, outcome.solution, frame_prefix=prefix,
+                                         base_frame=base, platform_frame=platform))))
         events.clear()
         prepared.clear()
         outcomes.clear()
@@ -295,7 +327,11 @@ def _parser() -> ArgumentParser:
     parser = ArgumentParser(
         prog='rps-force-replay',
         description='Run the force monitor over a ROS 2 bag (sqlite3 or mcap) and write its '
-                    'outputs to a new bag, exactly as the live node would publish them.',
+                    'outputs to a new bag, exactly as the live node would publish them: '
+                    'actuator_forces, reactions/limb{1,2,3}_{revolute,prismatic,spherical}, '
+                    'platform_pose, overload and peak_load_fraction (in --namespace) for every '
+                    'solved cycle, /tf (the platform and leg frames; with publish_tf, every '
+                    'tf_period s of stamps) and /diagnostics (every diagnostics_period s).',
         epilog='Every output is written under a temporary name and moved into place only when '
                'the whole run succeeded. Exit status: 0 every cycle solved; 3 done, but some '
                'cycles were refused or time went backwards (see the summary); 2 bad arguments, '

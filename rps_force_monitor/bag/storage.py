@@ -35,11 +35,12 @@ except ImportError:
     from backports.zstd import ZstdError  # type: ignore[import-not-found,no-redef]
 
 from rps_force_monitor.errors import RpsForceMonitorError
-from rps_force_monitor.monitoring.messages import MessageTypes, OUTPUT_TOPICS
+from rps_force_monitor.monitoring.messages import (
+    LOAD_TOPICS, MessageTypes, OUTPUT_TOPICS, TF_TOPIC)
 
 __all__ = ['absolute_namespace', 'add_mcap_crcs', 'BagError', 'InputBag', 'OutputBag',
-           'OUTPUT_TYPES', 'STORAGES', 'UNREADABLE', 'message_types', 'output_topic',
-           'typestore']
+           'OUTPUT_TYPES', 'REPLAY_TYPES', 'STORAGES', 'UNREADABLE', 'message_types',
+           'output_topic', 'typestore']
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
@@ -47,6 +48,11 @@ OUTPUT_TYPES = {topic: (JOINT_STATE if topic == 'actuator_forces' else
                         'geometry_msgs/msg/PoseStamped' if topic == 'platform_pose' else
                         WRENCH_STAMPED) for topic in OUTPUT_TOPICS}
 OUTPUT_TYPES['diagnostics'] = 'diagnostic_msgs/msg/DiagnosticArray'
+# What the replay writes besides: the load summary of every solved cycle and the
+# transforms ('tf', the absolute /tf). OUTPUT_TYPES stays what the live node publishes
+# (and rps-bag-record records).
+REPLAY_TYPES = {**OUTPUT_TYPES, LOAD_TOPICS[0]: 'std_msgs/msg/Bool',
+                LOAD_TOPICS[1]: 'std_msgs/msg/Float64', 'tf': 'tf2_msgs/msg/TFMessage'}
 STORAGES = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -57,9 +63,11 @@ def absolute_namespace(namespace: str) -> str:
 
 
 def output_topic(topic: str, namespace: str = '') -> str:
-    """Return the full name of an output topic: /diagnostics is global, the rest namespaced."""
+    """Return the full name of an output topic: /diagnostics and /tf are global, the rest not."""
     if topic == 'diagnostics':
         return '/diagnostics'
+    if topic == 'tf':
+        return TF_TOPIC
     return f'{absolute_namespace(namespace).rstrip("/")}/{topic}'
 
 
@@ -86,7 +94,10 @@ def message_types() -> MessageTypes:
         DiagnosticArray=t['diagnostic_msgs/msg/DiagnosticArray'],
         DiagnosticStatus=t['diagnostic_msgs/msg/DiagnosticStatus'],
         KeyValue=t['diagnostic_msgs/msg/KeyValue'],
-        floats=lambda values: np.asarray(values, dtype=np.float64), level=int)
+        floats=lambda values: np.asarray(values, dtype=np.float64), level=int,
+        TransformStamped=t['geometry_msgs/msg/TransformStamped'],
+        Transform=t['geometry_msgs/msg/Transform'], TFMessage=t['tf2_msgs/msg/TFMessage'],
+        Bool=t['std_msgs/msg/Bool'], Float64=t['std_msgs/msg/Float64'])
 
 
 # What rosbags 0.11 raises on a damaged storage file besides its own ReaderError and
@@ -227,12 +238,16 @@ def _storage_of(path: Path) -> str:
 
 class OutputBag:
     """
-    A new bag with the node's output topics; deleted again if writing fails.
+    A new bag with output topics; deleted again if writing fails.
 
-    An mcap is closed with the CRCs rosbags leaves out (:func:`add_mcap_crcs`).
+    ``topics`` maps each topic (relative, as :func:`output_topic` takes it) to its
+    message type, by default the node's (:data:`OUTPUT_TYPES`). An mcap is closed with
+    the CRCs rosbags leaves out (:func:`add_mcap_crcs`).
     """
 
-    def __init__(self, path: Path, storage: str, namespace: str = '') -> None:
+    def __init__(self, path: Path, storage: str, namespace: str = '',
+                 topics: dict[str, str] | None = None) -> None:
+        topics = OUTPUT_TYPES if topics is None else topics
         if path.exists():
             raise BagError(f'output bag {str(path)!r} exists already: not overwriting it')
         self.path = path
@@ -246,7 +261,7 @@ class OutputBag:
             self._writer.open()
             self._connections = {}
             store = typestore()
-            for topic, msgtype in OUTPUT_TYPES.items():
+            for topic, msgtype in topics.items():
                 self._connections[topic] = (self._writer.add_connection(
                     output_topic(topic, namespace), msgtype, typestore=store), msgtype)
         except (WriterError, OSError, sqlite3.Error) as err:
@@ -255,7 +270,7 @@ class OutputBag:
         except BaseException:
             self.abort()
             raise
-        self.counts = dict.fromkeys(OUTPUT_TYPES, 0)
+        self.counts = dict.fromkeys(topics, 0)
 
     def write(self, topic: str, timestamp: int, message: Any) -> None:
         connection, msgtype = self._connections[topic]

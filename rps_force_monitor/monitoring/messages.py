@@ -21,19 +21,30 @@ from rps_force_monitor.core.geometry import Geometry
 from rps_force_monitor.core.screws import rotation_from_quaternion
 from rps_force_monitor.monitoring.cycle import JointStateInput, Solved, WrenchInput
 from rps_force_monitor.monitoring.diagnostics import StatusReport
+from rps_force_monitor.monitoring.frames import FrameTransform
 
-__all__ = ['CycleOutputs', 'MessageTypes', 'OUTPUT_TOPICS', 'REACTION_TOPICS', 'WrenchOutput',
-           'cycle_outputs', 'diagnostics_message', 'joint_state_input', 'output_messages',
-           'pose_frame', 'reaction_arrows', 'reaction_frames', 'stamp_ns', 'wrench_input']
+__all__ = ['CycleOutputs', 'LOAD_TOPICS', 'MessageTypes', 'OUTPUT_TOPICS', 'REACTION_TOPICS',
+           'TF_TOPIC', 'WrenchOutput', 'cycle_outputs', 'diagnostics_message',
+           'joint_state_input', 'load_messages', 'output_messages', 'pose_frame',
+           'reaction_arrows', 'reaction_frames', 'stamp_ns', 'tf_message', 'wrench_input']
 
 REACTION_TOPICS = tuple(f'reactions/limb{i}_{joint}' for i in (1, 2, 3)
                         for joint in ('revolute', 'prismatic', 'spherical'))
 OUTPUT_TOPICS = ('actuator_forces',) + REACTION_TOPICS + ('platform_pose',)
+# Every solved cycle's load summary (std_msgs/Bool, std_msgs/Float64), relative names
+# as OUTPUT_TOPICS'; and the transforms, on the absolute /tf (tf2_msgs/TFMessage).
+LOAD_TOPICS = ('overload', 'peak_load_fraction')
+TF_TOPIC = '/tf'
 
 
 @dataclasses.dataclass(frozen=True)
 class MessageTypes:
-    """Constructors of the messages the package publishes, and two field adapters."""
+    """
+    Constructors of the messages the package publishes, and two field adapters.
+
+    The last five are needed only by :func:`tf_message` (TFMessage, TransformStamped,
+    Transform) and :func:`load_messages` (Bool, Float64).
+    """
 
     Time: Any
     Header: Any
@@ -50,6 +61,11 @@ class MessageTypes:
     KeyValue: Any
     floats: Callable[[Sequence[float]], Any]  # a float64[] field
     level: Callable[[int], Any]  # DiagnosticStatus.level (a byte)
+    TransformStamped: Any = None
+    Transform: Any = None
+    TFMessage: Any = None
+    Bool: Any = None
+    Float64: Any = None
 
 
 def stamp_ns(stamp: Any) -> int:
@@ -125,13 +141,13 @@ def reaction_frames(frame_prefix: str = '') -> tuple[tuple[str, str, str, int], 
     return tuple(frames)
 
 
-def pose_frame(frame_prefix: str = '') -> str:
-    """Return the frame id of ``platform_pose``."""
-    return f'{frame_prefix}base'
+def pose_frame(frame_prefix: str = '', base_frame: str = 'base') -> str:
+    """Return the frame id of ``platform_pose``: ``{frame_prefix}{base_frame}``."""
+    return f'{frame_prefix}{base_frame}'
 
 
 def cycle_outputs(solved: Solved, actuator_joints: Sequence[str], frame_prefix: str = '', *,
-                  reactions: bool = True) -> CycleOutputs:
+                  reactions: bool = True, base_frame: str = 'base') -> CycleOutputs:
     """
     Lay out the outputs of one solved cycle: topics, frames and values.
 
@@ -153,7 +169,7 @@ def cycle_outputs(solved: Solved, actuator_joints: Sequence[str], frame_prefix: 
         stamp_ns=solved.stamp_ns, joint_names=tuple(actuator_joints),
         positions=tuple(solved.positions), velocities=tuple(solved.velocities or ()),
         efforts=tuple(s.actuator_forces.tolist()), reactions=tuple(laid_out),
-        pose_frame_id=pose_frame(frame_prefix),
+        pose_frame_id=pose_frame(frame_prefix, base_frame),
         position=tuple(s.position.tolist()),  # type: ignore[arg-type]
         orientation_xyzw=tuple(s.orientation_xyzw.tolist()))  # type: ignore[arg-type]
 
@@ -176,6 +192,36 @@ def output_messages(types: MessageTypes, outputs: CycleOutputs) -> list[tuple[st
         pose=types.Pose(position=types.Point(x=px, y=py, z=pz),
                         orientation=types.Quaternion(x=qx, y=qy, z=qz, w=qw)))))
     return out
+
+
+def tf_message(types: MessageTypes, stamp: int, transforms: Sequence[FrameTransform]) -> Any:
+    """
+    Build a tf2_msgs/TFMessage of ``transforms``, every one stamped ``stamp`` (ns).
+
+    The transforms are :func:`~rps_force_monitor.monitoring.frames.cycle_transforms`' of
+    a cycle, and ``stamp`` the cycle's joint_states stamp.
+    """
+    out = []
+    for t in transforms:
+        (x, y, z), (qx, qy, qz, qw) = t.translation, t.rotation_xyzw
+        out.append(types.TransformStamped(
+            header=_header(types, stamp, t.parent), child_frame_id=t.child,
+            transform=types.Transform(translation=types.Vector3(x=x, y=y, z=z),
+                                      rotation=types.Quaternion(x=qx, y=qy, z=qz, w=qw))))
+    return types.TFMessage(transforms=out)
+
+
+def load_messages(types: MessageTypes, fraction: float,
+                  error_fraction: float) -> list[tuple[str, Any]]:
+    """
+    Build ``overload`` (std_msgs/Bool) and ``peak_load_fraction`` (std_msgs/Float64).
+
+    ``fraction`` is :func:`~rps_force_monitor.monitoring.diagnostics.peak_load_fraction`
+    of the cycle (0 without ratings); the cycle is overloaded when it exceeds
+    ``error_fraction`` (``load_error_fraction``). In :data:`LOAD_TOPICS` order.
+    """
+    return [('overload', types.Bool(data=bool(fraction > error_fraction))),
+            ('peak_load_fraction', types.Float64(data=float(fraction)))]
 
 
 def diagnostics_message(types: MessageTypes, stamp: int, reports: Sequence[StatusReport]) -> Any:

@@ -250,18 +250,20 @@ class OutputWire:
     ``types`` are the message constructors :func:`output_messages` builds with,
     ``serialise(msg)`` returns the CDR bytes of a message (its 4-byte encapsulation
     header first) and ``deserialise(data, msg_type)`` reads them back as a
-    ``msg_type``. Construction raises :class:`TemplateError` when the serialiser is not
-    little-endian CDR, when a number's sentinel or the stamp's is not found exactly
-    once, when the serialiser's bytes do not read back as their message, or when the
-    templates filled with a second cycle differ from the serialiser's bytes for it
-    (padding aside) or do not deserialise to the same fields.
+    ``msg_type``; ``frame_prefix`` and ``base_frame`` give the frame ids, as
+    :func:`cycle_outputs` takes them. Construction raises :class:`TemplateError` when
+    the serialiser is not little-endian CDR, when a number's sentinel or the stamp's is
+    not found exactly once, when the serialiser's bytes do not read back as their
+    message, or when the templates filled with a second cycle differ from the
+    serialiser's bytes for it (padding aside) or do not deserialise to the same fields.
     """
 
     def __init__(self, types: MessageTypes, serialise: Callable[[Any], bytes],
                  deserialise: Callable[[bytes, Any], Any], actuator_joints: Sequence[str],
-                 frame_prefix: str = '') -> None:
+                 frame_prefix: str = '', base_frame: str = 'base') -> None:
         self._joints = tuple(actuator_joints)
         self._prefix = frame_prefix
+        self._base = base_frame
         sentinels = _sentinels()
         indices: dict[_Serialised, int] = {}
         layouts: dict[tuple[bool, int], int] = {}
@@ -303,7 +305,8 @@ class OutputWire:
         stamp = np.array([_STAMP_SEC | _STAMP_NANOSEC << 32], dtype='<u8').tobytes()
         wanted = [k for k in range(1, _WORDS) if velocities or k not in _VELOCITIES]
         solved = _solved(sentinels, _STAMP_SEC * _BILLION + _STAMP_NANOSEC, velocities)
-        messages = output_messages(types, cycle_outputs(solved, self._joints, self._prefix))
+        outputs = cycle_outputs(solved, self._joints, self._prefix, base_frame=self._base)
+        messages = output_messages(types, outputs)
         if [topic for topic, _ in messages] != list(OUTPUT_TOPICS):
             raise TemplateError(f'output_messages gave topics {[t for t, _ in messages]}, '
                                 f'expected {list(OUTPUT_TOPICS)}')
@@ -356,7 +359,8 @@ class OutputWire:
         values = np.random.default_rng(_CHECK_SEED).normal(0.0, 50.0, _WORDS)
         for velocities in (True, False):
             solved = _solved(values, _CHECK_STAMP_NS, velocities)
-            messages = output_messages(types, cycle_outputs(solved, self._joints, self._prefix))
+            outputs = cycle_outputs(solved, self._joints, self._prefix, base_frame=self._base)
+            messages = output_messages(types, outputs)
             encoded = self.encode(solved)
             if [OUTPUT_TOPICS[k] for k, _ in encoded] != [t for t, _ in messages]:
                 raise TemplateError(f'the templates gave {[k for k, _ in encoded]}, expected '

@@ -23,7 +23,9 @@ import numpy as np
 import pytest
 from rps_force_monitor import Mechanism
 
-OUTPUT_TOPICS = {'/actuator_forces', '/platform_pose', '/diagnostics'} | {
+GLOBAL_TOPICS = {'/diagnostics', '/tf'}
+OUTPUT_TOPICS = {'/actuator_forces', '/platform_pose', '/overload',
+                 '/peak_load_fraction'} | GLOBAL_TOPICS | {
     f'/reactions/limb{i}_{joint}' for i in (1, 2, 3)
     for joint in ('revolute', 'prismatic', 'spherical')}
 
@@ -291,7 +293,7 @@ def test_a_relative_namespace_is_made_absolute(tmp_path, params_file, mechanism,
                   '--namespace', namespace, '--quiet')
     assert run.returncode == 0, run.stderr
     topics = read_bag(tmp_path / 'out')
-    assert set(topics) == {t if t == '/diagnostics' else '/robot1' + t for t in OUTPUT_TOPICS}
+    assert set(topics) == {t if t in GLOBAL_TOPICS else '/robot1' + t for t in OUTPUT_TOPICS}
     names = {s.name for _, m in topics['/diagnostics'] for s in m.status}
     assert names and all(n.startswith('/robot1/rps_force_monitor: ') for n in names), names
     assert storage_file(tmp_path / 'out').suffix == '.db3'

@@ -1,0 +1,161 @@
+"""
+The frames of a solved cycle, as /tf and the markers carry them (docs/conventions.md).
+
+ROS-free and message-free, shared by the live node and the replay tool so that both
+publish the same transforms for the same cycle. Per cycle, seven transforms from
+``{prefix}{base_frame}``:
+
+| child | origin | axes |
+|---|---|---|
+| ``{prefix}{platform_frame}`` | c | the platform's: ``platform_pose`` |
+| ``{prefix}limb{i}_leg_base`` | A_i | (u_i, v_i, w_i) |
+| ``{prefix}limb{i}_leg_top`` | a_i = A_i + L_i w_i | (u_i, v_i, w_i) |
+
+The leg axes are those the solver expressed the reactions in: from the leg angle
+psi_i, w_i = cos psi_i n_i + sin psi_i z and v_i = w_i x u_i. The frame (u_i, n_i, z)
+is the base frame turned by theta_i - 90 deg about z, and (u_i, v_i, w_i) is that
+frame turned by psi_i - 90 deg about its x axis u_i, so R_base_leg's quaternion is
+the product of the two half-angle quaternions, in closed form.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from rps_force_monitor.core.geometry import Geometry
+from rps_force_monitor.core.results import Solution
+from rps_force_monitor.core.screws import FloatArray
+
+__all__ = ['FrameTransform', 'TfSchedule', 'cycle_transforms', 'leg_frame_ids', 'leg_rotations',
+           'mechanism_lines', 'sphere_centres']
+
+LIMBS = (1, 2, 3)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class FrameTransform:
+    """
+    One transform: ``child``'s origin and axes in ``parent``.
+
+    ``p_parent = translation + R(rotation_xyzw) p_child``: a geometry_msgs/Transform's
+    fields, the rotation a unit quaternion (x, y, z, w) with w >= 0.
+    """
+
+    parent: str
+    child: str
+    translation: tuple[float, float, float]
+    rotation_xyzw: tuple[float, float, float, float]
+
+
+def leg_frame_ids(frame_prefix: str = '') -> tuple[tuple[str, str], ...]:
+    """Return (``limb{i}_leg_base``, ``limb{i}_leg_top``) of each limb, with the prefix."""
+    return tuple((f'{frame_prefix}limb{i}_leg_base', f'{frame_prefix}limb{i}_leg_top')
+                 for i in LIMBS)
+
+
+def _leg_axes(geometry: Geometry, solution: Solution) -> tuple[FloatArray, FloatArray]:
+    """Return w_i and v_i (rows, limb by limb) from the solution's leg angles."""
+    psi = solution.leg_angles
+    c, s = np.cos(psi)[:, None], np.sin(psi)[:, None]
+    z = np.array([0.0, 0.0, 1.0])
+    return c * geometry.radial + s * z, s * geometry.radial - c * z
+
+
+def sphere_centres(geometry: Geometry, solution: Solution) -> FloatArray:
+    """Return a_i = A_i + L_i w_i (rows, limb by limb), in the base frame."""
+    leg, _ = _leg_axes(geometry, solution)
+    result: FloatArray = geometry.base_joints + np.asarray(solution.lengths)[:, None] * leg
+    return result
+
+
+def leg_rotations(geometry: Geometry, solution: Solution) -> FloatArray:
+    """Return the quaternions (x, y, z, w) of R_base_leg of the three limbs, shape (3, 4)."""
+    theta = np.arctan2(np.asarray(geometry.sin_theta), np.asarray(geometry.cos_theta))
+    half_a = 0.5 * (theta - 0.5 * math.pi)  # about z, taking (x, y, z) to (u, n, z)
+    half_b = 0.5 * (solution.leg_angles - 0.5 * math.pi)  # about u, taking n to v
+    ca, sa, cb, sb = np.cos(half_a), np.sin(half_a), np.cos(half_b), np.sin(half_b)
+    quaternions: FloatArray = np.stack((ca * sb, sa * sb, sa * cb, ca * cb), axis=1)
+    return np.where(quaternions[:, 3:] < 0.0, -quaternions, quaternions)
+
+
+def cycle_transforms(geometry: Geometry, solution: Solution, *, frame_prefix: str = '',
+                     base_frame: str = 'base',
+                     platform_frame: str = 'platform') -> tuple[FrameTransform, ...]:
+    """
+    Return the seven transforms of one solved cycle, parent ``{frame_prefix}{base_frame}``.
+
+    In this order: the platform, then per limb i = 1..3 ``limb{i}_leg_base`` and
+    ``limb{i}_leg_top`` (origins A_i and a_i, axes u_i, v_i, w_i).
+    """
+    parent = frame_prefix + base_frame
+    out = [FrameTransform(parent, frame_prefix + platform_frame,
+                          tuple(solution.position.tolist()),  # type: ignore[arg-type]
+                          tuple(solution.orientation_xyzw.tolist()))]  # type: ignore[arg-type]
+    rotations = leg_rotations(geometry, solution).tolist()
+    tops = sphere_centres(geometry, solution).tolist()
+    bases = geometry.base_joints.tolist()
+    for (base_id, top_id), rotation, base, top in zip(leg_frame_ids(frame_prefix), rotations,
+                                                      bases, tops):
+        out.append(FrameTransform(parent, base_id, tuple(base),  # type: ignore[arg-type]
+                                  tuple(rotation)))  # type: ignore[arg-type]
+        out.append(FrameTransform(parent, top_id, tuple(top),  # type: ignore[arg-type]
+                                  tuple(rotation)))  # type: ignore[arg-type]
+    return tuple(out)
+
+
+Point = tuple[float, float, float]
+
+
+def mechanism_lines(geometry: Geometry,
+                    solution: Solution) -> tuple[tuple[str, tuple[Point, ...]], ...]:
+    """
+    Return the lines that draw the mechanism, (name, points), in the base frame.
+
+    ``limb{i}_leg``: A_i to a_i, for i = 1..3; ``platform``: the outline a_1 a_2 a_3 a_1.
+    """
+    tops = [tuple(p) for p in sphere_centres(geometry, solution).tolist()]
+    bases = [tuple(p) for p in geometry.base_joints.tolist()]
+    lines: list[tuple[str, tuple[Point, ...]]] = [
+        (f'limb{i}_leg', (base, top))  # type: ignore[list-item]
+        for i, base, top in zip(LIMBS, bases, tops)]
+    lines.append(('platform', (tops[0], tops[1], tops[2], tops[0])))  # type: ignore[arg-type]
+    return tuple(lines)
+
+
+class TfSchedule:
+    """
+    Which solved cycles publish /tf: every one, or one per ``period`` seconds of their stamps.
+
+    A cycle is due when it is the first, when ``period`` is 0, when its stamp is at
+    least ``period`` after the last due cycle's, or when its stamp is earlier than that
+    (time went backwards: the schedule starts again from it).
+    """
+
+    def __init__(self, period: float = 0.0) -> None:
+        self.period = period
+        self._last: int | None = None
+
+    @property
+    def period(self) -> float:
+        """Seconds of stamps between two due cycles; 0: every cycle."""
+        return self._period_ns * 1e-9
+
+    @period.setter
+    def period(self, seconds: float) -> None:
+        self._period_ns = max(0, int(round(seconds * 1e9)))
+
+    def reset(self) -> None:
+        """Make the next cycle due."""
+        self._last = None
+
+    def due(self, stamp_ns: int) -> bool:
+        """Return whether the cycle of this stamp publishes /tf (and count it if so)."""
+        last = self._last
+        if (last is None or self._period_ns == 0 or stamp_ns < last
+                or stamp_ns - last >= self._period_ns):
+            self._last = stamp_ns
+            return True
+        return False

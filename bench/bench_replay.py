@@ -6,7 +6,9 @@ Writes a bag of ``--cycles`` joint_states with a platform_wrench each (``--stora
 then times, in the same run: (1) the whole replay, and (2) only reading and
 deserialising the same inputs and building, serialising and writing the same output
 messages (taken from the replay's own output) with rosbags. Prints medians and the
-ratio. Run with the project's environment: ``.venv/bin/python bench/bench_replay.py``.
+ratio. The replay writes the templates' bytes (monitoring.wire) and serialises no output
+message but /diagnostics, so it can beat this floor. Run with the project's
+environment: ``.venv/bin/python bench/bench_replay.py``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import time
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rps_force_monitor.bag.replay import replay
-from rps_force_monitor.bag.storage import message_types, OUTPUT_TYPES, typestore
+from rps_force_monitor.bag.storage import message_types, output_topic, REPLAY_TYPES, typestore
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.share import share_directory
@@ -63,8 +65,8 @@ def io_floor(source: Path, outputs: list, target: Path, storage: str) -> float:
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     with Writer(target, version=9, storage_plugin=plugin) as writer:
         connections = {}
-        for topic, msgtype in OUTPUT_TYPES.items():
-            name = '/' + topic
+        for topic, msgtype in REPLAY_TYPES.items():
+            name = output_topic(topic)
             connections[name] = (writer.add_connection(name, msgtype, typestore=store), msgtype)
         for topic, log_time, msg in outputs:
             connection, msgtype = connections[topic]
@@ -76,6 +78,22 @@ def io_floor(source: Path, outputs: list, target: Path, storage: str) -> float:
 def _rebuild(types, msg):
     """Construct the message anew, as a writer that has only the values must."""
     kind = type(msg).__name__
+    if kind.endswith('Bool'):
+        return types.Bool(data=msg.data)
+    if kind.endswith('Float64'):
+        return types.Float64(data=msg.data)
+    if kind.endswith('TFMessage'):
+        return types.TFMessage(transforms=[types.TransformStamped(
+            header=types.Header(stamp=types.Time(sec=t.header.stamp.sec,
+                                                 nanosec=t.header.stamp.nanosec),
+                                frame_id=t.header.frame_id),
+            child_frame_id=t.child_frame_id, transform=types.Transform(
+                translation=types.Vector3(x=t.transform.translation.x,
+                                          y=t.transform.translation.y,
+                                          z=t.transform.translation.z),
+                rotation=types.Quaternion(x=t.transform.rotation.x, y=t.transform.rotation.y,
+                                          z=t.transform.rotation.z, w=t.transform.rotation.w)))
+            for t in msg.transforms])
     h = types.Header(stamp=types.Time(sec=msg.header.stamp.sec,
                                       nanosec=msg.header.stamp.nanosec),
                      frame_id=msg.header.frame_id)

@@ -33,8 +33,8 @@ import time
 from typing import Any, IO
 
 from rps_force_monitor.bag.storage import (
-    absolute_namespace, InputBag, message_types, output_topic, OutputBag, REPLAY_TYPES,
-    STORAGES)
+    absolute_namespace, BagError, deserialise, InputBag, message_types, output_topic, OutputBag,
+    REPLAY_TYPES, serialise, STORAGES)
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
@@ -44,10 +44,10 @@ from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Outcome, Prepared, Refused, Solved
 from rps_force_monitor.monitoring.diagnostics import (
     joint_loads, MonitorDiagnostics, peak_load_fraction)
-from rps_force_monitor.monitoring.frames import cycle_transforms, TfSchedule
+from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
 from rps_force_monitor.monitoring.messages import (
-    cycle_outputs, diagnostics_message, joint_state_input, load_messages, output_messages,
-    tf_message, wrench_input)
+    diagnostics_message, joint_state_input, OUTPUT_TOPICS, wrench_input)
+from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TfWire
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.share import share_directory
@@ -225,8 +225,17 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
     types = message_types()
     geometry = cycle.mechanism.geometry
     prefix, base = monitor_config.frame_prefix, monitor_config.base_frame
-    platform, error_fraction = monitor_config.platform_frame, monitor_config.load_error_fraction
-    tf = TfSchedule(monitor_config.tf_period) if monitor_config.publish_tf else None
+    error_fraction = monitor_config.load_error_fraction
+    # The node's templates, built from rosbags' serialiser: the bytes of the messages
+    # output_messages, load_messages and tf_message build, written without building them.
+    wire = OutputWire(types, serialise, deserialise, monitor_config.actuator_joints, prefix,
+                      base_frame=base)
+    loads = LoadWire(types, serialise, deserialise)
+    tf, tf_wire = None, None
+    if monitor_config.publish_tf:
+        tf = TfSchedule(monitor_config.tf_period)
+        tf_wire = TfWire(types, serialise, deserialise,
+                         *transform_frames(prefix, base, monitor_config.platform_frame))
     table = _CsvWriter(csv_stream) if csv_stream is not None else None
     diagnostics: MonitorDiagnostics | None = None
     period = int(round(monitor_config.diagnostics_period * 1e9))
@@ -263,23 +272,31 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
             if table is not None:
                 table.row(outcome, lengths[value])
             if isinstance(outcome, Solved):
-                outputs = cycle_outputs(outcome, monitor_config.actuator_joints, prefix,
-                                        base_frame=base)
-                summary.actuator_series.append(
-                    (outcome.stamp_ns, *outputs.efforts))  # type: ignore[arg-type]
-                for topic, message in output_messages(types, outputs):
-                    output.write(topic, log_time, message)
-                fraction = peak_load_fraction(joint_loads(outcome.solution), monitor_config)
-                for topic, message in load_messages(types, fraction, error_fraction):
-                    output.write(topic, log_time, message)
-                if tf is not None and tf.due(outcome.stamp_ns):
-                    output.write('tf', log_time, tf_message(types, outcome.stamp_ns, (
-                        cycle_transforms(geometry, outcome.solution, frame_prefix=prefix,
-                                         base_frame=base, platform_frame=platform))))
+                try:
+                    write_solved(outcome, log_time)
+                except ValueError as err:  # a stamp whose seconds do not fit the int32 field
+                    raise BagError(f'output bag {str(output.path)!r} cannot be written: the '
+                                   f'cycle at {log_time} ns: {err}') from err
         events.clear()
         prepared.clear()
         outcomes.clear()
         lengths.clear()
+
+    def write_solved(outcome: Solved, log_time: int) -> None:
+        """Write the outputs of one solved cycle, logged at ``log_time``."""
+        solution = outcome.solution
+        summary.actuator_series.append(
+            (outcome.stamp_ns, *solution.actuator_forces.tolist()))  # type: ignore
+        octets, spans = wire.fill(outcome)
+        for index, first, end in spans:
+            output.write_raw(OUTPUT_TOPICS[index], log_time, octets[first:end])
+        overload, fraction = loads.encode(
+            peak_load_fraction(joint_loads(solution), monitor_config), error_fraction)
+        output.write_raw('overload', log_time, overload)
+        output.write_raw('peak_load_fraction', log_time, fraction)
+        if tf is not None and tf_wire is not None and tf.due(outcome.stamp_ns):
+            output.write_raw('tf', log_time, tf_wire.encode(
+                outcome.stamp_ns, transform_values(geometry, solution)))
 
     count = 0
     last_log_time = 0

@@ -39,8 +39,8 @@ from rps_force_monitor.monitoring.messages import (
     LOAD_TOPICS, MessageTypes, OUTPUT_TOPICS, TF_TOPIC)
 
 __all__ = ['absolute_namespace', 'add_mcap_crcs', 'BagError', 'InputBag', 'OutputBag',
-           'OUTPUT_TYPES', 'REPLAY_TYPES', 'STORAGES', 'UNREADABLE', 'message_types',
-           'output_topic', 'typestore']
+           'OUTPUT_TYPES', 'REPLAY_TYPES', 'STORAGES', 'UNREADABLE', 'deserialise',
+           'message_types', 'output_topic', 'serialise', 'typestore']
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
@@ -79,6 +79,16 @@ class BagError(RpsForceMonitorError):
 def typestore() -> Any:
     """Load the ROS 2 Jazzy typestore once (named explicitly: the bags are Jazzy's)."""
     return get_typestore(Stores.ROS2_JAZZY)
+
+
+def serialise(message: Any) -> bytes:
+    """Serialise a message of the typestore to CDR: what the templates are built from."""
+    return bytes(typestore().serialize_cdr(message, message.__msgtype__))
+
+
+def deserialise(data: bytes, msg_type: Any) -> Any:
+    """Deserialise CDR bytes as ``msg_type``, a class of the typestore."""
+    return typestore().deserialize_cdr(data, msg_type.__msgtype__)
 
 
 @lru_cache(maxsize=1)
@@ -273,10 +283,15 @@ class OutputBag:
         self.counts = dict.fromkeys(topics, 0)
 
     def write(self, topic: str, timestamp: int, message: Any) -> None:
-        connection, msgtype = self._connections[topic]
+        """Serialise a message of the topic's type and write it at ``timestamp`` (ns)."""
+        self.write_raw(topic, timestamp, typestore().serialize_cdr(message,
+                                                                   self._connections[topic][1]))
+
+    def write_raw(self, topic: str, timestamp: int, data: bytes | memoryview) -> None:
+        """Write a message already serialised (CDR, its encapsulation header first)."""
+        connection, _ = self._connections[topic]
         try:
-            self._writer.write(connection, timestamp,
-                               typestore().serialize_cdr(message, msgtype))
+            self._writer.write(connection, timestamp, data)
         except (WriterError, OSError, sqlite3.Error, struct.error) as err:
             # struct.error: a stamp that does not fit its field (an mcap log time before
             # 1970, a header stamp past 2106): the input's numbers cannot be written back.

@@ -30,7 +30,7 @@ from rps_force_monitor.core.results import Solution
 from rps_force_monitor.core.screws import FloatArray
 
 __all__ = ['FrameTransform', 'TfSchedule', 'cycle_transforms', 'leg_frame_ids', 'leg_rotations',
-           'mechanism_lines', 'sphere_centres']
+           'mechanism_lines', 'sphere_centres', 'transform_frames', 'transform_values']
 
 LIMBS = (1, 2, 3)
 
@@ -81,6 +81,39 @@ def leg_rotations(geometry: Geometry, solution: Solution) -> FloatArray:
     return np.where(quaternions[:, 3:] < 0.0, -quaternions, quaternions)
 
 
+def transform_frames(frame_prefix: str = '', base_frame: str = 'base',
+                     platform_frame: str = 'platform') -> tuple[str, tuple[str, ...]]:
+    """
+    Return the parent and the seven children of a cycle's transforms, in their order.
+
+    The parent ``{frame_prefix}{base_frame}``; the children ``{frame_prefix}{platform_frame}``,
+    then per limb i = 1..3 ``limb{i}_leg_base`` and ``limb{i}_leg_top``, prefixed.
+    """
+    children = [frame_prefix + platform_frame]
+    for base_id, top_id in leg_frame_ids(frame_prefix):
+        children += [base_id, top_id]
+    return frame_prefix + base_frame, tuple(children)
+
+
+def transform_values(geometry: Geometry, solution: Solution) -> FloatArray:
+    """
+    Return the numbers of the seven transforms, shape (7, 7), in :func:`transform_frames` order.
+
+    Each row is a translation (3) and a quaternion (x, y, z, w): the platform's pose
+    (``Solution.position``, ``Solution.orientation_xyzw``), then per limb (A_i, q_i)
+    and (a_i, q_i), q_i the quaternion of R_base_leg.
+    """
+    values = np.empty((7, 7))
+    values[0, :3] = solution.position
+    values[0, 3:] = solution.orientation_xyzw
+    rotations = leg_rotations(geometry, solution)
+    values[1::2, :3] = geometry.base_joints
+    values[2::2, :3] = sphere_centres(geometry, solution)
+    values[1::2, 3:] = rotations
+    values[2::2, 3:] = rotations
+    return values
+
+
 def cycle_transforms(geometry: Geometry, solution: Solution, *, frame_prefix: str = '',
                      base_frame: str = 'base',
                      platform_frame: str = 'platform') -> tuple[FrameTransform, ...]:
@@ -90,20 +123,11 @@ def cycle_transforms(geometry: Geometry, solution: Solution, *, frame_prefix: st
     In this order: the platform, then per limb i = 1..3 ``limb{i}_leg_base`` and
     ``limb{i}_leg_top`` (origins A_i and a_i, axes u_i, v_i, w_i).
     """
-    parent = frame_prefix + base_frame
-    out = [FrameTransform(parent, frame_prefix + platform_frame,
-                          tuple(solution.position.tolist()),  # type: ignore[arg-type]
-                          tuple(solution.orientation_xyzw.tolist()))]  # type: ignore[arg-type]
-    rotations = leg_rotations(geometry, solution).tolist()
-    tops = sphere_centres(geometry, solution).tolist()
-    bases = geometry.base_joints.tolist()
-    for (base_id, top_id), rotation, base, top in zip(leg_frame_ids(frame_prefix), rotations,
-                                                      bases, tops):
-        out.append(FrameTransform(parent, base_id, tuple(base),  # type: ignore[arg-type]
-                                  tuple(rotation)))  # type: ignore[arg-type]
-        out.append(FrameTransform(parent, top_id, tuple(top),  # type: ignore[arg-type]
-                                  tuple(rotation)))  # type: ignore[arg-type]
-    return tuple(out)
+    parent, children = transform_frames(frame_prefix, base_frame, platform_frame)
+    return tuple(FrameTransform(parent, child, tuple(row[:3]),  # type: ignore[arg-type]
+                                tuple(row[3:]))  # type: ignore[arg-type]
+                 for child, row in zip(children,
+                                       transform_values(geometry, solution).tolist()))
 
 
 Point = tuple[float, float, float]

@@ -37,10 +37,11 @@ from rps_force_monitor.core import results
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.cycle import Solved
+from rps_force_monitor.monitoring.frames import FrameTransform
 from rps_force_monitor.monitoring.messages import (
-    cycle_outputs, MessageTypes, output_messages, OUTPUT_TOPICS)
+    cycle_outputs, load_messages, MessageTypes, output_messages, OUTPUT_TOPICS, tf_message)
 
-__all__ = ['ALL_OUTPUTS', 'OutputWire', 'TemplateError']
+__all__ = ['ALL_OUTPUTS', 'LoadWire', 'OutputWire', 'TemplateError', 'TfWire']
 
 ALL_OUTPUTS = (1 << len(OUTPUT_TOPICS)) - 1  # a ``wanted`` mask: bit i is OUTPUT_TOPICS[i]
 
@@ -79,15 +80,15 @@ _CHECK_STAMP_NS = 1_718_000_000 * _BILLION + 123_456_789
 _CHECK_SEED = 20240607
 
 
-def _sentinels() -> npt.NDArray[np.float64]:
+def _sentinels(count: int = _WORDS) -> npt.NDArray[np.float64]:
     """
-    Return one sentinel per source word (word 0, the stamp's, unused).
+    Return one sentinel per source word (word 0, the stamp's, unused); ``count`` of them.
 
     Finite float64s of one binade whose 52 mantissa bits are a multiplicative hash of
     the word's index, so that no two share a byte pattern with each other or with what
     else a message holds (lengths, ASCII names, zeros).
     """
-    mantissas = [((k * 0x9E3779B97F4A7C15) >> 12) & ((1 << 52) - 1) for k in range(_WORDS)]
+    mantissas = [((k * 0x9E3779B97F4A7C15) >> 12) & ((1 << 52) - 1) for k in range(count)]
     bits = np.array([0x4000_0000_0000_0000 | m for m in mantissas], dtype='<u8')
     return bits.view('<f8')
 
@@ -174,8 +175,9 @@ class _Walk:
     last field. Anything else (another type, another encoding) is a TemplateError.
     """
 
-    def __init__(self, data: bytes, topic: str, stamp: int) -> None:
-        self.data, self.topic, self.stamp = data, topic, stamp
+    def __init__(self, data: bytes, topic: str, stamp: int | Sequence[int]) -> None:
+        self.data, self.topic = data, topic
+        self.stamps = (stamp,) if isinstance(stamp, int) else tuple(stamp)
         self.pos = _HEADER
         self.padding: list[int] = []
 
@@ -200,16 +202,18 @@ class _Walk:
         elif isinstance(value, str):
             encoded = value.encode()
             self._expect(4, struct.pack('<I', len(encoded) + 1) + encoded + b'\0', path)
+        elif isinstance(value, bool):  # a bool is an int: asked first
+            self._expect(1, bytes([value]), path)
         elif isinstance(value, float):
             self._expect(8, struct.pack('<d', value), path)
-        elif isinstance(value, int) and not isinstance(value, bool):
-            # Only the stamp's sec (int32) and nanosec (uint32) are integers here; their
-            # width is known from where the stamp's sentinel was found.
+        elif isinstance(value, int):
+            # Only the stamps' sec (int32) and nanosec (uint32) are integers here; their
+            # width is known from where the stamps' sentinels were found.
             self._align(4)
-            if not self.stamp <= self.pos < self.stamp + 8:
+            if not any(s <= self.pos < s + 8 for s in self.stamps):
                 raise TemplateError(f'{self.topic}: {path} is an integer outside the stamp: '
                                     'no template can place it')
-            self._expect(4, struct.pack('<i' if self.pos == self.stamp else '<I', value), path)
+            self._expect(4, struct.pack('<i' if self.pos in self.stamps else '<I', value), path)
         elif isinstance(value, (list, tuple, array.array, np.ndarray)):
             self._expect(4, struct.pack('<I', len(value)), f'{path} (its length)')
             for k, item in enumerate(value):
@@ -442,3 +446,146 @@ class OutputWire:
                              'range') from None
         self._buffer[plan.destinations] = self._source_words[plan.sources]
         return self._buffer.tobytes(), plan.spans
+
+
+def _template(data: bytes, msg: Any, topic: str, stamps: Sequence[int],
+              deserialise: Callable[[bytes, Any], Any]) -> tuple[bytes, list[int]]:
+    """Return a serialiser's bytes for ``msg`` cut after its last field, padding zeroed; where."""
+    if data[:_HEADER] != _CDR_LE:
+        raise TemplateError(f'{topic}: the serialiser wrote encapsulation '
+                            f'{data[:_HEADER].hex()}, not little-endian CDR ({_CDR_LE.hex()})')
+    walk = _Walk(data, topic, stamps)
+    walk.field(msg, topic)
+    template = bytearray(data[:walk.pos])
+    for k in walk.padding:
+        template[k] = 0
+    wrong = _differences(msg, deserialise(bytes(template), type(msg)), topic)
+    if wrong:
+        raise TemplateError(f'{topic}: the template deserialises with other values in '
+                            f'{", ".join(wrong)}')
+    return bytes(template), walk.padding
+
+
+def _offsets_of(data: bytes, pattern: bytes, topic: str, what: str, count: int,
+                align: int) -> list[int]:
+    """Return where ``pattern`` is in ``data``: ``count`` times, ``align``-aligned in the body."""
+    at = _occurrences(data, pattern)
+    if len(at) != count:
+        raise TemplateError(f'{topic}: the sentinel of {what} occurs {len(at)} times in its '
+                            f'serialised bytes, expected {count}')
+    for offset in at:
+        if (offset - _HEADER) % align:
+            raise TemplateError(f'{topic}: {what} at byte {offset}, not on a {align}-byte '
+                                'boundary of the CDR body')
+    return at
+
+
+class TfWire:
+    """
+    Serialise a cycle's transforms as a tf2_msgs/TFMessage through a checked template.
+
+    Built like :class:`OutputWire`: :func:`~rps_force_monitor.monitoring.messages.tf_message`
+    of transforms from ``parent`` to ``children`` whose every number is a distinct
+    sentinel, stamped with a sentinel stamp, is serialised; each number's offset (once)
+    and the stamp's (once per transform) are found, the padding zeroed and the bytes
+    cut after the last field; then a second set of ordinary values must give the
+    serialiser's bytes (padding aside) and deserialise to the same fields, else
+    :class:`TemplateError`. :meth:`encode` takes the numbers as
+    :func:`~rps_force_monitor.monitoring.frames.transform_values` lays them out.
+    """
+
+    def __init__(self, types: MessageTypes, serialise: Callable[[Any], bytes],
+                 deserialise: Callable[[bytes, Any], Any], parent: str,
+                 children: Sequence[str]) -> None:
+        self._parent, self._children = parent, tuple(children)
+        count = 7 * len(self._children)
+        sentinels = _sentinels(count + 1)[1:]
+        stamp = _STAMP_SEC * _BILLION + _STAMP_NANOSEC
+        msg = tf_message(types, stamp, self._transforms(sentinels.reshape(-1, 7)))
+        data = bytes(serialise(msg))
+        stamp_bytes = _TIME.pack(_STAMP_SEC, _STAMP_NANOSEC)
+        # A stamp is two 32-bit integers, 4-aligned; a float64 8-aligned in the body, so
+        # that with the template at byte 4 of the buffer each number is one of its words.
+        stamps = _offsets_of(data, stamp_bytes, '/tf', 'the stamp', len(self._children), 4)
+        numbers = [(_offsets_of(data, sentinels[k:k + 1].tobytes(), '/tf', f'number {k}', 1,
+                                8)[0] + _HEADER) // 8 for k in range(count)]
+        template, padding = _template(data, msg, '/tf', stamps, deserialise)
+        self._size = len(template)
+        self._buffer = np.zeros((_HEADER + self._size + 7) // 8, dtype='<u8')
+        self._view = memoryview(self._buffer.data).cast('B')
+        self._view[_HEADER:_HEADER + self._size] = template
+        self._stamps = tuple(offset + _HEADER for offset in stamps)
+        self._numbers = np.array(numbers, dtype=np.intp)
+        values = np.random.default_rng(_CHECK_SEED).normal(0.0, 2.0, (len(self._children), 7))
+        msg = tf_message(types, _CHECK_STAMP_NS, self._transforms(values))
+        encoded = self.encode(_CHECK_STAMP_NS, values)
+        expected = bytearray(serialise(msg))[:self._size]
+        for k in padding:
+            expected[k] = 0
+        if encoded != bytes(expected):
+            raise TemplateError('/tf: the template filled with a check cycle differs from the '
+                                "serialiser's bytes")
+        wrong = _differences(msg, deserialise(encoded, type(msg)), '/tf')
+        if wrong:
+            raise TemplateError(f'/tf: the filled template deserialises with other values in '
+                                f'{", ".join(wrong)}')
+
+    def _transforms(self, values: npt.NDArray[np.float64]) -> list[FrameTransform]:
+        return [FrameTransform(self._parent, child, tuple(row[:3]),  # type: ignore[arg-type]
+                               tuple(row[3:]))  # type: ignore[arg-type]
+                for child, row in zip(self._children, values.tolist())]
+
+    def encode(self, stamp_ns: int, values: npt.NDArray[np.float64]) -> bytes:
+        """
+        Return the CDR bytes of the TFMessage of ``values`` (one row per child) at ``stamp_ns``.
+
+        The bytes are the serialiser's for :func:`tf_message` of the same transforms,
+        with zero padding.
+        """
+        sec, nanosec = divmod(stamp_ns, _BILLION)
+        try:
+            stamp = _TIME.pack(sec, nanosec)
+        except struct.error:
+            raise ValueError(f'stamp {stamp_ns} ns: seconds out of the int32 range') from None
+        view = self._view
+        for at in self._stamps:
+            view[at:at + 8] = stamp
+        self._buffer[self._numbers] = np.ascontiguousarray(values, dtype='<f8').view('<u8').ravel()
+        return bytes(view[_HEADER:_HEADER + self._size])
+
+
+class LoadWire:
+    """
+    The bytes of ``overload`` (std_msgs/Bool) and ``peak_load_fraction`` (std_msgs/Float64).
+
+    The two Bool messages are the serialiser's own (checked to read back); the Float64
+    is a template checked like :class:`OutputWire`'s.
+    """
+
+    def __init__(self, types: MessageTypes, serialise: Callable[[Any], bytes],
+                 deserialise: Callable[[bytes, Any], Any]) -> None:
+        sentinel = float(_sentinels(2)[1])
+        flags: dict[bool, bytes] = {}
+        for flag in (False, True):
+            (topic, msg), _ = load_messages(types, sentinel, 0.5 if flag else 2 * sentinel)
+            flags[flag] = _template(bytes(serialise(msg)), msg, topic, (), deserialise)[0]
+        self._flags = flags
+        (_, _), (topic, msg) = load_messages(types, sentinel, 0.0)
+        data = bytes(serialise(msg))
+        (self._at,) = _offsets_of(data, struct.pack('<d', sentinel), topic, 'the fraction', 1,
+                                  8)
+        self._fraction = _template(data, msg, topic, (), deserialise)[0]
+        for value in (0.0, 0.731, 1.25):
+            (_, _), (_, msg) = load_messages(types, value, 1.0)
+            got = self.encode(value, 1.0)[1]
+            if got != bytes(serialise(msg))[:len(got)] or _differences(
+                    msg, deserialise(got, type(msg)), topic):
+                raise TemplateError(f'{topic}: the template filled with {value} differs from '
+                                    "the serialiser's bytes")
+
+    def encode(self, fraction: float, error_fraction: float) -> tuple[bytes, bytes]:
+        """Return the bytes of ``overload`` and ``peak_load_fraction``, as load_messages builds."""
+        fraction = float(fraction)
+        at = self._at
+        return (self._flags[fraction > error_fraction],
+                self._fraction[:at] + struct.pack('<d', fraction) + self._fraction[at + 8:])

@@ -15,7 +15,7 @@ import math
 import subprocess
 
 from bag_helpers import (
-    joint_state, MS, read_bag, REPLAY_PARAMS, stamp_of, T0, wrench, write_bag)
+    joint_state, MS, read_bag, REPLAY_PARAMS, stamp_of, T, T0, wrench, write_bag)
 from helpers import installed_command
 import numpy as np
 import pytest
@@ -245,3 +245,60 @@ def test_bias_and_low_pass_of_the_platform_wrench(tmp_path):
                               platform_wrench_frame='platform')
         moved = max(moved, float(np.abs(raw.actuator_forces - want.actuator_forces).max()))
     assert moved > 1.0  # the bias and the filter really changed the forces
+
+
+def test_a_stamp_beyond_the_int32_seconds_fails_with_nothing_written(
+        tmp_path, params_file, mechanism):
+    """A header stamp whose nanoseconds carry it past 2**31 - 1 s cannot be written back."""
+    lengths = mechanism.inverse_kinematics(0.35, 0.0, 0.1).lengths[0]
+    late = T['builtin_interfaces/msg/Time'](sec=2**31 - 1, nanosec=1_500_000_000)
+    messages = []
+    for k in range(5):
+        stamp = T0 + k * MS
+        message, load = joint_state(stamp, lengths - 0.3), wrench(stamp, [0, 0, -20, 0, 0, 0])
+        if k == 3:  # the wrench too, so that the cycle is solved
+            message.header.stamp = load.header.stamp = late
+        messages += [('/platform_wrench', stamp - 1000, load), ('/joint_states', stamp, message)]
+    source = write_bag(tmp_path / 'in', messages)
+    run = subprocess.run([installed_command('rps-force-replay'), str(source), '--output',
+                          str(tmp_path / 'out'), '--params-file', str(params_file)],
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == 2 and 'Traceback' not in run.stderr, run.stderr
+    last = run.stderr.strip().splitlines()[-1]
+    assert last.startswith('ERROR: output bag') and 'int32' in last, last
+    assert not (tmp_path / 'out').exists()
+
+
+@pytest.mark.parametrize('prefix', ['', 'cell/'])
+def test_templates_write_the_serialisers_bytes(prefix):
+    """TfWire, LoadWire and OutputWire (base_frame) with rosbags' CDR: the serialiser's bytes."""
+    from rps_force_monitor.bag.storage import deserialise, message_types, serialise
+    from rps_force_monitor.core.results import ROW, Solution
+    from rps_force_monitor.monitoring.cycle import Solved
+    from rps_force_monitor.monitoring.frames import FrameTransform, transform_frames
+    from rps_force_monitor.monitoring.messages import (
+        cycle_outputs, load_messages, output_messages, tf_message)
+    from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TfWire
+
+    types = message_types()
+    parent, children = transform_frames(prefix, 'world', 'top')
+    tf_wire = TfWire(types, serialise, deserialise, parent, children)
+    loads = LoadWire(types, serialise, deserialise)
+    joints = ['a', 'b', 'c']
+    wire = OutputWire(types, serialise, deserialise, joints, prefix, base_frame='world')
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        stamp = int(rng.integers(0, 2**31 - 1)) * 10**9 + int(rng.integers(0, 10**9))
+        values = rng.normal(0, 3, (7, 7))
+        transforms = [FrameTransform(parent, child, tuple(row[:3]), tuple(row[3:]))
+                      for child, row in zip(children, values.tolist())]
+        assert tf_wire.encode(stamp, values) == serialise(tf_message(types, stamp, transforms))
+        fraction, limit = float(rng.uniform(0, 2)), float(rng.uniform(0.5, 1.5))
+        assert list(loads.encode(fraction, limit)) == [
+            serialise(m) for _, m in load_messages(types, fraction, limit)]
+        solved = Solved(stamp, tuple(rng.normal(size=3)), None,
+                        Solution(np.ones(3), rng.normal(size=ROW)))
+        messages = output_messages(types, cycle_outputs(solved, joints, prefix,
+                                                        base_frame='world'))
+        assert messages[-1][1].header.frame_id == prefix + 'world'
+        assert [data for _, data in wire.encode(solved)] == [serialise(m) for _, m in messages]

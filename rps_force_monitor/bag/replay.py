@@ -5,9 +5,11 @@ The same :class:`~rps_force_monitor.monitoring.cycle.MonitorCycle` as the live n
 ``joint_states`` with ``platform_wrench`` by header stamps and refuses what it
 cannot trust; the prepared cycles are solved in vectorised batches; every output is
 written as the node publishes it, stamped with its cycle's ``joint_states`` stamp
-and logged at that message's log time. ``/diagnostics`` goes into the output bag
-every ``diagnostics_period`` seconds of bag time, as a live node on the bag's
-``/clock`` would publish it.
+and logged at that message's log time, and with it the cycle's ``overload`` and
+``peak_load_fraction`` and (with ``publish_tf``, every ``tf_period`` of stamps) its
+seven transforms on ``/tf`` (:mod:`rps_force_monitor.monitoring.frames`).
+``/diagnostics`` goes into the output bag every ``diagnostics_period`` seconds of bag
+time, as a live node on the bag's ``/clock`` would publish it.
 
 The command checks every argument before it reads anything (no output may be, hold
 or lie inside an input; an existing one only with ``--force``; folders and formats
@@ -31,7 +33,8 @@ import time
 from typing import Any, IO
 
 from rps_force_monitor.bag.storage import (
-    absolute_namespace, InputBag, message_types, OutputBag, STORAGES)
+    absolute_namespace, BagError, deserialise, InputBag, message_types, output_topic, OutputBag,
+    REPLAY_TYPES, serialise, STORAGES)
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
@@ -39,9 +42,12 @@ from rps_force_monitor.cli.outputs import (
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Outcome, Prepared, Refused, Solved
-from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics
+from rps_force_monitor.monitoring.diagnostics import (
+    joint_loads, MonitorDiagnostics, peak_load_fraction)
+from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
 from rps_force_monitor.monitoring.messages import (
-    cycle_outputs, diagnostics_message, joint_state_input, output_messages, wrench_input)
+    diagnostics_message, joint_state_input, OUTPUT_TOPICS, wrench_input)
+from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TfWire
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.share import share_directory
@@ -70,7 +76,7 @@ class ReplaySummary:
     # (stamp ns, A1, A2, A3) of every solved cycle, for the plot.
     actuator_series: list[tuple[int, float, float, float]] = dataclasses.field(
         default_factory=list)
-    written: dict[str, int] = dataclasses.field(default_factory=dict)
+    written: dict[str, int] = dataclasses.field(default_factory=dict)  # by full topic name
     seconds: float = 0.0
     # Set when the bag has no platform wrench and the parameters allow it.
     wrench_missing: str = ''
@@ -87,6 +93,8 @@ class ReplaySummary:
                f'time went backwards {self.time_jumps} times (each time the cycle reset)',
                f'messages written {sum(self.written.values())} in {self.seconds:.2f} s '
                f'({self.joint_states / max(self.seconds, 1e-9):,.0f} cycles/s)']
+        if self.written:
+            out.append('  ' + ', '.join(f'{topic} {n}' for topic, n in self._by_topic()))
         if self.wrench_missing:
             out.insert(0, self.wrench_missing)
         if self.peaks:
@@ -95,6 +103,15 @@ class ReplaySummary:
                 value, stamp = self.peaks[key]
                 out.append(f'  {key:24s} {value:10.3f}  at {stamp * 1e-9:.6f}')
         return out
+
+    def _by_topic(self) -> list[tuple[str, int]]:
+        """Return (topic, messages) written, the nine reaction topics as one."""
+        grouped: dict[str, int] = {}
+        for topic, count in self.written.items():
+            head, found, _ = topic.rpartition('/reactions/')
+            key = f'{head}/reactions/* (9 topics)' if found else topic
+            grouped[key] = grouped.get(key, 0) + count
+        return list(grouped.items())
 
 
 class _Progress:
@@ -179,7 +196,10 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
         if source.wrench_missing:
             summary.wrench_missing = (f'no {wrench_topic} {source.wrench_missing} in the bag: '
                                       'solved with gravity alone')
-        output = OutputBag(output_path, storage or source.storage, namespace)
+        topics = dict(REPLAY_TYPES)
+        if not monitor_config.publish_tf:
+            del topics['tf']
+        output = OutputBag(output_path, storage or source.storage, namespace, topics)
         meter = _Progress(source.message_count, progress) if progress is not None else None
         try:
             _run(source, output, cycle, mechanism_config, monitor_config, summary,
@@ -191,7 +211,8 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
         finally:
             if meter is not None:  # ends the bar's line, so that an ERROR gets its own
                 meter.close()
-        summary.written = output.counts
+        summary.written = {output_topic(topic, namespace): n
+                           for topic, n in output.counts.items()}
     summary.time_jumps = cycle.time_jumps
     summary.seconds = time.monotonic() - started
     return summary
@@ -202,6 +223,19 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
          summary: ReplaySummary, csv_stream: IO[str] | None, progress: _Progress | None,
          node_name: str) -> None:
     types = message_types()
+    geometry = cycle.mechanism.geometry
+    prefix, base = monitor_config.frame_prefix, monitor_config.base_frame
+    error_fraction = monitor_config.load_error_fraction
+    # The node's templates, built from rosbags' serialiser: the bytes of the messages
+    # output_messages, load_messages and tf_message build, written without building them.
+    wire = OutputWire(types, serialise, deserialise, monitor_config.actuator_joints, prefix,
+                      base_frame=base)
+    loads = LoadWire(types, serialise, deserialise)
+    tf, tf_wire = None, None
+    if monitor_config.publish_tf:
+        tf = TfSchedule(monitor_config.tf_period)
+        tf_wire = TfWire(types, serialise, deserialise,
+                         *transform_frames(prefix, base, monitor_config.platform_frame))
     table = _CsvWriter(csv_stream) if csv_stream is not None else None
     diagnostics: MonitorDiagnostics | None = None
     period = int(round(monitor_config.diagnostics_period * 1e9))
@@ -238,16 +272,31 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
             if table is not None:
                 table.row(outcome, lengths[value])
             if isinstance(outcome, Solved):
-                outputs = cycle_outputs(outcome, monitor_config.actuator_joints,
-                                        monitor_config.frame_prefix)
-                summary.actuator_series.append(
-                    (outcome.stamp_ns, *outputs.efforts))  # type: ignore[arg-type]
-                for topic, message in output_messages(types, outputs):
-                    output.write(topic, log_time, message)
+                try:
+                    write_solved(outcome, log_time)
+                except ValueError as err:  # a stamp whose seconds do not fit the int32 field
+                    raise BagError(f'output bag {str(output.path)!r} cannot be written: the '
+                                   f'cycle at {log_time} ns: {err}') from err
         events.clear()
         prepared.clear()
         outcomes.clear()
         lengths.clear()
+
+    def write_solved(outcome: Solved, log_time: int) -> None:
+        """Write the outputs of one solved cycle, logged at ``log_time``."""
+        solution = outcome.solution
+        summary.actuator_series.append(
+            (outcome.stamp_ns, *solution.actuator_forces.tolist()))  # type: ignore
+        octets, spans = wire.fill(outcome)
+        for index, first, end in spans:
+            output.write_raw(OUTPUT_TOPICS[index], log_time, octets[first:end])
+        overload, fraction = loads.encode(
+            peak_load_fraction(joint_loads(solution), monitor_config), error_fraction)
+        output.write_raw('overload', log_time, overload)
+        output.write_raw('peak_load_fraction', log_time, fraction)
+        if tf is not None and tf_wire is not None and tf.due(outcome.stamp_ns):
+            output.write_raw('tf', log_time, tf_wire.encode(
+                outcome.stamp_ns, transform_values(geometry, solution)))
 
     count = 0
     last_log_time = 0
@@ -295,7 +344,11 @@ def _parser() -> ArgumentParser:
     parser = ArgumentParser(
         prog='rps-force-replay',
         description='Run the force monitor over a ROS 2 bag (sqlite3 or mcap) and write its '
-                    'outputs to a new bag, exactly as the live node would publish them.',
+                    'outputs to a new bag, exactly as the live node would publish them: '
+                    'actuator_forces, reactions/limb{1,2,3}_{revolute,prismatic,spherical}, '
+                    'platform_pose, overload and peak_load_fraction (in --namespace) for every '
+                    'solved cycle, /tf (the platform and leg frames; with publish_tf, every '
+                    'tf_period s of stamps) and /diagnostics (every diagnostics_period s).',
         epilog='Every output is written under a temporary name and moved into place only when '
                'the whole run succeeded. Exit status: 0 every cycle solved; 3 done, but some '
                'cycles were refused or time went backwards (see the summary); 2 bad arguments, '

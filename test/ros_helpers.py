@@ -28,12 +28,14 @@ from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from rps_force_monitor.monitoring import messages
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64
 from visualization_msgs.msg import MarkerArray
 
 ACTUATORS = ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
 OUTPUTS = ['actuator_forces'] + [f'reactions/limb{i}_{j}' for i in (1, 2, 3)
                                  for j in ('revolute', 'prismatic', 'spherical')]
 OUTPUTS.append('platform_pose')
+LOAD_OUTPUTS = ['overload', 'peak_load_fraction']  # std_msgs/Bool, std_msgs/Float64
 _COUNTER = itertools.count()
 
 
@@ -84,6 +86,8 @@ class Probe:
         self.received: dict[str, list[Any]] = {topic: [] for topic in OUTPUTS}
         self.received['/diagnostics'] = []
         self.received['reaction_markers'] = []
+        for topic in LOAD_OUTPUTS:
+            self.received[topic] = []
         self._subscriptions = [self._subscribe(topic) for topic in self.received]
         self.joint_states = self.node.create_publisher(JointState, 'joint_states',
                                                        qos_profile_sensor_data)
@@ -93,7 +97,8 @@ class Probe:
 
     def _subscribe(self, topic: str) -> Any:
         types = {'actuator_forces': JointState, 'platform_pose': PoseStamped,
-                 '/diagnostics': DiagnosticArray, 'reaction_markers': MarkerArray}
+                 '/diagnostics': DiagnosticArray, 'reaction_markers': MarkerArray,
+                 'overload': Bool, 'peak_load_fraction': Float64}
         return self.node.create_subscription(
             types.get(topic, WrenchStamped), topic, self._recorder(topic),
             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
@@ -126,7 +131,10 @@ class Probe:
             return (self.joint_states.get_subscription_count() > 0
                     and self.platform_wrench.get_subscription_count() > 0
                     and all(s.get_publisher_count() > 0
-                            for s in self._subscriptions[:len(OUTPUTS)]))
+                            for s in self._subscriptions[:len(OUTPUTS)])
+                    and all(self._subscriptions[topics.index(t)].get_publisher_count() > 0
+                            for t in LOAD_OUTPUTS))
+        topics = list(self.received)
         assert self.spin_until(connected, timeout), 'the monitor never connected'
         # Matched on our side does not mean matched on the monitor's: best-effort samples
         # sent in between are lost. Let discovery settle on both sides.
@@ -177,6 +185,43 @@ class Probe:
             return {name: parameter_value_to_python(value) for name, value in zip(names, values)}
         finally:
             self.node.destroy_client(client)
+
+    def call(self, srv_type: Any, name: str, request: Any = None, timeout: float = 10.0) -> Any:
+        """Call a service of the monitor (``name`` relative to its node: 'reset') and wait."""
+        client = self.node.create_client(
+            srv_type, f'{self.node.get_namespace()}/rps_force_monitor/{name}')
+        try:
+            assert self.spin_until(client.service_is_ready, timeout), f'no {name} service'
+            future = client.call_async(srv_type.Request() if request is None else request)
+            assert self.spin_until(future.done, timeout), f'{name} never answered'
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def lifecycle_state(self) -> str:
+        """Return the monitor's lifecycle state label, through its ~/get_state service."""
+        from lifecycle_msgs.srv import GetState
+        return self.call(GetState, 'get_state').current_state.label
+
+    def change_state(self, label: str) -> bool:
+        """Ask for a lifecycle transition by label ('configure', ...); return its success."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        request = ChangeState.Request(transition=Transition(label=label))
+        return self.call(ChangeState, 'change_state', request, timeout=30.0).success
+
+    def set_monitor_parameters(self, values: dict[str, Any], atomically: bool = False
+                               ) -> list[Any]:
+        """Set parameters of the monitor through its parameter services; return the results."""
+        from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+        from rclpy.parameter import Parameter
+        parameters = [Parameter(name, value=value).to_parameter_msg()
+                      for name, value in values.items()]
+        if atomically:
+            return [self.call(SetParametersAtomically, 'set_parameters_atomically',
+                              SetParametersAtomically.Request(parameters=parameters)).result]
+        return list(self.call(SetParameters, 'set_parameters',
+                              SetParameters.Request(parameters=parameters)).results)
 
     def monitor_topics(self) -> set[tuple[str, str]]:
         """Return (topic, type) of every publisher and subscription of the monitor here."""

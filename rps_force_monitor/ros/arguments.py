@@ -27,12 +27,12 @@ from rps_force_monitor.params.file import (
     check_section_names, check_sections_apply, load_params_file, parse_parameter_value,
     section_applies)
 from rps_force_monitor.params.tables import (
-    MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, ParameterSpec, ROS_PARAMETERS,
-    sensor_frame_parameters)
+    MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, PARAMETERS, ParameterSpec,
+    ROS_PARAMETERS, sensor_frame_parameters)
 from rps_force_monitor.params.validation import check_parameter_types
 
-__all__ = ['NodeArguments', 'TOPICS', 'check_parameters', 'explain_rcl_failure', 'help_text',
-           'read_arguments', 'read_params_files']
+__all__ = ['NodeArguments', 'SERVICES', 'TOPICS', 'check_parameters', 'explain_rcl_failure',
+           'help_text', 'read_arguments', 'read_params_files', 'yaml_text']
 
 PROG = 'rps-force-monitor'
 USAGE = (f'{PROG} [--ros-args --params-file FILE -p KEY:=VALUE -r __ns:=/NS ...]\n'
@@ -64,10 +64,24 @@ TOPICS = (
             'moments about A_i) or limb{i}_leg_top (S)') for name in REACTION_TOPICS),
     Topic('out', 'platform_pose', 'geometry_msgs/msg/PoseStamped',
           'forward kinematics, frame base'),
+    Topic('out', 'overload', 'std_msgs/msg/Bool',
+          'every solved cycle: true while a rated load is above load_error_fraction of its '
+          'rating'),
+    Topic('out', 'peak_load_fraction', 'std_msgs/msg/Float64',
+          'every solved cycle: the largest fraction of its rating any rated load reaches (0 '
+          'without ratings)'),
     Topic('out', 'reaction_markers', 'visualization_msgs/msg/MarkerArray',
           'with publish_markers: arrows of the R, S and actuator forces'),
     Topic('out', '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
           'every diagnostics_period s: inputs, kinematics, loads'),
+)
+
+
+# The node's services (std_srvs/srv/Trigger), in its own namespace: ~/NAME.
+SERVICES = (
+    ('reset', 'forget the warm start, the leg rates and the load peaks'),
+    ('zero_wrench', 'set wrench_bias and wrench_bias_frame to the mean of the last '
+     'zero_wrench_samples platform_wrench readings (all in one frame)'),
 )
 
 
@@ -242,7 +256,7 @@ def _parser() -> ArgumentParser:
             f"The live force monitor of a 3-RPS parallel mechanism, node '{NODE_NAME}': for "
             'every joint_states message, the actuator forces, the reaction wrench of every '
             'joint and the platform pose, by the screw-theory force-decoupling method (Zhao, '
-            'Liu and Huang). Runs until SIGINT or SIGTERM.', 90),
+            'Liu and Huang). A managed (lifecycle) node; runs until SIGINT or SIGTERM.', 90),
         epilog=_epilog())
     parser.add_argument('-h', '--help', action='store_true', help='show this help and exit')
     return parser
@@ -277,7 +291,23 @@ def _epilog() -> str:
         'topics (relative names are in the namespace of the node):',
         *_topic_lines(),
         '',
-        'parameters (type, default, range), read once at start-up:',
+        f'services (std_srvs/srv/Trigger; ~ is the node, /NS/{NODE_NAME}):',
+        *[line for name, what in SERVICES for line in (
+            f'  ~/{name}',
+            textwrap.fill(what, 90, initial_indent=' ' * 6, subsequent_indent=' ' * 6))],
+        '',
+        'lifecycle (lifecycle_msgs services ~/get_state, ~/change_state, ...):',
+        *textwrap.wrap(
+            'configure reads and checks the parameters and builds the monitor (on failure the '
+            'node stays unconfigured and says why on /diagnostics); activate starts the '
+            'outputs; deactivate stops them while the inputs are still solved and counted on '
+            '/diagnostics; cleanup and shutdown release the monitor. With autostart (the '
+            'default) the node configures and activates itself at start-up, and exits with '
+            'status 1 if that fails.', 88, initial_indent='  ', subsequent_indent='  '),
+        '',
+        'parameters (type, default, range): read at configure; those marked "set while '
+        'running"',
+        'can also be changed while the node runs (ros2 param set), the others are read-only:',
         *_parameter_lines(MECHANISM_PARAMETERS.values()),
         *_parameter_lines(MONITOR_PARAMETERS.values()),
         *_parameter_lines(sensor_frame_parameters('<name>').values(),
@@ -290,7 +320,8 @@ def _epilog() -> str:
         'full',
         '      name, /NS/joint_states).',
         '',
-        'exit status: 0 stopped by SIGINT or SIGTERM, 1 a bad, missing or unknown parameter,',
+        'exit status: 0 stopped by SIGINT or SIGTERM, 1 a bad, missing or unknown parameter',
+        '(with autostart; without it, configure fails and the node waits),',
         '2 bad arguments or a parameters file rcl cannot read, 3 output templates that cannot',
         "be built from rclpy's serialiser or fail their check.",
     ]
@@ -302,7 +333,7 @@ def _parameter_lines(specs: Iterable[ParameterSpec], required: str = 'required'
     lines = []
     for spec in specs:
         facts = [spec.kind, required if spec.default is None else
-                 f'default {_yaml_text(spec.default)}']
+                 f'default {yaml_text(spec.default)}']
         if spec.kind in ('double', 'integer', 'double_array') and (
                 math.isfinite(spec.minimum) or math.isfinite(spec.maximum)):
             facts.append(f'range {spec.interval()}')
@@ -310,6 +341,8 @@ def _parameter_lines(specs: Iterable[ParameterSpec], required: str = 'required'
             counts = [str(n) for n in spec.lengths]
             facts.append((' or '.join(counts) if len(counts) < 3 else
                           f'{", ".join(counts[:-1])} or {counts[-1]}') + ' values')
+        if not spec.read_only and spec.name in PARAMETERS:
+            facts.append('set while running')
         lines.append(textwrap.fill(f'{spec.name}  {", ".join(facts)}', 90, initial_indent='  ',
                                    subsequent_indent=' ' * 6))
         lines.append(textwrap.fill(spec.description, 90, initial_indent=' ' * 6,
@@ -317,12 +350,12 @@ def _parameter_lines(specs: Iterable[ParameterSpec], required: str = 'required'
     return lines
 
 
-def _yaml_text(value: Any) -> str:
+def yaml_text(value: Any) -> str:
     """Write a default as it would be written in a parameters file."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, (list, tuple)):
-        return '[' + ', '.join(_yaml_text(item) for item in value) + ']'
+        return '[' + ', '.join(yaml_text(item) for item in value) + ']'
     if isinstance(value, str):
         return value or "''"
     return repr(value)

@@ -2,43 +2,54 @@
 The live node ``force_monitor`` (docs/interfaces.md): runtime force monitoring over ROS 2.
 
 A thin adapter: messages in, :class:`~rps_force_monitor.monitoring.cycle.MonitorCycle` in the
-middle, messages out. Every parameter comes from the tables of
-:mod:`rps_force_monitor.params` and goes through the same validation as the
-offline tools.
+middle, messages out. A managed (lifecycle) node: *configure* reads and checks every
+parameter and builds the monitor, *activate* starts the outputs, *deactivate* stops them
+(the inputs are still taken and counted on /diagnostics), *cleanup* and *shutdown* release
+it all; ``autostart`` does the first two at start-up. Every parameter comes from the
+tables of :mod:`rps_force_monitor.params` and goes through the same validation as the
+offline tools, at start-up and when set while running.
 """
 
 from __future__ import annotations
 
 import array
+import dataclasses
 import gc
 import math
 import os
 import re
+import struct
 import sys
 import tempfile
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 import rclpy
 from rclpy.clock import ROSClock
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message, serialize_message
 from rps_force_monitor.cli.arguments import UsageError
 from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
+from rps_force_monitor.core.results import Solution
 from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
+from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved
-from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics
+from rps_force_monitor.monitoring.diagnostics import (
+    JOINT_LOADS, joint_loads, Level, MonitorDiagnostics, peak_load_fraction, StatusReport)
 from rps_force_monitor.monitoring.messages import (
     diagnostics_message, joint_state_input, MessageTypes, OUTPUT_TOPICS, reaction_arrows,
     wrench_input)
@@ -46,15 +57,17 @@ from rps_force_monitor.monitoring.wire import OutputWire, TemplateError
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.tables import (
     MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, ParameterSpec, sensor_frame_parameters)
+from rps_force_monitor.params.validation import coerce
 from rps_force_monitor.ros.arguments import (
-    check_parameters, explain_rcl_failure, help_text, QOS_POLICIES, read_arguments,
-    read_params_files)
+    check_parameters, explain_rcl_failure, help_text, NodeArguments, QOS_POLICIES,
+    read_arguments, read_params_files, yaml_text)
 from rps_force_monitor.ros.spinning import spin_until
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA, Header
+from std_msgs.msg import Bool, ColorRGBA, Float64, Header
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-__all__ = ['ForceMonitorNode', 'RCLPY_TYPES', 'main']
+__all__ = ['ForceMonitorNode', 'LOAD_TOPICS', 'RCLPY_TYPES', 'descriptor_range', 'main']
 
 RCLPY_TYPES = MessageTypes(
     Time=Time, Header=Header, Vector3=Vector3, Wrench=Wrench, WrenchStamped=WrenchStamped,
@@ -66,9 +79,22 @@ RCLPY_TYPES = MessageTypes(
 RCLError = rclpy_implementation.RCLError
 UnknownROSArgsError = rclpy_implementation.UnknownROSArgsError
 INPUT_QUEUE_DEPTH = 100
+# The two outputs of every solved cycle besides OUTPUT_TOPICS: std_msgs/Bool, std_msgs/Float64.
+LOAD_TOPICS = ('overload', 'peak_load_fraction')
+# Seconds between two reports of a failed configuration on /diagnostics (its parameters
+# could not be read, diagnostics_period among them).
+FAILURE_REPORT_PERIOD = 1.0
 
 _ARROW_COLOURS = {'revolute': (0.9, 0.3, 0.1), 'spherical': (0.1, 0.5, 0.9),
                   'actuator': (0.2, 0.8, 0.2)}
+_RATINGS = tuple(rating for _, rating in JOINT_LOADS)
+_DOUBLE_MAX = sys.float_info.max
+_INT64 = (-(1 << 63), (1 << 63) - 1)
+_CDR_LE = b'\x00\x01\x00\x00'  # the encapsulation header of little-endian plain CDR
+_FLOAT64 = struct.Struct('<d')
+_BAD_CONFIGURATION = (RpsForceMonitorError, InvalidParameterTypeException,
+                      InvalidParameterValueException, RCLError, ValueError, TypeError,
+                      RuntimeError)
 
 
 class _Publisher:
@@ -110,9 +136,8 @@ class _Outputs:
     could receive them anyway).
     """
 
-    def __init__(self, node: Node, config: MonitorConfig, qos: QoSProfile) -> None:
-        self.wire = OutputWire(RCLPY_TYPES, serialize_message, deserialize_message,
-                               config.actuator_joints, config.frame_prefix)
+    def __init__(self, node: Node, wire: OutputWire, qos: QoSProfile) -> None:
+        self.wire = wire
         types = {'actuator_forces': JointState, 'platform_pose': PoseStamped}
         self.publishers = [_Publisher(node, types.get(topic, WrenchStamped), topic, qos)
                            for topic in OUTPUT_TOPICS]
@@ -133,80 +158,210 @@ class _Outputs:
             publish[topic](octets[first:end])
 
 
+@dataclasses.dataclass(frozen=True)
+class LoadWire:
+    """
+    The bytes of ``overload`` (std_msgs/Bool) and ``peak_load_fraction`` (std_msgs/Float64).
+
+    Built once from rclpy's ``serialize_message`` and checked: the encapsulation
+    header, then the one field where CDR puts it (the bool's byte, the double 8-aligned
+    right after the header), the rest padding that the templates leave out, and the
+    bytes deserialise to the message. Each cycle then joins the header and its number.
+    """
+
+    true: bytes
+    false: bytes
+    head: bytes
+
+    @classmethod
+    def build(cls) -> LoadWire:
+        """Serialise the two messages and check their layout; raise TemplateError if off."""
+        flags = []
+        for value in (True, False):
+            data = serialize_message(Bool(data=value))
+            template = data[:5]  # what follows the bool is padding, whatever the buffer held
+            if len(data) < 5 or data[:4] != _CDR_LE or data[4] != int(value):
+                raise TemplateError(f'overload: {value} serialised as {data!r}')
+            if deserialize_message(template, Bool).data is not value:
+                raise TemplateError(f'overload: {template!r} does not read back as {value}')
+            flags.append(template)
+        sentinel = 0.123456789012345678
+        data = serialize_message(Float64(data=sentinel))
+        if data[:12] != _CDR_LE + _FLOAT64.pack(sentinel):
+            raise TemplateError(f'peak_load_fraction: {sentinel!r} serialised as {data!r}')
+        head = data[:4]
+        if deserialize_message(head + _FLOAT64.pack(0.75), Float64).data != 0.75:
+            raise TemplateError('peak_load_fraction: the template does not read back')
+        return cls(flags[0], flags[1], head)
+
+    def peak(self, fraction: float) -> bytes:
+        """Return the bytes of ``peak_load_fraction`` holding ``fraction``."""
+        return self.head + _FLOAT64.pack(fraction)
+
+
+class _LoadOutputs:
+    """
+    ``overload`` and ``peak_load_fraction``, every solved cycle, to the topics subscribed.
+
+    With no rating configured the fraction is 0 whatever the loads: the cycle's loads
+    are then not even measured.
+    """
+
+    def __init__(self, node: Node, wire: LoadWire, qos: QoSProfile) -> None:
+        self.wire = wire
+        self.overload = _Publisher(node, Bool, LOAD_TOPICS[0], qos)
+        self.peak = _Publisher(node, Float64, LOAD_TOPICS[1], qos)
+        self.publishers = [self.overload, self.peak]
+        self.wanted = False
+        for publisher in self.publishers:
+            publisher.on_change = self._count
+        self._count()
+        self._publish_overload = self.overload.publisher.publish
+        self._publish_peak = self.peak.publisher.publish
+
+    def _count(self) -> None:
+        self.wanted = bool(self.overload.subscriptions or self.peak.subscriptions)
+
+    def publish(self, solution: Solution, config: MonitorConfig, rated: bool) -> None:
+        fraction = peak_load_fraction(joint_loads(solution), config) if rated else 0.0
+        if self.overload.subscriptions:
+            self._publish_overload(self.wire.true if fraction > config.load_error_fraction
+                                   else self.wire.false)
+        if self.peak.subscriptions:
+            self._publish_peak(self.wire.head + _FLOAT64.pack(fraction))
+
+
 def _range_text(spec: ParameterSpec) -> str:
     if spec.kind not in ('double', 'integer', 'double_array'):
         return ''
     if spec.minimum == -math.inf and spec.maximum == math.inf:
         return 'any finite value'
-    return f'range {spec.interval()}'
+    text = f'range {spec.interval()}'
+    return text + (', each value' if spec.kind == 'double_array' else '')
 
 
-class ForceMonitorNode(Node):
-    """Solve the 3-RPS statics for every joint_states message and publish the results."""
+def descriptor_range(spec: ParameterSpec) -> dict[str, Any]:
+    """
+    Return the descriptor fields that give a numeric parameter's range to ROS tools.
 
-    def __init__(self, **kwargs: Any) -> None:
+    rcl's ranges are closed and finite, so an exclusive minimum becomes the next double
+    above it, and an infinite side the largest finite double (which makes rclpy refuse
+    inf and NaN, as the tables do). rclpy checks a range only for a value of the
+    range's own type (a double against ``floating_point_range``), and admits a double
+    within 1e-6 (relative) of a bound: the tables' check, on every value, is the exact
+    one, and ``additional_constraints`` states the exact interval. For a double array
+    the range is each value's (rclpy does not check arrays).
+    """
+    if spec.kind in ('double', 'double_array'):
+        low = (-_DOUBLE_MAX if spec.minimum == -math.inf else
+               math.nextafter(spec.minimum, math.inf) if spec.exclusive_minimum
+               else float(spec.minimum))
+        high = _DOUBLE_MAX if spec.maximum == math.inf else float(spec.maximum)
+        return {'floating_point_range': [FloatingPointRange(from_value=low, to_value=high,
+                                                            step=0.0)]}
+    if spec.kind == 'integer':
+        low = _INT64[0] if spec.minimum == -math.inf else int(spec.minimum) + int(
+            spec.exclusive_minimum)
+        high = _INT64[1] if spec.maximum == math.inf else int(spec.maximum)
+        return {'integer_range': [IntegerRange(from_value=low, to_value=high, step=1)]}
+    return {}
+
+
+def _python(value: Any) -> Any:
+    """Return a parameter's value as the tables take it: arrays as lists."""
+    return list(value) if isinstance(value, (array.array, tuple)) else value
+
+
+class ForceMonitorNode(LifecycleNode):
+    """
+    Solve the 3-RPS statics for every joint_states message and publish the results.
+
+    A managed node (docs/interfaces.md, section 2.1): the parameters are declared at
+    construction; *configure* checks them and builds the monitor, *activate* and
+    *deactivate* start and stop the outputs, *cleanup* and *shutdown* release the monitor.
+    With ``autostart`` (the default) the construction configures and activates it, and
+    raises the configuration's error if it fails.
+    """
+
+    # What configuring builds; None when unconfigured.
+    config: MonitorConfig | None
+    mechanism: Mechanism | None
+    cycle: MonitorCycle | None
+    diagnostics: MonitorDiagnostics | None
+    outputs: _Outputs | None
+    loads: _LoadOutputs | None
+    marker_publisher: Any
+    diagnostics_timer: Any
+    _subscriptions_made: list[Any]
+
+    def __init__(self, *, arguments: NodeArguments | None = None,
+                 files: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
+                 **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        # The command line's parameter sources, checked where each value is given at every
+        # configuration (ros/arguments.py); None in-process, with parameter_overrides.
+        self._arguments, self._files = arguments, dict(files or {})
         self._ros_time = self._uses_ros_time()
-        params = self._declare_parameters()
-        mechanism_config = MechanismConfig.from_params(params)
-        self.config = MonitorConfig.from_params(params)
-        self._check_qos_overrides(['joint_states', 'platform_wrench'])
-        self.mechanism = Mechanism(mechanism_config)
-        # Compile (or load from the cache) before subscribing: no cycle pays for it, and no
-        # input queues up behind it.
-        ready = self.mechanism.warm_up(batch=False)
-        cache = cache_directory()
-        self.get_logger().info(f'compiled kernels ready in {ready:.2f} s ' + (
-            f'(cache {cache})' if cache else '(no cache: compiled in memory)'))
-        self.cycle = MonitorCycle(self.mechanism, self.config)
-        self.diagnostics = MonitorDiagnostics(
-            self.config, name=self.get_fully_qualified_name(),
-            condition_number_limit=mechanism_config.condition_number_limit,
-            start_ns=self.get_clock().now().nanoseconds)
-
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        overrides = QoSOverridingOptions.with_default_policies()
-        self.outputs = _Outputs(self, self.config, reliable)
+        # Overrides whose declaration rclpy refused (out of the descriptor's range): declared
+        # with their default, and configured with the value given, so that the tables'
+        # check names it as the offline tools do.
+        self._refused_overrides: dict[str, Any] = {}
+        self._declared = self._declare_parameters()
+        self._reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics',
-                                                           reliable)
-        self.marker_publisher = (self.create_publisher(MarkerArray, 'reaction_markers', reliable)
-                                 if self.config.publish_markers else None)
-        # Sensor-data QoS (REP 2003: best effort, volatile), but deep enough that a 1 kHz
-        # stream survives the process pausing for tens of milliseconds; qos_overrides.*
-        # parameters can change it.
-        inputs = QoSProfile(depth=INPUT_QUEUE_DEPTH,
-                            reliability=qos_profile_sensor_data.reliability,
-                            durability=qos_profile_sensor_data.durability,
-                            history=qos_profile_sensor_data.history)
-        self.joint_states_subscription = self.create_subscription(
-            JointState, 'joint_states', self.joint_states_callback, inputs,
-            qos_overriding_options=overrides)
-        self.platform_wrench_subscription = self.create_subscription(
-            WrenchStamped, 'platform_wrench', self.platform_wrench_callback, inputs,
-            qos_overriding_options=overrides)
-        self.diagnostics_timer = self.create_timer(self.config.diagnostics_period,
-                                                   self.diagnostics_timer_callback)
-        self.get_logger().info(
-            f'monitoring {", ".join(self.config.actuator_joints)}: R = '
-            f'{mechanism_config.base_radius} m, r = {mechanism_config.platform_radius} m')
+                                                           self._reliable)
+        self.configure_error: BaseException | None = None
+        self._failure_timer: Any = None
+        self._quiet = False  # autostart: the caller reports a failure, not the log
+        self._active = False
+        self._rated = False
+        self._release()
+        self.create_service(Trigger, '~/reset', self.reset_callback)
+        self.create_service(Trigger, '~/zero_wrench', self.zero_wrench_callback)
+        self.add_on_set_parameters_callback(self.validate_parameters)
+        self.add_post_set_parameters_callback(self.apply_parameters)
+        autostart = coerce(MONITOR_PARAMETERS['autostart'], self._value('autostart'))
+        if autostart:
+            self._autostart()
 
-    def _declare_parameters(self) -> dict[str, Any]:
-        """Declare every parameter with its description and range; return their values."""
-        def declare(name: str, spec: ParameterSpec) -> Any:
+    # --- parameters -----------------------------------------------------------------
+
+    def _declare_parameters(self) -> list[str]:
+        """Declare every parameter with its description, range and mutability; return names."""
+        def declare(name: str, spec: ParameterSpec) -> None:
             default = spec.default if spec.default not in (None, []) else None
             descriptor = ParameterDescriptor(
                 description=spec.description + (' Required.' if spec.default is None else ''),
                 additional_constraints=_range_text(spec), read_only=spec.read_only,
-                dynamic_typing=True)  # types are checked by the shared validation
-            value = self.declare_parameter(name, default, descriptor).value
-            return list(value) if isinstance(value, (array.array, tuple)) else value
+                dynamic_typing=True,  # types are checked by the shared validation
+                **descriptor_range(spec))
+            try:
+                self.declare_parameter(name, default, descriptor)
+            except InvalidParameterValueException:  # out of the descriptor's range
+                self._refused_overrides[name] = self._overrides()[name].value
+                self.declare_parameter(name, default, descriptor, ignore_override=True)
+            names.append(name)
 
-        params = {name: declare(name, spec)
-                  for name, spec in {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items()}
-        for frame in params.get('sensor_frame_names') or ():
-            for name, spec in sensor_frame_parameters(frame).items():
-                params[name] = declare(name, spec)
-        values = {k: v for k, v in params.items() if v is not None}
+        names: list[str] = []
+        for name, spec in {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items():
+            declare(name, spec)
+        frames = self._value('sensor_frame_names')
+        if isinstance(frames, list) and all(isinstance(frame, str) for frame in frames):
+            for frame in frames:
+                for name, spec in sensor_frame_parameters(frame).items():
+                    declare(name, spec)
+        return names
+
+    def _value(self, name: str) -> Any:
+        """Return a declared parameter's value as given (an override rclpy refused included)."""
+        if name in self._refused_overrides:
+            return self._refused_overrides[name]
+        return _python(self.get_parameter(name).value)
+
+    def _parameter_values(self) -> dict[str, Any]:
+        """Return every parameter value the node was given, for the shared validation."""
+        values = {name: self._value(name) for name in self._declared}
+        values = {name: value for name, value in values.items() if value is not None}
         # rclpy ignores overrides nobody declares; pass their names on so that the shared
         # validation can catch a misspelt key ('platform_radiu' for 'platform_radius').
         for name, parameter in self._overrides().items():
@@ -257,6 +412,276 @@ class ForceMonitorNode(Node):
                     raise ConfigError(f'parameter {name!r} = {value!r}: expected one of '
                                       f'{", ".join(choices[policy])}')
 
+    def _changes(self, parameters: list[Parameter]) -> dict[str, Any]:
+        """Return the parameters of MONITOR_PARAMETERS among ``parameters``, as values."""
+        return {p.name: _python(p.value) for p in parameters if p.name in MONITOR_PARAMETERS}
+
+    def validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """
+        Accept or refuse parameters set while running, all or none (on-set callback).
+
+        rclpy has already refused read-only keys and values outside a descriptor's range.
+        Configured, the changes must make a valid configuration with the others
+        (:meth:`MonitorConfig.retuned`: the ConfigError is the reason); unconfigured, the
+        next configuration checks them. Keys of no table (``qos_overrides.*``,
+        ``use_sim_time``) are left to rclpy.
+        """
+        changes = self._changes(parameters)
+        if changes and self.config is not None:
+            try:
+                self.config.retuned(changes)
+            except ConfigError as err:
+                return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def apply_parameters(self, parameters: list[Parameter]) -> None:
+        """Take parameters that were set, into everything that depends on them (post-set)."""
+        changes = self._changes(parameters)
+        for name in changes:
+            self._refused_overrides.pop(name, None)
+        if not changes or self.config is None:
+            return
+        old, config = self.config, self.config.retuned(changes)
+        changed = [f'{name} = {yaml_text(value)}' for name, value in changes.items()]
+        self.config = config
+        self._rated = any(getattr(config, rating) > 0.0 for rating in _RATINGS)
+        assert self.cycle is not None and self.diagnostics is not None
+        self.cycle.retune(config)
+        if (config.wrench_bias, config.wrench_bias_frame) != (old.wrench_bias,
+                                                              old.wrench_bias_frame):
+            self.cycle.wrench_conditioner.reset()  # the filter restarts from the next reading
+        self.diagnostics.retune(config, changed)
+        if config.diagnostics_period != old.diagnostics_period:
+            self._start_diagnostics_timer()
+        if config.publish_markers != old.publish_markers:
+            self._set_markers(config.publish_markers)
+        self.get_logger().info('parameters set: ' + '; '.join(changed))
+
+    # --- lifecycle ------------------------------------------------------------------
+
+    def _autostart(self) -> None:
+        """Configure and activate now; raise the configuration's error if it fails."""
+        self._quiet = True
+        try:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise self.configure_error or ConfigError('the configuration failed')
+            self.trigger_activate()
+        finally:
+            self._quiet = False
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Read and check the parameters, build the monitor and its publishers."""
+        try:
+            self._configure()
+        except _BAD_CONFIGURATION as err:
+            self._release()
+            self.configure_error = err
+            if not self._quiet:
+                self._report_failure()
+            return TransitionCallbackReturn.FAILURE
+        failed_before = self.configure_error is not None
+        self.configure_error = None
+        if self._failure_timer is not None:
+            self.destroy_timer(self._failure_timer)
+            self._failure_timer = None
+        if failed_before:
+            self._publish_lifecycle_status(Level.OK, 'configured', [])
+        # What configuring built lives until cleanup: keep it out of the cyclic garbage
+        # collector's way, so that its full collections stay short at 1 kHz.
+        gc.collect()
+        gc.freeze()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start publishing the outputs."""
+        self._active = True
+        self.get_logger().info('active: publishing the outputs')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop publishing the outputs; the inputs are still taken, solved and counted."""
+        self._active = False
+        self.get_logger().info('inactive: outputs stopped, inputs still monitored')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release the monitor, its subscriptions, publishers and timer."""
+        self._release()
+        gc.unfreeze()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release everything, from whichever state."""
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release everything after an unexpected error; the node goes back unconfigured."""
+        self._release()
+        self.get_logger().error('unexpected error in a transition: the monitor was released')
+        return TransitionCallbackReturn.SUCCESS
+
+    def _configure(self) -> None:
+        """Check every parameter, then build the monitor; raise on the first problem."""
+        if self._arguments is not None:
+            check_parameters(self._arguments, self._files)
+        params = self._parameter_values()
+        mechanism_config = MechanismConfig.from_params(params)
+        config = MonitorConfig.from_params(params)
+        self._check_qos_overrides(['joint_states', 'platform_wrench'])
+        wire = OutputWire(RCLPY_TYPES, serialize_message, deserialize_message,
+                          config.actuator_joints, config.frame_prefix)
+        load_wire = LoadWire.build()
+        mechanism = Mechanism(mechanism_config)
+        # Compile (or load from the cache) before subscribing: no cycle pays for it, and no
+        # input queues up behind it.
+        ready = mechanism.warm_up(batch=False)
+        cache = cache_directory()
+        self.get_logger().info(f'compiled kernels ready in {ready:.2f} s ' + (
+            f'(cache {cache})' if cache else '(no cache: compiled in memory)'))
+        self.config, self.mechanism = config, mechanism
+        self._rated = any(getattr(config, rating) > 0.0 for rating in _RATINGS)
+        self.cycle = MonitorCycle(mechanism, config)
+        self.diagnostics = MonitorDiagnostics(
+            config, name=self.get_fully_qualified_name(),
+            condition_number_limit=mechanism_config.condition_number_limit,
+            start_ns=self.get_clock().now().nanoseconds)
+        self.outputs = _Outputs(self, wire, self._reliable)
+        self.loads = _LoadOutputs(self, load_wire, self._reliable)
+        self._set_markers(config.publish_markers)
+        # Sensor-data QoS (REP 2003: best effort, volatile), but deep enough that a 1 kHz
+        # stream survives the process pausing for tens of milliseconds; qos_overrides.*
+        # parameters can change it.
+        inputs = QoSProfile(depth=INPUT_QUEUE_DEPTH,
+                            reliability=qos_profile_sensor_data.reliability,
+                            durability=qos_profile_sensor_data.durability,
+                            history=qos_profile_sensor_data.history)
+        overrides = QoSOverridingOptions.with_default_policies()
+        self._subscriptions_made = [
+            self.create_subscription(JointState, 'joint_states', self.joint_states_callback,
+                                     inputs, qos_overriding_options=overrides),
+            self.create_subscription(WrenchStamped, 'platform_wrench',
+                                     self.platform_wrench_callback, inputs,
+                                     qos_overriding_options=overrides)]
+        self._start_diagnostics_timer()
+        self.get_logger().info(
+            f'monitoring {", ".join(config.actuator_joints)}: R = '
+            f'{mechanism_config.base_radius} m, r = {mechanism_config.platform_radius} m')
+
+    def _release(self) -> None:
+        """Destroy what configuring built (whatever of it exists) and forget the monitor."""
+        self._active = False
+        for subscription in getattr(self, '_subscriptions_made', ()):
+            self.destroy_subscription(subscription)
+        self._subscriptions_made = []
+        for group in (getattr(self, 'outputs', None), getattr(self, 'loads', None)):
+            for publisher in getattr(group, 'publishers', ()):
+                self.destroy_publisher(publisher.publisher)
+        if getattr(self, 'marker_publisher', None) is not None:
+            self.destroy_publisher(self.marker_publisher)
+        if getattr(self, 'diagnostics_timer', None) is not None:
+            self.destroy_timer(self.diagnostics_timer)
+        self.config = None
+        self.mechanism = None
+        self.cycle = None
+        self.diagnostics = None
+        self.outputs = None
+        self.loads = None
+        self.marker_publisher = None
+        self.diagnostics_timer = None
+
+    def _start_diagnostics_timer(self) -> None:
+        assert self.config is not None
+        if self.diagnostics_timer is not None:
+            self.destroy_timer(self.diagnostics_timer)
+        self.diagnostics_timer = self.create_timer(self.config.diagnostics_period,
+                                                   self.diagnostics_timer_callback)
+
+    def _set_markers(self, on: bool) -> None:
+        if on and self.marker_publisher is None:
+            self.marker_publisher = self.create_publisher(MarkerArray, 'reaction_markers',
+                                                          self._reliable)
+        elif not on and self.marker_publisher is not None:
+            self.destroy_publisher(self.marker_publisher)
+            self.marker_publisher = None
+
+    def failure_text(self) -> str:
+        """Say why the last configuration failed, as main's ``ERROR:`` line does."""
+        err = self.configure_error
+        if isinstance(err, TemplateError):
+            return f'the output templates: {err}'
+        return str(err)
+
+    def _report_failure(self) -> None:
+        """Log a failed configuration and report it on /diagnostics until one succeeds."""
+        self.get_logger().error(f'configure failed: {self.failure_text()}')
+        self._publish_failure()
+        if self._failure_timer is None:
+            self._failure_timer = self.create_timer(FAILURE_REPORT_PERIOD, self._publish_failure)
+
+    def _publish_failure(self) -> None:
+        if self.configure_error is not None:
+            self._publish_lifecycle_status(Level.ERROR, f'configure failed: '
+                                           f'{self.failure_text()}',
+                                           [('error', self.failure_text())])
+
+    def _publish_lifecycle_status(self, level: Level, message: str,
+                                  values: list[tuple[str, str]]) -> None:
+        hardware_id = self._value('hardware_id')
+        state = 'unconfigured' if self.config is None else (
+            'active' if self._active else 'inactive')
+        report = StatusReport(level, f'{self.get_fully_qualified_name()}: lifecycle', message,
+                              hardware_id if isinstance(hardware_id, str) else '3rps',
+                              (('lifecycle_state', state), *values))
+        self.diagnostics_publisher.publish(diagnostics_message(RCLPY_TYPES, self._now_ns(),
+                                                               [report]))
+
+    # --- services -------------------------------------------------------------------
+
+    def reset_callback(self, request: Trigger.Request, response: Trigger.Response
+                       ) -> Trigger.Response:
+        """``~/reset``: forget the warm start, the leg rates and the load peaks."""
+        if self.cycle is None or self.diagnostics is None:
+            response.success, response.message = False, 'not configured: nothing to reset'
+            return response
+        self.cycle.restart()
+        self.diagnostics.reset_peaks()
+        response.success = True
+        response.message = 'forgot the warm start, the leg rates and the load peaks'
+        self.get_logger().info(f'reset: {response.message}')
+        return response
+
+    def zero_wrench_callback(self, request: Trigger.Request, response: Trigger.Response
+                             ) -> Trigger.Response:
+        """
+        ``~/zero_wrench``: make the mean of the last readings the wrench bias.
+
+        Sets the node's own ``wrench_bias`` and ``wrench_bias_frame`` (both at once),
+        through the same checks as any parameter set while running, so that the bias can
+        be read, saved and given back at the next start.
+        """
+        if self.cycle is None:
+            response.success, response.message = False, 'not configured: no readings held'
+            return response
+        try:
+            bias, frame = self.cycle.wrench_conditioner.bias_from_readings()
+        except ZeroWrenchError as err:
+            response.success, response.message = False, str(err)
+            return response
+        result = self.set_parameters_atomically([
+            Parameter('wrench_bias', value=[float(x) for x in bias]),
+            Parameter('wrench_bias_frame', value=frame)])
+        if not result.successful:
+            response.success, response.message = False, result.reason
+            return response
+        assert self.config is not None
+        response.success = True
+        response.message = (f'wrench_bias = {yaml_text(list(bias))} in frame {frame!r}: the '
+                            f'mean of the last {self.config.zero_wrench_samples} readings')
+        return response
+
+    # --- the cycle ------------------------------------------------------------------
+
     def _uses_ros_time(self) -> bool:
         clock = self.get_clock()
         return isinstance(clock, ROSClock) and clock.ros_time_is_active
@@ -271,45 +696,61 @@ class ForceMonitorNode(Node):
 
     def platform_wrench_callback(self, msg: WrenchStamped) -> None:
         """Hold the wrench for the next cycles (or count why not)."""
+        cycle, diagnostics = self.cycle, self.diagnostics
+        if cycle is None or diagnostics is None:  # released while a message was in flight
+            return
         try:
-            problem = self.cycle.on_wrench(wrench_input(msg))
+            problem = cycle.on_wrench(wrench_input(msg))
         except RpsForceMonitorError as err:  # never expected: the cycle validates
             self.get_logger().error(f'platform_wrench: {err}', throttle_duration_sec=1.0)
             return
-        self.diagnostics.record_wrench(problem, self._now_ns())
+        diagnostics.record_wrench(problem, self._now_ns())
         if problem is not None:
             self.get_logger().warning(
                 f'platform_wrench refused ({problem.value}): frame {msg.header.frame_id!r}',
                 throttle_duration_sec=1.0)
 
     def joint_states_callback(self, msg: JointState) -> None:
-        """Run one monitoring cycle and publish it, or report why not."""
+        """Run one monitoring cycle and publish it when active, or report why not."""
+        cycle, diagnostics = self.cycle, self.diagnostics
+        if cycle is None or diagnostics is None:  # released while a message was in flight
+            return
         try:
-            outcome = self.cycle.on_joint_state(joint_state_input(msg))
+            outcome = cycle.on_joint_state(joint_state_input(msg))
         except RpsForceMonitorError as err:  # never expected: the cycle returns refusals
             self.get_logger().error(f'joint_states: {err}', throttle_duration_sec=1.0)
             return
         if isinstance(outcome, Solved):  # publish first: the bookkeeping can wait
-            if self.outputs.wanted:
-                self.outputs.publish(outcome)
-            if self.marker_publisher is not None:
-                self.marker_publisher.publish(self._markers(outcome, msg.header))
+            if self._active:
+                outputs, loads = self.outputs, self.loads
+                if outputs is not None and outputs.wanted:
+                    outputs.publish(outcome)
+                if loads is not None and loads.wanted:
+                    loads.publish(outcome.solution, cycle.config, self._rated)
+                if self.marker_publisher is not None:
+                    self.marker_publisher.publish(self._markers(outcome, msg.header))
         else:
             self.get_logger().warning(f'cycle refused ({outcome.reason.value}): '
                                       f'{outcome.detail}', throttle_duration_sec=1.0)
-        self.diagnostics.time_jumps = self.cycle.time_jumps
-        self.diagnostics.record_cycle(outcome, self._now_ns())
+        diagnostics.time_jumps = cycle.time_jumps
+        diagnostics.record_cycle(outcome, self._now_ns())
 
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""
+        if self.diagnostics is None:
+            return
         self._ros_time = self._uses_ros_time()
         now = self._now_ns()
-        for publisher in self.outputs.publishers:
-            publisher.refresh()
-        self.diagnostics_publisher.publish(
-            diagnostics_message(RCLPY_TYPES, now, self.diagnostics.report(now)))
+        for group in (self.outputs, self.loads):
+            for publisher in getattr(group, 'publishers', ()):
+                publisher.refresh()
+        state = ('lifecycle_state', 'active' if self._active else 'inactive')
+        reports = [dataclasses.replace(r, values=r.values + (state,))
+                   if r.name.endswith(': inputs') else r for r in self.diagnostics.report(now)]
+        self.diagnostics_publisher.publish(diagnostics_message(RCLPY_TYPES, now, reports))
 
     def _markers(self, solved: Solved, header: Header) -> MarkerArray:
+        assert self.config is not None and self.mechanism is not None
         markers = MarkerArray()
         frame = f'{self.config.frame_prefix}base'
         for index, (name, start, end) in enumerate(
@@ -331,7 +772,9 @@ def main(args: list[str] | None = None) -> int:
     ``args`` is an ``argv`` (the program first), ``sys.argv`` by default. Exit status
     1: a bad, missing or unknown parameter; 2: bad arguments or a parameters file rcl
     cannot read; 3: output templates that cannot be built from rclpy's serialiser or
-    fail their check. Every refusal is one ``ERROR:`` line.
+    fail their check. Every refusal is one ``ERROR:`` line. With ``autostart`` false the
+    node waits unconfigured, and a bad parameter fails its configure transition instead
+    (status 1 only for an ``autostart`` that is not a boolean).
     """
     from rclpy.experimental import EventsExecutor
 
@@ -356,11 +799,19 @@ def main(args: list[str] | None = None) -> int:
         print(f'ERROR: {err}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    # The command line's sources are checked where each value is given, before rclpy
+    # declares anything: a failure there is the one to report, even when rclpy refuses the
+    # same value first (use_sim_time:=abc). The node checks them again at every configure,
+    # so that with autostart false a bad parameter fails the configuration, not the process.
     try:
         check_parameters(arguments, files)
-        node = ForceMonitorNode()
+        early: ConfigError | None = None
+    except ConfigError as err:
+        early = err
+    try:
+        node = ForceMonitorNode(arguments=arguments, files=files)
     except (ConfigError, InvalidParameterTypeException, InvalidParameterValueException) as err:
-        print(f'ERROR: {err}', file=sys.stderr)
+        print(f'ERROR: {early or err}', file=sys.stderr)
         rclpy.try_shutdown()
         return 1
     except TemplateError as err:  # never expected: this rclpy serialises as no other did
@@ -370,7 +821,8 @@ def main(args: list[str] | None = None) -> int:
     # The EventsExecutor keeps up with 1 kHz where the SingleThreadedExecutor drops
     # inputs (spin_until says how to spin it).
     # Everything built at start-up lives as long as the node: keep it out of the cyclic
-    # garbage collector's way, so that its full collections stay short at 1 kHz.
+    # garbage collector's way, so that its full collections stay short at 1 kHz (each
+    # configuration freezes what it builds as well).
     gc.collect()
     gc.freeze()
     executor = EventsExecutor()

@@ -219,6 +219,8 @@ HELP_TOPICS = [
     *((f'reactions/limb{i}_{j}', 'geometry_msgs/msg/WrenchStamped') for i in (1, 2, 3)
       for j in ('revolute', 'prismatic', 'spherical')),
     ('platform_pose', 'geometry_msgs/msg/PoseStamped'),
+    ('overload', 'std_msgs/msg/Bool'),
+    ('peak_load_fraction', 'std_msgs/msg/Float64'),
     ('reaction_markers', 'visualization_msgs/msg/MarkerArray'),
     ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
 ]
@@ -256,6 +258,15 @@ def test_help_lists_usage_topics_and_parameters(flag):
     assert ('string_array, default [limb1_prismatic, limb2_prismatic, limb3_prismatic], '
             '3 values') in _parameter_block(text, 'actuator_joints')
     assert 'sensor_frames.<name>.translation' in text
+    # Which parameters can be set while running, the services and the lifecycle.
+    for name, spec in {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items():
+        assert ('set while running' in _parameter_block(text, name)) == (not spec.read_only), name
+    assert 'read once at start-up' not in text
+    lines = [line.strip() for line in text.splitlines()]
+    assert '~/reset' in lines and '~/zero_wrench' in lines
+    assert 'lifecycle (lifecycle_msgs services ~/get_state, ~/change_state, ...):' in lines
+    assert 'With autostart (the default) the node configures and activates itself' in (
+        ' '.join(text.split()))
 
 
 def test_help_names_the_topics_the_node_has(paper_params_file):

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import sys
+
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -32,9 +35,10 @@ def test_every_parameter_is_declared_with_description_and_range(context):
     try:
         names = list(MECHANISM_PARAMETERS) + list(MONITOR_PARAMETERS)
         descriptors = node.describe_parameters(names)
+        specs = {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}
         for name, descriptor in zip(names, descriptors):
             assert descriptor.description, name
-            assert descriptor.read_only, name  # read once at start-up
+            assert descriptor.read_only == specs[name].read_only, name
         base = node.describe_parameters(['base_radius'])[0]
         assert 'range (0, inf)' in base.additional_constraints
         assert 'Required' in base.description
@@ -44,6 +48,99 @@ def test_every_parameter_is_declared_with_description_and_range(context):
             'limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
         assert node.config.wrench_timeout == 0.05
         assert node.mechanism.config.base_radius == 0.4
+    finally:
+        node.destroy_node()
+
+
+def test_only_the_tables_live_parameters_can_be_set_while_running(context):
+    node = _node(context)
+    try:
+        live = {name for name, spec in {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items()
+                if not spec.read_only}
+        # The geometry, the masses, the layout and the frames stay read-only.
+        assert not live & set(MECHANISM_PARAMETERS)
+        assert {'actuator_joints', 'sensor_frame_names', 'frame_prefix', 'inertia_enabled',
+                'base_frame', 'platform_frame', 'autostart'}.isdisjoint(live)
+        assert {'wrench_timeout', 'actuator_force_rating', 'load_error_fraction',
+                'diagnostics_period', 'wrench_bias', 'wrench_bias_frame',
+                'publish_markers'} <= live
+        result = node.set_parameters([Parameter('base_radius', value=0.5)])[0]
+        assert not result.successful and 'read-only' in result.reason
+        assert node.get_parameter('base_radius').value == 0.4
+        result = node.set_parameters([Parameter('wrench_timeout', value=0.2)])[0]
+        assert result.successful, result.reason
+        assert node.config.wrench_timeout == 0.2 and node.cycle.config.wrench_timeout == 0.2
+    finally:
+        node.destroy_node()
+
+
+def _interval(spec):
+    """Return (low, high, low excluded) of a spec, in plain numbers."""
+    return spec.minimum, spec.maximum, spec.exclusive_minimum
+
+
+@pytest.mark.parametrize('name', [name for name, spec in {
+    **MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items()
+    if spec.kind in ('double', 'double_array', 'integer')])
+def test_every_numeric_range_is_in_the_descriptor_for_tools(context, name):
+    """floating_point_range / integer_range: what rqt_reconfigure and ros2 param describe read."""
+    spec = {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}[name]
+    node = _node(context, autostart=False)  # the descriptors need no configuration
+    try:
+        descriptor = node.describe_parameters([name])[0]
+        low, high, excluded = _interval(spec)
+        if spec.kind == 'integer':
+            assert not descriptor.floating_point_range
+            (bounds,) = descriptor.integer_range
+            assert (bounds.from_value, bounds.to_value, bounds.step) == (low, high, 1)
+            return
+        assert not descriptor.integer_range
+        (bounds,) = descriptor.floating_point_range
+        assert bounds.step == 0.0
+        # Closed and finite, as rcl's ranges are: the next double above an excluded
+        # minimum, the largest double for an infinite side.
+        want_low = (-sys.float_info.max if low == -math.inf else
+                    math.nextafter(low, math.inf) if excluded else low)
+        want_high = sys.float_info.max if high == math.inf else high
+        assert (bounds.from_value, bounds.to_value) == (want_low, want_high)
+        assert math.isfinite(bounds.from_value) and math.isfinite(bounds.to_value)
+        text = descriptor.additional_constraints
+        if low == -math.inf and high == math.inf:
+            assert text == 'any finite value'
+        else:
+            assert text.startswith(f'range {spec.interval()}')
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize(('name', 'value', 'by'), [
+    ('diagnostics_period', 0.001, 'rclpy'),      # below [0.01, 3600]
+    ('diagnostics_period', 7200.0, 'rclpy'),     # above it
+    ('wrench_timeout', math.inf, 'rclpy'),       # [0, inf): inf is not a finite value
+    ('wrench_timeout', math.nan, 'rclpy'),
+    ('marker_scale', 0.0, 'rclpy'),              # (0, inf): the minimum excluded
+    ('zero_wrench_samples', 0, 'rclpy'),         # [1, 100000]
+    ('condition_number_warn', -1.0, 'rclpy'),
+    # Within rclpy's 1e-6 relative tolerance of a bound, or of another type than the range:
+    # the tables' check refuses it, with the key and the exact interval.
+    ('diagnostics_period', 0.00999999999, 'tables'),
+    ('wrench_timeout', -1, 'tables'),            # an integer: rclpy checks no double range
+    ('zero_wrench_samples', 2.5, 'tables'),
+    ('load_warn_fraction', 5.0, 'tables'),       # above load_error_fraction (1.0)
+])
+def test_out_of_range_values_are_refused_and_change_nothing(context, name, value, by):
+    node = _node(context)
+    try:
+        before = node.get_parameter(name).value
+        config = node.config
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful
+        if by == 'rclpy':
+            assert 'out of range' in result.reason, result.reason
+        else:
+            assert f"'{name}'" in result.reason, result.reason
+        assert node.get_parameter(name).value == before
+        assert node.config is config
     finally:
         node.destroy_node()
 

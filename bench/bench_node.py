@@ -8,10 +8,13 @@ stamped with the wall clock when it is sent; the *node*; and a *sink* that, as a
 recorder does, takes the node's outputs as serialised bytes (``raw=True``
 subscriptions, so that the sink is not the bottleneck) and notes when each arrives.
 The sink finds the outputs in the node's graph (``get_publisher_names_and_types_by_node``):
-by default all of them but ``/rosout``, ``/parameter_events`` and ``/diagnostics``
-(``actuator_forces``, the nine ``reactions/...``, ``platform_pose``, and
-``reaction_markers`` when enabled), each with its publisher's reliability and
-durability; ``--outputs actuator_forces`` takes that one alone. A receipt is timed
+by default all of them but ``/rosout``, ``/parameter_events``, ``/diagnostics`` and the
+lifecycle's ``<node>/transition_event`` (``actuator_forces``, the nine ``reactions/...``,
+``platform_pose``, ``overload``, ``peak_load_fraction``, and ``reaction_markers`` when
+enabled), each with its publisher's reliability and durability; ``--outputs
+actuator_forces`` takes that one alone. ``overload`` (std_msgs/Bool) and
+``peak_load_fraction`` (std_msgs/Float64) carry no header, hence no stamp: they are
+counted, not matched to cycles (their count against the cycles sent is printed). A receipt is timed
 when the sink's callback runs, so a sink that falls behind adds its own backlog: its
 CPU, and the driver's lateness on the core they share under ``--pin-cores``, tell
 when it does. (The rmw's source and reception timestamps would split the latency,
@@ -75,8 +78,9 @@ INERTIA_ARGS = ['-p', 'inertia_enabled:=true', '-p', 'platform_mass:=4.0',
                 '-p', 'link_s_inertia:=[0.01, 0.0, 0.0, 0.01, 0.0, 0.002]',
                 '-p', 'link_t_inertia:=[0.008, 0.0, 0.0, 0.008, 0.0, 0.001]']
 # Not the node's outputs: rcl's own topics, and the 1 Hz domain-wide /diagnostics
-# (the reference node has none).
+# (the reference node has none); and a lifecycle node's <node>/transition_event.
 EXCLUDED_TOPICS = ('/diagnostics', '/parameter_events', '/rosout')
+EXCLUDED_SUFFIX = '/transition_event'
 FOCUS_TOPIC = 'actuator_forces'
 INPUT_TOPICS = ('joint_states', 'platform_wrench')
 STAMP = struct.Struct('<iI')  # header.stamp, after the 4-byte CDR encapsulation header
@@ -183,6 +187,11 @@ def driver(args: argparse.Namespace) -> None:
     rclpy.try_shutdown()
 
 
+def _excluded(topic: str) -> bool:
+    """Say whether a publisher's topic is not one of the node's outputs (EXCLUDED_TOPICS)."""
+    return topic in EXCLUDED_TOPICS or topic.endswith(EXCLUDED_SUFFIX)
+
+
 def _message_type(name: str) -> Any:
     """Import a message class from its type name, 'sensor_msgs/msg/JointState'."""
     package, kind, message = name.split('/')
@@ -254,7 +263,7 @@ def sink(args: argparse.Namespace) -> None:
         return complete and now - stable_since >= SETTLE
 
     spin_until(executor, discovered, step=0.1)
-    outputs = sorted(t for t in graph['publishers'] if t not in EXCLUDED_TOPICS)
+    outputs = sorted(t for t in graph['publishers'] if not _excluded(t))
     if args.outputs != 'all':
         wanted = args.outputs.split(',')
         missing = sorted(set(wanted) - set(outputs))
@@ -265,23 +274,30 @@ def sink(args: argparse.Namespace) -> None:
     # Arrays of int64, not lists of ints: 6.6 million messages in ten minutes.
     received = {topic: (array.array('q'), array.array('q')) for topic in outputs}
 
-    def taker(stamps: array.array, receipts: array.array) -> Callable[[bytes], None]:
+    def taker(stamps: array.array, receipts: array.array, stamped: bool
+              ) -> Callable[[bytes], None]:
         unpack, append_stamp, append_receipt = STAMP.unpack_from, stamps.append, receipts.append
 
         def on_message(data: bytes) -> None:
             append_receipt(time.time_ns())
             sec, nanosec = unpack(data, 4)
             append_stamp(sec * 1_000_000_000 + nanosec)
-        return on_message
+
+        def on_unstamped(data: bytes) -> None:
+            append_receipt(time.time_ns())
+        return on_message if stamped else on_unstamped
 
     subscriptions = []
+    stamped = []
     for topic in outputs:
         endpoint = graph['publishers'][topic]
         qos = QoSProfile(depth=SINK_DEPTH,
                          reliability=ReliabilityPolicy[endpoint['reliability'].upper()],
                          durability=DurabilityPolicy[endpoint['durability'].upper()])
+        msg_type = _message_type(endpoint['type'])
+        stamped.append(hasattr(msg_type(), 'header'))
         subscriptions.append(node.create_subscription(
-            _message_type(endpoint['type']), f'{args.namespace}/{topic}', taker(*received[topic]),
+            msg_type, f'{args.namespace}/{topic}', taker(*received[topic], stamped[-1]),
             qos, raw=True))
     spin_until(executor, lambda: all(s.get_publisher_count() for s in subscriptions), step=0.05)
     gc.collect()
@@ -294,7 +310,7 @@ def sink(args: argparse.Namespace) -> None:
         stop = True
     signal.signal(signal.SIGUSR1, on_signal)
     spin_until(executor, lambda: stop)
-    np.savez(args.out, topics=np.array(outputs),
+    np.savez(args.out, topics=np.array(outputs), stamped=np.array(stamped, dtype=bool),
              **{f'stamps_{i}': np.frombuffer(received[t][0], dtype=np.int64)
                 for i, t in enumerate(outputs)},
              **{f'receipts_{i}': np.frombuffer(received[t][1], dtype=np.int64)
@@ -397,15 +413,18 @@ def _percentiles(values_ns: np.ndarray, prefix: str, quantiles: tuple[int, ...])
 
 
 def analyse(sent: np.ndarray, lateness_ns: np.ndarray, period_ns: int,
-            received: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, Any]:
+            received: dict[str, tuple[np.ndarray, np.ndarray]],
+            unstamped: dict[str, int] | None = None) -> dict[str, Any]:
     """
     Match every topic's stamps to the cycles sent; return losses, duplicates and latencies.
 
     A cycle is lost on a topic when none of its messages carries the cycle's stamp,
     duplicated by every further message with that stamp; its latency is from the send
     to the first receipt. A cycle's last output is the latest first receipt over every
-    topic, for the cycles that reached every topic.
+    topic, for the cycles that reached every topic. ``unstamped``: the messages counted
+    on each output without a header (the fewest goes in the figures).
     """
+    unstamped = unstamped or {}
     order = np.argsort(sent, kind='stable')
     sent_sorted = sent[order]
     first = np.full((sent.size, len(received)), -1, dtype=np.int64)
@@ -433,6 +452,7 @@ def analyse(sent: np.ndarray, lateness_ns: np.ndarray, period_ns: int,
                                 quantiles)
     figures |= _percentiles(lateness_ns, 'lateness', (50, 99))
     figures['late_sends'] = int((lateness_ns > period_ns).sum())
+    figures['unstamped_received'] = min(unstamped.values()) if unstamped else None
     return figures
 
 
@@ -490,9 +510,12 @@ def measure(args: argparse.Namespace, target: NodeUnderTest, namespace: str,
     sent = json.loads(line)
     with np.load(folder / 'driver.npz') as sends, np.load(folder / 'sink.npz') as taken:
         topics = [str(t) for t in taken['topics']]
+        stamped = [bool(x) for x in taken['stamped']]
         figures = analyse(sends['stamps'], sends['lateness_ns'], int(sends['period_ns']),
                           {t: (taken[f'stamps_{i}'], taken[f'receipts_{i}'])
-                           for i, t in enumerate(topics)})
+                           for i, t in enumerate(topics) if stamped[i]},
+                          {t: int(taken[f'receipts_{i}'].size)
+                           for i, t in enumerate(topics) if not stamped[i]})
     later = np.array([(t, mb) for t, mb in rss if t >= 60.0 - RSS_PERIOD / 2])
     # The least-squares slope over the samples from the first minute on.
     growth = float(np.polyfit(later[:, 0] / 60, later[:, 1], 1)[0]) if len(later) > 1 else None
@@ -546,7 +569,7 @@ def shape_differences(real: dict[str, Any], reference: dict[str, Any]) -> list[s
     """Where the reference node's graph differs from the real one's, outside EXCLUDED_TOPICS."""
     differences = []
     for side in ('publishers', 'subscriptions'):
-        a, b = ({t: e for t, e in g[side].items() if t not in EXCLUDED_TOPICS}
+        a, b = ({t: e for t, e in g[side].items() if not _excluded(t)}
                 for g in (real, reference))
         for topic in sorted(set(a) | set(b)):
             if a.get(topic) != b.get(topic):
@@ -566,6 +589,7 @@ ROWS = [  # label, keys joined by ' / ', format, ratio real/reference
     (f'cycles lost / duplicated, {FOCUS_TOPIC}', ('focus_lost', 'focus_duplicated'), '{:.0f}',
      False),
     ('cycles lost / duplicated, any output', ('any_lost', 'any_duplicated'), '{:.0f}', False),
+    ('    messages on each unstamped output, fewest', ('unstamped_received',), '{:.0f}', False),
     (f'latency to {FOCUS_TOPIC}, ms: p50 / p90', ('latency_focus_p50_ms', 'latency_focus_p90_ms'),
      '{:.3f}', False),
     ('    p99', ('latency_focus_p99_ms',), '{:.3f}', True),
@@ -595,7 +619,7 @@ def print_report(args: argparse.Namespace, summary: dict[str, dict[str, Any]],
     print(f'driver: {inputs} at {args.rate:g} Hz for {args.duration:g} s; '
           + ('real node with the inertia terms; ' if args.inertia else '') + f'cores: {pinned}')
     print(f'sink: {len(real["topics"])} output(s) as bytes: {", ".join(real["topics"])} '
-          f'(not taken: {", ".join(EXCLUDED_TOPICS)})')
+          f'(not taken: {", ".join(EXCLUDED_TOPICS)}, <node>{EXCLUDED_SUFFIX})')
     print('reference node: ' + ('the same topics, types and QoS as the real node'
                                 if not differences else 'differs from the real node:'))
     for line in differences:

@@ -4,15 +4,18 @@ The reference node of bench/bench_node.py: the live node's shape, without its wo
 
 It subscribes to ``joint_states`` and ``platform_wrench`` with the live node's input
 QoS (best effort, volatile, keep last 100) and, for each ``joint_states`` message,
-publishes the live node's eleven outputs (``actuator_forces``, the nine
-``reactions/limb{i}_{revolute,prismatic,spherical}``, ``platform_pose``: the same
-topics, types, frame ids and array lengths, reliable depth 10) as bytes serialised
-once at start-up, with the ``joint_states`` stamp patched into every header so that
-latency can be measured downstream. Like the live node, it publishes only to the
+publishes the live node's thirteen outputs (``actuator_forces``, the nine
+``reactions/limb{i}_{revolute,prismatic,spherical}``, ``platform_pose``, ``overload``,
+``peak_load_fraction``: the same topics, types, frame ids and array lengths, reliable
+depth 10) as bytes serialised once at start-up, with the ``joint_states`` stamp patched
+into every header (``overload`` and ``peak_load_fraction`` have none) so that latency
+can be measured downstream. Like the live node, it publishes only to the
 topics that have a subscriber (followed through its publishers' matched events),
 freezes the start-up objects out of the garbage collector and spins rclpy's
 EventsExecutor. It computes nothing: what it costs is the floor of any rclpy node
-in the live node's place. It publishes no ``/diagnostics``.
+in the live node's place. It publishes no ``/diagnostics``, and is a plain node, not a
+managed one (the live node's lifecycle adds services and ``<node>/transition_event``,
+which bench_node.py leaves out, and nothing per cycle).
 
 bench_node.py starts it as a process of its own, as it starts the live node::
 
@@ -37,6 +40,7 @@ from rps_force_monitor.monitoring.messages import pose_frame, reaction_frames
 from rps_force_monitor.params.tables import MONITOR_PARAMETERS
 from rps_force_monitor.ros.spinning import spin_until
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64
 
 NODE_NAME = 'null_force_monitor'
 # docs/interfaces.md, section 2.2: the live node's QoS.
@@ -52,7 +56,7 @@ STAMP_AT = 4
 
 
 def output_templates() -> list[tuple[str, Any, bytes]]:
-    """Return (topic, type, serialised message) of the eleven outputs, in the node's order."""
+    """Return (topic, type, serialised message) of the thirteen outputs, in the node's order."""
     joints = list(MONITOR_PARAMETERS['actuator_joints'].default)
     templates: list[tuple[str, Any, Any]] = [(
         'actuator_forces', JointState,
@@ -67,6 +71,8 @@ def output_templates() -> list[tuple[str, Any, bytes]]:
     pose.header.frame_id = pose_frame()
     pose.pose.position.z, pose.pose.orientation.w = 0.35, 1.0
     templates.append(('platform_pose', PoseStamped, pose))
+    templates.append(('overload', Bool, Bool(data=False)))
+    templates.append(('peak_load_fraction', Float64, Float64(data=0.0)))
     serialised = []
     for topic, msg_type, msg in templates:
         data = serialize_message(msg)
@@ -80,6 +86,8 @@ class _Output:
     """One output topic: its publisher, its bytes around the stamp, its subscriber count."""
 
     def __init__(self, node: Node, topic: str, msg_type: Any, data: bytes) -> None:
+        self.stamped = hasattr(msg_type(), 'header')
+        self.data = data  # as it is, without a header
         self.head, self.tail = data[:STAMP_AT], data[STAMP_AT + STAMP.size:]
         self.subscriptions = 0
         self.publisher = node.create_publisher(
@@ -113,7 +121,8 @@ class NullForceMonitor(Node):
         stamp = STAMP.pack(msg.header.stamp.sec, msg.header.stamp.nanosec)
         for output in self.outputs:
             if output.subscriptions:
-                output.publisher.publish(output.head + stamp + output.tail)
+                output.publisher.publish(output.head + stamp + output.tail if output.stamped
+                                         else output.data)
 
 
 def main() -> int:

@@ -60,6 +60,8 @@ def test_executables_and_data_land_where_ros_expects(workspace):
     assert executable.is_file() and os.access(executable, os.X_OK)
     assert (prefix / 'share' / 'rps_force_monitor' / 'package.xml').is_file()
     assert (prefix / 'share' / 'rps_force_monitor' / 'config' / 'paper_3rps.yaml').is_file()
+    assert (prefix / 'share' / 'rps_force_monitor' / 'launch'
+            / 'force_monitor.launch.py').is_file()
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
             / 'rps_force_monitor').is_file()
     run = subprocess.run(_in_workspace(workspace, (

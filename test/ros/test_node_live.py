@@ -37,7 +37,7 @@ SECOND = 1_000_000_000
 MS = 1_000_000
 RATINGS = ('actuator_force_rating', 'spherical_force_rating', 'prismatic_force_rating',
            'prismatic_moment_rating', 'revolute_force_rating', 'revolute_moment_rating')
-NO_RATINGS = {name: 0.0 for name in RATINGS}
+NO_RATINGS = dict.fromkeys(RATINGS, 0.0)
 _STAMPS = iter(range(1000 * SECOND, 2000 * SECOND, 10 * MS))
 
 
@@ -152,10 +152,10 @@ def test_overload_and_peak_load_fraction_follow_ratings_set_while_running(live, 
     assert over and under, 'the poses must load the joints on both sides of the ratings'
 
     def reported():
-        return any('actuator_force_rating = 60.0' in dict(
-            (kv.key, kv.value) for kv in s.values).get('changed', '')
-            for m in probe.received['/diagnostics'] for s in m.status
-            if s.name.endswith(': parameters'))
+        statuses = [s for m in probe.received['/diagnostics'] for s in m.status
+                    if s.name.endswith(': parameters')]
+        return any('actuator_force_rating = 60.0' in status_values(s).get('changed', '')
+                   for s in statuses)
     assert probe.spin_until(reported, 5.0)
     assert probe.spin_until(lambda: latest_status(probe, ': loads') is not None, 5.0)
     _cycle(probe, lengths, scaled)

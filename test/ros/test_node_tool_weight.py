@@ -67,8 +67,8 @@ def _reading(rotation):
 def _in_platform(reading):
     """Move a sensor reading to the platform frame: platform axes, torque about c."""
     force = SENSOR_ROTATION @ reading[:3]
-    return np.concatenate((force, SENSOR_ROTATION @ reading[3:] + np.cross(SENSOR_ORIGIN,
-                                                                            force)))
+    torque = SENSOR_ROTATION @ reading[3:] + np.cross(SENSOR_ORIGIN, force)
+    return np.concatenate((force, torque))
 
 
 def _wrench(msg):

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = [str(ROOT / p) for p in ('rps_force_monitor', 'test', 'bench', 'setup.py')
+SOURCES = [str(ROOT / p) for p in ('rps_force_monitor', 'test', 'bench', 'launch', 'setup.py')
            if (ROOT / p).exists()]
 
 

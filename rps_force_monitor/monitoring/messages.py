@@ -21,12 +21,13 @@ from rps_force_monitor.core.geometry import Geometry
 from rps_force_monitor.core.screws import rotation_from_quaternion
 from rps_force_monitor.monitoring.cycle import JointStateInput, Solved, WrenchInput
 from rps_force_monitor.monitoring.diagnostics import StatusReport
-from rps_force_monitor.monitoring.frames import FrameTransform
+from rps_force_monitor.monitoring.frames import FrameTransform, mechanism_lines
 
-__all__ = ['CycleOutputs', 'LOAD_TOPICS', 'MessageTypes', 'OUTPUT_TOPICS', 'REACTION_TOPICS',
-           'TF_TOPIC', 'WrenchOutput', 'cycle_outputs', 'diagnostics_message',
-           'joint_state_input', 'load_messages', 'output_messages', 'pose_frame',
-           'reaction_arrows', 'reaction_frames', 'stamp_ns', 'tf_message', 'wrench_input']
+__all__ = ['CycleOutputs', 'LOAD_TOPICS', 'MarkerContent', 'MessageTypes', 'OUTPUT_TOPICS',
+           'REACTION_TOPICS', 'TF_TOPIC', 'WrenchOutput', 'cycle_outputs',
+           'diagnostics_message', 'joint_state_input', 'load_messages', 'marker_contents',
+           'output_messages', 'pose_frame', 'reaction_arrows', 'reaction_frames', 'stamp_ns',
+           'tf_message', 'wrench_input']
 
 REACTION_TOPICS = tuple(f'reactions/limb{i}_{joint}' for i in (1, 2, 3)
                         for joint in ('revolute', 'prismatic', 'spherical'))
@@ -259,3 +260,41 @@ def reaction_arrows(geometry: Geometry, solved: Solved,
             end = start + scale * force
             arrows.append((name, tuple(start.tolist()), tuple(end.tolist())))
     return arrows
+
+
+# Colours (r, g, b) of the markers, by the kind of what they draw.
+MARKER_COLOURS = {'revolute': (0.9, 0.3, 0.1), 'spherical': (0.1, 0.5, 0.9),
+                  'actuator': (0.2, 0.8, 0.2), 'leg': (0.6, 0.6, 0.6),
+                  'platform': (0.3, 0.3, 0.3)}
+ARROW_SCALE = (0.005, 0.01, 0.015)  # shaft diameter, head diameter, head length (m)
+LINE_WIDTH = 0.01  # m
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class MarkerContent:
+    """One visualization_msgs/Marker of ``reaction_markers``, message-free."""
+
+    ns: str
+    id: int  # noqa: A003 (the Marker field's name)
+    kind: str  # 'arrow' (Marker.ARROW, two points) or 'line_strip' (Marker.LINE_STRIP)
+    points: tuple[tuple[float, float, float], ...]
+    scale: tuple[float, float, float]
+    colour: tuple[float, float, float, float]
+
+
+def marker_contents(geometry: Geometry, solved: Solved, scale: float) -> list[MarkerContent]:
+    """
+    Return the markers of one cycle, in the base frame: the reaction arrows, then the mechanism.
+
+    Ids 0 to 8 are :func:`reaction_arrows`' (``scale`` m per N); then a line strip per
+    leg (``limb{i}_leg``: A_i to a_i) and the platform's outline (``platform``).
+    """
+    markers = [MarkerContent(name, index, 'arrow', (start, end), ARROW_SCALE,  # type: ignore
+                             (*MARKER_COLOURS[name.split('_')[1]], 1.0))
+               for index, (name, start, end) in enumerate(
+                   reaction_arrows(geometry, solved, scale))]
+    for name, points in mechanism_lines(geometry, solved.solution):
+        markers.append(MarkerContent(name, len(markers), 'line_strip', points,
+                                     (LINE_WIDTH, 0.0, 0.0),
+                                     (*MARKER_COLOURS[name.split('_')[-1]], 1.0)))
+    return markers

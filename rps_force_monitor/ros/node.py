@@ -18,7 +18,6 @@ import gc
 import math
 import os
 import re
-import struct
 import sys
 import tempfile
 import time
@@ -26,7 +25,9 @@ from typing import Any, Callable, Mapping
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped
+from geometry_msgs.msg import (
+    Point, Pose, PoseStamped, Quaternion, Transform, TransformStamped, Vector3, Wrench,
+    WrenchStamped)
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 import rclpy
@@ -50,10 +51,11 @@ from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved
 from rps_force_monitor.monitoring.diagnostics import (
     JOINT_LOADS, joint_loads, Level, MonitorDiagnostics, peak_load_fraction, StatusReport)
+from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
 from rps_force_monitor.monitoring.messages import (
-    diagnostics_message, joint_state_input, MessageTypes, OUTPUT_TOPICS, reaction_arrows,
-    wrench_input)
-from rps_force_monitor.monitoring.wire import OutputWire, TemplateError
+    diagnostics_message, joint_state_input, LOAD_TOPICS, marker_contents, MessageTypes,
+    OUTPUT_TOPICS, pose_frame, TF_TOPIC, wrench_input)
+from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TemplateError, TfWire
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.tables import (
     MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, ParameterSpec, sensor_frame_parameters)
@@ -67,6 +69,11 @@ from std_msgs.msg import Bool, ColorRGBA, Float64, Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+try:  # a ROS 2 installation has tf2_msgs; PyPI has no package of it
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the installation
+    TFMessage = None
+
 __all__ = ['ForceMonitorNode', 'LOAD_TOPICS', 'RCLPY_TYPES', 'descriptor_range', 'main']
 
 RCLPY_TYPES = MessageTypes(
@@ -74,24 +81,20 @@ RCLPY_TYPES = MessageTypes(
     Point=Point, Quaternion=Quaternion, Pose=Pose, PoseStamped=PoseStamped,
     JointState=JointState, DiagnosticArray=DiagnosticArray, DiagnosticStatus=DiagnosticStatus,
     KeyValue=KeyValue, floats=lambda values: array.array('d', values),
-    level=lambda level: bytes([level]))
+    level=lambda level: bytes([level]), TransformStamped=TransformStamped, Transform=Transform,
+    TFMessage=TFMessage, Bool=Bool, Float64=Float64)
 
 RCLError = rclpy_implementation.RCLError
 UnknownROSArgsError = rclpy_implementation.UnknownROSArgsError
 INPUT_QUEUE_DEPTH = 100
-# The two outputs of every solved cycle besides OUTPUT_TOPICS: std_msgs/Bool, std_msgs/Float64.
-LOAD_TOPICS = ('overload', 'peak_load_fraction')
 # Seconds between two reports of a failed configuration on /diagnostics (its parameters
 # could not be read, diagnostics_period among them).
 FAILURE_REPORT_PERIOD = 1.0
 
-_ARROW_COLOURS = {'revolute': (0.9, 0.3, 0.1), 'spherical': (0.1, 0.5, 0.9),
-                  'actuator': (0.2, 0.8, 0.2)}
+_MARKER_TYPES = {'arrow': Marker.ARROW, 'line_strip': Marker.LINE_STRIP}
 _RATINGS = tuple(rating for _, rating in JOINT_LOADS)
 _DOUBLE_MAX = sys.float_info.max
 _INT64 = (-(1 << 63), (1 << 63) - 1)
-_CDR_LE = b'\x00\x01\x00\x00'  # the encapsulation header of little-endian plain CDR
-_FLOAT64 = struct.Struct('<d')
 _BAD_CONFIGURATION = (RpsForceMonitorError, InvalidParameterTypeException,
                       InvalidParameterValueException, RCLError, ValueError, TypeError,
                       RuntimeError)
@@ -158,47 +161,6 @@ class _Outputs:
             publish[topic](octets[first:end])
 
 
-@dataclasses.dataclass(frozen=True)
-class LoadWire:
-    """
-    The bytes of ``overload`` (std_msgs/Bool) and ``peak_load_fraction`` (std_msgs/Float64).
-
-    Built once from rclpy's ``serialize_message`` and checked: the encapsulation
-    header, then the one field where CDR puts it (the bool's byte, the double 8-aligned
-    right after the header), the rest padding that the templates leave out, and the
-    bytes deserialise to the message. Each cycle then joins the header and its number.
-    """
-
-    true: bytes
-    false: bytes
-    head: bytes
-
-    @classmethod
-    def build(cls) -> LoadWire:
-        """Serialise the two messages and check their layout; raise TemplateError if off."""
-        flags = []
-        for value in (True, False):
-            data = serialize_message(Bool(data=value))
-            template = data[:5]  # what follows the bool is padding, whatever the buffer held
-            if len(data) < 5 or data[:4] != _CDR_LE or data[4] != int(value):
-                raise TemplateError(f'overload: {value} serialised as {data!r}')
-            if deserialize_message(template, Bool).data is not value:
-                raise TemplateError(f'overload: {template!r} does not read back as {value}')
-            flags.append(template)
-        sentinel = 0.123456789012345678
-        data = serialize_message(Float64(data=sentinel))
-        if data[:12] != _CDR_LE + _FLOAT64.pack(sentinel):
-            raise TemplateError(f'peak_load_fraction: {sentinel!r} serialised as {data!r}')
-        head = data[:4]
-        if deserialize_message(head + _FLOAT64.pack(0.75), Float64).data != 0.75:
-            raise TemplateError('peak_load_fraction: the template does not read back')
-        return cls(flags[0], flags[1], head)
-
-    def peak(self, fraction: float) -> bytes:
-        """Return the bytes of ``peak_load_fraction`` holding ``fraction``."""
-        return self.head + _FLOAT64.pack(fraction)
-
-
 class _LoadOutputs:
     """
     ``overload`` and ``peak_load_fraction``, every solved cycle, to the topics subscribed.
@@ -224,11 +186,36 @@ class _LoadOutputs:
 
     def publish(self, solution: Solution, config: MonitorConfig, rated: bool) -> None:
         fraction = peak_load_fraction(joint_loads(solution), config) if rated else 0.0
+        overload, peak = self.wire.encode(fraction, config.load_error_fraction)
         if self.overload.subscriptions:
-            self._publish_overload(self.wire.true if fraction > config.load_error_fraction
-                                   else self.wire.false)
+            self._publish_overload(overload)
         if self.peak.subscriptions:
-            self._publish_peak(self.wire.head + _FLOAT64.pack(fraction))
+            self._publish_peak(peak)
+
+
+class _TfOutput:
+    """
+    ``/tf``: the seven transforms of a solved cycle, on the cycles its schedule says are due.
+
+    Bytes from :class:`~rps_force_monitor.monitoring.wire.TfWire`, as the replay writes
+    them; due cycles are counted whether or not anybody subscribes, so that live and
+    offline pick the same ones. Without tf2_msgs (``wire`` None) nothing is published.
+    """
+
+    def __init__(self, node: Node, wire: TfWire | None, period: float) -> None:
+        self.wire = wire
+        self.schedule = TfSchedule(period)
+        self.publishers = [] if wire is None else [_Publisher(
+            node, TFMessage, TF_TOPIC, QoSProfile(depth=100,
+                                                  reliability=ReliabilityPolicy.RELIABLE))]
+
+    def publish(self, solved: Solved, mechanism: Mechanism) -> None:
+        if self.wire is None or not self.schedule.due(solved.stamp_ns):
+            return
+        publisher = self.publishers[0]
+        if publisher.subscriptions:
+            publisher.publisher.publish(self.wire.encode(
+                solved.stamp_ns, transform_values(mechanism.geometry, solved.solution)))
 
 
 def _range_text(spec: ParameterSpec) -> str:
@@ -290,6 +277,7 @@ class ForceMonitorNode(LifecycleNode):
     diagnostics: MonitorDiagnostics | None
     outputs: _Outputs | None
     loads: _LoadOutputs | None
+    tf: _TfOutput | None
     marker_publisher: Any
     diagnostics_timer: Any
     _subscriptions_made: list[Any]
@@ -455,6 +443,8 @@ class ForceMonitorNode(LifecycleNode):
             self._start_diagnostics_timer()
         if config.publish_markers != old.publish_markers:
             self._set_markers(config.publish_markers)
+        if self.tf is not None:
+            self.tf.schedule.period = config.tf_period
         self.get_logger().info('parameters set: ' + '; '.join(changed))
 
     # --- lifecycle ------------------------------------------------------------------
@@ -530,8 +520,13 @@ class ForceMonitorNode(LifecycleNode):
         config = MonitorConfig.from_params(params)
         self._check_qos_overrides(['joint_states', 'platform_wrench'])
         wire = OutputWire(RCLPY_TYPES, serialize_message, deserialize_message,
-                          config.actuator_joints, config.frame_prefix)
-        load_wire = LoadWire.build()
+                          config.actuator_joints, config.frame_prefix,
+                          base_frame=config.base_frame)
+        load_wire = LoadWire(RCLPY_TYPES, serialize_message, deserialize_message)
+        parent, children = transform_frames(config.frame_prefix, config.base_frame,
+                                            config.platform_frame)
+        tf_wire = (TfWire(RCLPY_TYPES, serialize_message, deserialize_message, parent,
+                          children) if TFMessage is not None else None)
         mechanism = Mechanism(mechanism_config)
         # Compile (or load from the cache) before subscribing: no cycle pays for it, and no
         # input queues up behind it.
@@ -548,6 +543,11 @@ class ForceMonitorNode(LifecycleNode):
             start_ns=self.get_clock().now().nanoseconds)
         self.outputs = _Outputs(self, wire, self._reliable)
         self.loads = _LoadOutputs(self, load_wire, self._reliable)
+        self.tf = _TfOutput(self, tf_wire, config.tf_period)
+        if tf_wire is None and config.publish_tf:
+            self.get_logger().info(
+                'publish_tf: tf2_msgs is not installed (a ROS 2 installation has it; PyPI has '
+                'no package of it), so /tf is not published; the replay writes it')
         self._set_markers(config.publish_markers)
         # Sensor-data QoS (REP 2003: best effort, volatile), but deep enough that a 1 kHz
         # stream survives the process pausing for tens of milliseconds; qos_overrides.*
@@ -574,7 +574,8 @@ class ForceMonitorNode(LifecycleNode):
         for subscription in getattr(self, '_subscriptions_made', ()):
             self.destroy_subscription(subscription)
         self._subscriptions_made = []
-        for group in (getattr(self, 'outputs', None), getattr(self, 'loads', None)):
+        for group in (getattr(self, 'outputs', None), getattr(self, 'loads', None),
+                      getattr(self, 'tf', None)):
             for publisher in getattr(group, 'publishers', ()):
                 self.destroy_publisher(publisher.publisher)
         if getattr(self, 'marker_publisher', None) is not None:
@@ -587,6 +588,7 @@ class ForceMonitorNode(LifecycleNode):
         self.diagnostics = None
         self.outputs = None
         self.loads = None
+        self.tf = None
         self.marker_publisher = None
         self.diagnostics_timer = None
 
@@ -727,6 +729,8 @@ class ForceMonitorNode(LifecycleNode):
                     outputs.publish(outcome)
                 if loads is not None and loads.wanted:
                     loads.publish(outcome.solution, cycle.config, self._rated)
+                if self.tf is not None and self.config is not None and self.config.publish_tf:
+                    self.tf.publish(outcome, cycle.mechanism)
                 if self.marker_publisher is not None:
                     self.marker_publisher.publish(self._markers(outcome, msg.header))
         else:
@@ -741,7 +745,7 @@ class ForceMonitorNode(LifecycleNode):
             return
         self._ros_time = self._uses_ros_time()
         now = self._now_ns()
-        for group in (self.outputs, self.loads):
+        for group in (self.outputs, self.loads, self.tf):
             for publisher in getattr(group, 'publishers', ()):
                 publisher.refresh()
         state = ('lifecycle_state', 'active' if self._active else 'inactive')
@@ -751,18 +755,15 @@ class ForceMonitorNode(LifecycleNode):
 
     def _markers(self, solved: Solved, header: Header) -> MarkerArray:
         assert self.config is not None and self.mechanism is not None
-        markers = MarkerArray()
-        frame = f'{self.config.frame_prefix}base'
-        for index, (name, start, end) in enumerate(
-                reaction_arrows(self.mechanism.geometry, solved, self.config.marker_scale)):
-            r, g, b = _ARROW_COLOURS[name.split('_')[1]]
-            markers.markers.append(Marker(
-                header=Header(stamp=header.stamp, frame_id=frame), ns=name, id=index,
-                type=Marker.ARROW, action=Marker.ADD,
-                points=[Point(x=start[0], y=start[1], z=start[2]),
-                        Point(x=end[0], y=end[1], z=end[2])],
-                scale=Vector3(x=0.005, y=0.01, z=0.015), color=ColorRGBA(r=r, g=g, b=b, a=1.0)))
-        return markers
+        frame = Header(stamp=header.stamp,
+                       frame_id=pose_frame(self.config.frame_prefix, self.config.base_frame))
+        return MarkerArray(markers=[
+            Marker(header=frame, ns=m.ns, id=m.id, type=_MARKER_TYPES[m.kind],
+                   action=Marker.ADD, points=[Point(x=x, y=y, z=z) for x, y, z in m.points],
+                   scale=Vector3(x=m.scale[0], y=m.scale[1], z=m.scale[2]),
+                   color=ColorRGBA(r=m.colour[0], g=m.colour[1], b=m.colour[2],
+                                   a=m.colour[3]))
+            for m in marker_contents(self.mechanism.geometry, solved, self.config.marker_scale)])
 
 
 def main(args: list[str] | None = None) -> int:

@@ -19,6 +19,7 @@ from ros_helpers import (
     ACTUATORS, latest_status, MonitorProcess, Probe, stamp_ns, status_values, unique_namespace)
 from rps_force_monitor import Mechanism
 from scipy.spatial.transform import Rotation
+from visualization_msgs.msg import Marker
 
 PARAMS = """\
 /**:
@@ -316,7 +317,8 @@ def test_inertia_from_joint_state_velocities(monitor, tmp_path):
 def test_markers_show_the_reaction_forces(monitor, params_file):
     probe = monitor('-p', 'publish_markers:=true', '-p', 'marker_scale:=0.01')
     reference = Mechanism.from_params_file(params_file)
-    lengths = _poses(reference, 1, seed=6).lengths[0]
+    poses = _poses(reference, 1, seed=6)
+    lengths = poses.lengths[0]
     stamp = 5000 * SECOND
     probe.send_wrench(stamp, [0, 0, -40, 0, 0, 0])
     probe.spin_until(lambda: False, 0.02)
@@ -324,7 +326,15 @@ def test_markers_show_the_reaction_forces(monitor, params_file):
     probe.wait_cycle(stamp)
     assert probe.spin_until(lambda: probe.received['reaction_markers'], 5.0)
     markers = probe.received['reaction_markers'][-1].markers
-    assert len(markers) == 9 and all(m.header.frame_id == 'base' for m in markers)
+    # Nine reaction arrows, then the three legs and the platform's outline as line strips.
+    assert len(markers) == 13 and all(m.header.frame_id == 'base' for m in markers)
+    assert [m.type for m in markers] == [Marker.ARROW] * 9 + [Marker.LINE_STRIP] * 4
+    points = {m.ns: np.array([[p.x, p.y, p.z] for p in m.points]) for m in markers[9:]}
+    tops = poses.sphere_centres[0]  # inverse kinematics: independent of the node's FK
+    for k in range(3):
+        np.testing.assert_allclose(points[f'limb{k + 1}_leg'],
+                                   [reference.geometry.base_joints[k], tops[k]], atol=1e-9)
+    np.testing.assert_allclose(points['platform'], tops[[0, 1, 2, 0]], atol=1e-9)
     expected = reference.solve(lengths, [0, 0, -40, 0, 0, 0], platform_wrench_frame='base')
     actuator = next(m for m in markers if m.ns == 'limb2_actuator')
     start, end = actuator.points

@@ -525,8 +525,13 @@ class ForceMonitorNode(LifecycleNode):
         load_wire = LoadWire(RCLPY_TYPES, serialize_message, deserialize_message)
         parent, children = transform_frames(config.frame_prefix, config.base_frame,
                                             config.platform_frame)
-        tf_wire = (TfWire(RCLPY_TYPES, serialize_message, deserialize_message, parent,
-                          children) if TFMessage is not None else None)
+        tf_wire = None
+        if TFMessage is not None:
+            try:
+                tf_wire = TfWire(RCLPY_TYPES, serialize_message, deserialize_message, parent,
+                                 children)
+            except TemplateError as err:  # never seen; /tf is not worth refusing to start
+                self.get_logger().error(f'/tf is not published: its template: {err}')
         mechanism = Mechanism(mechanism_config)
         # Compile (or load from the cache) before subscribing: no cycle pays for it, and no
         # input queues up behind it.
@@ -544,7 +549,7 @@ class ForceMonitorNode(LifecycleNode):
         self.outputs = _Outputs(self, wire, self._reliable)
         self.loads = _LoadOutputs(self, load_wire, self._reliable)
         self.tf = _TfOutput(self, tf_wire, config.tf_period)
-        if tf_wire is None and config.publish_tf:
+        if TFMessage is None and config.publish_tf:
             self.get_logger().info(
                 'publish_tf: tf2_msgs is not installed (a ROS 2 installation has it; PyPI has '
                 'no package of it), so /tf is not published; the replay writes it')

@@ -43,10 +43,11 @@ from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Outcome, Prepared, Refused, Solved
 from rps_force_monitor.monitoring.diagnostics import (
-    joint_loads, MonitorDiagnostics, peak_load_fraction)
+    load_magnitudes, MonitorDiagnostics, peak_load_fraction)
 from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
 from rps_force_monitor.monitoring.messages import (
-    diagnostics_message, joint_state_input, OUTPUT_TOPICS, wrench_input)
+    diagnostics_message, joint_state_input, marker_array, marker_contents, OUTPUT_TOPICS,
+    pose_frame, wrench_input)
 from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TfWire
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
@@ -199,6 +200,8 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
         topics = dict(REPLAY_TYPES)
         if not monitor_config.publish_tf:
             del topics['tf']
+        if not monitor_config.publish_markers:
+            del topics['reaction_markers']
         output = OutputBag(output_path, storage or source.storage, namespace, topics)
         meter = _Progress(source.message_count, progress) if progress is not None else None
         try:
@@ -291,12 +294,16 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
         for index, first, end in spans:
             output.write_raw(OUTPUT_TOPICS[index], log_time, octets[first:end])
         overload, fraction = loads.encode(
-            peak_load_fraction(joint_loads(solution), monitor_config), error_fraction)
+            peak_load_fraction(load_magnitudes(solution), monitor_config), error_fraction)
         output.write_raw('overload', log_time, overload)
         output.write_raw('peak_load_fraction', log_time, fraction)
         if tf is not None and tf_wire is not None and tf.due(outcome.stamp_ns):
             output.write_raw('tf', log_time, tf_wire.encode(
                 outcome.stamp_ns, transform_values(geometry, solution)))
+        if monitor_config.publish_markers:  # as the node draws them; serialised one by one
+            output.write('reaction_markers', log_time, marker_array(
+                types, outcome.stamp_ns, pose_frame(prefix, base),
+                marker_contents(geometry, outcome, monitor_config.marker_scale)))
 
     count = 0
     last_log_time = 0

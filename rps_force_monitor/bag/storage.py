@@ -48,11 +48,12 @@ OUTPUT_TYPES = {topic: (JOINT_STATE if topic == 'actuator_forces' else
                         'geometry_msgs/msg/PoseStamped' if topic == 'platform_pose' else
                         WRENCH_STAMPED) for topic in OUTPUT_TOPICS}
 OUTPUT_TYPES['diagnostics'] = 'diagnostic_msgs/msg/DiagnosticArray'
-# What the replay writes besides: the load summary of every solved cycle and the
-# transforms ('tf', the absolute /tf). OUTPUT_TYPES stays what the live node publishes
-# (and rps-bag-record records).
-REPLAY_TYPES = {**OUTPUT_TYPES, LOAD_TOPICS[0]: 'std_msgs/msg/Bool',
-                LOAD_TOPICS[1]: 'std_msgs/msg/Float64', 'tf': 'tf2_msgs/msg/TFMessage'}
+OUTPUT_TYPES.update({LOAD_TOPICS[0]: 'std_msgs/msg/Bool', LOAD_TOPICS[1]: 'std_msgs/msg/Float64'})
+# OUTPUT_TYPES is what the live node always publishes (and rps-bag-record records); the
+# replay writes besides the transforms ('tf', the absolute /tf) and, with
+# publish_markers, the markers.
+REPLAY_TYPES = {**OUTPUT_TYPES, 'tf': 'tf2_msgs/msg/TFMessage',
+                'reaction_markers': 'visualization_msgs/msg/MarkerArray'}
 STORAGES = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -107,7 +108,22 @@ def message_types() -> MessageTypes:
         floats=lambda values: np.asarray(values, dtype=np.float64), level=int,
         TransformStamped=t['geometry_msgs/msg/TransformStamped'],
         Transform=t['geometry_msgs/msg/Transform'], TFMessage=t['tf2_msgs/msg/TFMessage'],
-        Bool=t['std_msgs/msg/Bool'], Float64=t['std_msgs/msg/Float64'])
+        Bool=t['std_msgs/msg/Bool'], Float64=t['std_msgs/msg/Float64'], Marker=_marker,
+        MarkerArray=t['visualization_msgs/msg/MarkerArray'], ColorRGBA=t['std_msgs/msg/ColorRGBA'])
+
+
+def _marker(**fields: Any) -> Any:
+    """Build a visualization_msgs/Marker of the typestore, the fields not given as ROS's."""
+    t = typestore().types
+    empty = np.zeros(0, dtype=np.uint8)
+    defaults = {
+        'lifetime': t['builtin_interfaces/msg/Duration'](sec=0, nanosec=0),
+        'frame_locked': False, 'colors': [], 'texture_resource': '', 'uv_coordinates': [],
+        'text': '', 'mesh_resource': '', 'mesh_use_embedded_materials': False,
+        'texture': t['sensor_msgs/msg/CompressedImage'](header=fields['header'], format='',
+                                                        data=empty),
+        'mesh_file': t['visualization_msgs/msg/MeshFile'](filename='', data=empty)}
+    return t['visualization_msgs/msg/Marker'](**{**defaults, **fields})
 
 
 # What rosbags 0.11 raises on a damaged storage file besides its own ReaderError and

@@ -46,13 +46,21 @@ class WrenchConditioner:
         self.retune(config)
 
     def retune(self, config: MonitorConfig) -> None:
-        """Take new settings; the readings held and the filter's state carry over."""
+        """
+        Take new settings; the readings held and the filter's state carry over.
+
+        But for a new bias: the filter then restarts from the next reading, rather than
+        drift from the old bias to the new one.
+        """
         self.config = config
         if self._readings.maxlen != config.zero_wrench_samples:
             self._readings = deque(self._readings, maxlen=config.zero_wrench_samples)
         bias_frame = config.wrench_bias_frame.lstrip('/')
-        self._bias_frame = self._canonical.get(bias_frame, bias_frame)
-        self._bias = tuple(config.wrench_bias) if any(config.wrench_bias) else None
+        bias = (tuple(config.wrench_bias) if any(config.wrench_bias) else None,
+                self._canonical.get(bias_frame, bias_frame))
+        if bias != (getattr(self, '_bias', None), getattr(self, '_bias_frame', None)):
+            self._filtered = None
+        self._bias, self._bias_frame = bias
         self._tau = config.wrench_filter_time_constant
 
     def reset(self) -> None:

@@ -156,6 +156,9 @@ class MonitorCycle:
         self._wrench: _HeldWrench | None = None
         self._last_stamp_ns: int | None = None
         self.time_jumps = 0
+        # The joint names of the last joint_states that had them all, and where they were.
+        self._names_seen: list[str] | None = None
+        self._picked: list[int] = []
 
     @property
     def held_wrench(self) -> tuple[str, tuple[float, ...]] | None:
@@ -217,12 +220,16 @@ class MonitorCycle:
             return Refused(stamp, Refusal.MISMATCHED_ARRAYS,
                            f'{len(names)} names, {len(positions)} positions, '
                            f'{len(velocities)} velocities')
-        index = {name: k for k, name in enumerate(names)}
-        missing = [j for j in self.config.actuator_joints if j not in index]
-        if missing:
-            return Refused(stamp, Refusal.MISSING_JOINT,
-                           f'no {", ".join(missing)} in joint_states')
-        picked = [index[j] for j in self.config.actuator_joints]
+        if names == self._names_seen:  # a driver sends the same names every time
+            picked = self._picked
+        else:
+            index = {name: k for k, name in enumerate(names)}
+            missing = [j for j in self.config.actuator_joints if j not in index]
+            if missing:
+                return Refused(stamp, Refusal.MISSING_JOINT,
+                               f'no {", ".join(missing)} in joint_states')
+            picked = [index[j] for j in self.config.actuator_joints]
+            self._names_seen, self._picked = list(names), picked
         q = tuple(float(positions[k]) for k in picked)
         qd = tuple(float(velocities[k]) for k in picked) if len(velocities) else None
         if not all(map(math.isfinite, q + (qd or ()))):

@@ -17,8 +17,8 @@ from rps_force_monitor.core.results import Solution
 from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, WrenchProblem
 from rps_force_monitor.params.records import MonitorConfig
 
-__all__ = ['JOINT_LOADS', 'Level', 'MonitorDiagnostics', 'StatusReport', 'joint_loads',
-           'peak_load_fraction']
+__all__ = ['JOINT_LOADS', 'LOAD_KEYS', 'Level', 'MonitorDiagnostics', 'StatusReport',
+           'joint_loads', 'load_magnitudes', 'peak_load_fraction', 'rating_inverses']
 
 _INPUT_REFUSALS = (Refusal.NON_FINITE_INPUT, Refusal.MISSING_JOINT, Refusal.MISMATCHED_ARRAYS,
                    Refusal.NO_WRENCH, Refusal.STALE_WRENCH)
@@ -37,7 +37,6 @@ JOINT_LOADS = (
 
 
 _LIMB_KEYS = tuple(tuple(f'limb{i}_{load}' for load, _ in JOINT_LOADS) for i in (1, 2, 3))
-_RATING_OF = {key: rating for limb in _LIMB_KEYS for key, (_, rating) in zip(limb, JOINT_LOADS)}
 
 
 class Level(enum.IntEnum):
@@ -60,40 +59,61 @@ class StatusReport:
     values: tuple[tuple[str, str], ...]
 
 
-def joint_loads(solution: Solution) -> dict[str, float]:
+# The loads in the order load_magnitudes gives them: the actuators, the S forces, then
+# limb by limb the P force and moment, and the R force and moment.
+LOAD_KEYS = (tuple(f'limb{i}_actuator_force' for i in (1, 2, 3))
+             + tuple(f'limb{i}_spherical_force' for i in (1, 2, 3))
+             + tuple(f'limb{i}_{joint}_{kind}' for joint in ('prismatic', 'revolute')
+                     for i in (1, 2, 3) for kind in ('force', 'moment')))
+_RATING_OF = {key: rating for limb in _LIMB_KEYS for key, (_, rating) in zip(limb, JOINT_LOADS)}
+
+
+def load_magnitudes(solution: Solution) -> list[float]:
     """
-    Return the load magnitudes of one cycle: ``limb{i}_<load>`` for each of :data:`JOINT_LOADS`.
+    Return the load magnitudes of one cycle, 18 in :data:`LOAD_KEYS` order.
 
     Forces and moments are vector norms (the actuator force its absolute value);
-    the P force has no w component and the R moment no u component.
+    the P force has no w component and the R moment no u component. Plain floats
+    from one ``tolist`` of the solution's row: for 18 numbers, faster than NumPy's
+    per-call cost, and the node does this every cycle.
     """
+    r = solution.row.tolist()
     hypot = math.hypot
-    loads = {}
-    actuator, spherical = solution.actuator_forces.tolist(), solution.spherical.tolist()
-    prismatic, revolute = solution.prismatic.tolist(), solution.revolute.tolist()
-    for limb, a, s, p, r in zip(_LIMB_KEYS, actuator, spherical, prismatic, revolute):
-        loads[limb[0]] = abs(a)
-        loads[limb[1]] = hypot(*s)
-        loads[limb[2]] = hypot(*p[:3])
-        loads[limb[3]] = hypot(*p[3:])
-        loads[limb[4]] = hypot(*r[:3])
-        loads[limb[5]] = hypot(*r[3:])
-    return loads
+    return [abs(r[0]), abs(r[1]), abs(r[2])] + [hypot(r[k], r[k + 1], r[k + 2])
+                                                for k in range(3, 48, 3)]
 
 
-def peak_load_fraction(loads: dict[str, float], config: MonitorConfig) -> float:
+def joint_loads(solution: Solution) -> dict[str, float]:
+    """Return the load magnitudes of one cycle by name, ``limb{i}_<load>`` (JOINT_LOADS)."""
+    return dict(zip(LOAD_KEYS, load_magnitudes(solution)))
+
+
+def rating_inverses(config: MonitorConfig) -> list[float]:
+    """Return 1 / rating for each of :data:`LOAD_KEYS`, 0 where no rating is set."""
+    cached = _INVERSES.get(id(config))
+    if cached is not None and cached[0] is config:  # the same record as the last cycle's
+        return cached[1]
+    ratings = [getattr(config, _RATING_OF[key]) for key in LOAD_KEYS]
+    inverses = [1.0 / rating if rating > 0.0 else 0.0 for rating in ratings]
+    _INVERSES.clear()
+    _INVERSES[id(config)] = (config, inverses)
+    return inverses
+
+
+# The last configuration's inverses: configurations are frozen, but not hashable.
+_INVERSES: dict[int, tuple[MonitorConfig, list[float]]] = {}
+
+
+def peak_load_fraction(loads: dict[str, float] | list[float], config: MonitorConfig) -> float:
     """
-    Return the largest fraction of its rating any rated load of :func:`joint_loads` reaches.
+    Return the largest fraction of its rating any rated load reaches.
 
-    0 when no rating is configured. A cycle is overloaded when this exceeds
+    ``loads`` as :func:`joint_loads` or :func:`load_magnitudes` gives them; 0 when no
+    rating is configured. A cycle is overloaded when this exceeds
     ``load_error_fraction``: what the ``overload`` output says, cycle by cycle.
     """
-    worst = 0.0
-    for key, value in loads.items():
-        rating = getattr(config, _RATING_OF[key])
-        if rating > 0.0 and value / rating > worst:
-            worst = value / rating
-    return worst
+    values = [loads[key] for key in LOAD_KEYS] if isinstance(loads, dict) else loads
+    return max(0.0, max(v * inverse for v, inverse in zip(values, rating_inverses(config))))
 
 
 def _number(x: float) -> str:
@@ -117,7 +137,10 @@ class MonitorDiagnostics:
         self.wrench_problems_total: Counter[WrenchProblem] = Counter()
         self.solved_total = 0
         self.time_jumps = 0
-        self.peak_loads: dict[str, tuple[float, int]] = {}  # over the whole run: value, stamp
+        # Over the whole run: each load's peak and its stamp; -1 for none yet.
+        self._peaks = [-1.0] * len(LOAD_KEYS)
+        self._peak_stamps = [0] * len(LOAD_KEYS)
+        self._period_peaks = [-1.0] * len(LOAD_KEYS)
         self.retune(config)
         self.changes: list[str] = []  # parameters set while running, for the next report
         self._last_joint_ns: int | None = None
@@ -132,10 +155,16 @@ class MonitorDiagnostics:
         if changed:
             self.changes.extend(changed)
 
+    @property
+    def peak_loads(self) -> dict[str, tuple[float, int]]:
+        """Return the peak of each load over the run, with its stamp: ``{key: (value, stamp)}``."""
+        return {key: (value, stamp) for key, value, stamp in zip(
+            LOAD_KEYS, self._peaks, self._peak_stamps) if value >= 0.0}
+
     def reset_peaks(self) -> None:
         """Forget the peaks of the run and of the period."""
-        self.peak_loads = {}
-        self._period_peaks.clear()
+        self._peaks[:] = [-1.0] * len(LOAD_KEYS)
+        self._period_peaks[:] = [-1.0] * len(LOAD_KEYS)
 
     def _new_period(self, now_ns: int) -> None:
         self._period_start = now_ns
@@ -145,7 +174,7 @@ class MonitorDiagnostics:
         self._refused: Counter[Refusal] = Counter()
         self._wrench_problems: Counter[WrenchProblem] = Counter()
         self._max_condition = math.nan
-        self._period_peaks: dict[str, float] = {}
+        self._period_peaks[:] = [-1.0] * len(LOAD_KEYS)
 
     def record_wrench(self, problem: WrenchProblem | None, now_ns: int) -> None:
         """Count one platform_wrench message and what the cycle made of it."""
@@ -169,11 +198,13 @@ class MonitorDiagnostics:
         self._last_condition = condition
         self._max_condition = condition if math.isnan(self._max_condition) else max(
             self._max_condition, condition)
-        for key, value in joint_loads(outcome.solution).items():
-            if value > self._period_peaks.get(key, -1.0):
-                self._period_peaks[key] = value
-            if value > self.peak_loads.get(key, (-1.0, 0))[0]:
-                self.peak_loads[key] = (value, outcome.stamp_ns)
+        period, peaks = self._period_peaks, self._peaks
+        for k, value in enumerate(load_magnitudes(outcome.solution)):
+            if value > period[k]:
+                period[k] = value
+            if value > peaks[k]:
+                peaks[k] = value
+                self._peak_stamps[k] = outcome.stamp_ns
 
     def report(self, now_ns: int) -> list[StatusReport]:
         """Return the three statuses for the period ending now, and start a new period."""
@@ -243,8 +274,10 @@ class MonitorDiagnostics:
     def _loads(self) -> StatusReport:
         values: list[tuple[str, str]] = []
         worst, worst_key = 0.0, ''
-        for key in sorted(self._period_peaks):
-            value = self._period_peaks[key]
+        period_peaks = {key: value for key, value in zip(LOAD_KEYS, self._period_peaks)
+                        if value >= 0.0}
+        for key in sorted(period_peaks):
+            value = period_peaks[key]
             values.append((key, _number(value)))
             rating = self._ratings[key.split('_', 1)[1]]
             if rating > 0.0:
@@ -252,7 +285,7 @@ class MonitorDiagnostics:
                 values.append((key + '_fraction', _number(fraction)))
                 if fraction > worst:
                     worst, worst_key = fraction, key
-        if not self._period_peaks:
+        if not period_peaks:
             return self._status(Level.OK, 'loads', 'no cycle solved in this period', values)
         if not any(self._ratings.values()):
             return self._status(Level.OK, 'loads', 'no load ratings configured', values)

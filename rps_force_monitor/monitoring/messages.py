@@ -25,9 +25,9 @@ from rps_force_monitor.monitoring.frames import FrameTransform, mechanism_lines
 
 __all__ = ['CycleOutputs', 'LOAD_TOPICS', 'MarkerContent', 'MessageTypes', 'OUTPUT_TOPICS',
            'REACTION_TOPICS', 'TF_TOPIC', 'WrenchOutput', 'cycle_outputs',
-           'diagnostics_message', 'joint_state_input', 'load_messages', 'marker_contents',
-           'output_messages', 'pose_frame', 'reaction_arrows', 'reaction_frames', 'stamp_ns',
-           'tf_message', 'wrench_input']
+           'diagnostics_message', 'joint_state_input', 'load_messages', 'marker_array',
+           'marker_contents', 'output_messages', 'pose_frame', 'reaction_arrows',
+           'reaction_frames', 'stamp_ns', 'tf_message', 'wrench_input']
 
 REACTION_TOPICS = tuple(f'reactions/limb{i}_{joint}' for i in (1, 2, 3)
                         for joint in ('revolute', 'prismatic', 'spherical'))
@@ -43,8 +43,9 @@ class MessageTypes:
     """
     Constructors of the messages the package publishes, and two field adapters.
 
-    The last five are needed only by :func:`tf_message` (TFMessage, TransformStamped,
-    Transform) and :func:`load_messages` (Bool, Float64).
+    The last eight are needed only by :func:`tf_message` (TFMessage, TransformStamped,
+    Transform), :func:`load_messages` (Bool, Float64) and :func:`marker_array` (Marker,
+    MarkerArray, ColorRGBA).
     """
 
     Time: Any
@@ -67,6 +68,9 @@ class MessageTypes:
     TFMessage: Any = None
     Bool: Any = None
     Float64: Any = None
+    Marker: Any = None  # called with header, ns, id, type, action, pose, scale, color, points
+    MarkerArray: Any = None
+    ColorRGBA: Any = None
 
 
 def stamp_ns(stamp: Any) -> int:
@@ -298,3 +302,22 @@ def marker_contents(geometry: Geometry, solved: Solved, scale: float) -> list[Ma
                                      (LINE_WIDTH, 0.0, 0.0),
                                      (*MARKER_COLOURS[name.split('_')[-1]], 1.0)))
     return markers
+
+
+_MARKER_TYPES = {'arrow': 0, 'line_strip': 4}  # visualization_msgs/Marker.ARROW, LINE_STRIP
+_MARKER_ADD = 0
+
+
+def marker_array(types: MessageTypes, stamp: int, frame_id: str,
+                 contents: Sequence[MarkerContent]) -> Any:
+    """Build the visualization_msgs/MarkerArray of ``reaction_markers`` from its contents."""
+    header = _header(types, stamp, frame_id)
+    identity = types.Pose(position=types.Point(x=0.0, y=0.0, z=0.0),
+                          orientation=types.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+    return types.MarkerArray(markers=[
+        types.Marker(header=header, ns=m.ns, id=m.id, type=_MARKER_TYPES[m.kind],
+                     action=_MARKER_ADD, pose=identity, scale=_vector(types, m.scale),
+                     color=types.ColorRGBA(r=m.colour[0], g=m.colour[1], b=m.colour[2],
+                                           a=m.colour[3]),
+                     points=[types.Point(x=x, y=y, z=z) for x, y, z in m.points])
+        for m in contents])

@@ -50,11 +50,11 @@ from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
 from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved
 from rps_force_monitor.monitoring.diagnostics import (
-    JOINT_LOADS, joint_loads, Level, MonitorDiagnostics, peak_load_fraction, StatusReport)
+    JOINT_LOADS, Level, load_magnitudes, MonitorDiagnostics, peak_load_fraction, StatusReport)
 from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
 from rps_force_monitor.monitoring.messages import (
-    diagnostics_message, joint_state_input, LOAD_TOPICS, marker_contents, MessageTypes,
-    OUTPUT_TOPICS, pose_frame, TF_TOPIC, wrench_input)
+    diagnostics_message, joint_state_input, LOAD_TOPICS, marker_array, marker_contents,
+    MessageTypes, OUTPUT_TOPICS, pose_frame, TF_TOPIC, wrench_input)
 from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TemplateError, TfWire
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.tables import (
@@ -82,7 +82,8 @@ RCLPY_TYPES = MessageTypes(
     JointState=JointState, DiagnosticArray=DiagnosticArray, DiagnosticStatus=DiagnosticStatus,
     KeyValue=KeyValue, floats=lambda values: array.array('d', values),
     level=lambda level: bytes([level]), TransformStamped=TransformStamped, Transform=Transform,
-    TFMessage=TFMessage, Bool=Bool, Float64=Float64)
+    TFMessage=TFMessage, Bool=Bool, Float64=Float64, Marker=Marker, MarkerArray=MarkerArray,
+    ColorRGBA=ColorRGBA)
 
 RCLError = rclpy_implementation.RCLError
 UnknownROSArgsError = rclpy_implementation.UnknownROSArgsError
@@ -91,7 +92,6 @@ INPUT_QUEUE_DEPTH = 100
 # could not be read, diagnostics_period among them).
 FAILURE_REPORT_PERIOD = 1.0
 
-_MARKER_TYPES = {'arrow': Marker.ARROW, 'line_strip': Marker.LINE_STRIP}
 _RATINGS = tuple(rating for _, rating in JOINT_LOADS)
 _DOUBLE_MAX = sys.float_info.max
 _INT64 = (-(1 << 63), (1 << 63) - 1)
@@ -185,7 +185,7 @@ class _LoadOutputs:
         self.wanted = bool(self.overload.subscriptions or self.peak.subscriptions)
 
     def publish(self, solution: Solution, config: MonitorConfig, rated: bool) -> None:
-        fraction = peak_load_fraction(joint_loads(solution), config) if rated else 0.0
+        fraction = peak_load_fraction(load_magnitudes(solution), config) if rated else 0.0
         overload, peak = self.wire.encode(fraction, config.load_error_fraction)
         if self.overload.subscriptions:
             self._publish_overload(overload)
@@ -435,9 +435,6 @@ class ForceMonitorNode(LifecycleNode):
         self._rated = any(getattr(config, rating) > 0.0 for rating in _RATINGS)
         assert self.cycle is not None and self.diagnostics is not None
         self.cycle.retune(config)
-        if (config.wrench_bias, config.wrench_bias_frame) != (old.wrench_bias,
-                                                              old.wrench_bias_frame):
-            self.cycle.wrench_conditioner.reset()  # the filter restarts from the next reading
         self.diagnostics.retune(config, changed)
         if config.diagnostics_period != old.diagnostics_period:
             self._start_diagnostics_timer()
@@ -737,7 +734,7 @@ class ForceMonitorNode(LifecycleNode):
                 if self.tf is not None and self.config is not None and self.config.publish_tf:
                     self.tf.publish(outcome, cycle.mechanism)
                 if self.marker_publisher is not None:
-                    self.marker_publisher.publish(self._markers(outcome, msg.header))
+                    self.marker_publisher.publish(self._markers(outcome))
         else:
             self.get_logger().warning(f'cycle refused ({outcome.reason.value}): '
                                       f'{outcome.detail}', throttle_duration_sec=1.0)
@@ -758,17 +755,12 @@ class ForceMonitorNode(LifecycleNode):
                    if r.name.endswith(': inputs') else r for r in self.diagnostics.report(now)]
         self.diagnostics_publisher.publish(diagnostics_message(RCLPY_TYPES, now, reports))
 
-    def _markers(self, solved: Solved, header: Header) -> MarkerArray:
+    def _markers(self, solved: Solved) -> MarkerArray:
         assert self.config is not None and self.mechanism is not None
-        frame = Header(stamp=header.stamp,
-                       frame_id=pose_frame(self.config.frame_prefix, self.config.base_frame))
-        return MarkerArray(markers=[
-            Marker(header=frame, ns=m.ns, id=m.id, type=_MARKER_TYPES[m.kind],
-                   action=Marker.ADD, points=[Point(x=x, y=y, z=z) for x, y, z in m.points],
-                   scale=Vector3(x=m.scale[0], y=m.scale[1], z=m.scale[2]),
-                   color=ColorRGBA(r=m.colour[0], g=m.colour[1], b=m.colour[2],
-                                   a=m.colour[3]))
-            for m in marker_contents(self.mechanism.geometry, solved, self.config.marker_scale)])
+        return marker_array(RCLPY_TYPES, solved.stamp_ns,
+                            pose_frame(self.config.frame_prefix, self.config.base_frame),
+                            marker_contents(self.mechanism.geometry, solved,
+                                            self.config.marker_scale))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -179,6 +179,35 @@ def test_tf_period_by_stamps_and_publish_tf_false(tmp_path):
     assert '/tf' not in no_tf and len(no_tf['/peak_load_fraction']) == 120
 
 
+def test_markers_with_publish_markers_read_by_the_mcap_reader(tmp_path):
+    params, mechanism = _params(tmp_path, '    publish_markers: true\n'
+                                '    marker_scale: 0.01\n')
+    messages, cycles, poses = _moving(mechanism, 20, seed=5)
+    source = write_bag(tmp_path / 'in', messages, storage='mcap')
+    replay(source, tmp_path / 'out', params=read_params_file(params))
+    markers = _read_mcap(tmp_path / 'out')['/reaction_markers']
+    assert len(markers) == 20
+    for (stamp, lengths, load, k), (schema, log_time, message) in zip(cycles, markers):
+        assert schema == 'visualization_msgs/msg/MarkerArray' and log_time == stamp
+        shown = message.markers
+        assert [m.type for m in shown] == [0] * 9 + [4] * 4  # ARROW, then LINE_STRIP
+        assert all(m.header.frame_id == 'base' and stamp_of(m) == stamp for m in shown)
+        expected = mechanism.solve(lengths, load, platform_wrench_frame='base')
+        for i, base_joint, sphere, u, v, w in _conventions_frames(mechanism, poses, k):
+            arrow = next(m for m in shown if m.ns == f'limb{i}_actuator')
+            start, end = (np.array([p.x, p.y, p.z]) for p in arrow.points)
+            np.testing.assert_allclose(end - start, 0.01 * expected.actuator_forces[i - 1] * w,
+                                       atol=1e-9)
+            leg = next(m for m in shown if m.ns == f'limb{i}_leg')
+            np.testing.assert_allclose([[p.x, p.y, p.z] for p in leg.points],
+                                       [base_joint, sphere], atol=1e-9)
+        outline = next(m for m in shown if m.ns == 'platform')
+        np.testing.assert_allclose([[p.x, p.y, p.z] for p in outline.points],
+                                   poses.sphere_centres[k][[0, 1, 2, 0]], atol=1e-9)
+    replay(source, tmp_path / 'plain', params=read_params_file(_params(tmp_path, '')[0]))
+    assert '/reaction_markers' not in _read_mcap(tmp_path / 'plain')
+
+
 def test_help_lists_the_outputs():
     run = subprocess.run([installed_command('rps-force-replay'), '--help'], capture_output=True,
                          text=True, timeout=60, check=False)

@@ -1,7 +1,9 @@
 """
 A bag played into the live node and recorded equals the offline replay of the same bag.
 
-With the inertia terms on: both differentiate the leg lengths the same way.
+With the inertia terms on (both differentiate the leg lengths the same way), a wrench
+bias and the wrench filter (both condition the readings the same way), and ratings
+that the loads cross, so that ``overload`` changes during the run.
 
 Four processes, as a user would run them: ``rps-force-monitor``, ``rps-bag-record``,
 ``rps-bag-play`` (with the bag's timing and /clock) and, offline,
@@ -34,6 +36,11 @@ PARAMS = """\
     inertia_enabled: true
     wrench_timeout: 0.02
     diagnostics_period: 0.5
+    wrench_bias: [1.0, -2.0, 3.0, 0.1, 0.0, -0.1]
+    wrench_bias_frame: base
+    wrench_filter_time_constant: 0.01
+    actuator_force_rating: 40.0
+    revolute_moment_rating: 6.0
 """
 
 
@@ -94,3 +101,14 @@ def test_live_node_and_offline_replay_agree(tmp_path):
         for a, b in zip(live, replayed):
             np.testing.assert_allclose(output_values(a), output_values(b), rtol=0, atol=1e-9,
                                        err_msg=topic)
+
+    # The load summary of every solved cycle, in order (no header to match stamps by).
+    for topic in ('overload', 'peak_load_fraction'):
+        live = [m.data for _, m in live_topics[f'{namespace}/{topic}']]
+        replayed = [m.data for _, m in offline_topics[f'{namespace}/{topic}']]
+        assert len(live) == len(replayed) == n - 1, topic
+        np.testing.assert_allclose(np.asarray(live, dtype=float),
+                                   np.asarray(replayed, dtype=float), rtol=0, atol=1e-9,
+                                   err_msg=topic)
+    overloads = [m.data for _, m in live_topics[f'{namespace}/overload']]
+    assert any(overloads) and not all(overloads)  # the ratings are crossed both ways

@@ -175,9 +175,9 @@ class _Walk:
     last field. Anything else (another type, another encoding) is a TemplateError.
     """
 
-    def __init__(self, data: bytes, topic: str, stamp: int | Sequence[int]) -> None:
+    def __init__(self, data: bytes, topic: str, stamps: Sequence[int]) -> None:
         self.data, self.topic = data, topic
-        self.stamps = (stamp,) if isinstance(stamp, int) else tuple(stamp)
+        self.stamps = tuple(stamps)
         self.pos = _HEADER
         self.padding: list[int] = []
 
@@ -345,16 +345,8 @@ class OutputWire:
                                     'expected exactly once')
         out = []
         for topic, msg, data, words in located:
-            walk = _Walk(data, topic, stamp=words[0][1])
-            walk.field(msg, topic)
-            template = bytearray(data[:walk.pos])
-            for k in walk.padding:
-                template[k] = 0
-            wrong = _differences(msg, deserialise(bytes(template), type(msg)), topic)
-            if wrong:
-                raise TemplateError(f'{topic}: the template deserialises with other values in '
-                                    f'{", ".join(wrong)}')
-            out.append((bytes(template), tuple(words), tuple(walk.padding)))
+            template, padding = _template(data, msg, topic, (words[0][1],), deserialise)
+            out.append((template, tuple(words), tuple(padding)))
         return out
 
     def _check(self, types: MessageTypes, serialise: Callable[[Any], bytes],

@@ -743,7 +743,7 @@ class ForceMonitorNode(LifecycleNode):
 
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""
-        if self.diagnostics is None:
+        if self.diagnostics is None or not self.context.ok():  # released, or shutting down
             return
         self._ros_time = self._uses_ros_time()
         now = self._now_ns()
@@ -829,6 +829,11 @@ def main(args: list[str] | None = None) -> int:
         spin_until(executor, lambda: False)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # SIGINT or SIGTERM: the normal way to stop
+    except RCLError:
+        if rclpy.ok():
+            raise
+        # SIGINT or SIGTERM shut the context down while a callback was publishing: the
+        # publish fails on the invalid context, and that too is the normal way to stop.
     finally:
         executor.shutdown()
         node.destroy_node()

@@ -186,14 +186,27 @@ class Probe:
         finally:
             self.node.destroy_client(client)
 
-    def call(self, srv_type: Any, name: str, request: Any = None, timeout: float = 10.0) -> Any:
-        """Call a service of the monitor (``name`` relative to its node: 'reset') and wait."""
+    def call(self, srv_type: Any, name: str, request: Any = None, timeout: float = 10.0,
+             *, idempotent: bool = False) -> Any:
+        """
+        Call a service of the monitor (``name`` relative to its node: 'reset') and wait.
+
+        A service can be ready before its server hears the client's replies (DDS matches
+        the two directions separately), and a request sent then is lost: an idempotent
+        one is sent again every 2 s until ``timeout``.
+        """
         client = self.node.create_client(
             srv_type, f'{self.node.get_namespace()}/rps_force_monitor/{name}')
         try:
             assert self.spin_until(client.service_is_ready, timeout), f'no {name} service'
-            future = client.call_async(srv_type.Request() if request is None else request)
-            assert self.spin_until(future.done, timeout), f'{name} never answered'
+            deadline = time.monotonic() + timeout
+            while True:
+                future = client.call_async(srv_type.Request() if request is None else request)
+                wait = min(2.0, deadline - time.monotonic()) if idempotent else timeout
+                if self.spin_until(future.done, max(wait, 0.0)) or not idempotent or (
+                        time.monotonic() >= deadline):
+                    break
+            assert future.done(), f'{name} never answered'
             return future.result()
         finally:
             self.node.destroy_client(client)
@@ -201,7 +214,7 @@ class Probe:
     def lifecycle_state(self) -> str:
         """Return the monitor's lifecycle state label, through its ~/get_state service."""
         from lifecycle_msgs.srv import GetState
-        return self.call(GetState, 'get_state').current_state.label
+        return self.call(GetState, 'get_state', idempotent=True).current_state.label
 
     def change_state(self, label: str) -> bool:
         """Ask for a lifecycle transition by label ('configure', ...); return its success."""

@@ -48,13 +48,13 @@ class ReplaySeries:
                    loads: npt.NDArray[np.float64]) -> None:
         """Append solved cycles: their log times (n,) and load magnitudes (n, 18)."""
         if len(log_times_ns):
-            self._solved_t.append((np.asarray(log_times_ns) - self.start_ns) * 1e-9)
+            self._solved_t.append((np.asarray(log_times_ns) - self.start_ns) * np.float64(1e-9))
             self._loads.append(np.asarray(loads, dtype=np.float32))
 
     def add_refused(self, log_times_ns: npt.NDArray[np.int64], reasons: list[str]) -> None:
         """Append refused cycles: their log times (n,) and reasons (Refusal values)."""
         if len(log_times_ns):
-            self._refused_t.append((np.asarray(log_times_ns) - self.start_ns) * 1e-9)
+            self._refused_t.append((np.asarray(log_times_ns) - self.start_ns) * np.float64(1e-9))
             self._refused_reason.append(np.asarray(reasons, dtype=np.str_))
 
     @property
@@ -83,4 +83,5 @@ class ReplaySeries:
             return np.zeros(empty, dtype=dtype)
         if len(chunks) > 1:  # join once, keep the one array
             chunks[:] = [np.concatenate(chunks)]
-        return chunks[0]
+        joined: np.ndarray = chunks[0]
+        return joined

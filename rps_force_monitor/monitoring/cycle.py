@@ -17,15 +17,16 @@ import math
 from typing import Union
 
 import numpy as np
+import numpy.typing as npt
 
 from rps_force_monitor.core.mechanism import Mechanism
-from rps_force_monitor.core.results import SampleStatus, Solution
-from rps_force_monitor.core.screws import FloatArray, rotation_from_quaternion, transform_wrench
+from rps_force_monitor.core.results import ROW, SampleStatus, Solution
+from rps_force_monitor.core.screws import FloatArray, rotation_from_quaternion
 from rps_force_monitor.errors import (
     BeyondStrokeError, ForwardKinematicsError, InputError, SingularPoseError,
     UnreachableLengthsError)
+from rps_force_monitor.monitoring import inputs
 from rps_force_monitor.monitoring.conditioning import WrenchConditioner
-from rps_force_monitor.monitoring.rates import LegRateEstimator
 from rps_force_monitor.params.records import MonitorConfig
 
 __all__ = ['JointStateInput', 'MonitorCycle', 'Prepared', 'Refusal', 'Refused', 'Solved',
@@ -74,13 +75,6 @@ class WrenchInput:
 
 
 @dataclasses.dataclass(frozen=True)
-class _HeldWrench:
-    stamp_ns: int
-    frame: str  # 'base' or 'platform' (sensor frames are moved to the platform on arrival)
-    wrench: tuple[float, ...]
-
-
-@dataclasses.dataclass(frozen=True)
 class Prepared:
     """A cycle that passed every input check, ready to solve."""
 
@@ -115,6 +109,17 @@ class Refused:
 
 Outcome = Union[Solved, Refused]
 
+# The input step's refusals by code, and its wrench frames by code as the solver names them.
+_INPUT_REFUSALS = {
+    inputs.NON_FINITE_INPUT: Refusal.NON_FINITE_INPUT,
+    inputs.MISSING_JOINT: Refusal.MISSING_JOINT,
+    inputs.MISMATCHED_ARRAYS: Refusal.MISMATCHED_ARRAYS,
+    inputs.NO_WRENCH: Refusal.NO_WRENCH,
+    inputs.STALE_WRENCH: Refusal.STALE_WRENCH,
+}
+_SOLVER_FRAMES = {inputs.FRAME_BASE: 'base', inputs.FRAME_PLATFORM: 'platform',
+                  inputs.FRAME_NONE: 'base_axes_at_c'}
+
 _SAMPLE_REFUSAL = {
     SampleStatus.NON_FINITE_INPUT: Refusal.NON_FINITE_INPUT,
     SampleStatus.UNREACHABLE: Refusal.UNREACHABLE,
@@ -133,37 +138,54 @@ class MonitorCycle:
     no older than ``wrench_timeout`` before the cycle's). A ``joint_states`` stamp
     earlier than the last one means time went backwards (a bag restarted): the
     cycle resets its warm start and its leg-rate estimator and drops wrenches from
-    the abandoned future, then goes on.
+    the abandoned future, then goes on. The checks, the pairing, the wrench's bias and
+    filter and the leg rates are the compiled input step of
+    :mod:`~rps_force_monitor.monitoring.inputs`: :meth:`on_wrench` and :meth:`prepare`
+    run it on one message, :meth:`prepare_events` on a chunk of a bag.
     """
 
     def __init__(self, mechanism: Mechanism, config: MonitorConfig) -> None:
         self.mechanism = mechanism
         prefix = config.frame_prefix
-        # Every accepted frame id, with and without the prefix, maps to its name; a name
-        # to the solver's frame, or a sensor's pose on the platform, its rotation built
-        # once here rather than from the quaternion at every wrench message.
-        names = {config.base_frame: 'base', config.platform_frame: 'platform'}
-        self._frames: dict[str, str | tuple[FloatArray, tuple[float, float, float]]] = dict(
-            names.items())
-        for name, frame in config.sensor_frames.items():
-            names[name] = name
-            self._frames[name] = (rotation_from_quaternion(frame.rotation_xyzw),
-                                  frame.translation)
-        self._names = {key: name for name in names for key in (name, prefix + name)}
-        self.wrench_conditioner = WrenchConditioner(config, self._names)
-        self.rates = LegRateEstimator(config.acceleration_filter_time_constant)
+        # The frame table of the input step: base and platform, then each sensor with
+        # its pose on the platform, its rotation built once here rather than from the
+        # quaternion at every wrench message. Every accepted frame id, with and without
+        # the prefix, maps to its row.
+        names = [config.base_frame, config.platform_frame, *config.sensor_frames]
+        table = np.zeros((len(names), inputs.FRAME_COLUMNS))
+        table[1, 0] = inputs.FRAME_PLATFORM
+        for row, frame in zip(table[2:], config.sensor_frames.values()):
+            row[:2] = inputs.FRAME_PLATFORM, 1.0
+            row[2:11] = rotation_from_quaternion(frame.rotation_xyzw).ravel()
+            row[11:14] = frame.translation
+        self._frame_names = names
+        self._codes = {key: code for code, name in enumerate(names)
+                       for key in (name, prefix + name)}
+        canonical = {key: names[code] for key, code in self._codes.items()}
+        self.wrench_conditioner = WrenchConditioner(config, canonical)
+        self._inputs = inputs.InputState(table)
+        # One event's arrays, for the live node's message-by-message calls.
+        self._event = np.zeros((1, 3), dtype=np.int64)
+        self._values = np.zeros((1, inputs.EVENT_FLOATS))
+        self._verdict = np.zeros((1, 3), dtype=np.int64)
+        self._out = np.zeros((1, inputs.OUT_FLOATS))
         self.retune(config)
-        self._wrench: _HeldWrench | None = None
-        self._last_stamp_ns: int | None = None
-        self.time_jumps = 0
+        # Compile (or load) the input step now, not at the first message: no events.
+        self._inputs.run(self._event[:0], self._values[:0], self._verdict[:0], self._out[:0])
         # The joint names of the last joint_states that had them all, and where they were.
         self._names_seen: list[str] | None = None
         self._picked: list[int] = []
 
     @property
+    def time_jumps(self) -> int:
+        """Return how many times time went backwards."""
+        return self._inputs.time_jumps
+
+    @property
     def held_wrench(self) -> tuple[str, tuple[float, ...]] | None:
         """Return the wrench the next cycles take (after bias and filter) and its frame."""
-        return None if self._wrench is None else (self._wrench.frame, self._wrench.wrench)
+        held = self._inputs.held
+        return None if held is None else (_SOLVER_FRAMES[held[1]], tuple(held[2].tolist()))
 
     def retune(self, config: MonitorConfig) -> None:
         """
@@ -172,84 +194,157 @@ class MonitorCycle:
         The frames, joints and offsets it was built with stay: those are read-only.
         """
         self.config = config
-        self._timeout_ns = int(round(config.wrench_timeout * 1e9))
-        self.rates.time_constant = config.acceleration_filter_time_constant
-        self.wrench_conditioner.retune(config)
+        if self.wrench_conditioner.retune(config):
+            self._inputs.restart_filter()
+        bias, bias_frame = self.wrench_conditioner.bias, self.wrench_conditioner.bias_frame
+        self._inputs.configure(
+            filter_time_constant=config.wrench_filter_time_constant,
+            rate_time_constant=config.acceleration_filter_time_constant,
+            length_offsets=config.length_offsets, bias=bias,
+            bias_frame=self._frame_names.index(bias_frame)
+            if bias_frame in self._frame_names else -1,
+            timeout_ns=int(round(config.wrench_timeout * 1e9)),
+            wrench_required=config.platform_wrench_required, inertia=config.inertia_enabled)
 
     def reset(self) -> None:
         """Forget the held wrench, the last stamp, the filter, the warm start and the rates."""
-        self._wrench = None
-        self._last_stamp_ns = None
-        self.wrench_conditioner.reset()
+        self._inputs.forget_wrench()
         self.restart()
 
     def restart(self) -> None:
         """Forget the warm start and the leg rates: the next cycle starts afresh."""
         self.mechanism.reset()
-        self.rates.reset()
+        self._inputs.restart_rates()
+
+    def frame_code(self, frame_id: str) -> int:
+        """Return the input step's code of a wrench's frame id, -1 when not accepted."""
+        return self._codes.get(frame_id.lstrip('/'), -1)
+
+    def pick(self, names: Sequence[str], positions: int,
+             velocities: int) -> tuple[int, list[int], str]:
+        """
+        Return where the actuator joints are in a joint_states of these names and lengths.
+
+        ``(code, indices, detail)``: code 0 and the indices of the actuator joints, or
+        the refusal the names and array lengths decide and why.
+        """
+        if positions != len(names) or (velocities and velocities != len(names)):
+            return inputs.MISMATCHED_ARRAYS, [], (
+                f'{len(names)} names, {positions} positions, {velocities} velocities')
+        if names == self._names_seen:  # a driver sends the same names every time
+            return inputs.PREPARED, self._picked, ''
+        index = {name: k for k, name in enumerate(names)}
+        missing = [j for j in self.config.actuator_joints if j not in index]
+        if missing:
+            return inputs.MISSING_JOINT, [], f'no {", ".join(missing)} in joint_states'
+        picked = [index[j] for j in self.config.actuator_joints]
+        self._names_seen, self._picked = list(names), picked
+        return inputs.PREPARED, picked, ''
+
+    def prepare_events(self, events: npt.NDArray[np.int64], values: FloatArray,
+                       ) -> tuple[npt.NDArray[np.int64], FloatArray]:
+        """
+        Run the input step over a chunk of events in bag order (the replay's way).
+
+        ``events`` (N, 3) and ``values`` (N, 6) as :mod:`~rps_force_monitor.monitoring.inputs`
+        lays them out; returns its verdicts (N, 3) and numbers (N, 15). Each event
+        gets what :meth:`on_wrench` or :meth:`prepare` would give it, in the same order.
+        """
+        verdicts = np.empty((len(events), 3), dtype=np.int64)
+        out = np.empty((len(events), inputs.OUT_FLOATS))
+        self._inputs.run(events, values, verdicts, out)
+        if verdicts[:, 2].any():
+            self.mechanism.reset()
+        taken = np.flatnonzero((events[:, 0] == inputs.WRENCH) & (verdicts[:, 0] == inputs.TAKEN))
+        taken = taken[-self.config.zero_wrench_samples:]
+        self.wrench_conditioner.record_many([self._frame_names[c] for c in events[taken, 2]],
+                                            [tuple(r) for r in values[taken].tolist()])
+        return verdicts, out
+
+    def solve_events(self, events: npt.NDArray[np.int64], verdicts: npt.NDArray[np.int64],
+                     out: FloatArray) -> tuple[npt.NDArray[np.intp], FloatArray,
+                                               npt.NDArray[np.intp]]:
+        """
+        Solve the prepared cycles of :meth:`prepare_events` with the vectorised batch path.
+
+        Returns the prepared events' indices (K,), their kernel rows (K, ROW) and their
+        :class:`SampleStatus` codes (K,); the batch is split by the frame of the wrench.
+        Each agrees with :meth:`solve` to rounding: both end forward kinematics at the
+        same pose.
+        """
+        prepared = np.flatnonzero((events[:, 0] != inputs.WRENCH)
+                                  & (verdicts[:, 0] == inputs.PREPARED))
+        rows = np.empty((len(prepared), ROW))
+        status = np.empty(len(prepared), dtype=np.intp)
+        frames = verdicts[prepared, 1]
+        moving = self.config.inertia_enabled
+        for frame in np.unique(frames):
+            members = np.flatnonzero(frames == frame)
+            chosen = out[prepared[members]]
+            batch = self.mechanism.solve_batch(
+                chosen[:, 0:3], None if frame == inputs.FRAME_NONE else chosen[:, 3:9],
+                platform_wrench_frame=_SOLVER_FRAMES[int(frame)],
+                leg_rates=chosen[:, 9:12] if moving else None,
+                leg_accelerations=chosen[:, 12:15] if moving else None)
+            rows[members] = batch.rows
+            status[members] = batch.status
+        return prepared, rows, status
 
     def on_wrench(self, message: WrenchInput) -> WrenchProblem | None:
         """Hold a platform wrench for the cycles to come; say why if it is not taken."""
-        name = self._names.get(message.frame_id.lstrip('/'))
-        if name is None:
+        code = self.frame_code(message.frame_id)
+        if code < 0:
             return WrenchProblem.UNKNOWN_FRAME
-        values = tuple(float(x) for x in message.force) + tuple(float(x) for x in message.torque)
-        if len(values) != 6 or not all(map(math.isfinite, values)):
+        if len(message.force) != 3 or len(message.torque) != 3:
             return WrenchProblem.NON_FINITE
-        values = self.wrench_conditioner.condition(name, message.stamp_ns,
-                                                   values)  # type: ignore[arg-type]
-        frame = self._frames[name]
-        if not isinstance(frame, str):  # a sensor fixed on the platform: move it there now
-            values = tuple(transform_wrench(values, *frame).tolist())
-            frame = 'platform'
-        self._wrench = _HeldWrench(message.stamp_ns, frame, values)
+        event, values = self._event, self._values
+        event[0, 0], event[0, 1], event[0, 2] = inputs.WRENCH, message.stamp_ns, code
+        values[0, :3], values[0, 3:] = message.force, message.torque
+        self._inputs.run(event, values, self._verdict, self._out)
+        if self._verdict[0, 0] != inputs.TAKEN:
+            return WrenchProblem.NON_FINITE
+        self.wrench_conditioner.record(self._frame_names[code],
+                                       tuple(values[0].tolist()))  # type: ignore[arg-type]
         return None
 
     def prepare(self, message: JointStateInput) -> Prepared | Refused:
         """Check a joint_states message and pair it with the held wrench."""
         stamp = message.stamp_ns
-        if self._last_stamp_ns is not None and stamp < self._last_stamp_ns:
-            self.time_jumps += 1
-            self.restart()
-            if self._wrench is not None and self._wrench.stamp_ns > stamp:
-                self._wrench = None
-        self._last_stamp_ns = stamp
-
         names, positions, velocities = message.names, message.positions, message.velocities
-        if len(positions) != len(names) or (len(velocities) and len(velocities) != len(names)):
-            return Refused(stamp, Refusal.MISMATCHED_ARRAYS,
-                           f'{len(names)} names, {len(positions)} positions, '
-                           f'{len(velocities)} velocities')
-        if names == self._names_seen:  # a driver sends the same names every time
-            picked = self._picked
-        else:
-            index = {name: k for k, name in enumerate(names)}
-            missing = [j for j in self.config.actuator_joints if j not in index]
-            if missing:
-                return Refused(stamp, Refusal.MISSING_JOINT,
-                               f'no {", ".join(missing)} in joint_states')
-            picked = [index[j] for j in self.config.actuator_joints]
-            self._names_seen, self._picked = list(names), picked
-        q = tuple(float(positions[k]) for k in picked)
-        qd = tuple(float(velocities[k]) for k in picked) if len(velocities) else None
-        if not all(map(math.isfinite, q + (qd or ()))):
-            return Refused(stamp, Refusal.NON_FINITE_INPUT, f'positions {q}, velocities {qd}')
-        lengths = tuple(x + off for x, off in zip(q, self.config.length_offsets))
-        motion = self.rates.update(stamp, lengths, qd) if self.config.inertia_enabled else None
-
-        wrench = self._wrench
-        if wrench is not None and wrench.stamp_ns < stamp - self._timeout_ns:
-            if self.config.platform_wrench_required:
-                age = (stamp - wrench.stamp_ns) * 1e-9
-                return Refused(stamp, Refusal.STALE_WRENCH,
-                               f'platform wrench {age:.3f} s older than joint_states')
-            wrench = None
-        if wrench is None and self.config.platform_wrench_required:
-            return Refused(stamp, Refusal.NO_WRENCH, 'no platform wrench received yet')
-        return Prepared(stamp, lengths, q, qd,  # type: ignore[arg-type]
-                        None if wrench is None else wrench.wrench,
-                        'base_axes_at_c' if wrench is None else wrench.frame,
-                        *(motion or (None, None)))  # type: ignore[arg-type]
+        event, values = self._event, self._values
+        code, picked, detail = self.pick(names, len(positions), len(velocities))
+        measured = bool(len(velocities))
+        if code == inputs.PREPARED:
+            values[0, :3] = [positions[k] for k in picked]
+            values[0, 3:] = [velocities[k] for k in picked] if measured else (0.0, 0.0, 0.0)
+        event[0, 0] = inputs.JOINTS_WITH_VELOCITIES if measured else inputs.JOINTS
+        event[0, 1], event[0, 2] = stamp, code
+        verdict, out = self._verdict, self._out
+        self._inputs.run(event, values, verdict, out)
+        if verdict[0, 2]:
+            self.mechanism.reset()  # time went backwards: no warm start from the future
+        result = int(verdict[0, 0])
+        if result == inputs.PREPARED:
+            o = out[0].tolist()
+            v = values[0].tolist()
+            frame = int(verdict[0, 1])
+            return Prepared(stamp, (o[0], o[1], o[2]), (v[0], v[1], v[2]),
+                            (v[3], v[4], v[5]) if measured else None,
+                            None if frame == inputs.FRAME_NONE else tuple(o[3:9]),
+                            _SOLVER_FRAMES[frame],
+                            *(((o[9], o[10], o[11]), (o[12], o[13], o[14]))
+                              if self.config.inertia_enabled else (None, None)))
+        reason = _INPUT_REFUSALS[result]
+        if result == inputs.NON_FINITE_INPUT:
+            q, qd = tuple(values[0, :3].tolist()), tuple(values[0, 3:].tolist())
+            detail = f'positions {q}, velocities {qd if measured else None}'
+        elif result == inputs.STALE_WRENCH:
+            held = self._inputs.held
+            age = (stamp - held[0]) * 1e-9 if held is not None else math.inf
+            detail = f'platform wrench {age:.3f} s older than joint_states'
+        elif result == inputs.NO_WRENCH:
+            detail = 'no platform wrench received yet'
+        return Refused(stamp, reason, detail)
 
     def solve(self, prepared: Prepared) -> Outcome:
         """Solve one prepared cycle with the warm-started single-sample path."""

@@ -119,10 +119,10 @@ def test_without_a_writable_cache_it_compiles_in_memory_and_says_so_once(
 
 
 def test_the_core_tests_pass_interpreted():
-    """The core's tests, run again with NUMBA_DISABLE_JIT=1: the kernels as plain Python."""
+    """The core and cycle tests, again with NUMBA_DISABLE_JIT=1: the kernels as plain Python."""
     env = {**os.environ, 'NUMBA_DISABLE_JIT': '1'}
     run = subprocess.run(
-        [sys.executable, '-m', 'pytest', 'test/core', 'test/params', '-q', '-p',
+        [sys.executable, '-m', 'pytest', 'test/core', 'test/params', 'test/monitoring', '-q', '-p',
          'no:cacheprovider', '-k', 'not interpreted'],
         env=env, capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]

@@ -1,0 +1,172 @@
+"""
+The compiled input step: a chunk of events gives what the messages give one by one.
+
+The replay runs :meth:`MonitorCycle.prepare_events` over chunks of a bag; the live node
+calls :meth:`MonitorCycle.on_wrench` and :meth:`MonitorCycle.prepare` message by message.
+Over a random stream with every kind of input (sensor and solver frames, unknown
+frames, non-finite values, missing joints, mismatched arrays, stale and missing
+wrenches, repeated stamps and time jumps, with the filter, the bias and the inertia
+terms on), both must give the same verdicts and numbers. The leg rates are checked
+against the backward differences written out here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from rps_force_monitor import Mechanism, MechanismConfig
+from rps_force_monitor.monitoring import inputs
+from rps_force_monitor.monitoring.cycle import (
+    JointStateInput, MonitorCycle, Prepared, Refusal, WrenchInput, WrenchProblem)
+from rps_force_monitor.params.records import MonitorConfig, SensorFrame
+
+MS = 1_000_000
+PAPER = MechanismConfig(base_radius=0.4, platform_radius=0.3, link_s_length=0.3,
+                        link_t_length=0.3, platform_mass=2.0, link_t_mass=(0.5,) * 3)
+JOINTS = ('limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic')
+SENSOR = SensorFrame(translation=(0.01, -0.02, 0.05),
+                     rotation_xyzw=(0.0, 0.0, math.sin(0.3), math.cos(0.3)))
+_REFUSAL_CODES = {Refusal.NON_FINITE_INPUT: inputs.NON_FINITE_INPUT,
+                  Refusal.MISSING_JOINT: inputs.MISSING_JOINT,
+                  Refusal.MISMATCHED_ARRAYS: inputs.MISMATCHED_ARRAYS,
+                  Refusal.NO_WRENCH: inputs.NO_WRENCH, Refusal.STALE_WRENCH: inputs.STALE_WRENCH}
+_FRAMES = {'base': inputs.FRAME_BASE, 'platform': inputs.FRAME_PLATFORM,
+           'base_axes_at_c': inputs.FRAME_NONE}
+
+
+def _config(**values):
+    return MonitorConfig(sensor_frame_names=('ft',), sensor_frames={'ft': SENSOR},
+                         wrench_timeout=0.004, **values)
+
+
+def _stream(seed, count=3000):
+    """Return random messages of every kind, in bag order, with jumps and repeats."""
+    rng = np.random.default_rng(seed)
+    stamp = 10 * MS
+    messages = []
+    for _ in range(count):
+        stamp += int(rng.choice([0, MS // 2, MS, 3 * MS, -40 * MS], p=[.05, .3, .55, .07, .03]))
+        if rng.random() < 0.45:
+            frame = rng.choice(['base', 'platform', 'ft', '/ft', 'tool'], p=[.2, .3, .4, .05, .05])
+            values = rng.normal(0.0, 20.0, 6)
+            if rng.random() < 0.03:
+                values[rng.integers(6)] = rng.choice([math.nan, math.inf])
+            messages.append(WrenchInput(stamp - int(rng.integers(0, MS)), str(frame),
+                                        tuple(values[:3]), tuple(values[3:])))
+            continue
+        names = list(JOINTS) + ['limb1_revolute']
+        rng.shuffle(names)
+        if rng.random() < 0.02:
+            names.remove('limb2_prismatic')
+        positions = list(0.35 + 0.05 * rng.random(len(names)))
+        velocities = list(rng.normal(0.0, 0.1, len(names))) if rng.random() < 0.5 else []
+        if rng.random() < 0.02:
+            positions[names.index('limb3_prismatic')] = math.nan
+        if rng.random() < 0.02:
+            positions.pop()
+        messages.append(JointStateInput(stamp, tuple(names), tuple(positions),
+                                        tuple(velocities)))
+    return messages
+
+
+def _events(cycle, messages):
+    """Lay the messages out as events, as the replay does from its decoded chunks."""
+    events = np.zeros((len(messages), 3), dtype=np.int64)
+    values = np.zeros((len(messages), inputs.EVENT_FLOATS))
+    for k, message in enumerate(messages):
+        if isinstance(message, WrenchInput):
+            events[k] = inputs.WRENCH, message.stamp_ns, cycle.frame_code(message.frame_id)
+            values[k] = message.force + message.torque
+            continue
+        code, picked, _ = cycle.pick(message.names, len(message.positions),
+                                     len(message.velocities))
+        events[k] = (inputs.JOINTS_WITH_VELOCITIES if message.velocities else inputs.JOINTS,
+                     message.stamp_ns, code)
+        if not code:
+            values[k, :3] = [message.positions[j] for j in picked]
+            if message.velocities:
+                values[k, 3:] = [message.velocities[j] for j in picked]
+    return events, values
+
+
+@pytest.mark.parametrize('settings', [
+    {},
+    {'wrench_filter_time_constant': 0.003, 'wrench_bias': (1.0, -2.0, 3.0, 0.1, 0.2, -0.3),
+     'wrench_bias_frame': 'ft', 'inertia_enabled': True},
+    {'platform_wrench_required': False, 'inertia_enabled': True,
+     'length_offsets': (0.01, -0.02, 0.03)},
+])
+def test_a_chunk_of_events_gives_what_the_messages_give_one_by_one(settings):
+    messages = _stream(seed=len(settings))
+    one = MonitorCycle(Mechanism(PAPER), _config(**settings))
+    expected = []
+    for message in messages:
+        if isinstance(message, WrenchInput):
+            problem = one.on_wrench(message)
+            expected.append(('wrench', problem))
+        else:
+            expected.append(('joints', one.prepare(message)))
+    assert {type(e[1]) for e in expected if e[0] == 'joints'} >= {Prepared}
+
+    bulk = MonitorCycle(Mechanism(PAPER), _config(**settings))
+    rng = np.random.default_rng(7)
+    start = 0
+    while start < len(messages):  # chunks of random sizes: the state carries over
+        end = min(len(messages), start + int(rng.integers(1, 700)))
+        events, values = _events(bulk, messages[start:end])
+        verdicts, out = bulk.prepare_events(events, values)
+        for k, (kind, result) in enumerate(expected[start:end]):
+            if kind == 'wrench':
+                codes = {None: inputs.TAKEN, WrenchProblem.NON_FINITE: inputs.NON_FINITE,
+                         WrenchProblem.UNKNOWN_FRAME: inputs.UNKNOWN_FRAME}
+                assert verdicts[k, 0] == codes[result]
+            elif isinstance(result, Prepared):
+                assert verdicts[k, 0] == inputs.PREPARED
+                assert verdicts[k, 1] == _FRAMES[result.platform_wrench_frame]
+                np.testing.assert_array_equal(out[k, :3], result.lengths)
+                np.testing.assert_array_equal(out[k, 3:9], result.platform_wrench or (0.0,) * 6)
+                if result.leg_rates is not None:
+                    np.testing.assert_array_equal(out[k, 9:12], result.leg_rates)
+                    np.testing.assert_array_equal(out[k, 12:15], result.leg_accelerations)
+            else:
+                assert verdicts[k, 0] == _REFUSAL_CODES[result.reason], result
+        start = end
+    assert bulk.time_jumps == one.time_jumps > 0
+    assert bulk.held_wrench == one.held_wrench
+    refusals = {e[1].reason for e in expected if e[0] == 'joints' and hasattr(e[1], 'reason')}
+    assert {Refusal.MISSING_JOINT, Refusal.MISMATCHED_ARRAYS, Refusal.NON_FINITE_INPUT} <= \
+        refusals
+    if settings.get('platform_wrench_required', True):
+        assert {Refusal.STALE_WRENCH, Refusal.NO_WRENCH} <= refusals
+    if one.config.zero_wrench_samples <= 50:
+        assert bulk.wrench_conditioner._readings == one.wrench_conditioner._readings
+
+
+def test_leg_rates_are_backward_differences_through_the_low_pass():
+    tau = 0.005
+    cycle = MonitorCycle(Mechanism(PAPER), _config(inertia_enabled=True,
+                                                   platform_wrench_required=False,
+                                                   acceleration_filter_time_constant=tau))
+    stamps = [0, MS, 3 * MS, 3 * MS, 4 * MS]
+    lengths = [(0.35, 0.36, 0.37), (0.351, 0.359, 0.37), (0.353, 0.357, 0.371),
+               (0.36, 0.36, 0.36), (0.354, 0.356, 0.371)]
+    got = [cycle.prepare(JointStateInput(t, JOINTS, q)) for t, q in zip(stamps, lengths)]
+    rates, accelerations = [np.zeros(3)], [np.zeros(3)]
+    for k in (1, 2):
+        dt = (stamps[k] - stamps[k - 1]) * 1e-9
+        rates.append((np.subtract(lengths[k], lengths[k - 1])) / dt)
+        gain = dt / (tau + dt)
+        accelerations.append(accelerations[-1] + gain * ((rates[-1] - rates[-2]) / dt
+                                                         - accelerations[-1]))
+    rates.append(rates[-1])  # a repeated stamp repeats the last estimate
+    accelerations.append(accelerations[-1])
+    dt = 1e-3
+    rates.append((np.subtract(lengths[4], lengths[2])) / dt)  # from the last new stamp
+    accelerations.append(accelerations[2] + dt / (tau + dt) * ((rates[-1] - rates[2]) / dt
+                                                               - accelerations[2]))
+    for prepared, rate, acceleration in zip(got, rates, accelerations):
+        np.testing.assert_allclose(prepared.leg_rates, rate, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(prepared.leg_accelerations, acceleration, rtol=1e-12,
+                                   atol=1e-9)

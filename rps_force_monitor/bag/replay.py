@@ -21,7 +21,7 @@ failure, SIGINT or SIGTERM leaves nothing behind.
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 import contextlib
 import csv
 import dataclasses
@@ -32,22 +32,31 @@ import sys
 import time
 from typing import Any, IO
 
+import numpy as np
+import numpy.typing as npt
+
+from rps_force_monitor.bag.series import ReplaySeries
 from rps_force_monitor.bag.storage import (
     absolute_namespace, BagError, deserialise, InputBag, message_types, output_topic, OutputBag,
-    REPLAY_TYPES, serialise, STORAGES)
+    RawChunk, REPLAY_TYPES, serialise, STORAGES, typestore, UNREADABLE)
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
     Terminated)
 from rps_force_monitor.core.mechanism import Mechanism
+from rps_force_monitor.core.results import CONDITION, SampleStatus, Solution
+from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.errors import RpsForceMonitorError
-from rps_force_monitor.monitoring.cycle import MonitorCycle, Outcome, Prepared, Refused, Solved
+from rps_force_monitor.monitoring import inputs
+from rps_force_monitor.monitoring.cycle import (
+    INPUT_REFUSALS, MonitorCycle, Refusal, SAMPLE_REFUSALS, Solved, WrenchProblem)
+from rps_force_monitor.monitoring.decode import decode_joint_states, decode_wrenches
 from rps_force_monitor.monitoring.diagnostics import (
-    load_magnitudes, MonitorDiagnostics, peak_load_fraction)
-from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
+    load_magnitudes_many, MonitorDiagnostics, peak_load_fractions)
+from rps_force_monitor.monitoring.frames import (
+    TfSchedule, transform_frames, transform_values_many)
 from rps_force_monitor.monitoring.messages import (
-    diagnostics_message, joint_state_input, marker_array, marker_contents, OUTPUT_TOPICS,
-    pose_frame, wrench_input)
+    diagnostics_message, marker_array, marker_contents, OUTPUT_TOPICS, pose_frame)
 from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TfWire
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
@@ -60,7 +69,11 @@ EXIT_OK = 0
 EXIT_REFUSED = 3  # the replay completed, but some cycles were refused or time jumped
 EXIT_FAILED = 2
 PROG = 'rps-force-replay'
-BATCH = 2048  # cycles solved together: NumPy speed without holding a whole bag
+# Messages decoded, solved and written together: bounded memory at NumPy's speed, and at
+# least 32 chunks a bag, so that progress moves on a short one.
+CHUNK = 8192
+CHUNK_MIN = 256
+IntArray = npt.NDArray[np.int64]
 
 
 @dataclasses.dataclass
@@ -73,10 +86,10 @@ class ReplaySummary:
     refused: Counter[str] = dataclasses.field(default_factory=Counter)
     wrenches_rejected: Counter[str] = dataclasses.field(default_factory=Counter)
     time_jumps: int = 0
-    peaks: dict[str, tuple[float, int]] = dataclasses.field(default_factory=dict)
-    # (stamp ns, A1, A2, A3) of every solved cycle, for the plot.
-    actuator_series: list[tuple[int, float, float, float]] = dataclasses.field(
-        default_factory=list)
+    # Each load's peak: (value, stamp ns, log time in s since the bag's start).
+    peaks: dict[str, tuple[float, int, float]] = dataclasses.field(default_factory=dict)
+    # Every solved cycle's loads and every refused cycle's time, for the plot.
+    series: ReplaySeries = dataclasses.field(default_factory=ReplaySeries)
     written: dict[str, int] = dataclasses.field(default_factory=dict)  # by full topic name
     seconds: float = 0.0
     # Set when the bag has no platform wrench and the parameters allow it.
@@ -99,10 +112,12 @@ class ReplaySummary:
         if self.wrench_missing:
             out.insert(0, self.wrench_missing)
         if self.peaks:
-            out.append('peak loads (N, N m) and the stamp (s) they came at:')
+            out.append('peak loads (N, N m), the stamp (s) and the time since the bag\'s start '
+                       '(s) they came at:')
             for key in sorted(self.peaks):
-                value, stamp = self.peaks[key]
-                out.append(f'  {key:24s} {value:10.3f}  at {stamp * 1e-9:.6f}')
+                value, stamp, since = self.peaks[key]
+                out.append(f'  {key:24s} {value:10.3f}  at {stamp * 1e-9:.6f}  '
+                           f'(+{since:.3f} s)')
         return out
 
     def _by_topic(self) -> list[tuple[str, int]]:
@@ -116,7 +131,7 @@ class ReplaySummary:
 
 
 class _Progress:
-    """A progress bar on stderr when it is a terminal, a line per quarter otherwise."""
+    """A progress bar of cycles on stderr when it is a terminal, a line per quarter otherwise."""
 
     def __init__(self, total: int, stream: IO[str]) -> None:
         self.total, self.stream = max(total, 1), stream
@@ -128,17 +143,30 @@ class _Progress:
         fraction = min(done / self.total, 1.0)
         if self.tty and (fraction - self.shown >= 0.005 or fraction == 1.0):
             bar = '#' * int(40 * fraction)
-            rate = done / max(time.monotonic() - self.start, 1e-9)
-            self.stream.write(f'\rreplay [{bar:40s}] {100 * fraction:5.1f}% {rate:,.0f} msg/s')
+            elapsed = max(time.monotonic() - self.start, 1e-9)
+            rate = done / elapsed
+            left = (self.total - done) / rate if done else math.inf
+            self.stream.write(f'\rreplay [{bar:40s}] {100 * fraction:5.1f}% {done:,}/'
+                              f'{self.total:,} cycles, {rate:,.0f} cycles/s, '
+                              f'{_duration(left)} left ')
             self.stream.flush()
             self.shown = fraction
         elif not self.tty and math.floor(4 * fraction) > math.floor(4 * max(self.shown, 0)):
-            self.stream.write(f'replay: {100 * fraction:.0f}% of {self.total} messages\n')
+            self.stream.write(f'replay: {100 * fraction:.0f}% of {self.total} cycles\n')
             self.shown = fraction
 
     def close(self) -> None:
         if self.tty and self.shown >= 0:  # end the bar's line
             self.stream.write('\n')
+
+
+def _duration(seconds: float) -> str:
+    """Return ``h:mm:ss`` or ``m:ss``; ``?`` while unknown."""
+    if not math.isfinite(seconds):
+        return '?'
+    minutes, secs = divmod(int(round(seconds)), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f'{hours}:{minutes:02d}:{secs:02d}' if hours else f'{minutes}:{secs:02d}'
 
 
 class _CsvWriter:
@@ -159,20 +187,33 @@ class _CsvWriter:
         self.columns = len(header)
         self.writer.writerow(header)
 
-    def row(self, outcome: Outcome, lengths: Sequence[float] | None) -> None:
-        seconds, nanoseconds = divmod(abs(outcome.stamp_ns), 1_000_000_000)
-        stamp = f'{"-" if outcome.stamp_ns < 0 else ""}{seconds}.{nanoseconds:09d}'
-        if isinstance(outcome, Refused):  # the lengths when they were readable, no numbers
-            cells = [stamp] + ([f'{x:.12g}' for x in lengths] if lengths else [''] * 3)
-            self.writer.writerow(cells + [''] * (self.columns - len(cells) - 1)
-                                 + [outcome.reason.value])
-            return
-        s = outcome.solution
-        values = list(s.lengths) + list(s.actuator_forces)
-        for k in range(3):
-            values += list(s.spherical[k]) + list(s.prismatic[k]) + list(s.revolute[k])
-        self.writer.writerow([stamp] + [f'{float(v):.12g}' for v in values]
-                             + [f'{s.condition_number:.6g}', 'ok'])
+    def rows(self, chunk: _Chunk) -> None:
+        """Write a row for every joint_states of a chunk, in the bag's order."""
+        stamps = chunk.events[:, 1].tolist()
+        columns = _CSV_COLUMNS
+        for k in np.flatnonzero(chunk.is_joint).tolist():
+            stamp_ns = stamps[k]
+            seconds, nanoseconds = divmod(abs(stamp_ns), 1_000_000_000)
+            stamp = f'{"-" if stamp_ns < 0 else ""}{seconds}.{nanoseconds:09d}'
+            solved = chunk.solved_index[k]
+            if solved < 0:  # refused: the lengths when they were readable, no numbers
+                lengths = ([f'{x:.12g}' for x in chunk.out[k, :3].tolist()]
+                           if chunk.prepared_mask[k] else [''] * 3)
+                cells = [stamp] + lengths
+                self.writer.writerow(cells + [''] * (self.columns - len(cells) - 1)
+                                     + [_REFUSALS[chunk.reason[k]].value])
+                continue
+            row = chunk.rows[solved]
+            values = chunk.out[k, :3].tolist() + row[columns].tolist()
+            self.writer.writerow([stamp] + [f'{v:.12g}' for v in values]
+                                 + [f'{row[CONDITION]:.6g}', 'ok'])
+
+
+# The kernel row's columns in the CSV's order: the actuator forces, then limb by limb
+# the spherical force, the prismatic and the revolute wrench.
+_CSV_COLUMNS = np.array(list(range(3)) + [
+    c for k in range(3) for c in (*range(3 + 3 * k, 6 + 3 * k), *range(12 + 6 * k, 18 + 6 * k),
+                                  *range(30 + 6 * k, 36 + 6 * k))], dtype=np.intp)
 
 
 def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
@@ -203,7 +244,7 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
         if not monitor_config.publish_markers:
             del topics['reaction_markers']
         output = OutputBag(output_path, storage or source.storage, namespace, topics)
-        meter = _Progress(source.message_count, progress) if progress is not None else None
+        meter = _Progress(source.joint_count, progress) if progress is not None else None
         try:
             _run(source, output, cycle, mechanism_config, monitor_config, summary,
                  csv_stream, meter, f'{absolute_namespace(namespace).rstrip("/")}/{NODE_NAME}')
@@ -225,126 +266,292 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
          mechanism_config: MechanismConfig, monitor_config: MonitorConfig,
          summary: ReplaySummary, csv_stream: IO[str] | None, progress: _Progress | None,
          node_name: str) -> None:
+    """Stream the bag through the cycle a chunk at a time, and write what each chunk gives."""
     types = message_types()
-    geometry = cycle.mechanism.geometry
-    prefix, base = monitor_config.frame_prefix, monitor_config.base_frame
-    error_fraction = monitor_config.load_error_fraction
     # The node's templates, built from rosbags' serialiser: the bytes of the messages
     # output_messages, load_messages and tf_message build, written without building them.
-    wire = OutputWire(types, serialise, deserialise, monitor_config.actuator_joints, prefix,
-                      base_frame=base)
-    loads = LoadWire(types, serialise, deserialise)
-    tf, tf_wire = None, None
+    wire = OutputWire(types, serialise, deserialise, monitor_config.actuator_joints,
+                      monitor_config.frame_prefix, base_frame=monitor_config.base_frame)
+    tf_wire = None
     if monitor_config.publish_tf:
-        tf = TfSchedule(monitor_config.tf_period)
-        tf_wire = TfWire(types, serialise, deserialise,
-                         *transform_frames(prefix, base, monitor_config.platform_frame))
+        tf_wire = TfWire(types, serialise, deserialise, *transform_frames(
+            monitor_config.frame_prefix, monitor_config.base_frame,
+            monitor_config.platform_frame))
+    writer = _ChunkWriter(output, cycle, monitor_config, wire, LoadWire(
+        types, serialise, deserialise), tf_wire, summary)
+    reports = _Reports(output, types, monitor_config, mechanism_config, node_name,
+                       int(round(monitor_config.diagnostics_period * 1e9)))
     table = _CsvWriter(csv_stream) if csv_stream is not None else None
-    diagnostics: MonitorDiagnostics | None = None
-    period = int(round(monitor_config.diagnostics_period * 1e9))
-    next_report = 0
-    # Events of the current batch in bag order: ('wrench', problem, t, jumps) or ('joint',
-    # k, t, jumps), replayed into the diagnostics once the batch is solved; jumps is the
-    # cycle's count of time jumps then, as the live node reports it.
-    events: list[tuple[str, Any, int, int]] = []
-    prepared: list[Prepared] = []
-    outcomes: list[Outcome | None] = []
-    lengths: list[Sequence[float] | None] = []
+    summary.series = ReplaySeries.for_config(monitor_config, source.start_ns)
+    store = typestore()
 
-    def flush() -> None:
-        nonlocal diagnostics, next_report
-        solved = iter(cycle.solve_many(prepared))
-        final = [outcome if outcome is not None else next(solved) for outcome in outcomes]
-        for kind, value, log_time, jumps in events:
-            if diagnostics is None:
-                diagnostics = MonitorDiagnostics(
-                    monitor_config, name=node_name, start_ns=log_time,
-                    condition_number_limit=mechanism_config.condition_number_limit)
-                next_report = log_time + period
-            while log_time >= next_report:
-                output.write('diagnostics', next_report, diagnostics_message(
-                    types, next_report, diagnostics.report(next_report)))
-                next_report += period
-            if kind == 'wrench':
-                diagnostics.record_wrench(value, log_time)
-                continue
-            outcome = final[value]
-            diagnostics.time_jumps = jumps
-            diagnostics.record_cycle(outcome, log_time)
-            _account(summary, outcome)
-            if table is not None:
-                table.row(outcome, lengths[value])
-            if isinstance(outcome, Solved):
-                try:
-                    write_solved(outcome, log_time)
-                except ValueError as err:  # a stamp whose seconds do not fit the int32 field
-                    raise BagError(f'output bag {str(output.path)!r} cannot be written: the '
-                                   f'cycle at {log_time} ns: {err}') from err
-        events.clear()
-        prepared.clear()
-        outcomes.clear()
-        lengths.clear()
+    def decoded(raw: bytes, msgtype: str) -> Any:
+        return store.deserialize_cdr(raw, msgtype)
 
-    def write_solved(outcome: Solved, log_time: int) -> None:
-        """Write the outputs of one solved cycle, logged at ``log_time``."""
-        solution = outcome.solution
-        summary.actuator_series.append(
-            (outcome.stamp_ns, *solution.actuator_forces.tolist()))  # type: ignore
-        octets, spans = wire.fill(outcome)
-        for index, first, end in spans:
-            output.write_raw(OUTPUT_TOPICS[index], log_time, octets[first:end])
-        overload, fraction = loads.encode(
-            peak_load_fraction(load_magnitudes(solution), monitor_config), error_fraction)
-        output.write_raw('overload', log_time, overload)
-        output.write_raw('peak_load_fraction', log_time, fraction)
-        if tf is not None and tf_wire is not None and tf.due(outcome.stamp_ns):
-            output.write_raw('tf', log_time, tf_wire.encode(
-                outcome.stamp_ns, transform_values(geometry, solution)))
-        if monitor_config.publish_markers:  # as the node draws them; serialised one by one
-            output.write('reaction_markers', log_time, marker_array(
-                types, outcome.stamp_ns, pose_frame(prefix, base),
-                marker_contents(geometry, outcome, monitor_config.marker_scale)))
-
-    count = 0
-    last_log_time = 0
-    for topic, log_time, message in source.messages():
-        count += 1
-        last_log_time = log_time
-        if topic == source.wrench_topic:
-            summary.wrenches += 1
-            problem = cycle.on_wrench(wrench_input(message))
-            if problem is not None:
-                summary.wrenches_rejected[problem.value] += 1
-            events.append(('wrench', problem, log_time, cycle.time_jumps))
-        else:
-            summary.joint_states += 1
-            item = cycle.prepare(joint_state_input(message))
-            if isinstance(item, Prepared):
-                prepared.append(item)
-                outcomes.append(None)
-                lengths.append(item.lengths)
-            else:
-                outcomes.append(item)
-                lengths.append(None)
-            events.append(('joint', len(outcomes) - 1, log_time, cycle.time_jumps))
-            if len(prepared) >= BATCH:
-                flush()
-        if progress is not None and count % 500 == 0:
-            progress.update(count)
-    flush()
-    if diagnostics is not None:  # the last, partial period
-        output.write('diagnostics', last_log_time, diagnostics_message(
-            types, last_log_time, diagnostics.report(last_log_time)))
-        summary.peaks = dict(diagnostics.peak_loads)
+    cycles = 0
+    for chunk in source.chunks(min(CHUNK, max(CHUNK_MIN, source.message_count // 32))):
+        try:
+            events, values = _events(cycle, chunk, decoded)
+        except UNREADABLE as err:
+            raise BagError(f'input bag {str(source.path)!r} is corrupt: '
+                           f'{" ".join(str(err).split()) or type(err).__name__}') from err
+        jumps_before = cycle.time_jumps
+        verdicts, out = cycle.prepare_events(events, values)
+        prepared, rows, status = cycle.solve_events(events, verdicts, out)
+        result = _Chunk(chunk.log_times, events, values, verdicts, out, prepared, rows, status,
+                        jumps_before)
+        _account(summary, result)
+        summary.series.add_solved(result.log_times[result.solved],
+                                  result.loads)  # type: ignore[arg-type]
+        summary.series.add_refused(result.log_times[result.refused_rows],
+                                   [r.value for r in result.refusals])
+        if table is not None:
+            table.rows(result)
+        # Outputs and reports in log-time order: each report before the cycles at its time.
+        for first, end, report_at in reports.periods(result):
+            writer.write(result, first, end)
+            if report_at is not None:
+                reports.write(report_at)
+        cycles += len(chunk.joint_states)
+        if progress is not None:
+            progress.update(cycles)
+    reports.finish()
+    summary.peaks = reports.peaks(source.start_ns)
     if progress is not None:
-        progress.update(count)
+        progress.update(cycles)
 
 
-def _account(summary: ReplaySummary, outcome: Outcome) -> None:
-    if isinstance(outcome, Refused):
-        summary.refused[outcome.reason.value] += 1
-    else:
-        summary.solved += 1
+def _events(cycle: MonitorCycle, chunk: RawChunk,
+            deserialise: Callable[[bytes, str], Any]) -> tuple[IntArray, FloatArray]:
+    """Decode a chunk in bulk and lay it out as the input step's events (monitoring.inputs)."""
+    n = len(chunk.log_times)
+    events = np.zeros((n, 3), dtype=np.int64)
+    values = np.zeros((n, inputs.EVENT_FLOATS))
+    joint_rows, wrench_rows = np.flatnonzero(chunk.is_joint), np.flatnonzero(~chunk.is_joint)
+    for wrench_run in decode_wrenches(chunk.wrenches, deserialise):
+        at = wrench_rows[wrench_run.index]
+        events[at, 0] = inputs.WRENCH
+        events[at, 1] = wrench_run.stamp_ns
+        events[at, 2] = cycle.frame_code(wrench_run.frame_id)
+        values[at] = wrench_run.values
+    for run in decode_joint_states(chunk.joint_states, deserialise):
+        at = joint_rows[run.index]
+        velocities = run.velocities.shape[1]
+        code, picked, _ = cycle.pick(run.names, run.positions.shape[1], velocities)
+        events[at, 0] = inputs.JOINTS_WITH_VELOCITIES if velocities else inputs.JOINTS
+        events[at, 1] = run.stamp_ns
+        events[at, 2] = code
+        if code == inputs.PREPARED:
+            values[at, :3] = run.positions[:, picked]
+            if velocities:
+                values[at, 3:] = run.velocities[:, picked]
+    return events, values
+
+
+_REFUSALS = tuple(Refusal)
+
+
+class _Chunk:
+    """What the cycle made of one chunk: every joint_states' outcome, the solved cycles' numbers."""
+
+    def __init__(self, log_times: IntArray, events: IntArray, values: FloatArray,
+                 verdicts: IntArray, out: FloatArray, prepared: npt.NDArray[np.intp],
+                 rows: FloatArray, status: npt.NDArray[np.intp], jumps_before: int) -> None:
+        self.log_times = log_times
+        self.events, self.values, self.out = events, values, out
+        self.is_joint = events[:, 0] != inputs.WRENCH
+        self.jumps = jumps_before + np.cumsum(verdicts[:, 2])  # the count after each event
+        # Each event's refusal as an index in Refusal (-1 none), its solve's row (-1 none).
+        reason = np.full(len(events), -1, dtype=np.intp)
+        for code, refusal in INPUT_REFUSALS.items():
+            reason[self.is_joint & (verdicts[:, 0] == code)] = _REFUSALS.index(refusal)
+        for sample, refusal in SAMPLE_REFUSALS.items():
+            reason[prepared[status == sample]] = _REFUSALS.index(refusal)
+        self.reason = reason
+        ok = status == SampleStatus.OK
+        self.solved = prepared[ok]  # event indices, in bag order
+        self.rows = rows[ok]
+        self.loads = load_magnitudes_many(self.rows)
+        self.refused_rows = np.flatnonzero(reason >= 0)
+        self.refusals = [_REFUSALS[k] for k in reason[self.refused_rows].tolist()]
+        self.wrench_rows = np.flatnonzero(~self.is_joint)
+        self.problems = verdicts[self.wrench_rows, 0]
+        # Where each event's solved cycle is among self.solved, for the CSV.
+        self.solved_index = np.full(len(events), -1, dtype=np.intp)
+        self.solved_index[self.solved] = np.arange(len(self.solved))
+        self.prepared_mask = np.zeros(len(events), dtype=bool)
+        self.prepared_mask[prepared] = True
+
+
+_PROBLEMS = {inputs.NON_FINITE: WrenchProblem.NON_FINITE,
+             inputs.UNKNOWN_FRAME: WrenchProblem.UNKNOWN_FRAME}
+
+
+class _Reports:
+    """/diagnostics every diagnostics_period of log time, as a node on the bag's /clock."""
+
+    def __init__(self, output: OutputBag, types: Any, monitor_config: MonitorConfig,
+                 mechanism_config: MechanismConfig, node_name: str, period: int) -> None:
+        self.output, self.types, self.period = output, types, period
+        self.config, self.limit = monitor_config, mechanism_config.condition_number_limit
+        self.name = node_name
+        self.diagnostics: MonitorDiagnostics | None = None
+        self.next_report = 0
+        self.last_time = 0
+
+    def periods(self, chunk: _Chunk) -> Iterator[tuple[int, int, int | None]]:
+        """
+        Record the chunk period by period; yield (first event, end, report time or None).
+
+        Each span of events lies in one report period; a report time follows a span when
+        the next event is at or after it (and with it any report of an empty period).
+        """
+        times = chunk.log_times
+        if not len(times):
+            return
+        if self.diagnostics is None:
+            self.diagnostics = MonitorDiagnostics(self.config, name=self.name,
+                                                  start_ns=int(times[0]),
+                                                  condition_number_limit=self.limit)
+            self.next_report = int(times[0]) + self.period
+        first = 0
+        while first < len(times):
+            end = int(np.searchsorted(times, self.next_report, side='left'))
+            self._record(chunk, first, end)
+            if end < len(times):
+                yield first, end, self.next_report
+                self.next_report += self.period
+            else:
+                yield first, end, None
+            first = end
+        self.last_time = int(times[-1])
+
+    def _record(self, chunk: _Chunk, first: int, end: int) -> None:
+        if end <= first:
+            return
+        diagnostics = self.diagnostics
+        assert diagnostics is not None
+        joints = first + np.flatnonzero(chunk.is_joint[first:end])
+        lo, hi = np.searchsorted(chunk.solved, (first, end))
+        solved = chunk.solved[lo:hi]
+        w_lo, w_hi = np.searchsorted(chunk.wrench_rows, (first, end))
+        wrenches, codes = chunk.wrench_rows[w_lo:w_hi], chunk.problems[w_lo:w_hi]
+        reasons = chunk.reason[joints]
+        diagnostics.record_many(
+            joint_times=chunk.log_times[joints],
+            refusals=Counter(_REFUSALS[k] for k in reasons[reasons >= 0].tolist()),
+            solved_stamps=chunk.events[solved, 1], solved_times=chunk.log_times[solved],
+            conditions=chunk.rows[lo:hi, CONDITION], loads=chunk.loads[lo:hi],
+            wrench_times=chunk.log_times[wrenches],
+            wrench_problems=Counter(_PROBLEMS[c] for c in codes[codes != 0].tolist()),
+            time_jumps=int(chunk.jumps[joints[-1]]) if len(joints) else diagnostics.time_jumps)
+
+    def write(self, at: int) -> None:
+        """Write the report of the period ending at ``at`` (ns of log time), and any empty ones."""
+        assert self.diagnostics is not None
+        self.output.write('diagnostics', at, diagnostics_message(
+            self.types, at, self.diagnostics.report(at)))
+
+    def finish(self) -> None:
+        """Write the last, partial period's report."""
+        if self.diagnostics is not None:
+            self.write(self.last_time)
+
+    def peaks(self, start_ns: int) -> dict[str, tuple[float, int, float]]:
+        """Return each load's peak, its stamp and its log time in s since ``start_ns``."""
+        if self.diagnostics is None:
+            return {}
+        times = self.diagnostics.peak_times
+        return {key: (value, stamp, (times[key] - start_ns) * 1e-9)
+                for key, (value, stamp) in self.diagnostics.peak_loads.items()}
+
+
+class _ChunkWriter:
+    """Write the outputs of a chunk's solved cycles, each topic's bytes made in bulk."""
+
+    def __init__(self, output: OutputBag, cycle: MonitorCycle, config: MonitorConfig,
+                 wire: OutputWire, loads: LoadWire, tf_wire: TfWire | None,
+                 summary: ReplaySummary) -> None:
+        self.output, self.cycle, self.config = output, cycle, config
+        self.wire, self.loads, self.tf_wire = wire, loads, tf_wire
+        self.tf = TfSchedule(config.tf_period) if tf_wire is not None else None
+        self.summary = summary
+        self.types = message_types() if config.publish_markers else None
+
+    def write(self, chunk: _Chunk, first: int, end: int) -> None:
+        """Write the outputs of the solved cycles among events ``first`` to ``end``."""
+        lo, hi = (int(k) for k in np.searchsorted(chunk.solved, (first, end)))
+        if hi <= lo:
+            return
+        solved = chunk.solved[lo:hi]
+        rows = chunk.rows[lo:hi]
+        stamps = chunk.events[solved, 1]
+        times = chunk.log_times[solved].tolist()
+        measured = chunk.events[solved, 0] == inputs.JOINTS_WITH_VELOCITIES
+        try:
+            topics = self._outputs(stamps, chunk.values[solved], measured, rows)
+        except ValueError as err:  # a stamp whose seconds do not fit the int32 field
+            raise BagError(f'output bag {str(self.output.path)!r} cannot be written: {err}') \
+                from err
+        fractions = peak_load_fractions(chunk.loads[lo:hi], self.config)
+        overloads, peaks = self.loads.encode_batch(fractions, self.config.load_error_fraction)
+        topics += [('overload', overloads), ('peak_load_fraction', peaks)]
+        tf: list[bytes | None] = []
+        if self.tf is not None and self.tf_wire is not None:
+            due = np.array([self.tf.due(s) for s in stamps.tolist()], dtype=bool)
+            lengths = chunk.out[solved, :3]
+            encoded = iter(self.tf_wire.encode_batch(stamps[due], transform_values_many(
+                self.cycle.mechanism.geometry, lengths[due], rows[due])))
+            tf = [next(encoded) if d else None for d in due.tolist()]
+        write = self.output.write_raw
+        columns = [(topic, data) for topic, data in topics]
+        for j, log_time in enumerate(times):
+            for topic, data in columns:
+                write(topic, log_time, data[j])
+            if tf and tf[j] is not None:
+                write('tf', log_time, tf[j])  # type: ignore[arg-type]
+        if self.types is not None:  # as the node draws them; serialised one by one
+            self._markers(chunk, solved, rows, times)
+
+    def _outputs(self, stamps: IntArray, values: FloatArray, measured: npt.NDArray[np.bool_],
+                 rows: FloatArray) -> list[tuple[str, list[bytes]]]:
+        """Return each output topic's messages, the cycles with and without velocities merged."""
+        groups = [(mask, velocities) for mask, velocities in ((measured, True), (~measured, False))
+                  if mask.any()]
+        if len(groups) == 1:
+            mask, velocities = groups[0]
+            return [(OUTPUT_TOPICS[t], data) for t, data in self.wire.fill_batch(
+                stamps, values[:, :3], values[:, 3:] if velocities else None, rows)]
+        parts = [dict(self.wire.fill_batch(stamps[mask], values[mask, :3],
+                                           values[mask, 3:] if velocities else None, rows[mask]))
+                 for mask, velocities in groups]
+        merged = []
+        for t in parts[0]:
+            picks = [iter(parts[0][t]), iter(parts[1][t])]
+            merged.append((OUTPUT_TOPICS[t], [next(picks[0] if m else picks[1])
+                                              for m in measured.tolist()]))
+        return merged
+
+    def _markers(self, chunk: _Chunk, solved: npt.NDArray[np.intp], rows: FloatArray,
+                 times: list[int]) -> None:
+        config, geometry = self.config, self.cycle.mechanism.geometry
+        frame = pose_frame(config.frame_prefix, config.base_frame)
+        for j, k in enumerate(solved.tolist()):
+            stamp = int(chunk.events[k, 1])
+            v = chunk.values[k]
+            outcome = Solved(stamp, tuple(v[:3].tolist()),  # type: ignore[arg-type]
+                             tuple(v[3:].tolist()) if chunk.events[k, 0] == inputs.JOINTS_WITH_VELOCITIES else None,  # type: ignore[arg-type]
+                             Solution(chunk.out[k, :3], rows[j]))
+            self.output.write('reaction_markers', times[j], marker_array(
+                self.types, stamp, frame, marker_contents(geometry, outcome, config.marker_scale)))
+
+
+def _account(summary: ReplaySummary, chunk: _Chunk) -> None:
+    summary.joint_states += int(np.count_nonzero(chunk.is_joint))
+    summary.wrenches += len(chunk.wrench_rows)
+    summary.solved += len(chunk.solved)
+    summary.refused.update(r.value for r in chunk.refusals)
+    summary.wrenches_rejected.update(_PROBLEMS[c].value for c in chunk.problems.tolist() if c)
 
 
 def _parser() -> ArgumentParser:

@@ -24,6 +24,7 @@ import zlib
 
 import apsw
 import numpy as np
+import numpy.typing as npt
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.errors import ReaderError, WriterError
 from rosbags.serde import SerdeError
@@ -227,33 +228,87 @@ class InputBag:
             with contextlib.suppress(*UNREADABLE):  # closing: the first error was reported
                 reader.close()
 
-    def messages(self) -> Iterator[tuple[str, int, Any]]:
-        """Yield (topic, log time ns, message) in the bag's order; raise BagError if damaged."""
-        store = typestore()
+    @property
+    def start_ns(self) -> int:
+        """Return the bag's start: the log time of its first message, ns."""
+        return int(self._reader.start_time)
+
+    @property
+    def joint_count(self) -> int:
+        """Return how many joint_states messages the bag's metadata lists."""
+        return sum(c.msgcount for c in self._connections if c.topic == self.joint_topic)
+
+    def chunks(self, size: int) -> Iterator[RawChunk]:
+        """
+        Yield the messages in the bag's order, raw, ``size`` at a time; raise BagError if damaged.
+
+        Reading checks every message against what the bag's metadata promises (its log
+        time within the bag's span, every topic's count); the raw bytes are decoded by
+        the caller, a chunk at a time.
+        """
         start, end = self._reader.start_time, self._reader.end_time
         stream = self._reader.messages(self._connections)
         counts: Counter[int] = Counter()
-        while True:
+        joints = {c.id for c in self._connections if c.topic == self.joint_topic}
+        done = False
+        while not done:
+            is_joint: list[bool] = []
+            times: list[int] = []
+            raws: list[bytes] = []
             try:
-                item = next(stream, None)
-                if item is None:
-                    break
-                connection, timestamp, raw = item
-                message = store.deserialize_cdr(raw, connection.msgtype)
+                for connection, timestamp, raw in stream:
+                    if not start <= timestamp < end:
+                        raise BagError(
+                            f'input bag {str(self.path)!r} is corrupt: a {connection.topic} '
+                            f'message logged at {timestamp} ns, outside the span of the bag '
+                            f'[{start}, {end}) ns')
+                    counts[connection.id] += 1
+                    is_joint.append(connection.id in joints)
+                    times.append(timestamp)
+                    raws.append(raw)
+                    if len(raws) >= size:
+                        break
+                else:
+                    done = True
             except UNREADABLE as err:
                 raise BagError(f'input bag {str(self.path)!r} is corrupt: {_reason(err)}') \
                     from err
-            if not start <= timestamp < end:
-                raise BagError(f'input bag {str(self.path)!r} is corrupt: a {connection.topic} '
-                               f'message logged at {timestamp} ns, outside the span of the '
-                               f'bag [{start}, {end}) ns')
-            counts[connection.id] += 1
-            yield connection.topic, timestamp, message
+            if raws:
+                flags = np.array(is_joint, dtype=bool)
+                yield RawChunk(flags, np.array(times, dtype=np.int64),
+                               [r for r, j in zip(raws, is_joint) if j],
+                               [r for r, j in zip(raws, is_joint) if not j])
         for connection in self._connections:
             if counts[connection.id] != connection.msgcount:
                 raise BagError(f'input bag {str(self.path)!r} is corrupt: its metadata lists '
                                f'{connection.msgcount} {connection.topic} messages, its storage '
                                f'gave {counts[connection.id]}')
+
+    def messages(self) -> Iterator[tuple[str, int, Any]]:
+        """Yield (topic, log time ns, message) in the bag's order; raise BagError if damaged."""
+        store = typestore()
+        for chunk in self.chunks(1024):
+            joints, wrenches = iter(chunk.joint_states), iter(chunk.wrenches)
+            for flag, timestamp in zip(chunk.is_joint.tolist(), chunk.log_times.tolist()):
+                topic, msgtype = ((self.joint_topic, JOINT_STATE) if flag
+                                  else (self.wrench_topic, WRENCH_STAMPED))
+                raw = next(joints) if flag else next(wrenches)
+                try:
+                    message = store.deserialize_cdr(raw, msgtype)
+                except UNREADABLE as err:
+                    raise BagError(f'input bag {str(self.path)!r} is corrupt: {_reason(err)}') \
+                        from err
+                yield topic, timestamp, message
+
+
+@dataclasses.dataclass(frozen=True)
+class RawChunk:
+    """Consecutive messages of a bag, raw: which are joint_states, their log times, the bytes."""
+
+    is_joint: npt.NDArray[np.bool_]  # (N,) in the bag's order; the others are wrenches
+    log_times: npt.NDArray[np.int64]  # (N,) ns
+    joint_states: list[bytes]  # the joint_states' CDR, in order
+    wrenches: list[bytes]  # the platform wrenches' CDR, in order
 
 
 def _storage_of(path: Path) -> str:

@@ -29,8 +29,8 @@ from rps_force_monitor.monitoring import inputs
 from rps_force_monitor.monitoring.conditioning import WrenchConditioner
 from rps_force_monitor.params.records import MonitorConfig
 
-__all__ = ['JointStateInput', 'MonitorCycle', 'Prepared', 'Refusal', 'Refused', 'Solved',
-           'WrenchInput']
+__all__ = ['INPUT_REFUSALS', 'JointStateInput', 'MonitorCycle', 'Prepared', 'Refusal', 'Refused',
+           'SAMPLE_REFUSALS', 'Solved', 'WrenchInput', 'WrenchProblem']
 
 
 class Refusal(enum.Enum):
@@ -110,7 +110,7 @@ class Refused:
 Outcome = Union[Solved, Refused]
 
 # The input step's refusals by code, and its wrench frames by code as the solver names them.
-_INPUT_REFUSALS = {
+INPUT_REFUSALS = {
     inputs.NON_FINITE_INPUT: Refusal.NON_FINITE_INPUT,
     inputs.MISSING_JOINT: Refusal.MISSING_JOINT,
     inputs.MISMATCHED_ARRAYS: Refusal.MISMATCHED_ARRAYS,
@@ -120,7 +120,7 @@ _INPUT_REFUSALS = {
 _SOLVER_FRAMES = {inputs.FRAME_BASE: 'base', inputs.FRAME_PLATFORM: 'platform',
                   inputs.FRAME_NONE: 'base_axes_at_c'}
 
-_SAMPLE_REFUSAL = {
+SAMPLE_REFUSALS = {
     SampleStatus.NON_FINITE_INPUT: Refusal.NON_FINITE_INPUT,
     SampleStatus.UNREACHABLE: Refusal.UNREACHABLE,
     SampleStatus.OTHER_ASSEMBLY_MODE: Refusal.OTHER_ASSEMBLY_MODE,
@@ -334,7 +334,7 @@ class MonitorCycle:
                             _SOLVER_FRAMES[frame],
                             *(((o[9], o[10], o[11]), (o[12], o[13], o[14]))
                               if self.config.inertia_enabled else (None, None)))
-        reason = _INPUT_REFUSALS[result]
+        reason = INPUT_REFUSALS[result]
         if result == inputs.NON_FINITE_INPUT:
             q, qd = tuple(values[0, :3].tolist()), tuple(values[0, 3:].tolist())
             detail = f'positions {q}, velocities {qd if measured else None}'
@@ -397,7 +397,7 @@ class MonitorCycle:
                 item = prepared[k]
                 status = SampleStatus(int(batch.status[row]))
                 if status != SampleStatus.OK:
-                    outcomes[k] = Refused(item.stamp_ns, _SAMPLE_REFUSAL[status],
+                    outcomes[k] = Refused(item.stamp_ns, SAMPLE_REFUSALS[status],
                                           f'batch status {status.name.lower()}')
                     continue
                 outcomes[k] = Solved(item.stamp_ns, item.positions, item.velocities,

@@ -13,12 +13,19 @@ import dataclasses
 import enum
 import math
 
+import numpy as np
+import numpy.typing as npt
+
 from rps_force_monitor.core.results import Solution
+from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, WrenchProblem
 from rps_force_monitor.params.records import MonitorConfig
 
 __all__ = ['JOINT_LOADS', 'LOAD_KEYS', 'Level', 'MonitorDiagnostics', 'StatusReport',
-           'joint_loads', 'load_magnitudes', 'peak_load_fraction', 'rating_inverses']
+           'joint_loads', 'load_magnitudes', 'load_magnitudes_many', 'peak_load_fraction',
+           'peak_load_fractions', 'rating_inverses']
+
+IntArray = npt.NDArray[np.int64]
 
 _INPUT_REFUSALS = (Refusal.NON_FINITE_INPUT, Refusal.MISSING_JOINT, Refusal.MISMATCHED_ARRAYS,
                    Refusal.NO_WRENCH, Refusal.STALE_WRENCH)
@@ -83,6 +90,24 @@ def load_magnitudes(solution: Solution) -> list[float]:
                                                 for k in range(3, 48, 3)]
 
 
+def load_magnitudes_many(rows: FloatArray) -> FloatArray:
+    """Return :func:`load_magnitudes` of N kernel rows at once, (N, 18), LOAD_KEYS in order."""
+    loads = np.empty((len(rows), len(LOAD_KEYS)))
+    loads[:, :3] = np.abs(rows[:, :3])
+    vectors = rows[:, 3:48].reshape(len(rows), 15, 3)
+    loads[:, 3:] = np.sqrt(np.einsum('nij,nij->ni', vectors, vectors))
+    return loads
+
+
+def peak_load_fractions(loads: FloatArray, config: MonitorConfig) -> FloatArray:
+    """Return :func:`peak_load_fraction` of N cycles' :func:`load_magnitudes_many` at once."""
+    if not len(loads):
+        return np.zeros(0)
+    fractions: FloatArray = np.maximum(
+        0.0, np.max(loads * np.asarray(rating_inverses(config)), axis=1))
+    return fractions
+
+
 def joint_loads(solution: Solution) -> dict[str, float]:
     """Return the load magnitudes of one cycle by name, ``limb{i}_<load>`` (JOINT_LOADS)."""
     return dict(zip(LOAD_KEYS, load_magnitudes(solution)))
@@ -140,6 +165,7 @@ class MonitorDiagnostics:
         # Over the whole run: each load's peak and its stamp; -1 for none yet.
         self._peaks = [-1.0] * len(LOAD_KEYS)
         self._peak_stamps = [0] * len(LOAD_KEYS)
+        self._peak_times = [0] * len(LOAD_KEYS)  # the caller's clock when each peak came
         self._period_peaks = [-1.0] * len(LOAD_KEYS)
         self.retune(config)
         self.changes: list[str] = []  # parameters set while running, for the next report
@@ -160,6 +186,12 @@ class MonitorDiagnostics:
         """Return the peak of each load over the run, with its stamp: ``{key: (value, stamp)}``."""
         return {key: (value, stamp) for key, value, stamp in zip(
             LOAD_KEYS, self._peaks, self._peak_stamps) if value >= 0.0}
+
+    @property
+    def peak_times(self) -> dict[str, int]:
+        """Return when each load's peak came, in the clock the caller records with, ns."""
+        return {key: when for key, value, when in zip(LOAD_KEYS, self._peaks, self._peak_times)
+                if value >= 0.0}
 
     def reset_peaks(self) -> None:
         """Forget the peaks of the run and of the period."""
@@ -205,6 +237,51 @@ class MonitorDiagnostics:
             if value > peaks[k]:
                 peaks[k] = value
                 self._peak_stamps[k] = outcome.stamp_ns
+                self._peak_times[k] = now_ns
+
+    def record_many(self, *, joint_times: IntArray, refusals: Counter[Refusal],
+                    solved_stamps: IntArray, solved_times: IntArray, conditions: FloatArray,
+                    loads: FloatArray,
+                    wrench_times: IntArray, wrench_problems: Counter[WrenchProblem],
+                    time_jumps: int) -> None:
+        """
+        Count a chunk of messages of one report period at once, as one by one would.
+
+        ``joint_times`` and ``wrench_times`` are the messages' times (the caller's clock,
+        in order); ``refusals`` and ``wrench_problems`` what was refused and not taken;
+        ``solved_stamps``, ``solved_times``, ``conditions`` and ``loads``
+        (:func:`load_magnitudes_many`) the solved cycles' in order; ``time_jumps`` the count after the chunk.
+        """
+        self.time_jumps = time_jumps
+        if len(wrench_times):
+            self._wrenches += len(wrench_times)
+            self._last_wrench_ns = int(wrench_times[-1])
+            self._wrench_problems.update(wrench_problems)
+            self.wrench_problems_total.update(wrench_problems)
+        if not len(joint_times):
+            return
+        self._joints += len(joint_times)
+        self._last_joint_ns = int(joint_times[-1])
+        self._refused.update(refusals)
+        self.refused_total.update(refusals)
+        if not len(conditions):
+            return
+        self._solved += len(conditions)
+        self.solved_total += len(conditions)
+        self._last_condition = float(conditions[-1])
+        top = float(np.max(conditions))
+        self._max_condition = top if math.isnan(self._max_condition) else max(
+            self._max_condition, top)
+        first = np.argmax(loads, axis=0)  # the first cycle at each load's largest value
+        highest = loads[first, np.arange(loads.shape[1])].tolist()
+        period, peaks = self._period_peaks, self._peaks
+        for k, value in enumerate(highest):
+            if value > period[k]:
+                period[k] = value
+            if value > peaks[k]:
+                peaks[k] = value
+                self._peak_stamps[k] = int(solved_stamps[first[k]])
+                self._peak_times[k] = int(solved_times[first[k]])
 
     def report(self, now_ns: int) -> list[StatusReport]:
         """Return the three statuses for the period ending now, and start a new period."""

@@ -25,12 +25,14 @@ import math
 
 import numpy as np
 
+from rps_force_monitor.core import results
 from rps_force_monitor.core.geometry import Geometry
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.core.screws import FloatArray
 
 __all__ = ['FrameTransform', 'TfSchedule', 'cycle_transforms', 'leg_frame_ids', 'leg_rotations',
-           'mechanism_lines', 'sphere_centres', 'transform_frames', 'transform_values']
+           'mechanism_lines', 'sphere_centres', 'transform_frames', 'transform_values',
+           'transform_values_many']
 
 LIMBS = (1, 2, 3)
 
@@ -56,29 +58,37 @@ def leg_frame_ids(frame_prefix: str = '') -> tuple[tuple[str, str], ...]:
                  for i in LIMBS)
 
 
-def _leg_axes(geometry: Geometry, solution: Solution) -> tuple[FloatArray, FloatArray]:
-    """Return w_i and v_i (rows, limb by limb) from the solution's leg angles."""
-    psi = solution.leg_angles
-    c, s = np.cos(psi)[:, None], np.sin(psi)[:, None]
+def _leg_axes(geometry: Geometry, leg_angles: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Return w_i and v_i (rows, limb by limb; leading axes as ``leg_angles``'s but the last)."""
+    c, s = np.cos(leg_angles)[..., None], np.sin(leg_angles)[..., None]
     z = np.array([0.0, 0.0, 1.0])
     return c * geometry.radial + s * z, s * geometry.radial - c * z
 
 
+def _sphere_centres(geometry: Geometry, lengths: FloatArray, leg_angles: FloatArray,
+                    ) -> FloatArray:
+    leg, _ = _leg_axes(geometry, leg_angles)
+    result: FloatArray = geometry.base_joints + np.asarray(lengths)[..., None] * leg
+    return result
+
+
+def _leg_rotations(geometry: Geometry, leg_angles: FloatArray) -> FloatArray:
+    theta = np.arctan2(np.asarray(geometry.sin_theta), np.asarray(geometry.cos_theta))
+    half_a = 0.5 * (theta - 0.5 * math.pi)  # about z, taking (x, y, z) to (u, n, z)
+    half_b = 0.5 * (leg_angles - 0.5 * math.pi)  # about u, taking n to v
+    ca, sa, cb, sb = np.cos(half_a), np.sin(half_a), np.cos(half_b), np.sin(half_b)
+    quaternions: FloatArray = np.stack((ca * sb, sa * sb, sa * cb, ca * cb), axis=-1)
+    return np.where(quaternions[..., 3:] < 0.0, -quaternions, quaternions)
+
+
 def sphere_centres(geometry: Geometry, solution: Solution) -> FloatArray:
     """Return a_i = A_i + L_i w_i (rows, limb by limb), in the base frame."""
-    leg, _ = _leg_axes(geometry, solution)
-    result: FloatArray = geometry.base_joints + np.asarray(solution.lengths)[:, None] * leg
-    return result
+    return _sphere_centres(geometry, solution.lengths, solution.leg_angles)
 
 
 def leg_rotations(geometry: Geometry, solution: Solution) -> FloatArray:
     """Return the quaternions (x, y, z, w) of R_base_leg of the three limbs, shape (3, 4)."""
-    theta = np.arctan2(np.asarray(geometry.sin_theta), np.asarray(geometry.cos_theta))
-    half_a = 0.5 * (theta - 0.5 * math.pi)  # about z, taking (x, y, z) to (u, n, z)
-    half_b = 0.5 * (solution.leg_angles - 0.5 * math.pi)  # about u, taking n to v
-    ca, sa, cb, sb = np.cos(half_a), np.sin(half_a), np.cos(half_b), np.sin(half_b)
-    quaternions: FloatArray = np.stack((ca * sb, sa * sb, sa * cb, ca * cb), axis=1)
-    return np.where(quaternions[:, 3:] < 0.0, -quaternions, quaternions)
+    return _leg_rotations(geometry, solution.leg_angles)
 
 
 def transform_frames(frame_prefix: str = '', base_frame: str = 'base',
@@ -103,14 +113,21 @@ def transform_values(geometry: Geometry, solution: Solution) -> FloatArray:
     (``Solution.position``, ``Solution.orientation_xyzw``), then per limb (A_i, q_i)
     and (a_i, q_i), q_i the quaternion of R_base_leg.
     """
-    values = np.empty((7, 7))
-    values[0, :3] = solution.position
-    values[0, 3:] = solution.orientation_xyzw
-    rotations = leg_rotations(geometry, solution)
-    values[1::2, :3] = geometry.base_joints
-    values[2::2, :3] = sphere_centres(geometry, solution)
-    values[1::2, 3:] = rotations
-    values[2::2, 3:] = rotations
+    return transform_values_many(geometry, solution.lengths[None], solution.row[None])[0]
+
+
+def transform_values_many(geometry: Geometry, lengths: FloatArray, rows: FloatArray,
+                          ) -> FloatArray:
+    """Return :func:`transform_values` of N solved cycles, (N, 7, 7): lengths (N, 3), rows."""
+    values = np.empty((len(rows), 7, 7))
+    values[:, 0, :3] = rows[:, results.POSITION]
+    values[:, 0, 3:] = rows[:, results.ORIENTATION]
+    angles = rows[:, results.LEG_ANGLES]
+    rotations = _leg_rotations(geometry, angles)
+    values[:, 1::2, :3] = geometry.base_joints
+    values[:, 2::2, :3] = _sphere_centres(geometry, lengths, angles)
+    values[:, 1::2, 3:] = rotations
+    values[:, 2::2, 3:] = rotations
     return values
 
 

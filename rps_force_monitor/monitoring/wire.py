@@ -244,6 +244,71 @@ class _Plan:
     spans: tuple[tuple[int, int, int], ...]  # (index in OUTPUT_TOPICS, first byte, end)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Batch:
+    """A chunk's row: the wanted templates back to back, and the blocks each cycle copies in."""
+
+    row: npt.NDArray[np.uint64]  # the templates, each starting at 4 mod 8 as in the buffer
+    blocks: tuple[tuple[int, int, int], ...]  # (first source word, first row word, count)
+    spans: tuple[tuple[int, int, int], ...]  # (index in OUTPUT_TOPICS, first byte, end)
+
+
+def _blocks(pairs: Sequence[tuple[int, int]]) -> tuple[tuple[int, int, int], ...]:
+    """
+    Merge (source word, destination word) pairs into runs of consecutive words.
+
+    A Vector3's, a wrench's or a pose's numbers are consecutive words in the source
+    and in the message alike: copying a column block per run, for a whole chunk, costs
+    a few slice assignments where a gather would cost one index per number and cycle.
+    """
+    blocks: list[list[int]] = []
+    for source, destination in sorted(pairs, key=lambda pair: pair[1]):
+        if blocks and source == blocks[-1][0] + blocks[-1][2] \
+                and destination == blocks[-1][1] + blocks[-1][2]:
+            blocks[-1][2] += 1
+        else:
+            blocks.append([source, destination, 1])
+    return tuple((s, d, k) for s, d, k in blocks)
+
+
+def _out_of_range(stamp_ns: int) -> ValueError:
+    return ValueError(f'stamp {stamp_ns} ns: seconds out of the int32 range')
+
+
+def _stamp_words(stamp_ns: npt.ArrayLike) -> npt.NDArray[np.uint64]:
+    """
+    Return each stamp as CDR writes it, one little-endian word: int32 sec | uint32 nanosec << 32.
+
+    Seconds that do not fit int32 raise ValueError naming the first such stamp, as
+    the single-cycle methods refuse them (rather than wrap them as a serialiser would).
+    """
+    stamps = np.asarray(stamp_ns, dtype=np.int64).reshape(-1)
+    sec, nanosec = np.divmod(stamps, _BILLION)  # floored, as divmod is for one stamp
+    wrong = np.flatnonzero((sec < -2**31) | (sec >= 2**31))
+    if wrong.size:
+        raise _out_of_range(int(stamps[wrong[0]]))
+    words: npt.NDArray[np.uint64] = ((sec & 0xFFFF_FFFF) | (nanosec << 32)).view('<u8')
+    return words
+
+
+def _cut(octets: npt.NDArray[np.uint8], first: int, end: int) -> list[bytes]:
+    """Return ``[first, end)`` of each row of a chunk's bytes (a row per cycle) as bytes."""
+    # As one void item per row, which tolist() turns into bytes three times faster than
+    # slicing a bytes object per message does.
+    block = np.ascontiguousarray(octets[:, first:end]).view(f'V{end - first}')
+    cut: list[bytes] = block.reshape(-1).tolist()
+    return cut
+
+
+def _rows(count: int, name: str, values: npt.ArrayLike,
+          shape: tuple[int, ...]) -> npt.NDArray[np.float64]:
+    """Return ``values`` as float64 of shape ``(count, *shape)``, or raise ValueError."""
+    array = np.asarray(values, dtype=np.float64)
+    if array.shape != (count, *shape):
+        raise ValueError(f'{name} of shape {array.shape}, expected {(count, *shape)}')
+    return array
+
+
 _Serialised = tuple[bytes, tuple[tuple[int, int], ...], tuple[int, ...]]
 
 
@@ -299,6 +364,7 @@ class OutputWire:
         self._source = np.frombuffer(self._source_bytes, dtype='<f8')
         self._source_words = self._source.view('<u8')
         self._plans: dict[tuple[bool, int], _Plan] = {}
+        self._batches: dict[tuple[bool, int], _Batch] = {}
         self._check(types, serialise, deserialise)
 
     def _serialised(self, types: MessageTypes, serialise: Callable[[Any], bytes],
@@ -434,10 +500,66 @@ class OutputWire:
         try:
             _TIME.pack_into(self._source_bytes, 0, *divmod(solved.stamp_ns, _BILLION))
         except struct.error:
-            raise ValueError(f'stamp {solved.stamp_ns} ns: seconds out of the int32 '
-                             'range') from None
+            raise _out_of_range(solved.stamp_ns) from None
         self._buffer[plan.destinations] = self._source_words[plan.sources]
         return self._buffer.tobytes(), plan.spans
+
+    def _batch(self, velocities: bool, wanted: int) -> _Batch:
+        # The buffer holds the last cycle fill wrote: its numbers are all overwritten.
+        octets = self._buffer.view(np.uint8)
+        pieces, pairs, spans, end = [], [], [], 0
+        for topic in range(len(OUTPUT_TOPICS)):
+            if not wanted >> topic & 1:
+                continue
+            template = self._templates[velocities, topic]
+            start = end + (_HEADER - end) % 8
+            shift = (start - template.start) // 8  # both 4 mod 8: whole words apart
+            pieces.append((start, octets[template.start:template.start + template.size]))
+            pairs += [(source, word + shift) for source, word in template.words]
+            end = start + template.size
+            spans.append((topic, start, end))
+        row = np.zeros((end + 7) // 8, dtype='<u8')
+        for start, piece in pieces:
+            row.view(np.uint8)[start:start + len(piece)] = piece
+        batch = _Batch(row, _blocks(pairs), tuple(spans))
+        self._batches[velocities, wanted] = batch
+        return batch
+
+    def fill_batch(self, stamp_ns: npt.ArrayLike, positions: npt.ArrayLike,
+                   velocities: npt.ArrayLike | None, rows: npt.ArrayLike,
+                   wanted: int = ALL_OUTPUTS) -> list[tuple[int, list[bytes]]]:
+        """
+        Write a chunk of solved cycles into the templates; return each wanted topic's messages.
+
+        ``stamp_ns`` (n,) are the cycles' stamps, ``positions`` and ``velocities``
+        (n, 3) the joint states they echo (``velocities`` None: none came, the layout
+        without them), ``rows`` (n, :data:`~rps_force_monitor.core.results.ROW`) their
+        solutions' rows. Returns (index in OUTPUT_TOPICS, the n messages' bytes) of
+        each wanted topic, in topic order: cycle k's bytes are what :meth:`encode`
+        gives for it. A stamp whose seconds do not fit int32 raises ValueError (naming
+        the first), and so do arrays of other shapes.
+        """
+        key = velocities is not None, wanted & ALL_OUTPUTS
+        batch = self._batches.get(key) or self._batch(*key)
+        stamps = _stamp_words(stamp_ns)
+        count = len(stamps)
+        numbers = _rows(count, 'rows', rows, (results.ROW,))
+        if not batch.spans:
+            return []
+        source = np.empty((count, _WORDS), dtype='<f8')
+        words = source.view('<u8')
+        words[:, _STAMP] = stamps
+        source[:, 1:4] = _rows(count, 'positions', positions, (3,))
+        if velocities is not None:
+            source[:, 4:7] = _rows(count, 'velocities', velocities, (3,))
+        else:
+            source[:, 4:7] = 0.0  # read by no template of this layout
+        source[:, _NUMBERS] = numbers[:, _ROW_NUMBERS]
+        chunk = np.repeat(batch.row[np.newaxis], count, axis=0)
+        for first, at, length in batch.blocks:
+            chunk[:, at:at + length] = words[:, first:first + length]
+        octets = chunk.view(np.uint8)
+        return [(topic, _cut(octets, first, end)) for topic, first, end in batch.spans]
 
 
 def _template(data: bytes, msg: Any, topic: str, stamps: Sequence[int],
@@ -508,6 +630,8 @@ class TfWire:
         self._view[_HEADER:_HEADER + self._size] = template
         self._stamps = tuple(offset + _HEADER for offset in stamps)
         self._numbers = np.array(numbers, dtype=np.intp)
+        self._template = self._buffer.copy()  # what encode_batch starts every cycle from
+        self._blocks = _blocks(list(enumerate(numbers)))
         values = np.random.default_rng(_CHECK_SEED).normal(0.0, 2.0, (len(self._children), 7))
         msg = tf_message(types, _CHECK_STAMP_NS, self._transforms(values))
         encoded = self.encode(_CHECK_STAMP_NS, values)
@@ -538,12 +662,31 @@ class TfWire:
         try:
             stamp = _TIME.pack(sec, nanosec)
         except struct.error:
-            raise ValueError(f'stamp {stamp_ns} ns: seconds out of the int32 range') from None
+            raise _out_of_range(stamp_ns) from None
         view = self._view
         for at in self._stamps:
             view[at:at + 8] = stamp
         self._buffer[self._numbers] = np.ascontiguousarray(values, dtype='<f8').view('<u8').ravel()
         return bytes(view[_HEADER:_HEADER + self._size])
+
+    def encode_batch(self, stamp_ns: npt.ArrayLike, values: npt.ArrayLike) -> list[bytes]:
+        """
+        Return the CDR bytes of a chunk of TFMessages: ``values`` (n, children, 7) at ``stamp_ns``.
+
+        Message k is what :meth:`encode` gives for ``stamp_ns[k]`` and ``values[k]``;
+        a stamp whose seconds do not fit int32 raises ValueError (naming the first).
+        """
+        stamps = _stamp_words(stamp_ns)
+        count = len(stamps)
+        numbers = _rows(count, 'values', values, (len(self._children), 7)).reshape(count, -1)
+        chunk = np.repeat(self._template[np.newaxis], count, axis=0)
+        halves = chunk.view('<u4')
+        for at in self._stamps:  # 4-aligned: sec and nanosec as two 32-bit columns
+            halves[:, at // 4:at // 4 + 2] = stamps.view('<u4').reshape(count, 2)
+        words = np.ascontiguousarray(numbers).view('<u8')
+        for first, at, length in self._blocks:
+            chunk[:, at:at + length] = words[:, first:first + length]
+        return _cut(chunk.view(np.uint8), _HEADER, _HEADER + self._size)
 
 
 class LoadWire:
@@ -581,3 +724,14 @@ class LoadWire:
         at = self._at
         return (self._flags[fraction > error_fraction],
                 self._fraction[:at] + struct.pack('<d', fraction) + self._fraction[at + 8:])
+
+    def encode_batch(self, fractions: npt.ArrayLike,
+                     error_fraction: float) -> tuple[list[bytes], list[bytes]]:
+        """Return the ``overload`` and the ``peak_load_fraction`` bytes of a chunk of fractions."""
+        values = np.ascontiguousarray(fractions, dtype='<f8').reshape(-1)
+        flags = self._flags
+        overload = [flags[over] for over in (values > float(error_fraction)).tolist()]
+        chunk = np.repeat(np.frombuffer(self._fraction, dtype=np.uint8)[np.newaxis],
+                          len(values), axis=0)
+        chunk[:, self._at:self._at + 8] = values.view(np.uint8).reshape(-1, 8)
+        return overload, _cut(chunk, 0, len(self._fraction))

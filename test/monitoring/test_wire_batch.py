@@ -21,7 +21,7 @@ from rps_force_monitor.core.results import ROW, Solution
 from rps_force_monitor.monitoring.cycle import Solved
 from rps_force_monitor.monitoring.frames import FrameTransform, transform_frames
 from rps_force_monitor.monitoring.messages import (
-    cycle_outputs, load_messages, OUTPUT_TOPICS, output_messages, REACTION_TOPICS, tf_message)
+    cycle_outputs, load_messages, output_messages, OUTPUT_TOPICS, REACTION_TOPICS, tf_message)
 from rps_force_monitor.monitoring.wire import ALL_OUTPUTS, LoadWire, OutputWire, TfWire
 
 JOINTS = ('leg_a', 'leg_b', 'leg_c')

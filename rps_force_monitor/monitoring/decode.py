@@ -234,14 +234,29 @@ def _stamps(octets: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
     return stamps
 
 
-def _alone(kind: _Kind, index: int, msg: Any) -> tuple[_Key, _Piece]:
-    """Return the run key and the piece of one message decoded by the deserialiser."""
-    stamp = msg.header.stamp
-    numbers = kind.numbers(msg)
-    return kind.key(msg), (np.array([index], dtype=np.intp),
-                           np.array([int(stamp.sec) * _BILLION + int(stamp.nanosec)],
-                                    dtype=np.int64),
-                           tuple(numbers[k].reshape(1, -1) for k in kind.read))
+class _Alone:
+    """The messages of a chunk decoded one by one by the deserialiser, gathered by run."""
+
+    def __init__(self, kind: _Kind) -> None:
+        self.kind = kind
+        self.runs: dict[_Key, tuple[list[int], list[int], list[list[Any]]]] = {}
+
+    def add(self, index: int, msg: Any) -> None:
+        kind, stamp = self.kind, msg.header.stamp
+        indices, stamps, arrays = self.runs.setdefault(
+            kind.key(msg), ([], [], [[] for _ in kind.read]))
+        indices.append(index)
+        stamps.append(int(stamp.sec) * _BILLION + int(stamp.nanosec))
+        numbers = kind.numbers(msg)
+        for column, k in zip(arrays, kind.read):
+            column.append(numbers[k])
+
+    def pieces(self) -> list[tuple[_Key, _Piece]]:
+        """Return one piece per run, its arrays stacked once (its key fixes their lengths)."""
+        return [(key, (np.array(indices, dtype=np.intp), np.array(stamps, dtype=np.int64),
+                       tuple(np.array(column, dtype=np.float64).reshape(len(indices), -1)
+                             for column in arrays)))
+                for key, (indices, stamps, arrays) in self.runs.items()]
 
 
 def _decode(kind: _Kind, raws: Sequence[bytes],
@@ -258,6 +273,7 @@ def _decode(kind: _Kind, raws: Sequence[bytes],
         order = np.argsort(sizes, kind='stable')
         groups = np.split(order, np.flatnonzero(np.diff(sizes[order])) + 1)
     budget = LAYOUT_BUDGET
+    alone = _Alone(kind)
     for group in groups:
         # The group's messages as rows of 8-byte words, each padded with zeros.
         size = int(sizes[group[0]])
@@ -271,7 +287,7 @@ def _decode(kind: _Kind, raws: Sequence[bytes],
             msg = deserialise(raws[first], kind.msgtype)
             layout = _learn(kind, raws[first], msg, deserialise) if budget else None
             if layout is None:
-                out.append(_alone(kind, first, msg))
+                alone.add(first, msg)
                 pending = pending[1:]
                 continue
             budget -= 1
@@ -284,7 +300,7 @@ def _decode(kind: _Kind, raws: Sequence[bytes],
                            if n else np.empty((len(rows), 0)) for at, n in layout.read)
             out.append((layout.key, (group[pending[match]], _stamps(octets[:, _STAMP]), arrays)))
             pending = pending[~match]
-    return out
+    return out + alone.pieces()
 
 
 def _runs(pieces: list[tuple[_Key, _Piece]]) -> list[tuple[_Key, _Piece]]:

@@ -19,7 +19,9 @@ numbers go. The templates are then checked with a second cycle of ordinary value
 their bytes must equal the serialiser's for that cycle's message objects, padding
 aside, and deserialise back to the same fields. Each cycle then copies its numbers
 into a preallocated buffer holding every template back to back, in one gather, and
-cuts the bytes of the topics asked for out of it.
+cuts the bytes of the topics asked for out of it. A chunk of cycles (the replay's) is
+written from the same templates at once: a row per cycle holding the wanted ones, its
+numbers copied in by column blocks, each message cut out of its row as bytes.
 """
 
 from __future__ import annotations
@@ -505,7 +507,9 @@ class OutputWire:
         return self._buffer.tobytes(), plan.spans
 
     def _batch(self, velocities: bool, wanted: int) -> _Batch:
-        # The buffer holds the last cycle fill wrote: its numbers are all overwritten.
+        """Lay out the row of a chunk's cycle for one layout and one set of wanted topics."""
+        # The buffer may hold the last cycle fill wrote: every word of it a template
+        # takes from the source is overwritten, for every cycle of a chunk.
         octets = self._buffer.view(np.uint8)
         pieces, pairs, spans, end = [], [], [], 0
         for topic in range(len(OUTPUT_TOPICS)):
@@ -605,7 +609,8 @@ class TfWire:
     cut after the last field; then a second set of ordinary values must give the
     serialiser's bytes (padding aside) and deserialise to the same fields, else
     :class:`TemplateError`. :meth:`encode` takes the numbers as
-    :func:`~rps_force_monitor.monitoring.frames.transform_values` lays them out.
+    :func:`~rps_force_monitor.monitoring.frames.transform_values` lays them out, and
+    :meth:`encode_batch` a chunk of them.
     """
 
     def __init__(self, types: MessageTypes, serialise: Callable[[Any], bytes],
@@ -630,7 +635,7 @@ class TfWire:
         self._view[_HEADER:_HEADER + self._size] = template
         self._stamps = tuple(offset + _HEADER for offset in stamps)
         self._numbers = np.array(numbers, dtype=np.intp)
-        self._template = self._buffer.copy()  # what encode_batch starts every cycle from
+        self._blank = self._buffer.copy()  # the template, which encode_batch starts from
         self._blocks = _blocks(list(enumerate(numbers)))
         values = np.random.default_rng(_CHECK_SEED).normal(0.0, 2.0, (len(self._children), 7))
         msg = tf_message(types, _CHECK_STAMP_NS, self._transforms(values))
@@ -678,8 +683,9 @@ class TfWire:
         """
         stamps = _stamp_words(stamp_ns)
         count = len(stamps)
-        numbers = _rows(count, 'values', values, (len(self._children), 7)).reshape(count, -1)
-        chunk = np.repeat(self._template[np.newaxis], count, axis=0)
+        children = len(self._children)
+        numbers = _rows(count, 'values', values, (children, 7)).reshape(count, 7 * children)
+        chunk = np.repeat(self._blank[np.newaxis], count, axis=0)
         halves = chunk.view('<u4')
         for at in self._stamps:  # 4-aligned: sec and nanosec as two 32-bit columns
             halves[:, at // 4:at // 4 + 2] = stamps.view('<u4').reshape(count, 2)

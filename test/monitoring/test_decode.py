@@ -223,6 +223,17 @@ def test_wrenches_of_interleaved_frames_decode_as_rosbags_deserialises(seed):
     assert len({run.frame_id for run in runs}) == len(runs)
 
 
+def test_memoryviews_decode_as_bytes_do():
+    """A storage plugin may hand out views of its chunks rather than bytes."""
+    rng = np.random.default_rng(8)
+    raws = [_cdr(_joint_state(*_stamp(rng), JOINTS, _numbers(rng, 3), _numbers(rng, 3)))
+            for _ in range(30)]
+    views = [memoryview(b'..' + raw)[2:] for raw in raws]
+    runs = decode_joint_states(views, _deserialise)
+    _check_joint_states(raws, runs)
+    assert len(runs) == 1
+
+
 def test_an_empty_chunk_has_no_runs():
     assert decode_joint_states([], _deserialise) == []
     assert decode_wrenches([], _deserialise) == []

@@ -169,6 +169,13 @@ def test_load_chunks_are_the_cycles_bytes_and_the_serialisers():
     assert sum(o == wire.encode(1.0, 0.0)[0] for o in overload) == int((fractions > 0.8).sum())
 
 
+def test_empty_chunks_have_no_messages():
+    types = message_types()
+    tf_wire = TfWire(types, serialise, deserialise, *transform_frames())
+    assert tf_wire.encode_batch(np.zeros(0, dtype=np.int64), np.zeros((0, 7, 7))) == []
+    assert LoadWire(types, serialise, deserialise).encode_batch(np.zeros(0), 1.0) == ([], [])
+
+
 def _read_mcap(bag: Path) -> dict[str, list]:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory

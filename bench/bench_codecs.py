@@ -7,9 +7,9 @@ and platform wrenches, little-endian with one layout (the fast path) and big-end
 (every message through rosbags' deserialiser), against rosbags' deserialiser message
 by message; encoding (monitoring.wire) of as many cycles by ``fill_batch``,
 ``TfWire.encode_batch`` and ``LoadWire.encode_batch`` against the single-cycle
-methods. Prints the median of ``--repeats`` runs in microseconds per message (per
-cycle for the eleven outputs). Run with the project's environment:
-``.venv/bin/python bench/bench_codecs.py``.
+methods. Prints the median CPU time of ``--repeats`` runs (of 3 for the per-message
+paths) in microseconds per message (per cycle for the encoders). Run with the
+project's environment: ``.venv/bin/python bench/bench_codecs.py``.
 """
 
 from __future__ import annotations
@@ -35,11 +35,12 @@ SECOND = 1_000_000_000
 
 
 def _median_us(run: Callable[[], Any], count: int, repeats: int) -> float:
+    """Return the median CPU time of ``run`` per message: the host is shared, its CPUs busy."""
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         run()
-        times.append(time.perf_counter() - start)
+        times.append(time.process_time() - start)
     return statistics.median(times) / count * 1e6
 
 

@@ -113,7 +113,7 @@ class _Kind:
     msgtype: str
     shape: Callable[[Any], _Shape]
     key: Callable[[Any], _Key]  # the run a message belongs to
-    numbers: Callable[[Any], list[npt.NDArray[np.float64]]]  # every float64 field, in order
+    numbers: Callable[[Any], list[Sequence[float]]]  # every float64 field, in order
     read: tuple[int, ...]  # the fields of ``numbers`` a run keeps
     probe: Callable[[Any], _Key]  # what besides the numbers a probe must give back
 
@@ -159,14 +159,12 @@ def _joint_state_key(msg: Any) -> _Key:
 
 _JOINT_STATE = _Kind(
     JOINT_STATE, _joint_state_shape, _joint_state_key,
-    lambda msg: [np.asarray(v, dtype=np.float64)
-                 for v in (msg.position, msg.velocity, msg.effort)],
+    lambda msg: [msg.position, msg.velocity, msg.effort],
     (0, 1), lambda msg: (_joint_state_key(msg), len(msg.effort)))
 _WRENCH = _Kind(
     WRENCH_STAMPED, _wrench_shape, lambda msg: (msg.header.frame_id,),
-    lambda msg: [np.array([msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
-                           msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z],
-                          dtype=np.float64)],
+    lambda msg: [[msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
+                  msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z]],
     (0,), lambda msg: (msg.header.frame_id,))
 
 
@@ -202,7 +200,8 @@ def _learn(kind: _Kind, raw: bytes, msg: Any, deserialise: Deserialise) -> _Layo
     if (int(back.header.stamp.sec), int(back.header.stamp.nanosec)) != (
             _PROBE_SEC, _PROBE_NANOSEC) or kind.probe(back) != kind.probe(msg) \
             or len(numbers) != len(placed) or any(
-                got.tobytes() != want.tobytes() for got, want in zip(numbers, placed)):
+                np.asarray(got, dtype=np.float64).tobytes() != want.tobytes()
+                for got, want in zip(numbers, placed)):
         return None
     # Compared: every byte but the stamp's and the numbers', the padding among them;
     # in 8-byte words of the message padded with zeros, as _decode stacks them.

@@ -311,6 +311,10 @@ def _rows(count: int, name: str, values: npt.ArrayLike,
     return array
 
 
+# Cycles a chunk is written in at a time: their rows (a kilobyte each with every
+# topic) stay in the cache between the copies into them and the cuts out of them.
+_SLICE = 512
+
 _Serialised = tuple[bytes, tuple[tuple[int, int], ...], tuple[int, ...]]
 
 
@@ -548,22 +552,25 @@ class OutputWire:
         stamps = _stamp_words(stamp_ns)
         count = len(stamps)
         numbers = _rows(count, 'rows', rows, (results.ROW,))
-        if not batch.spans:
-            return []
-        source = np.empty((count, _WORDS), dtype='<f8')
-        words = source.view('<u8')
-        words[:, _STAMP] = stamps
-        source[:, 1:4] = _rows(count, 'positions', positions, (3,))
+        joints = _rows(count, 'positions', positions, (3,))
         if velocities is not None:
-            source[:, 4:7] = _rows(count, 'velocities', velocities, (3,))
-        else:
-            source[:, 4:7] = 0.0  # read by no template of this layout
-        source[:, _NUMBERS] = numbers[:, _ROW_NUMBERS]
-        chunk = np.repeat(batch.row[np.newaxis], count, axis=0)
-        for first, at, length in batch.blocks:
-            chunk[:, at:at + length] = words[:, first:first + length]
-        octets = chunk.view(np.uint8)
-        return [(topic, _cut(octets, first, end)) for topic, first, end in batch.spans]
+            joints = np.hstack([joints, _rows(count, 'velocities', velocities, (3,))])
+        out: list[tuple[int, list[bytes]]] = [(topic, []) for topic, _, _ in batch.spans]
+        for first in range(0, count, _SLICE) if batch.spans else ():
+            part = slice(first, first + _SLICE)
+            size = len(stamps[part])
+            source = np.zeros((size, _WORDS), dtype='<f8')
+            words = source.view('<u8')
+            words[:, _STAMP] = stamps[part]
+            source[:, 1:1 + joints.shape[1]] = joints[part]
+            source[:, _NUMBERS] = numbers[part, _ROW_NUMBERS]
+            chunk = np.repeat(batch.row[np.newaxis], size, axis=0)
+            for start, at, length in batch.blocks:
+                chunk[:, at:at + length] = words[:, start:start + length]
+            octets = chunk.view(np.uint8)
+            for (_, messages), (_, begin, end) in zip(out, batch.spans):
+                messages += _cut(octets, begin, end)
+        return out
 
 
 def _template(data: bytes, msg: Any, topic: str, stamps: Sequence[int],

@@ -37,6 +37,8 @@ __all__ = ['BUCKETS', 'check_available', 'envelope', 'figure_of', 'formats', 'pl
 _UNSAVEABLE = {'pgf'}
 # Buckets of the decimation: about the width of a time panel in pixels at 120 dpi.
 BUCKETS = 1000
+# Buckets of the refusal ticks: one is about two pixels wide, so that one refusal shows.
+RUG_BUCKETS = 400
 LIMB_COLOURS = ('tab:blue', 'tab:orange', 'tab:green')
 # Line style by joint: the same style for a load's line and its rating's.
 JOINT_STYLES = {'actuator': '-', 'spherical': ':', 'prismatic': '-', 'revolute': '--'}
@@ -150,14 +152,16 @@ def figure_of(summary: Any) -> Figure:
                     + (f' (bag start {series.start_ns * 1e-9:.3f} s)' if series.start_ns else ''))
 
     signed = getattr(series, 'actuator_forces', None)
+    gap = _gap(t)
     _actuator_panel(actuators, t, loads, None if signed is None else np.asarray(signed),
-                    ratings)
+                    ratings, gap)
     _load_panel(moments, t, loads, ratings, ('prismatic_moment', 'revolute_moment'),
-                'moment magnitude (N m)', 'Prismatic and revolute moments')
+                'moment magnitude (N m)', 'Prismatic and revolute moments', gap)
     _load_panel(forces, t, loads, ratings,
                 ('spherical_force', 'prismatic_force', 'revolute_force'),
-                'force magnitude (N)', 'Spherical, prismatic and revolute forces')
-    _fraction_panel(fraction, t, loads, ratings, series.warn_fraction, series.error_fraction)
+                'force magnitude (N)', 'Spherical, prismatic and revolute forces', gap)
+    _fraction_panel(fraction, t, loads, ratings, series.warn_fraction, series.error_fraction,
+                    gap)
     rug = _refusal_rug(panels, t, refused_t, reasons, refused)
     for axes in panels:
         axes.set_xlabel("time since the bag's start (s)")
@@ -175,6 +179,25 @@ def figure_of(summary: Any) -> Figure:
     return figure
 
 
+def _gap(t: _Array) -> float:
+    """Return the time step past which a line is broken: no cycle solved in between."""
+    if len(t) < 2:
+        return np.inf
+    step = float(np.median(np.diff(t)))
+    size = -(-len(t) // BUCKETS) if len(t) > 2 * BUCKETS else 1
+    return max(5.0 * step, 2.5 * size * step) if step > 0.0 else np.inf
+
+
+def _drawn(t: _Array, y: _Array, gap: float) -> tuple[_Array, _Array]:
+    """Return the envelope of (t, y) with a NaN in every gap wider than ``gap``."""
+    x, y = envelope(t, y)
+    breaks = np.flatnonzero(np.diff(x) > gap) + 1
+    if len(breaks):
+        x = np.insert(x, breaks, np.nan)
+        y = np.insert(y.astype(np.float64), breaks, np.nan)
+    return x, y
+
+
 def _key(limb: int, load: str) -> str:
     return f'limb{limb}_{load}'
 
@@ -184,7 +207,7 @@ def _nothing_solved(axes: Axes) -> None:
 
 
 def _actuator_panel(axes: Axes, t: _Array, loads: _Array, signed: _Array | None,
-                    ratings: dict[str, float]) -> None:
+                    ratings: dict[str, float], gap: float) -> None:
     if signed is not None and len(signed) == len(t):
         values, label = signed, 'actuator force A_i (N), + pushes the platform away'
     else:
@@ -192,7 +215,7 @@ def _actuator_panel(axes: Axes, t: _Array, loads: _Array, signed: _Array | None,
         signed = None
     for i, colour in enumerate(LIMB_COLOURS):
         if len(t):
-            x, y = envelope(t, np.ascontiguousarray(values[:, i]))
+            x, y = _drawn(t, np.ascontiguousarray(values[:, i]), gap)
             axes.plot(x, y, color=colour, linewidth=0.9, label=f'limb {i + 1} actuator')
     if not len(t):
         _nothing_solved(axes)
@@ -204,13 +227,13 @@ def _actuator_panel(axes: Axes, t: _Array, loads: _Array, signed: _Array | None,
 
 
 def _load_panel(axes: Axes, t: _Array, loads: _Array, ratings: dict[str, float],
-                kinds: tuple[str, ...], ylabel: str, title: str) -> None:
+                kinds: tuple[str, ...], ylabel: str, title: str, gap: float) -> None:
     for kind in kinds:
         joint = kind.split('_')[0]
         for limb, colour in zip((1, 2, 3), LIMB_COLOURS):
             if len(t):
                 column = LOAD_KEYS.index(_key(limb, kind))
-                x, y = envelope(t, np.ascontiguousarray(loads[:, column]))
+                x, y = _drawn(t, np.ascontiguousarray(loads[:, column]), gap)
                 axes.plot(x, y, color=colour, linestyle=JOINT_STYLES[joint], linewidth=0.9,
                           label=f'limb {limb} {joint} {kind.split("_")[1]}')
         _rating_lines(axes, ratings, kind, 'N m' if kind.endswith('moment') else 'N', (1.0,))
@@ -241,7 +264,7 @@ def _rating_lines(axes: Axes, ratings: dict[str, float], kind: str, unit: str,
 
 
 def _fraction_panel(axes: Axes, t: _Array, loads: _Array, ratings: dict[str, float],
-                    warn: float, error: float) -> None:
+                    warn: float, error: float, gap: float) -> None:
     axes.set_title("Peak load fraction: each cycle's largest load / rating")
     axes.set_ylabel('fraction of rating')
     rated = [(k, 1.0 / ratings[key]) for k, key in enumerate(LOAD_KEYS) if ratings[key] > 0.0]
@@ -253,7 +276,7 @@ def _fraction_panel(axes: Axes, t: _Array, loads: _Array, ratings: dict[str, flo
         worst = np.zeros(len(t), dtype=np.float32)
         for column, inverse in rated:
             np.maximum(worst, loads[:, column] * np.float32(inverse), out=worst)
-        x, y = envelope(t, worst)
+        x, y = _drawn(t, worst, gap)
         axes.plot(x, y, color='tab:blue', linewidth=0.9, label='peak load fraction')
     else:
         _nothing_solved(axes)
@@ -277,7 +300,7 @@ def _refusal_rug(panels: tuple[Axes, ...], t: _Array, refused_t: _Array, reasons
     names = [r.value for r in Refusal] + sorted(set(refused) - {r.value for r in Refusal})
     low = min(refused_t[0], t[0]) if len(t) else refused_t[0]
     high = max(refused_t[-1], t[-1]) if len(t) else refused_t[-1]
-    width = max(high - low, 1e-9) / BUCKETS
+    width = max(high - low, 1e-9) / RUG_BUCKETS
     extra = iter(_EXTRA_COLOURS * 4)
     out: list[tuple[Any, str]] = []
     row = 0
@@ -289,11 +312,12 @@ def _refusal_rug(panels: tuple[Axes, ...], t: _Array, refused_t: _Array, reasons
         spans = _spans(at, low, width)
         for axes in panels:
             axes.broken_barh(spans, (row * _RUG, _RUG * 0.9), facecolors=colour,
+                             edgecolors=colour, linewidth=0.5,
                              transform=axes.get_xaxis_transform())
         out.append((Patch(color=colour), f'refused: {name} ({refused.get(name, len(at))})'))
         row += 1
     if len(t) == 0:  # no line sets the time axis
-        panels[0].set_xlim(low - width, high + width)
+        panels[0].set_xlim(low - 4 * width, high + 5 * width)
     return out
 
 
@@ -348,13 +372,15 @@ def _peak_panel(axes: Axes, peaks: dict[str, Any], ratings: dict[str, float], wa
         if any(ratings[key] <= 0.0 for key in keys):
             handles.append(Patch(color=UNRATED_COLOUR, label='no rating (peak written)'))
         lines, _ = axes.get_legend_handles_labels()
-        axes.legend(handles=lines + handles, loc='upper left', fontsize=7, ncol=2)
+        axes.legend(handles=lines + handles, loc='upper left', bbox_to_anchor=(1.0, 1.0),
+                    fontsize=7)
         axes.set_ylabel('peak / rating')
         axes.set_title('Peak load of every joint as a fraction of its rating')
     else:
         used = dict.fromkeys(key.split('_')[1] for key in keys)
         axes.legend(handles=[Patch(color=JOINT_COLOURS[j], label=f'{j} peak (no rating)')
-                             for j in used], loc='upper left', fontsize=7)
+                             for j in used], loc='upper left', bbox_to_anchor=(1.0, 1.0),
+                    fontsize=7)
         axes.set_ylabel('peak (N, N m for moments)')
         axes.set_title('Peak load of every joint (no rating configured)')
 

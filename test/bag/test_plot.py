@@ -9,7 +9,8 @@ from matplotlib.collections import PolyCollection
 from matplotlib.colors import to_rgba
 import numpy as np
 import pytest
-from rps_force_monitor.bag.plot import BUCKETS, envelope, figure_of, plot_replay
+from rps_force_monitor.bag.plot import (
+    BUCKETS, envelope, figure_of, plot_replay, RUG_BUCKETS)
 from rps_force_monitor.bag.series import ReplaySeries
 from rps_force_monitor.monitoring.diagnostics import LOAD_KEYS
 
@@ -140,7 +141,7 @@ def test_refusals_are_ticked_at_their_times_on_every_time_panel(close_figures):
     refused = [(400, 'beyond_stroke'), (1200, 'singular'), (1201, 'singular')]
     summary = _summary(refused=refused, ratings=RATINGS)
     figure = figure_of(summary)
-    span = (summary.series.solved_t[-1] - summary.series.solved_t[0]) / BUCKETS
+    span = (summary.series.solved_t[-1] - summary.series.solved_t[0]) / RUG_BUCKETS
     for axes in figure.axes[:4]:
         rugs = _rugs(axes)
         assert len(rugs) == 2
@@ -151,6 +152,21 @@ def test_refusals_are_ticked_at_their_times_on_every_time_panel(close_figures):
         starts = sorted(path.vertices[:, 0].min() for rug in rugs for path in rug.get_paths())
         want = [summary.series.refused_t[0], summary.series.refused_t[1]]
         assert starts == pytest.approx(want, abs=span * 1.01)
+        widths = [np.ptp(path.vertices[:, 0]) for rug in rugs for path in rug.get_paths()]
+        assert min(widths) >= span * 0.99  # a single refusal is a tick as wide as a bucket
+
+
+def test_lines_break_where_no_cycle_was_solved(close_figures):
+    summary = _summary(3000, refused=[(k, 'singular') for k in range(1000, 1100)])
+    figure = figure_of(summary)
+    for axes, label in zip(figure.axes, ('limb 1 actuator', 'limb 3 revolute moment',
+                                         'limb 2 spherical force')):
+        x, y = _line(axes, label).get_data()
+        (hole,) = np.flatnonzero(np.isnan(y))
+        refused_t = summary.series.refused_t
+        assert x[hole - 1] < refused_t[0] and x[hole + 1] > refused_t[-1]
+    unbroken = _line(figure_of(_summary(3000)).axes[0], 'limb 1 actuator')
+    assert not np.isnan(unbroken.get_ydata()).any()
 
 
 def test_only_refusals_still_show_them_and_no_peaks(close_figures):

@@ -5,7 +5,8 @@ Benchmark rps-force-replay, whole process, against two rosbags processes that do
 Writes a bag of ``--cycles`` joint_states with a platform_wrench each, in each
 ``--storage``, from pre-serialised template bytes (not timed), then times ``--repeat``
 times, interleaved, three whole processes, each from spawn to exit, with its peak RSS
-from ``os.wait4`` (ru_maxrss):
+from ``os.wait4`` (ru_maxrss; spawned by a small stdlib-only process, as a child's
+ru_maxrss starts at its parent's RSS):
 
 * the replay: the installed ``rps-force-replay INPUT --output OUT --quiet --storage S``;
 * the plain rosbags floor: this file run with ``--role floor`` by the same Python,
@@ -104,19 +105,56 @@ def make_input(path: Path, cycles: int, storage: str) -> float:
 
 # --- timing a whole process ------------------------------------------------------------
 
-def timed(command: list[str], log: Path) -> tuple[float, float]:
-    """Run a command to its end; return its wall time (s) and peak RSS (MB)."""
-    with log.open('wb') as stderr:
+# The timed processes are spawned by this small stdlib-only process, not by the bench:
+# a child's ru_maxrss starts at its parent's RSS at the spawn (Linux keeps the old
+# mm's high-water mark across exec), and the bench itself holds hundreds of MB.
+SPAWNER = """
+import json, os, subprocess, sys, time
+for line in sys.stdin:
+    job = json.loads(line)
+    with open(job['log'], 'wb') as stderr:
         started = time.perf_counter()
-        process = subprocess.Popen(command, stdin=subprocess.DEVNULL,
+        process = subprocess.Popen(job['command'], stdin=subprocess.DEVNULL,
                                    stdout=subprocess.DEVNULL, stderr=stderr)
         _, status, usage = os.wait4(process.pid, 0)
         wall = time.perf_counter() - started
     process.returncode = os.waitstatus_to_exitcode(status)
-    if process.returncode != 0:
-        raise SystemExit(f'{command[0]} ... exited {process.returncode}:\n'
-                         + log.read_text(errors='replace')[-3000:])
-    return wall, usage.ru_maxrss / 1024.0
+    print(json.dumps([wall, usage.ru_maxrss, process.returncode]), flush=True)
+"""
+
+
+class Spawner:
+    """Run commands to their end from a small process; time them and take their peak RSS."""
+
+    def __init__(self) -> None:
+        self.process = subprocess.Popen([sys.executable, '-c', SPAWNER], stdin=subprocess.PIPE,
+                                        stdout=subprocess.PIPE, text=True)
+
+    def timed(self, command: list[str], log: Path) -> tuple[float, float]:
+        """Return the command's wall time from spawn to exit (s) and its peak RSS (MB)."""
+        assert self.process.stdin is not None and self.process.stdout is not None
+        self.process.stdin.write(json.dumps({'command': command, 'log': str(log)}) + '\n')
+        self.process.stdin.flush()
+        wall, max_rss_kib, code = json.loads(self.process.stdout.readline())
+        if code != 0:
+            raise SystemExit(f'{command[0]} ... exited {code}:\n'
+                             + log.read_text(errors='replace')[-3000:])
+        return wall, max_rss_kib / 1024.0
+
+    def close(self) -> None:
+        """End the spawner (its input closed, it returns)."""
+        assert self.process.stdin is not None
+        self.process.stdin.close()
+        self.process.wait(timeout=10)
+
+
+SPAWN: Spawner | None = None
+
+
+def timed(command: list[str], log: Path) -> tuple[float, float]:
+    """Run a command to its end (by the spawner); return its wall time (s) and peak RSS (MB)."""
+    assert SPAWN is not None
+    return SPAWN.timed(command, log)
 
 
 def replay_command() -> str:
@@ -384,6 +422,8 @@ def main() -> None:
         source, target, work = args.paths
         run_role(args.role, source, target, args.storage[0], work)
         return
+    global SPAWN
+    SPAWN = Spawner()  # first, while this process is small
     work = Path(tempfile.mkdtemp(prefix='bench_replay_', dir=args.workdir))
     try:
         report: dict[str, Any] = {'machine': machine(), 'repeat': args.repeat,
@@ -393,6 +433,7 @@ def main() -> None:
         if args.million:
             report['million'] = bench_million(work)
     finally:
+        SPAWN.close()
         shutil.rmtree(work, ignore_errors=True)
     if args.json:
         print(json.dumps(report, indent=2))

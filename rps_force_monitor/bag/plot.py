@@ -121,9 +121,8 @@ def figure_of(summary: Any) -> Figure:
     """
     Return the figure of a replay, not saved; its legends name every colour in it.
 
-    ``summary`` has ``series`` (a :class:`~rps_force_monitor.bag.series.ReplaySeries`;
-    when it has ``actuator_forces``, (n, 3) signed, they are drawn signed, otherwise the
-    magnitudes), ``solved``, ``refused`` (reason: count) and ``peaks`` (load key:
+    ``summary`` has ``series`` (a :class:`~rps_force_monitor.bag.series.ReplaySeries`),
+    ``solved``, ``refused`` (reason: count) and ``peaks`` (load key:
     (value, stamp ns, s since the bag's start)). The axes are the figure's ``axes``
     in the order: actuator forces, moments, joint forces, peak load fraction, peaks.
     """
@@ -151,10 +150,8 @@ def figure_of(summary: Any) -> Figure:
     figure.suptitle(f'Replay: {summary.solved} cycles solved, {total_refused} refused'
                     + (f' (bag start {series.start_ns * 1e-9:.3f} s)' if series.start_ns else ''))
 
-    signed = getattr(series, 'actuator_forces', None)
     gap = _gap(t)
-    _actuator_panel(actuators, t, loads, None if signed is None else np.asarray(signed),
-                    ratings, gap)
+    _actuator_panel(actuators, t, series.actuator_forces, ratings, gap)
     _load_panel(moments, t, loads, ratings, ('prismatic_moment', 'revolute_moment'),
                 'moment magnitude (N m)', 'Prismatic and revolute moments', gap)
     _load_panel(forces, t, loads, ratings,
@@ -206,13 +203,8 @@ def _nothing_solved(axes: Axes) -> None:
     axes.text(0.5, 0.5, 'no cycle solved', ha='center', va='center', transform=axes.transAxes)
 
 
-def _actuator_panel(axes: Axes, t: _Array, loads: _Array, signed: _Array | None,
-                    ratings: dict[str, float], gap: float) -> None:
-    if signed is not None and len(signed) == len(t):
-        values, label = signed, 'actuator force A_i (N), + pushes the platform away'
-    else:
-        values, label = loads[:, :3], 'actuator force |A_i| (N)'
-        signed = None
+def _actuator_panel(axes: Axes, t: _Array, values: _Array, ratings: dict[str, float],
+                    gap: float) -> None:
     for i, colour in enumerate(LIMB_COLOURS):
         if len(t):
             x, y = _drawn(t, np.ascontiguousarray(values[:, i]), gap)
@@ -220,9 +212,8 @@ def _actuator_panel(axes: Axes, t: _Array, loads: _Array, signed: _Array | None,
     if not len(t):
         _nothing_solved(axes)
     axes.axhline(0.0, color='black', linewidth=0.6)
-    sign = (1.0, -1.0) if signed is not None else (1.0,)
-    _rating_lines(axes, ratings, 'actuator_force', 'N', sign)
-    axes.set_ylabel(label)
+    _rating_lines(axes, ratings, 'actuator_force', 'N', (1.0, -1.0))
+    axes.set_ylabel('actuator force A_i (N), + pushes the platform away')
     axes.set_title('Actuator forces')
 
 

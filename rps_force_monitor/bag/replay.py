@@ -112,7 +112,7 @@ class ReplaySummary:
         if self.wrench_missing:
             out.insert(0, self.wrench_missing)
         if self.peaks:
-            out.append('peak loads (N, N m), the stamp (s) and the time since the bag\'s start '
+            out.append("peak loads (N, N m), the stamp (s) and the time since the bag's start "
                        '(s) they came at:')
             for key in sorted(self.peaks):
                 value, stamp, since = self.peaks[key]
@@ -301,8 +301,8 @@ def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
         result = _Chunk(chunk.log_times, events, values, verdicts, out, prepared, rows, status,
                         jumps_before)
         _account(summary, result)
-        summary.series.add_solved(result.log_times[result.solved],
-                                  result.loads)  # type: ignore[arg-type]
+        summary.series.add_solved(result.log_times[result.solved], result.loads,
+                                  result.rows[:, :3])
         summary.series.add_refused(result.log_times[result.refused_rows],
                                    [r.value for r in result.refusals])
         if table is not None:
@@ -352,7 +352,7 @@ _REFUSALS = tuple(Refusal)
 
 
 class _Chunk:
-    """What the cycle made of one chunk: every joint_states' outcome, the solved cycles' numbers."""
+    """What the cycle made of a chunk: each joint_states' outcome, the solved cycles' numbers."""
 
     def __init__(self, log_times: IntArray, events: IntArray, values: FloatArray,
                  verdicts: IntArray, out: FloatArray, prepared: npt.NDArray[np.intp],
@@ -534,16 +534,17 @@ class _ChunkWriter:
 
     def _markers(self, chunk: _Chunk, solved: npt.NDArray[np.intp], rows: FloatArray,
                  times: list[int]) -> None:
-        config, geometry = self.config, self.cycle.mechanism.geometry
+        config, geometry, types = self.config, self.cycle.mechanism.geometry, self.types
+        assert types is not None
         frame = pose_frame(config.frame_prefix, config.base_frame)
         for j, k in enumerate(solved.tolist()):
             stamp = int(chunk.events[k, 1])
-            v = chunk.values[k]
-            outcome = Solved(stamp, tuple(v[:3].tolist()),  # type: ignore[arg-type]
-                             tuple(v[3:].tolist()) if chunk.events[k, 0] == inputs.JOINTS_WITH_VELOCITIES else None,  # type: ignore[arg-type]
+            v = chunk.values[k].tolist()
+            measured = chunk.events[k, 0] == inputs.JOINTS_WITH_VELOCITIES
+            outcome = Solved(stamp, (v[0], v[1], v[2]), (v[3], v[4], v[5]) if measured else None,
                              Solution(chunk.out[k, :3], rows[j]))
             self.output.write('reaction_markers', times[j], marker_array(
-                self.types, stamp, frame, marker_contents(geometry, outcome, config.marker_scale)))
+                types, stamp, frame, marker_contents(geometry, outcome, config.marker_scale)))
 
 
 def _account(summary: ReplaySummary, chunk: _Chunk) -> None:

@@ -31,6 +31,7 @@ class ReplaySeries:
     error_fraction: float = 1.0
     _solved_t: list[npt.NDArray[np.float64]] = dataclasses.field(default_factory=list)
     _loads: list[npt.NDArray[np.float32]] = dataclasses.field(default_factory=list)
+    _actuator_forces: list[npt.NDArray[np.float32]] = dataclasses.field(default_factory=list)
     _refused_t: list[npt.NDArray[np.float64]] = dataclasses.field(default_factory=list)
     _refused_reason: list[npt.NDArray[np.str_]] = dataclasses.field(default_factory=list)
 
@@ -44,12 +45,13 @@ class ReplaySeries:
                    warn_fraction=config.load_warn_fraction,
                    error_fraction=config.load_error_fraction)
 
-    def add_solved(self, log_times_ns: npt.NDArray[np.int64],
-                   loads: npt.NDArray[np.float64]) -> None:
-        """Append solved cycles: their log times (n,) and load magnitudes (n, 18)."""
+    def add_solved(self, log_times_ns: npt.NDArray[np.int64], loads: npt.NDArray[np.float64],
+                   actuator_forces: npt.NDArray[np.float64]) -> None:
+        """Append solved cycles: log times (n,), load magnitudes (n, 18), signed A_i (n, 3)."""
         if len(log_times_ns):
             self._solved_t.append((np.asarray(log_times_ns) - self.start_ns) * np.float64(1e-9))
             self._loads.append(np.asarray(loads, dtype=np.float32))
+            self._actuator_forces.append(np.asarray(actuator_forces, dtype=np.float32))
 
     def add_refused(self, log_times_ns: npt.NDArray[np.int64], reasons: list[str]) -> None:
         """Append refused cycles: their log times (n,) and reasons (Refusal values)."""
@@ -66,6 +68,11 @@ class ReplaySeries:
     def loads(self) -> npt.NDArray[np.float32]:
         """Return the solved cycles' load magnitudes (n, 18), LOAD_KEYS in order."""
         return self._joined(self._loads, np.float32, (0, len(LOAD_KEYS)))
+
+    @property
+    def actuator_forces(self) -> npt.NDArray[np.float32]:
+        """Return the solved cycles' actuator forces A_i, signed (n, 3)."""
+        return self._joined(self._actuator_forces, np.float32, (0, 3))
 
     @property
     def refused_t(self) -> npt.NDArray[np.float64]:

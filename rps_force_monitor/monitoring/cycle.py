@@ -281,11 +281,17 @@ class MonitorCycle:
         for frame in np.unique(frames):
             members = np.flatnonzero(frames == frame)
             chosen = out[prepared[members]]
+
+            def column(start: int, chosen: FloatArray = chosen) -> FloatArray:
+                # Contiguous, as the kernels are compiled for (a strided view would
+                # compile another specialisation at run time).
+                return np.ascontiguousarray(chosen[:, start:start + (6 if start == 3 else 3)])
+
             batch = self.mechanism.solve_batch(
-                chosen[:, 0:3], None if frame == inputs.FRAME_NONE else chosen[:, 3:9],
+                column(0), None if frame == inputs.FRAME_NONE else column(3),
                 platform_wrench_frame=_SOLVER_FRAMES[int(frame)],
-                leg_rates=chosen[:, 9:12] if moving else None,
-                leg_accelerations=chosen[:, 12:15] if moving else None)
+                leg_rates=column(9) if moving else None,
+                leg_accelerations=column(12) if moving else None)
             rows[members] = batch.rows
             status[members] = batch.status
         return prepared, rows, status

@@ -250,7 +250,8 @@ class MonitorDiagnostics:
         ``joint_times`` and ``wrench_times`` are the messages' times (the caller's clock,
         in order); ``refusals`` and ``wrench_problems`` what was refused and not taken;
         ``solved_stamps``, ``solved_times``, ``conditions`` and ``loads``
-        (:func:`load_magnitudes_many`) the solved cycles' in order; ``time_jumps`` the count after the chunk.
+        (:func:`load_magnitudes_many`) the solved cycles' in order; ``time_jumps`` the
+        count after the chunk.
         """
         self.time_jumps = time_jumps
         if len(wrench_times):

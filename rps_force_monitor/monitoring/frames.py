@@ -113,7 +113,9 @@ def transform_values(geometry: Geometry, solution: Solution) -> FloatArray:
     (``Solution.position``, ``Solution.orientation_xyzw``), then per limb (A_i, q_i)
     and (a_i, q_i), q_i the quaternion of R_base_leg.
     """
-    return transform_values_many(geometry, solution.lengths[None], solution.row[None])[0]
+    values: FloatArray = transform_values_many(geometry, solution.lengths[None],
+                                               solution.row[None])[0]
+    return values
 
 
 def transform_values_many(geometry: Geometry, lengths: FloatArray, rows: FloatArray,

@@ -30,11 +30,10 @@ def _summary(solved=2000, refused=(), ratings=None, signed=False, seed=0):
     series = ReplaySeries(start_ns=START, ratings=dict(ratings or dict.fromkeys(LOAD_KEYS, 0.0)),
                           warn_fraction=0.8, error_fraction=0.95)
     loads = np.abs(rng.normal(20.0, 5.0, (len(good), len(LOAD_KEYS))))
-    series.add_solved(times[good], loads)
+    forces = loads[:, :3] * (np.where(np.arange(len(good)) % 2, -1, 1)[:, None] if signed else 1)
+    series.add_solved(times[good], loads, forces)
     if refused:
         series.add_refused(times[[k for k, _ in refused]], [r for _, r in refused])
-    if signed:
-        series.actuator_forces = loads[:, :3] * np.where(np.arange(len(good)) % 2, -1, 1)[:, None]
     peaks = ({key: (float(loads[:, k].max()), 0, 0.0) for k, key in enumerate(LOAD_KEYS)}
              if len(good) else {})
     return types.SimpleNamespace(series=series, solved=len(good), peaks=peaks,
@@ -101,9 +100,11 @@ def test_every_coloured_line_is_in_its_legend(close_figures):
     summary = _summary(refused=[(5, 'singular')], ratings=RATINGS)
     for axes in figure_of(summary).axes[:4]:
         labels = _labels(axes)
+        named = {line.get_color() for line in axes.get_lines()
+                 if not line.get_label().startswith('_')}
         for line in axes.get_lines():
-            if line.get_label().startswith('_'):  # the zero line: black, unlabelled
-                assert line.get_color() == 'black'
+            if line.get_label().startswith('_'):  # the zero line, or a rating's mirror at -A
+                assert line.get_color() == 'black' or line.get_color() in named
             else:
                 assert line.get_label() in labels
 
@@ -119,11 +120,7 @@ def test_rating_lines_are_at_the_ratings(close_figures):
     assert list(_line(moments, 'revolute moment rating limb 2 30 N m').get_ydata()) == [30, 30]
 
 
-def test_magnitudes_get_the_rating_once_and_no_ratings_draw_no_line(close_figures):
-    actuators = figure_of(_summary(ratings=RATINGS)).axes[0]
-    assert [list(line.get_ydata()) for line in actuators.get_lines()
-            if 'rating' in line.get_label()] == [[150.0, 150.0]]
-    assert actuators.get_ylabel() == 'actuator force |A_i| (N)'
+def test_no_ratings_draw_no_line(close_figures):
     figure = figure_of(_summary())
     assert not any('rating' in line.get_label() for axes in figure.axes
                    for line in axes.get_lines())

@@ -496,20 +496,13 @@ class _ChunkWriter:
         fractions = peak_load_fractions(chunk.loads[lo:hi], self.config)
         overloads, peaks = self.loads.encode_batch(fractions, self.config.load_error_fraction)
         topics += [('overload', overloads), ('peak_load_fraction', peaks)]
-        tf: list[bytes | None] = []
         if self.tf is not None and self.tf_wire is not None:
             due = np.array([self.tf.due(s) for s in stamps.tolist()], dtype=bool)
             lengths = chunk.out[solved, :3]
             encoded = iter(self.tf_wire.encode_batch(stamps[due], transform_values_many(
                 self.cycle.mechanism.geometry, lengths[due], rows[due])))
-            tf = [next(encoded) if d else None for d in due.tolist()]
-        write = self.output.write_raw
-        columns = [(topic, data) for topic, data in topics]
-        for j, log_time in enumerate(times):
-            for topic, data in columns:
-                write(topic, log_time, data[j])
-            if tf and tf[j] is not None:
-                write('tf', log_time, tf[j])  # type: ignore[arg-type]
+            topics.append(('tf', [next(encoded) if d else None for d in due.tolist()]))
+        self.output.write_cycles(times, topics)  # type: ignore[arg-type]
         if self.types is not None:  # as the node draws them; serialised one by one
             self._markers(chunk, solved, rows, times)
 

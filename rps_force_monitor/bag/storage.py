@@ -14,7 +14,6 @@ from collections.abc import Iterator
 import contextlib
 import dataclasses
 from functools import lru_cache
-import mmap
 from pathlib import Path
 import shutil
 import sqlite3
@@ -370,6 +369,36 @@ class OutputBag:
                            f'{timestamp} ns: {err}') from err
         self.counts[topic] += 1
 
+    def write_cycles(self, times: list[int],
+                     columns: list[tuple[str, list[bytes | None]]]) -> None:
+        """
+        Write many cycles' messages, cycle by cycle in ``columns`` order; None: no message.
+
+        ``columns`` are (topic, one message per cycle); each cycle's are logged at its
+        time in ``times``. The messages go to rosbags' storage writer directly: the
+        checks ``Writer.write`` repeats for every message (the bag is open, the
+        connection is one of its own, no per-message compression) hold for every
+        connection made here, and its count per connection is kept in bulk.
+        """
+        writer = self._writer
+        store = writer.storage.write
+        pairs = [(self._connections[topic][0], data) for topic, data in columns]
+        j, log_time, topic = 0, 0, ''
+        try:
+            for j, log_time in enumerate(times):
+                for connection, data in pairs:
+                    message = data[j]
+                    if message is not None:
+                        store(connection, log_time, message)
+        except (WriterError, OSError, sqlite3.Error, struct.error) as err:
+            topic = next((t for t, data in columns if data[j] is not None), '')
+            raise BagError(f'output bag {str(self.path)!r} cannot be written: {topic} at '
+                           f'{log_time} ns: {err}') from err
+        for (topic, data), (connection, _) in zip(columns, pairs):
+            written = len(data) - data.count(None)
+            writer.counts[connection.id] += written
+            self.counts[topic] += written
+
     def close(self) -> None:
         """Finish the bag: its index and metadata, and for an mcap its CRCs."""
         try:
@@ -394,28 +423,46 @@ def add_mcap_crcs(path: Path) -> None:
     records, which a reader checks before it decodes the chunk), the data section's
     (in the Data End record) and the summary section's (in the Footer). Written in
     place: no offset moves. A compressed chunk (rosbags writes none here) keeps 0.
+    Read record by record, at most a chunk in memory: the file is never held whole (nor
+    mapped, whose pages would count as the process's memory).
     """
-    with path.open('r+b') as stream, mmap.mmap(stream.fileno(), 0) as data, \
-            memoryview(data) as view:
+    with path.open('r+b') as stream:
+        running = zlib.crc32(stream.read(len(_MCAP_MAGIC)))
         offset = len(_MCAP_MAGIC)
         while True:  # the data section, record by record, up to its Data End record
-            opcode = data[offset]
-            (length,) = struct.unpack_from('<Q', data, offset + 1)
+            stream.seek(offset)
+            head = stream.read(9)
+            opcode, (length,) = head[0], struct.unpack_from('<Q', head, 1)
             body = offset + 9
-            if opcode == 0x06:  # Chunk: start, end, size (uint64), CRC (uint32), compression
-                (size,) = struct.unpack_from('<I', data, body + 28)
-                compression = bytes(view[body + 32:body + 32 + size])
-                (records,) = struct.unpack_from('<Q', data, body + 32 + size)
-                first = body + 40 + size
-                if not compression:
-                    struct.pack_into('<I', data, body + 24,
-                                     zlib.crc32(view[first:first + records]))
-            elif opcode == 0x0F:  # Data End: the CRC of everything before it
-                struct.pack_into('<I', data, body, zlib.crc32(view[:offset]))
+            if opcode == 0x0F:  # Data End: the CRC of everything before it
+                stream.seek(body)
+                stream.write(struct.pack('<I', running))
                 break
+            record = bytearray(stream.read(length))
+            if opcode == 0x06:  # Chunk: start, end, size (uint64), CRC (uint32), compression
+                (size,) = struct.unpack_from('<I', record, 28)
+                compression = bytes(record[32:32 + size])
+                (records,) = struct.unpack_from('<Q', record, 32 + size)
+                first = 40 + size
+                if not compression:
+                    crc = struct.pack('<I', zlib.crc32(memoryview(record)[first:first + records]))
+                    record[24:28] = crc
+                    stream.seek(body + 24)
+                    stream.write(crc)
+            running = zlib.crc32(record, zlib.crc32(head, running))
             offset = body + length
         # Footer (opcode, length, summary start, summary offset start, CRC), then the magic.
-        footer = len(data) - len(_MCAP_MAGIC) - 29
-        (summary,) = struct.unpack_from('<Q', data, footer + 9)
+        end = stream.seek(0, 2)
+        footer = end - len(_MCAP_MAGIC) - 29
+        stream.seek(footer + 9)
+        (summary,) = struct.unpack('<Q', stream.read(8))
         if summary:
-            struct.pack_into('<I', data, footer + 25, zlib.crc32(view[summary:footer + 25]))
+            stream.seek(summary)
+            crc = 0
+            left = footer + 25 - summary
+            while left > 0:
+                block = stream.read(min(left, 1 << 20))
+                crc = zlib.crc32(block, crc)
+                left -= len(block)
+            stream.seek(footer + 25)
+            stream.write(struct.pack('<I', crc))

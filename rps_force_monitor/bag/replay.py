@@ -489,7 +489,8 @@ class _ChunkWriter:
         times = chunk.log_times[solved].tolist()
         measured = chunk.events[solved, 0] == inputs.JOINTS_WITH_VELOCITIES
         try:
-            topics = self._outputs(stamps, chunk.values[solved], measured, rows)
+            topics: list[tuple[str, list[Any]]] = self._outputs(  # messages, or None: none
+                stamps, chunk.values[solved], measured, rows)
         except ValueError as err:  # a stamp whose seconds do not fit the int32 field
             raise BagError(f'output bag {str(self.output.path)!r} cannot be written: {err}') \
                 from err
@@ -502,7 +503,7 @@ class _ChunkWriter:
             encoded = iter(self.tf_wire.encode_batch(stamps[due], transform_values_many(
                 self.cycle.mechanism.geometry, lengths[due], rows[due])))
             topics.append(('tf', [next(encoded) if d else None for d in due.tolist()]))
-        self.output.write_cycles(times, topics)  # type: ignore[arg-type]
+        self.output.write_cycles(times, topics)
         if self.types is not None:  # as the node draws them; serialised one by one
             self._markers(chunk, solved, rows, times)
 

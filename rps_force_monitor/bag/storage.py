@@ -381,6 +381,7 @@ class OutputBag:
         connection made here, and its count per connection is kept in bulk.
         """
         writer = self._writer
+        assert writer.storage is not None, 'the bag is open'
         store = writer.storage.write
         pairs = [(self._connections[topic][0], data) for topic, data in columns]
         j, log_time, topic = 0, 0, ''
@@ -445,10 +446,11 @@ def add_mcap_crcs(path: Path) -> None:
                 (records,) = struct.unpack_from('<Q', record, 32 + size)
                 first = 40 + size
                 if not compression:
-                    crc = struct.pack('<I', zlib.crc32(memoryview(record)[first:first + records]))
-                    record[24:28] = crc
+                    records_crc = zlib.crc32(memoryview(record)[first:first + records])
+                    patch = struct.pack('<I', records_crc)
+                    record[24:28] = patch
                     stream.seek(body + 24)
-                    stream.write(crc)
+                    stream.write(patch)
             running = zlib.crc32(record, zlib.crc32(head, running))
             offset = body + length
         # Footer (opcode, length, summary start, summary offset start, CRC), then the magic.

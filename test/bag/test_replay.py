@@ -97,6 +97,18 @@ def test_replay_equals_the_api_cycle_by_cycle(tmp_path, params_file, mechanism, 
     last = {s.name.split(': ')[1]: s for s in diagnostics[-1][1].status}
     values = {kv.key: kv.value for kv in last['inputs'].values}
     assert values['refused_singular'] == '1' and values['cycles_solved'] == '237'
+    # Each peak: the largest load of the API's cycles, its stamp, and its log time since
+    # the bag's start (its first message, the wrench 0.2 ms before the first cycle).
+    solved = [(stamp, mechanism.solve(lengths, load, platform_wrench_frame='base'))
+              for stamp, lengths, load in (e for e in expected if e)]
+    start = min(log for _, log, _ in messages)
+    for key, pick in (('limb2_actuator_force', lambda s: abs(s.actuator_forces[1])),
+                      ('limb3_revolute_moment', lambda s: np.linalg.norm(s.revolute[2, 3:]))):
+        stamp, best = max(((t, pick(s)) for t, s in solved), key=lambda item: item[1])
+        value, peak_stamp, since = summary.peaks[key]
+        assert value == pytest.approx(best, rel=1e-9)
+        assert peak_stamp == stamp
+        assert since == pytest.approx((stamp + MS // 10 - start) * 1e-9, abs=1e-12)
 
 
 def test_replay_output_storage_can_be_chosen(tmp_path, params_file, mechanism):
@@ -279,3 +291,37 @@ def test_replay_with_inertia_differentiates_the_lengths(tmp_path, params_file):
                                  platform_wrench_frame='base')
         moved = max(moved, float(np.abs(want.actuator_forces - static.actuator_forces).max()))
     assert moved > 0.5  # the inertia terms were really there
+
+
+def test_progress_on_a_terminal_counts_cycles_with_the_rate_and_the_time_left(
+        tmp_path, params_file, mechanism):
+    """The bar as a user sees it: the command's stderr a terminal (a pseudo-terminal)."""
+    import os
+    import pty
+
+    messages, _ = _scenario(mechanism, n=600)
+    source = write_bag(tmp_path / 'in', messages)
+    controller, terminal = pty.openpty()
+    try:
+        run = subprocess.Popen([installed_command('rps-force-replay'), str(source), '--output',
+                                str(tmp_path / 'out'), '--params-file', str(params_file)],
+                               stdout=subprocess.DEVNULL, stderr=terminal)
+        os.close(terminal)
+        shown = b''
+        while True:
+            try:
+                block = os.read(controller, 4096)
+            except OSError:  # the command closed its end
+                break
+            if not block:
+                break
+            shown += block
+        assert run.wait(timeout=120) == 3  # the scenario refuses three cycles
+    finally:
+        os.close(controller)
+    bars = [b for b in shown.decode().split('\r') if b.startswith('replay [')]
+    assert bars, shown
+    assert bars[-1].split(']')[1].split()[:2] == ['100.0%', '600/600']
+    assert 'cycles/s' in bars[-1] and bars[-1].rstrip().endswith('0:00 left')
+    done = [int(b.split(']')[1].split()[1].split('/')[0].replace(',', '')) for b in bars]
+    assert done == sorted(done) and len(done) >= 2  # it moved on before the end

@@ -86,6 +86,7 @@ class ReplaySummary:
     refused: Counter[str] = dataclasses.field(default_factory=Counter)
     wrenches_rejected: Counter[str] = dataclasses.field(default_factory=Counter)
     time_jumps: int = 0
+    condition_number_max: float = math.nan  # over the solved cycles
     # Each load's peak: (value, stamp ns, log time in s since the bag's start).
     peaks: dict[str, tuple[float, int, float]] = dataclasses.field(default_factory=dict)
     # Every solved cycle's loads and every refused cycle's time, for the plot.
@@ -105,6 +106,7 @@ class ReplaySummary:
                + (' (' + ', '.join(f'{n} {r}' for r, n in sorted(self.wrenches_rejected.items()))
                   + ')' if self.wrenches_rejected else ''),
                f'time went backwards {self.time_jumps} times (each time the cycle reset)',
+               f'largest condition number {self.condition_number_max:.4g}',
                f'messages written {sum(self.written.values())} in {self.seconds:.2f} s '
                f'({self.joint_states / max(self.seconds, 1e-9):,.0f} cycles/s)']
         if self.written:
@@ -216,13 +218,14 @@ _CSV_COLUMNS = np.array(list(range(3)) + [
                                   *range(30 + 6 * k, 36 + 6 * k))], dtype=np.intp)
 
 
-def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
+def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any],
            joint_topic: str = '/joint_states', wrench_topic: str = '/platform_wrench',
            storage: str | None = None, csv_stream: IO[str] | None = None,
            progress: IO[str] | None = None, namespace: str = '') -> ReplaySummary:
     """
     Replay a bag through the monitoring cycle into a new bag; return what happened.
 
+    With ``output_path`` None no bag is written: the summary (and the CSV) only.
     Raises :class:`~rps_force_monitor.bag.storage.BagError` for an unusable bag (and then
     leaves no output behind) and :class:`~rps_force_monitor.errors.ConfigError` for bad
     parameters. A bag without the platform wrench topic is replayed when
@@ -243,7 +246,9 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
             del topics['tf']
         if not monitor_config.publish_markers:
             del topics['reaction_markers']
-        output = OutputBag(output_path, storage or source.storage, namespace, topics)
+        output: OutputBag | _NoOutput = (
+            _NoOutput() if output_path is None
+            else OutputBag(output_path, storage or source.storage, namespace, topics))
         meter = _Progress(source.joint_count, progress) if progress is not None else None
         try:
             _run(source, output, cycle, mechanism_config, monitor_config, summary,
@@ -262,7 +267,26 @@ def replay(input_path: Path, output_path: Path, *, params: dict[str, Any],
     return summary
 
 
-def _run(source: InputBag, output: OutputBag, cycle: MonitorCycle,
+class _NoOutput:
+    """Where a replay without an output bag writes: nowhere."""
+
+    path = Path('(none)')
+    counts: dict[str, int] = {}
+
+    def write(self, topic: str, timestamp: int, message: Any) -> None:
+        """Write nothing."""
+
+    def write_cycles(self, times: list[int], columns: list[tuple[str, list[Any]]]) -> None:
+        """Write nothing."""
+
+    def close(self) -> None:
+        """Close nothing."""
+
+    def abort(self) -> None:
+        """Delete nothing."""
+
+
+def _run(source: InputBag, output: OutputBag | _NoOutput, cycle: MonitorCycle,
          mechanism_config: MechanismConfig, monitor_config: MonitorConfig,
          summary: ReplaySummary, csv_stream: IO[str] | None, progress: _Progress | None,
          node_name: str) -> None:
@@ -390,7 +414,7 @@ _PROBLEMS = {inputs.NON_FINITE: WrenchProblem.NON_FINITE,
 class _Reports:
     """/diagnostics every diagnostics_period of log time, as a node on the bag's /clock."""
 
-    def __init__(self, output: OutputBag, types: Any, monitor_config: MonitorConfig,
+    def __init__(self, output: OutputBag | _NoOutput, types: Any, monitor_config: MonitorConfig,
                  mechanism_config: MechanismConfig, node_name: str, period: int) -> None:
         self.output, self.types, self.period = output, types, period
         self.config, self.limit = monitor_config, mechanism_config.condition_number_limit
@@ -469,7 +493,7 @@ class _Reports:
 class _ChunkWriter:
     """Write the outputs of a chunk's solved cycles, each topic's bytes made in bulk."""
 
-    def __init__(self, output: OutputBag, cycle: MonitorCycle, config: MonitorConfig,
+    def __init__(self, output: OutputBag | _NoOutput, cycle: MonitorCycle, config: MonitorConfig,
                  wire: OutputWire, loads: LoadWire, tf_wire: TfWire | None,
                  summary: ReplaySummary) -> None:
         self.output, self.cycle, self.config = output, cycle, config
@@ -545,6 +569,10 @@ def _account(summary: ReplaySummary, chunk: _Chunk) -> None:
     summary.joint_states += int(np.count_nonzero(chunk.is_joint))
     summary.wrenches += len(chunk.wrench_rows)
     summary.solved += len(chunk.solved)
+    if len(chunk.rows):
+        top = float(np.max(chunk.rows[:, CONDITION]))
+        summary.condition_number_max = top if math.isnan(summary.condition_number_max) else max(
+            summary.condition_number_max, top)
     summary.refused.update(r.value for r in chunk.refusals)
     summary.wrenches_rejected.update(_PROBLEMS[c].value for c in chunk.problems.tolist() if c)
 

@@ -111,6 +111,19 @@ def test_replay_equals_the_api_cycle_by_cycle(tmp_path, params_file, mechanism, 
         assert since == pytest.approx((stamp + MS // 10 - start) * 1e-9, abs=1e-12)
 
 
+def test_a_replay_without_an_output_bag_gives_the_same_summary(tmp_path, params_file,
+                                                                mechanism):
+    messages, expected = _scenario(mechanism, n=80)
+    source = write_bag(tmp_path / 'in', messages)
+    before = sorted(tmp_path.iterdir())
+    summary = replay(source, None, params=read_params_file(params_file))
+    assert sorted(tmp_path.iterdir()) == before and summary.written == {}
+    assert summary.joint_states == 80 and summary.solved == 77
+    worst = max(mechanism.solve(lengths, load, platform_wrench_frame='base').condition_number
+                for _, lengths, load in (e for e in expected if e))
+    assert summary.condition_number_max == pytest.approx(worst, rel=1e-9)
+
+
 def test_replay_output_storage_can_be_chosen(tmp_path, params_file, mechanism):
     messages, _ = _scenario(mechanism, n=20)
     source = write_bag(tmp_path / 'in', messages, storage='sqlite3')

@@ -111,8 +111,8 @@ def test_replay_equals_the_api_cycle_by_cycle(tmp_path, params_file, mechanism, 
         assert since == pytest.approx((stamp + MS // 10 - start) * 1e-9, abs=1e-12)
 
 
-def test_a_replay_without_an_output_bag_gives_the_same_summary(tmp_path, params_file,
-                                                                mechanism):
+def test_a_replay_without_an_output_bag_gives_the_same_summary(
+        tmp_path, params_file, mechanism):
     messages, expected = _scenario(mechanism, n=80)
     source = write_bag(tmp_path / 'in', messages)
     before = sorted(tmp_path.iterdir())

@@ -310,15 +310,15 @@ def _run(source: InputBag, output: OutputBag | _NoOutput, cycle: MonitorCycle,
     store = typestore()
 
     def decoded(raw: bytes, msgtype: str) -> Any:
-        return store.deserialize_cdr(raw, msgtype)
+        try:
+            return store.deserialize_cdr(raw, msgtype)
+        except UNREADABLE as err:  # the bytes', not the decoder's: the bag is damaged
+            raise BagError(f'input bag {str(source.path)!r} is corrupt: '
+                           f'{" ".join(str(err).split()) or type(err).__name__}') from err
 
     cycles = 0
     for chunk in source.chunks(min(CHUNK, max(CHUNK_MIN, source.message_count // 32))):
-        try:
-            events, values = _events(cycle, chunk, decoded)
-        except UNREADABLE as err:
-            raise BagError(f'input bag {str(source.path)!r} is corrupt: '
-                           f'{" ".join(str(err).split()) or type(err).__name__}') from err
+        events, values = _events(cycle, chunk, decoded)
         jumps_before = cycle.time_jumps
         verdicts, out = cycle.prepare_events(events, values)
         prepared, rows, status = cycle.solve_events(events, verdicts, out)
@@ -527,9 +527,9 @@ class _ChunkWriter:
             encoded = iter(self.tf_wire.encode_batch(stamps[due], transform_values_many(
                 self.cycle.mechanism.geometry, lengths[due], rows[due])))
             topics.append(('tf', [next(encoded) if d else None for d in due.tolist()]))
-        self.output.write_cycles(times, topics)
         if self.types is not None:  # as the node draws them; serialised one by one
-            self._markers(chunk, solved, rows, times)
+            topics.append(('reaction_markers', self._markers(chunk, solved, rows)))
+        self.output.write_cycles(times, topics)
 
     def _outputs(self, stamps: IntArray, values: FloatArray, measured: npt.NDArray[np.bool_],
                  rows: FloatArray) -> list[tuple[str, list[bytes]]]:
@@ -550,19 +550,21 @@ class _ChunkWriter:
                                               for m in measured.tolist()]))
         return merged
 
-    def _markers(self, chunk: _Chunk, solved: npt.NDArray[np.intp], rows: FloatArray,
-                 times: list[int]) -> None:
+    def _markers(self, chunk: _Chunk, solved: npt.NDArray[np.intp],
+                 rows: FloatArray) -> list[bytes]:
         config, geometry, types = self.config, self.cycle.mechanism.geometry, self.types
         assert types is not None
         frame = pose_frame(config.frame_prefix, config.base_frame)
+        markers = []
         for j, k in enumerate(solved.tolist()):
             stamp = int(chunk.events[k, 1])
             v = chunk.values[k].tolist()
             measured = chunk.events[k, 0] == inputs.JOINTS_WITH_VELOCITIES
             outcome = Solved(stamp, (v[0], v[1], v[2]), (v[3], v[4], v[5]) if measured else None,
                              Solution(chunk.out[k, :3], rows[j]))
-            self.output.write('reaction_markers', times[j], marker_array(
-                types, stamp, frame, marker_contents(geometry, outcome, config.marker_scale)))
+            markers.append(serialise(marker_array(types, stamp, frame, marker_contents(
+                geometry, outcome, config.marker_scale))))
+        return markers
 
 
 def _account(summary: ReplaySummary, chunk: _Chunk) -> None:

@@ -20,8 +20,9 @@ class ReplaySeries:
 
     Times are seconds of log time since the bag's start (``start_ns``), as a bag viewer
     shows them. Loads are :data:`~rps_force_monitor.monitoring.diagnostics.LOAD_KEYS`
-    in order, as float32: a million cycles take 72 MB. Chunks are appended as the replay
-    streams and joined once, when read.
+    in order, and the signed actuator forces, as float32: with the times, 92 bytes a
+    solved cycle (92 MB for a million). Chunks are appended as the replay streams and
+    joined once, when read.
     """
 
     start_ns: int = 0

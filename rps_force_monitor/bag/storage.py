@@ -283,22 +283,6 @@ class InputBag:
                                f'{connection.msgcount} {connection.topic} messages, its storage '
                                f'gave {counts[connection.id]}')
 
-    def messages(self) -> Iterator[tuple[str, int, Any]]:
-        """Yield (topic, log time ns, message) in the bag's order; raise BagError if damaged."""
-        store = typestore()
-        for chunk in self.chunks(1024):
-            joints, wrenches = iter(chunk.joint_states), iter(chunk.wrenches)
-            for flag, timestamp in zip(chunk.is_joint.tolist(), chunk.log_times.tolist()):
-                topic, msgtype = ((self.joint_topic, JOINT_STATE) if flag
-                                  else (self.wrench_topic, WRENCH_STAMPED))
-                raw = next(joints) if flag else next(wrenches)
-                try:
-                    message = store.deserialize_cdr(raw, msgtype)
-                except UNREADABLE as err:
-                    raise BagError(f'input bag {str(self.path)!r} is corrupt: {_reason(err)}') \
-                        from err
-                yield topic, timestamp, message
-
 
 @dataclasses.dataclass(frozen=True)
 class RawChunk:
@@ -375,27 +359,31 @@ class OutputBag:
         Write many cycles' messages, cycle by cycle in ``columns`` order; None: no message.
 
         ``columns`` are (topic, one message per cycle); each cycle's are logged at its
-        time in ``times``. The messages go to rosbags' storage writer directly: the
-        checks ``Writer.write`` repeats for every message (the bag is open, the
-        connection is one of its own, no per-message compression) hold for every
-        connection made here, and its count per connection is kept in bulk.
+        time in ``times``, which never decrease. The messages go to rosbags' storage
+        writer directly, and what ``Writer.write`` keeps for the metadata (the count
+        per connection, the first and last log time) is kept here a chunk at a time:
+        its checks (the bag open, the connection one of its own, no per-message
+        compression) hold for every connection made here.
         """
+        if not times:
+            return
         writer = self._writer
         assert writer.storage is not None, 'the bag is open'
         store = writer.storage.write
-        pairs = [(self._connections[topic][0], data) for topic, data in columns]
-        j, log_time, topic = 0, 0, ''
+        pairs = [(topic, self._connections[topic][0], data) for topic, data in columns]
+        log_time, topic = 0, ''
         try:
             for j, log_time in enumerate(times):
-                for connection, data in pairs:
+                for topic, connection, data in pairs:
                     message = data[j]
                     if message is not None:
                         store(connection, log_time, message)
         except (WriterError, OSError, sqlite3.Error, struct.error) as err:
-            topic = next((t for t, data in columns if data[j] is not None), '')
             raise BagError(f'output bag {str(self.path)!r} cannot be written: {topic} at '
                            f'{log_time} ns: {err}') from err
-        for (topic, data), (connection, _) in zip(columns, pairs):
+        writer.min_timestamp = min(writer.min_timestamp, times[0])
+        writer.max_timestamp = max(writer.max_timestamp, times[-1])
+        for topic, connection, data in pairs:
             written = len(data) - data.count(None)
             writer.counts[connection.id] += written
             self.counts[topic] += written

@@ -61,8 +61,7 @@ class WrenchConditioner:
 
     def record_many(self, frames: list[str], readings: list[Wrench]) -> None:
         """Keep readings taken, in order: only the last ``zero_wrench_samples`` stay."""
-        keep = self._readings.maxlen or 0
-        self._readings.extend(zip(frames[-keep:], readings[-keep:]))
+        self._readings.extend(zip(frames, readings))
 
     def bias_from_readings(self) -> tuple[Wrench, str]:
         """

@@ -203,7 +203,8 @@ class MonitorCycle:
             length_offsets=config.length_offsets, bias=bias,
             bias_frame=self._frame_names.index(bias_frame)
             if bias_frame in self._frame_names else -1,
-            timeout_ns=int(round(config.wrench_timeout * 1e9)),
+            # At most 2**62 ns (146 years): stamp - timeout stays within int64.
+            timeout_ns=min(int(round(config.wrench_timeout * 1e9)), 2**62),
             wrench_required=config.platform_wrench_required, inertia=config.inertia_enabled)
 
     def reset(self) -> None:
@@ -256,7 +257,7 @@ class MonitorCycle:
         if verdicts[:, 2].any():
             self.mechanism.reset()
         taken = np.flatnonzero((events[:, 0] == inputs.WRENCH) & (verdicts[:, 0] == inputs.TAKEN))
-        taken = taken[-self.config.zero_wrench_samples:]
+        taken = taken[-self.config.zero_wrench_samples:]  # all the deque keeps
         self.wrench_conditioner.record_many([self._frame_names[c] for c in events[taken, 2]],
                                             [tuple(r) for r in values[taken].tolist()])
         return verdicts, out
@@ -375,37 +376,3 @@ class MonitorCycle:
         """Run one whole cycle: check, pair, solve."""
         prepared = self.prepare(message)
         return prepared if isinstance(prepared, Refused) else self.solve(prepared)
-
-    def solve_many(self, prepared: Sequence[Prepared]) -> list[Outcome]:
-        """
-        Solve many prepared cycles with the vectorised batch path (the replay's way).
-
-        Cycles are grouped by the frame their wrench came in; the results come back in
-        the order given. Each agrees with :meth:`solve` to rounding: both paths end
-        forward kinematics at the same pose.
-        """
-        outcomes: list[Outcome | None] = [None] * len(prepared)
-        groups: dict[tuple[str, bool], list[int]] = {}
-        for k, item in enumerate(prepared):
-            key = (item.platform_wrench_frame, item.platform_wrench is not None)
-            groups.setdefault(key, []).append(k)
-        for (frame, has_wrench), members in groups.items():
-            lengths = np.array([prepared[k].lengths for k in members], dtype=float)
-            wrenches = (np.array([prepared[k].platform_wrench for k in members], dtype=float)
-                        if has_wrench else None)
-            moving = prepared[members[0]].leg_rates is not None
-            batch = self.mechanism.solve_batch(
-                lengths, wrenches, platform_wrench_frame=frame,
-                leg_rates=np.array([prepared[k].leg_rates for k in members]) if moving else None,
-                leg_accelerations=(np.array([prepared[k].leg_accelerations for k in members])
-                                   if moving else None))
-            for row, k in enumerate(members):
-                item = prepared[k]
-                status = SampleStatus(int(batch.status[row]))
-                if status != SampleStatus.OK:
-                    outcomes[k] = Refused(item.stamp_ns, SAMPLE_REFUSALS[status],
-                                          f'batch status {status.name.lower()}')
-                    continue
-                outcomes[k] = Solved(item.stamp_ns, item.positions, item.velocities,
-                                     batch.solution(row))
-        return outcomes  # type: ignore[return-value]

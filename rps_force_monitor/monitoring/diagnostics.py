@@ -79,15 +79,17 @@ def load_magnitudes(solution: Solution) -> list[float]:
     """
     Return the load magnitudes of one cycle, 18 in :data:`LOAD_KEYS` order.
 
-    Forces and moments are vector norms (the actuator force its absolute value);
-    the P force has no w component and the R moment no u component. Plain floats
-    from one ``tolist`` of the solution's row: for 18 numbers, faster than NumPy's
-    per-call cost, and the node does this every cycle.
+    Forces and moments are vector norms, ``sqrt(x*x + y*y + z*z)`` in that order (the
+    actuator force its absolute value); the P force has no w component and the R
+    moment no u component. Plain floats from one ``tolist`` of the solution's row: for
+    18 numbers, faster than NumPy's per-call cost, and the node does this every cycle.
+    The same arithmetic as :func:`load_magnitudes_many`, so that the node and the
+    replay agree to the bit.
     """
     r = solution.row.tolist()
-    hypot = math.hypot
-    return [abs(r[0]), abs(r[1]), abs(r[2])] + [hypot(r[k], r[k + 1], r[k + 2])
-                                                for k in range(3, 48, 3)]
+    sqrt = math.sqrt
+    return [abs(r[0]), abs(r[1]), abs(r[2])] + [
+        sqrt(r[k] * r[k] + r[k + 1] * r[k + 1] + r[k + 2] * r[k + 2]) for k in range(3, 48, 3)]
 
 
 def load_magnitudes_many(rows: FloatArray) -> FloatArray:
@@ -95,7 +97,8 @@ def load_magnitudes_many(rows: FloatArray) -> FloatArray:
     loads = np.empty((len(rows), len(LOAD_KEYS)))
     loads[:, :3] = np.abs(rows[:, :3])
     vectors = rows[:, 3:48].reshape(len(rows), 15, 3)
-    loads[:, 3:] = np.sqrt(np.einsum('nij,nij->ni', vectors, vectors))
+    x, y, z = vectors[:, :, 0], vectors[:, :, 1], vectors[:, :, 2]
+    loads[:, 3:] = np.sqrt(x * x + y * y + z * z)
     return loads
 
 
@@ -216,8 +219,9 @@ class MonitorDiagnostics:
             self._wrench_problems[problem] += 1
             self.wrench_problems_total[problem] += 1
 
-    def record_cycle(self, outcome: Outcome, now_ns: int) -> None:
-        """Count one joint_states message and its outcome."""
+    def record_cycle(self, outcome: Outcome, now_ns: int,
+                     loads: list[float] | None = None) -> None:
+        """Count one joint_states message and its outcome (``loads``: its load_magnitudes)."""
         self._joints += 1
         self._last_joint_ns = now_ns
         if isinstance(outcome, Refused):
@@ -231,7 +235,7 @@ class MonitorDiagnostics:
         self._max_condition = condition if math.isnan(self._max_condition) else max(
             self._max_condition, condition)
         period, peaks = self._period_peaks, self._peaks
-        for k, value in enumerate(load_magnitudes(outcome.solution)):
+        for k, value in enumerate(loads or load_magnitudes(outcome.solution)):
             if value > period[k]:
                 period[k] = value
             if value > peaks[k]:

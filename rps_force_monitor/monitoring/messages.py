@@ -86,8 +86,9 @@ def time_of(time_type: Any, stamp: int) -> Any:
 
 def joint_state_input(msg: Any) -> JointStateInput:
     """Read a sensor_msgs/JointState."""
-    return JointStateInput(stamp_ns(msg.header.stamp), list(msg.name), list(msg.position),
-                           list(msg.velocity))
+    # The message's own sequences, not copies: the cycle only reads them, before the
+    # message goes.
+    return JointStateInput(stamp_ns(msg.header.stamp), msg.name, msg.position, msg.velocity)
 
 
 def wrench_input(msg: Any) -> WrenchInput:

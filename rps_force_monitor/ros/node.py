@@ -45,7 +45,6 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rps_force_monitor.cli.arguments import UsageError
 from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
-from rps_force_monitor.core.results import Solution
 from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
 from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved
@@ -184,8 +183,8 @@ class _LoadOutputs:
     def _count(self) -> None:
         self.wanted = bool(self.overload.subscriptions or self.peak.subscriptions)
 
-    def publish(self, solution: Solution, config: MonitorConfig, rated: bool) -> None:
-        fraction = peak_load_fraction(load_magnitudes(solution), config) if rated else 0.0
+    def publish(self, loads: list[float], config: MonitorConfig, rated: bool) -> None:
+        fraction = peak_load_fraction(loads, config) if rated else 0.0
         overload, peak = self.wire.encode(fraction, config.load_error_fraction)
         if self.overload.subscriptions:
             self._publish_overload(overload)
@@ -724,13 +723,15 @@ class ForceMonitorNode(LifecycleNode):
         except RpsForceMonitorError as err:  # never expected: the cycle returns refusals
             self.get_logger().error(f'joint_states: {err}', throttle_duration_sec=1.0)
             return
+        magnitudes = None
         if isinstance(outcome, Solved):  # publish first: the bookkeeping can wait
+            magnitudes = load_magnitudes(outcome.solution)  # for the loads and diagnostics
             if self._active:
                 outputs, loads = self.outputs, self.loads
                 if outputs is not None and outputs.wanted:
                     outputs.publish(outcome)
                 if loads is not None and loads.wanted:
-                    loads.publish(outcome.solution, cycle.config, self._rated)
+                    loads.publish(magnitudes, cycle.config, self._rated)
                 if self.tf is not None and self.config is not None and self.config.publish_tf:
                     self.tf.publish(outcome, cycle.mechanism)
                 if self.marker_publisher is not None:
@@ -739,7 +740,7 @@ class ForceMonitorNode(LifecycleNode):
             self.get_logger().warning(f'cycle refused ({outcome.reason.value}): '
                                       f'{outcome.detail}', throttle_duration_sec=1.0)
         diagnostics.time_jumps = cycle.time_jumps
-        diagnostics.record_cycle(outcome, self._now_ns())
+        diagnostics.record_cycle(outcome, self._now_ns(), magnitudes)
 
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""

@@ -97,6 +97,13 @@ def test_replay_equals_the_api_cycle_by_cycle(tmp_path, params_file, mechanism, 
     last = {s.name.split(': ')[1]: s for s in diagnostics[-1][1].status}
     values = {kv.key: kv.value for kv in last['inputs'].values}
     assert values['refused_singular'] == '1' and values['cycles_solved'] == '237'
+    # The metadata's span is the outputs': from the first cycle's log time to the last
+    # message's (the final report, at the last input's log time).
+    from rosbags.rosbag2 import Reader
+    with Reader(tmp_path / 'out') as reader:
+        logged = [log for _, log, _ in reader.messages()]
+        assert reader.start_time == min(logged) == expected[0][0] + MS // 10
+        assert reader.end_time == max(logged) + 1 == max(log for _, log, _ in messages) + 1
     # Each peak: the largest load of the API's cycles, its stamp, and its log time since
     # the bag's start (its first message, the wrench 0.2 ms before the first cycle).
     solved = [(stamp, mechanism.solve(lengths, load, platform_wrench_frame='base'))

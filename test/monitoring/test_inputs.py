@@ -170,3 +170,19 @@ def test_leg_rates_are_backward_differences_through_the_low_pass():
         np.testing.assert_allclose(prepared.leg_rates, rate, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(prepared.leg_accelerations, acceleration, rtol=1e-12,
                                    atol=1e-9)
+
+
+@pytest.mark.parametrize('stamp', [-5 * 10**18 // 2, 0, 1_718_000_000 * 10**9])
+def test_a_timeout_of_centuries_keeps_every_wrench_fresh(stamp):
+    """``wrench_timeout`` has no maximum: 1e10 s (past int64 in ns) still means fresh."""
+    config = MonitorConfig(wrench_timeout=1e10)
+    one = MonitorCycle(Mechanism(PAPER), config)
+    one.on_wrench(WrenchInput(stamp - 10**15, 'platform', (0.0, 0.0, -5.0), (0.0, 0.0, 0.0)))
+    prepared = one.prepare(JointStateInput(stamp, JOINTS, (0.35, 0.35, 0.35)))
+    assert isinstance(prepared, Prepared) and prepared.platform_wrench == (0, 0, -5.0, 0, 0, 0)
+    bulk = MonitorCycle(Mechanism(PAPER), config)
+    events = np.array([[inputs.WRENCH, stamp - 10**15, bulk.frame_code('platform')],
+                       [inputs.JOINTS, stamp, inputs.PREPARED]], dtype=np.int64)
+    values = np.array([[0.0, 0.0, -5.0, 0.0, 0.0, 0.0], [0.35, 0.35, 0.35, 0.0, 0.0, 0.0]])
+    verdicts, _ = bulk.prepare_events(events, values)
+    assert verdicts[1, 0] == inputs.PREPARED and verdicts[1, 1] == inputs.FRAME_PLATFORM

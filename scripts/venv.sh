@@ -17,8 +17,9 @@ ensure_venv() {  # ensure_venv EXTRAS
     # a second with the cache warm), so that no command or test pays for it later.
     "$VENV/bin/python" -c 'import sys
 from rps_force_monitor import Mechanism
+from rps_force_monitor.monitoring.cycle import warm_up
 from rps_force_monitor.params.share import share_directory
-seconds = Mechanism.from_params_file(share_directory() / "config" / "paper_3rps.yaml").warm_up()
+seconds = warm_up(Mechanism.from_params_file(share_directory() / "config" / "paper_3rps.yaml"))
 print(f"compiled kernels ready in {seconds:.1f} s", file=sys.stderr)'
 }
 _pip() {  # quiet pip; drop the warnings about absent local index folders some hosts configure

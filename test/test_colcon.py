@@ -32,8 +32,9 @@ def workspace(tmp_path_factory):
     # wait for the node.
     warm = subprocess.run(_in_workspace(ws, (
         'python3 -c "from rps_force_monitor import Mechanism; '
+        'from rps_force_monitor.monitoring.cycle import warm_up; '
         'from rps_force_monitor.params.share import share_directory as s; '
-        "Mechanism.from_params_file(s() / 'config' / 'paper_3rps.yaml').warm_up()\"")),
+        "warm_up(Mechanism.from_params_file(s() / 'config' / 'paper_3rps.yaml'))\"")),
         capture_output=True, text=True, timeout=900, check=False, cwd=ws, env=_venv_path())
     assert warm.returncode == 0, warm.stderr
     return ws

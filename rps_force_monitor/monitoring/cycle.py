@@ -30,7 +30,7 @@ from rps_force_monitor.monitoring.conditioning import WrenchConditioner
 from rps_force_monitor.params.records import MonitorConfig
 
 __all__ = ['INPUT_REFUSALS', 'JointStateInput', 'MonitorCycle', 'Prepared', 'Refusal', 'Refused',
-           'SAMPLE_REFUSALS', 'Solved', 'WrenchInput', 'WrenchProblem']
+           'SAMPLE_REFUSALS', 'Solved', 'WrenchInput', 'WrenchProblem', 'warm_up']
 
 
 class Refusal(enum.Enum):
@@ -129,6 +129,16 @@ SAMPLE_REFUSALS = {
 }
 
 
+def warm_up(mechanism: Mechanism, *, batch: bool = True) -> float:
+    """
+    Compile every kernel a monitor runs, or load them from the cache; return the seconds.
+
+    The mechanism's (:meth:`Mechanism.warm_up`; ``batch`` as there) and the input
+    step's (:func:`~rps_force_monitor.monitoring.inputs.warm_up`).
+    """
+    return mechanism.warm_up(batch=batch) + inputs.warm_up()
+
+
 class MonitorCycle:
     """
     Turn input messages into solved cycles or refusals, one joint_states at a time.
@@ -170,8 +180,7 @@ class MonitorCycle:
         self._verdict = np.zeros((1, 3), dtype=np.int64)
         self._out = np.zeros((1, inputs.OUT_FLOATS))
         self.retune(config)
-        # Compile (or load) the input step now, not at the first message: no events.
-        self._inputs.run(self._event[:0], self._values[:0], self._verdict[:0], self._out[:0])
+        inputs.warm_up()  # compiled (or loaded) now, not at the first message
         # The joint names of the last joint_states that had them all, and where they were.
         self._names_seen: list[str] | None = None
         self._picked: list[int] = []

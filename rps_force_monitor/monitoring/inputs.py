@@ -35,6 +35,7 @@ jump: the leg rates restart and a held wrench from the abandoned future is dropp
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -44,7 +45,7 @@ from rps_force_monitor.core.screws import FloatArray
 __all__ = ['EVENT_FLOATS', 'FRAME_BASE', 'FRAME_NONE', 'FRAME_PLATFORM', 'JOINTS',
            'JOINTS_WITH_VELOCITIES', 'MISMATCHED_ARRAYS', 'MISSING_JOINT', 'NO_WRENCH',
            'NON_FINITE', 'NON_FINITE_INPUT', 'OUT_FLOATS', 'PREPARED', 'STALE_WRENCH', 'TAKEN',
-           'UNKNOWN_FRAME', 'WRENCH', 'FRAME_COLUMNS', 'InputState', 'run_events']
+           'UNKNOWN_FRAME', 'WRENCH', 'FRAME_COLUMNS', 'InputState', 'run_events', 'warm_up']
 
 # Event kinds.
 WRENCH = 0
@@ -236,6 +237,16 @@ def run_events(events: np.ndarray, values: FloatArray, settings: FloatArray,
         else:
             _joint_event(kind, stamp, code, values[k], settings, state, memory, verdicts[k],
                          out[k])
+
+
+def warm_up() -> float:
+    """Compile :func:`run_events`, or load it from the cache; return the seconds it took."""
+    start = time.perf_counter()
+    run_events(np.zeros((0, 3), dtype=np.int64), np.zeros((0, EVENT_FLOATS)),
+               np.zeros(SETTINGS), np.zeros((1, FRAME_COLUMNS)),
+               np.zeros(STATE_INTS, dtype=np.int64), np.zeros(STATE_FLOATS),
+               np.zeros((0, 3), dtype=np.int64), np.zeros((0, OUT_FLOATS)))
+    return time.perf_counter() - start
 
 
 class InputState:

@@ -25,6 +25,7 @@ import numpy as np
 
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.core.mechanism import Mechanism
+from rps_force_monitor.monitoring.cycle import warm_up
 from rps_force_monitor.monitoring.messages import REACTION_TOPICS, stamp_ns, time_of
 from rps_force_monitor.params.share import share_directory
 
@@ -102,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     # Compile the kernels into their cache now (the first run after an install takes tens
     # of seconds), so that the monitor starts from the cache within the wait below.
     print('rps-force-demo: preparing the compiled kernels', flush=True)
-    seconds = mechanism.warm_up(batch=False)
+    seconds = warm_up(mechanism, batch=False)
     if seconds > 2.0:
         print(f'rps-force-demo: compiled them in {seconds:.0f} s, once for this install',
               flush=True)

@@ -47,7 +47,7 @@ from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
 from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
-from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved
+from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved, warm_up
 from rps_force_monitor.monitoring.diagnostics import (
     JOINT_LOADS, Level, load_magnitudes, MonitorDiagnostics, peak_load_fraction, StatusReport)
 from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
@@ -531,7 +531,7 @@ class ForceMonitorNode(LifecycleNode):
         mechanism = Mechanism(mechanism_config)
         # Compile (or load from the cache) before subscribing: no cycle pays for it, and no
         # input queues up behind it.
-        ready = mechanism.warm_up(batch=False)
+        ready = warm_up(mechanism, batch=False)
         cache = cache_directory()
         self.get_logger().info(f'compiled kernels ready in {ready:.2f} s ' + (
             f'(cache {cache})' if cache else '(no cache: compiled in memory)'))

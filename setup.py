@@ -11,6 +11,8 @@ LINT = [
     'flake8-docstrings', 'flake8-class-newline', 'flake8-deprecated', 'flake8-blind-except',
 ]
 
+FLEET = ['ray[default]>=2.9,<3', 'pyarrow>=14', 'matplotlib>=3.6']
+
 setup(
     name=package_name,
     version='0.1.0',
@@ -32,9 +34,12 @@ setup(
         # A ROS user has these from their distribution; on a bare machine, PyPI has them.
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
         'plot': ['matplotlib>=3.6'],
+        # rps-force-fleet: Ray for a cluster, pyarrow for fleet.parquet, matplotlib for
+        # fleet.png. Ray 2.x has cp311 wheels.
+        'fleet': FLEET,
         'test': ['pytest>=7', 'scipy>=1.10', 'mypy>=1.8', 'colcon-common-extensions',
                  'matplotlib>=3.6', 'mcap>=1.1', 'mcap-ros2-support>=0.5',
-                 'pin>=3'] + LINT,  # pin: Pinocchio, the independent dynamics reference
+                 'pin>=3'] + LINT + FLEET,  # pin: Pinocchio, the dynamics reference
     },
     zip_safe=True,
     maintainer='rps_force_monitor maintainers',
@@ -47,6 +52,7 @@ setup(
             'rps-bag-play = rps_force_monitor.bridge.bag_tools:play_main',
             'rps-bag-record = rps_force_monitor.bridge.bag_tools:record_main',
             'rps-force-demo = rps_force_monitor.ros.demo:main',
+            'rps-force-fleet = rps_force_monitor.fleet.cli:main',
             'rps-force-monitor = rps_force_monitor.ros.node:main',
             'rps-force-replay = rps_force_monitor.bag.replay:main',
             'rps-force-solve = rps_force_monitor.cli.solve:main',

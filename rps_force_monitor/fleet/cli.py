@@ -67,8 +67,8 @@ def _parser() -> ArgumentParser:
     parser.add_argument('--params-file', metavar='FILE', type=Path,
                         help='ROS 2 parameters file (default: the installed paper_3rps.yaml)')
     parser.add_argument('--joint-states-topic', default='/joint_states', metavar='TOPIC',
-                        help="default /joint_states; a bag without it whose one topic ending "
-                             "in its name is NS/joint_states is read there, in namespace NS")
+                        help='default /joint_states; a bag without it whose one topic ending '
+                             'in its name is NS/joint_states is read there, in namespace NS')
     parser.add_argument('--platform-wrench-topic', default='/platform_wrench', metavar='TOPIC')
     parser.add_argument('--storage', choices=sorted(STORAGES),
                         help="output storage (default: each input's)")
@@ -234,8 +234,8 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
                    warn_fraction=monitor.load_warn_fraction,
                    error_fraction=monitor.load_error_fraction)
     except ImportError:
-        print("WARNING: fleet.png not drawn: matplotlib is not installed (pip install "
-              "'rps_force_monitor[fleet]')", file=sys.stderr)
+        print('WARNING: fleet.png not drawn: matplotlib is not installed (pip install '
+              '"rps_force_monitor[fleet]")', file=sys.stderr)
     mine = [rows[str(b.path)] for b in work.bags]
     statuses = Counter(str(r.get('status')) for r in mine)
     if not args.quiet:

@@ -82,7 +82,7 @@ def draw_fleet(rows: Sequence[Row], path: Path, *, warn_fraction: float,
     axes = figure.add_subplot()
     top = max(1.2 * error_fraction, float(np.nanmax(values)) if np.isfinite(values).any()
               else 1.0) if rated else 1.0
-    shown = np.ma.masked_invalid(values) if len(labels) else np.ma.masked_all((1, len(keys)))
+    shown = np.ma.masked_invalid(values if len(labels) else np.full((1, len(keys)), np.nan))
     image = axes.imshow(shown, aspect='auto', cmap='inferno_r', vmin=0.0, vmax=top,
                         interpolation='nearest')
     axes.set_xticks(range(len(keys)), [k.replace('_', ' ') for k in keys], rotation=60,
@@ -94,7 +94,8 @@ def draw_fleet(rows: Sequence[Row], path: Path, *, warn_fraction: float,
         for fraction, style in ((warn_fraction, '--'), (error_fraction, '-')):
             bar.ax.axhline(fraction, color='tab:blue', linestyle=style, linewidth=2)
         ticks = sorted({0.0, warn_fraction, error_fraction, round(top, 2)})
-        names = {warn_fraction: f'warn {warn_fraction:g}', error_fraction: f'error {error_fraction:g}'}
+        names = {warn_fraction: f'warn {warn_fraction:g}',
+                 error_fraction: f'error {error_fraction:g}'}
         bar.set_ticks(ticks, labels=[names.get(t, f'{t:g}') for t in ticks])
         for i, j in zip(*np.nonzero(np.nan_to_num(values, nan=-1.0) > error_fraction)):
             axes.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor='tab:blue',

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 import concurrent.futures as cf
+import logging
 import math
 import multiprocessing
 import os
@@ -116,7 +117,7 @@ def run_ray(tasks: Sequence[BagTask], address: str, on_row: OnRow,
     if not ray.is_initialized():
         ray.init(address=None if address == 'auto' else address,
                  runtime_env={'env_vars': {'NUMBA_NUM_THREADS': '1'}},
-                 log_to_driver=False, logging_level='warning', configure_logging=True)
+                 log_to_driver=False, logging_level=logging.WARNING)
         started = True
     remote = ray.remote(num_cpus=1, max_retries=1)(run_bag)
     pending: dict[Any, BagTask] = {}

@@ -50,7 +50,7 @@ _TYPES = dict(COLUMNS)
 
 
 def time_above(solved_t: np.ndarray, refused_t: np.ndarray, loads: np.ndarray,
-               limits: Sequence[float]) -> list[float | None]:
+               limits: Sequence[float | None]) -> list[float | None]:
     """
     Return, for each load, the seconds its solved cycles spent above its limit.
 
@@ -71,8 +71,10 @@ def time_above(solved_t: np.ndarray, refused_t: np.ndarray, loads: np.ndarray,
     holds[order] = np.append(periods, last)
     solved_holds = holds[:len(solved_t)]
     values = np.asarray(loads, dtype=np.float64)
-    return [None if limit is None else float(np.sum(solved_holds[values[:, k] > limit]))
-            for k, limit in enumerate(limits)]
+    above: list[float | None] = [
+        None if limit is None else float(np.sum(solved_holds[values[:, k] > limit]))
+        for k, limit in enumerate(limits)]
+    return above
 
 
 def summary_columns(summary: ReplaySummary) -> Row:

@@ -103,8 +103,8 @@ def run_bag(task: BagTask) -> Row:
     except (RpsForceMonitorError, OSError) as err:  # BagError, ConfigError among them
         row.update(status=STATUS_ERROR, error=_one_line(err))
     except Exception as err:  # noqa: B902 (a fault stays the bag's: the others go on)
-        row.update(status=STATUS_ERROR, error=f'unexpected {type(err).__name__}: '
-                                               f'{_one_line(err)}')
+        reason = f'unexpected {type(err).__name__}: {_one_line(err)}'
+        row.update(status=STATUS_ERROR, error=reason)
     row['replay_s'] = time.monotonic() - started
     return row
 
@@ -121,10 +121,10 @@ def _replay(task: BagTask, row: Row) -> Row:
     if start is not None:
         row['start_s'] = start * 1e-9
         row['end_s'] = end * 1e-9 if end is not None else None
-    arguments: dict[str, Any] = dict(
-        params=options.params, joint_topic=joint_topic, wrench_topic=wrench_topic,
-        storage=options.storage,
-        namespace=namespace if options.namespace is None else options.namespace)
+    arguments: dict[str, Any] = {
+        'params': options.params, 'joint_topic': joint_topic, 'wrench_topic': wrench_topic,
+        'storage': options.storage,
+        'namespace': namespace if options.namespace is None else options.namespace}
     if task.output is None:
         summary = replay(path, None, **arguments)
         return summary_columns(summary)

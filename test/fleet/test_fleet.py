@@ -1,0 +1,160 @@
+"""
+``rps-force-fleet`` over bags the tests write, its table checked against replay() of each.
+
+The command runs as installed, in a subprocess; the Ray test runs the same executor
+in-process on a local two-CPU Ray.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import shutil
+import subprocess
+
+from bag_helpers import damage, read_bag, storage_file, WRENCH, write_bag
+from fleet_helpers import assert_row, expected_row, scenario
+from helpers import installed_command
+import pytest
+from rps_force_monitor.fleet.table import COLUMNS, read_csv
+from rps_force_monitor.params.file import read_params_file
+
+
+def _fleet(*args, check_status=None):
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED='0')
+    run = subprocess.run([installed_command('rps-force-fleet'), *map(str, args)],
+                         capture_output=True, text=True, timeout=300, env=env, check=False)
+    if check_status is not None:
+        assert run.returncode == check_status, run.stderr + run.stdout
+    return run
+
+
+def _rows(out: Path) -> dict[str, dict]:
+    return {row['bag']: row for row in read_csv(out / 'fleet.csv')}
+
+
+def _check_table(rows, fleet, params_file):
+    params = read_params_file(params_file)
+    assert sorted(rows) == sorted(str(p.resolve()) for p in fleet.values())
+    for machine, bag in fleet.items():
+        row = rows[str(bag.resolve())]
+        assert row['machine'] == machine and row['error'] == ''
+        assert_row(row, expected_row(bag, params, '/robot7' if machine == 'robot7' else ''))
+        assert row['start_s'] == pytest.approx((5_000e9 - 200_000) * 1e-9, abs=1e-12)
+        assert row['end_s'] == pytest.approx((5_000e9 + 199e6 + 100_000) * 1e-9, abs=1e-12)
+        assert row['limb1_actuator_force_above_warn_s'] is not None
+
+
+def test_local_workers_give_the_table_of_replaying_each_bag(tmp_path, fleet, params_file):
+    out = tmp_path / 'out'
+    run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
+                 '--jobs', '2', check_status=3)  # robot1 has refused cycles
+    rows = _rows(out)
+    _check_table(rows, fleet, params_file)
+    assert rows[str(fleet['robot1'].resolve())]['status'] == 'refusals'
+    assert rows[str(fleet['robot1'].resolve())]['refusals'] == 'unreachable:2'
+    assert 'bags 3: ok 2, refusals 1, error 0' in run.stdout and 'worst: machine' in run.stdout
+    assert 'fleet: 3/3 bags' in run.stderr and 'cycles/s' in run.stderr
+    # The parquet file is the same table.
+    import pyarrow.parquet as pq
+    table = pq.read_table(out / 'fleet.parquet')
+    assert table.column_names == [name for name, _ in COLUMNS]
+    assert {r['bag']: r for r in table.to_pylist()} == rows
+    # The output bags, mirrored under DIR/bags; the namespaced bag's outputs in its namespace.
+    outputs = {machine: out / 'bags' / bag.relative_to(tmp_path / 'archive')
+               for machine, bag in fleet.items()}
+    assert rows[str(fleet['robot7'].resolve())]['output'] == str(outputs['robot7'])
+    topics = read_bag(outputs['robot7'])
+    assert len(topics['/robot7/actuator_forces']) == 200
+    assert len(read_bag(outputs['robot1'])['/actuator_forces']) == 198
+    assert (out / 'fleet.png').stat().st_size > 10_000
+    assert not [p for p in out.rglob('.*partial*')]  # no staging left
+
+
+def test_summaries_only_writes_no_bag_and_the_same_table(tmp_path, fleet, params_file):
+    out = tmp_path / 'out'
+    _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file, '--jobs', '2',
+           '--summaries-only', '--quiet', check_status=3)
+    assert not (out / 'bags').exists()
+    rows = _rows(out)
+    assert all(row['output'] == '' for row in rows.values())
+    _check_table(rows, fleet, params_file)
+
+
+def test_a_corrupt_and_a_wrongly_typed_bag_are_rows_in_error(tmp_path, fleet, params_file,
+                                                            mechanism):
+    broken = tmp_path / 'archive' / 'robot3' / 'truncated'
+    shutil.copytree(fleet['robot0'], broken)
+    data = storage_file(broken).read_bytes()
+    storage_file(broken).write_bytes(damage(data, 'truncate', len(data) // 2))
+    # A wrongly typed topic: wrenches on the joint states' topic.
+    typed = write_bag(tmp_path / 'archive' / 'robot4' / 'typed', [
+        ('/joint_states', t, message) for topic, t, message in scenario(mechanism, 20, 4)
+        if topic == '/platform_wrench'], types={'/joint_states': WRENCH})
+    out = tmp_path / 'out'
+    run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
+                 '--summaries-only', '--jobs', '2', check_status=2)
+    rows = _rows(out)
+    assert len(rows) == 5
+    for bag in (broken, typed):
+        row = rows[str(bag.resolve())]
+        assert row['status'] == 'error' and row['error'], row
+        assert row['cycles'] is None and row['limb1_actuator_force_peak'] is None
+    assert 'carries geometry_msgs/msg/WrenchStamped' in rows[str(typed.resolve())]['error']
+    assert rows[str(broken.resolve())]['machine'] == 'robot3'
+    assert [rows[str(b.resolve())]['status'] for b in fleet.values()] == ['ok', 'refusals', 'ok']
+    assert 'ERROR: 2 of 5 bags could not be replayed' in run.stderr
+    assert run.stdout.count('error: ') == 2
+
+
+def test_a_rerun_skips_the_bags_done_and_replays_what_changed(tmp_path, fleet, params_file):
+    out = tmp_path / 'out'
+    args = [tmp_path / 'archive', '--output', out, '--params-file', params_file, '--jobs', '2']
+    _fleet(*args, check_status=3)
+    first = _rows(out)
+    run = _fleet(*args, check_status=3)
+    assert '3 of 3 bags already done' in run.stderr and 'replayed now 0 bags' in run.stdout
+    assert _rows(out) == first
+    # Touch one bag: only it is replayed.
+    stat = storage_file(fleet['robot0']).stat()
+    os.utime(storage_file(fleet['robot0']), ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
+    run = _fleet(*args, check_status=3)
+    assert '2 of 3 bags already done' in run.stderr and 'replayed now 1 bags' in run.stdout
+    again = _rows(out)
+    assert again[str(fleet['robot0'].resolve())]['mtime_ns'] == stat.st_mtime_ns + 10**9
+    assert {k: v for k, v in again.items() if 'robot0' not in k} == {
+        k: v for k, v in first.items() if 'robot0' not in k}
+    # Another parameter: every bag again, with another options hash.
+    params_file.write_text(params_file.read_text() + '    load_warn_fraction: 0.5\n')
+    run = _fleet(*args, check_status=3)
+    assert 'already done' not in run.stderr and 'replayed now 3 bags' in run.stdout
+    hashes = {row['options_hash'] for row in _rows(out).values()}
+    assert len(hashes) == 1 and hashes != {first[str(fleet['robot0'].resolve())]['options_hash']}
+
+
+def test_ray_gives_the_same_rows_as_local_workers(tmp_path, fleet, params_file):
+    ray = pytest.importorskip('ray', reason='Ray is not installed (the fleet extra)')
+    from rps_force_monitor.fleet.cli import plan
+    from rps_force_monitor.fleet.runner import run_local, run_ray
+    from rps_force_monitor.fleet.task import FleetOptions
+
+    options = FleetOptions(params=read_params_file(params_file), summaries_only=True)
+    work = plan([tmp_path / 'archive'], tmp_path / 'out', options)
+    local, remote = [], []
+    run_local(work.tasks, 2, local.append)
+    os.environ['RAY_USAGE_STATS_ENABLED'] = '0'
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address='127.0.0.1',
+             runtime_env={'env_vars': {'NUMBA_NUM_THREADS': '1'}}, log_to_driver=False)
+    try:
+        run_ray(work.tasks, 'auto', remote.append)
+    finally:
+        ray.shutdown()
+    strip = [{k: v for k, v in row.items() if k != 'replay_s'}
+             for row in sorted(local, key=lambda r: r['bag'])]
+    assert strip == [{k: v for k, v in row.items() if k != 'replay_s'}
+                     for row in sorted(remote, key=lambda r: r['bag'])]
+    params = read_params_file(params_file)
+    for row in remote:
+        machine = row['machine']
+        assert_row(row, expected_row(Path(row['bag']), params,
+                                     '/robot7' if machine == 'robot7' else ''))

@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 import statistics
 
-from bag_helpers import JOINT_STATE, joint_state, MS, REPLAY_PARAMS, T0, wrench, WRENCH, write_bag
+from bag_helpers import JOINT_STATE, joint_state, MS, REPLAY_PARAMS, T0, WRENCH, wrench, write_bag
 import numpy as np
 from rps_force_monitor import Mechanism
 from rps_force_monitor.bag.replay import replay

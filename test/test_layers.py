@@ -52,6 +52,12 @@ def test_the_bag_layer_loads_no_rclpy_and_the_ros_layer_no_rosbags():
     assert 'rclpy' in ros and 'rosbags' not in ros
 
 
+def test_the_fleet_layer_loads_no_rclpy_and_ray_pyarrow_matplotlib_only_when_used():
+    fleet = _loaded('rps_force_monitor.fleet.cli', 'rps_force_monitor.fleet.runner')
+    assert 'rosbags' in fleet
+    assert not fleet & {'rclpy', 'ray', 'pyarrow', 'matplotlib'}, sorted(fleet)
+
+
 def test_package_xml_declares_every_ros_package_the_code_imports():
     """A ROS user's rosdep installs what package.xml names: every ROS import must be there."""
     import ast

@@ -68,7 +68,7 @@ def test_local_workers_give_the_table_of_replaying_each_bag(tmp_path, fleet, par
     assert len(topics['/robot7/actuator_forces']) == 200
     assert len(read_bag(outputs['robot1'])['/actuator_forces']) == 198
     assert (out / 'fleet.png').stat().st_size > 10_000
-    assert not [p for p in out.rglob('.*partial*')]  # no staging left
+    assert not list(out.rglob('.*partial*'))  # no staging left
 
 
 def test_summaries_only_writes_no_bag_and_the_same_table(tmp_path, fleet, params_file):
@@ -81,8 +81,8 @@ def test_summaries_only_writes_no_bag_and_the_same_table(tmp_path, fleet, params
     _check_table(rows, fleet, params_file)
 
 
-def test_a_corrupt_and_a_wrongly_typed_bag_are_rows_in_error(tmp_path, fleet, params_file,
-                                                            mechanism):
+def test_a_corrupt_and_a_wrongly_typed_bag_are_rows_in_error(
+        tmp_path, fleet, params_file, mechanism):
     broken = tmp_path / 'archive' / 'robot3' / 'truncated'
     shutil.copytree(fleet['robot0'], broken)
     data = storage_file(broken).read_bytes()

@@ -158,3 +158,44 @@ def test_ray_gives_the_same_rows_as_local_workers(tmp_path, fleet, params_file):
         machine = row['machine']
         assert_row(row, expected_row(Path(row['bag']), params,
                                      '/robot7' if machine == 'robot7' else ''))
+
+
+def test_a_stopped_run_keeps_the_bags_it_finished_and_the_rerun_resumes(
+        tmp_path, mechanism, params_file):
+    """SIGTERM after the first bag: exit 143, no partial output, and the rerun skips it."""
+    import signal
+
+    first = write_bag(tmp_path / 'archive' / 'robot0' / 'shift0',
+                      scenario(mechanism, 15_000, 0), storage='mcap')
+    for k in range(1, 4):  # four bags of 15,000 cycles: a few seconds each
+        shutil.copytree(first, tmp_path / 'archive' / f'robot{k}' / 'shift0')
+    out = tmp_path / 'out'
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED='0')
+    process = subprocess.Popen(
+        [installed_command('rps-force-fleet'), str(tmp_path / 'archive'), '--output', str(out),
+         '--params-file', str(params_file), '--jobs', '1'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        seen = []
+        for line in process.stderr:
+            seen.append(line)
+            if line.startswith('fleet: 1/4 bags'):
+                break
+        assert seen and seen[-1].startswith('fleet: 1/4 bags'), seen
+        process.send_signal(signal.SIGTERM)
+        _, rest = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    assert process.returncode == 143, rest
+    assert 'Traceback' not in rest, rest
+    kept = _rows(out)
+    assert 1 <= len(kept) < 4 and all(row['status'] == 'ok' for row in kept.values())
+    leftovers = [p for p in out.rglob('*') if '.partial' in p.name]
+    assert leftovers == [], leftovers
+    run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
+                 '--jobs', '2', check_status=0)
+    assert f'{len(kept)} of 4 bags already done' in run.stderr, run.stderr
+    rows = _rows(out)
+    assert len(rows) == 4 and {k: rows[k] for k in kept} == kept

@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 from rps_force_monitor.core import results
+from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.geometry import Geometry
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.core.screws import FloatArray
@@ -122,15 +123,50 @@ def transform_values_many(geometry: Geometry, lengths: FloatArray, rows: FloatAr
                           ) -> FloatArray:
     """Return :func:`transform_values` of N solved cycles, (N, 7, 7): lengths (N, 3), rows."""
     values = np.empty((len(rows), 7, 7))
-    values[:, 0, :3] = rows[:, results.POSITION]
-    values[:, 0, 3:] = rows[:, results.ORIENTATION]
-    angles = rows[:, results.LEG_ANGLES]
-    rotations = _leg_rotations(geometry, angles)
-    values[:, 1::2, :3] = geometry.base_joints
-    values[:, 2::2, :3] = _sphere_centres(geometry, lengths, angles)
-    values[:, 1::2, 3:] = rotations
-    values[:, 2::2, 3:] = rotations
+    _transforms(geometry.radial, geometry.base_joints,
+                np.ascontiguousarray(lengths, dtype=np.float64),
+                np.ascontiguousarray(rows, dtype=np.float64), values)
     return values
+
+
+@kernel
+def _transforms(radial: FloatArray, base_joints: FloatArray, lengths: FloatArray,
+                rows: FloatArray, out: FloatArray) -> None:
+    """
+    Write the seven transforms of each row (N, ROW) into ``out`` (N, 7, 7).
+
+    Compiled: the node does this for every cycle it publishes /tf for, where NumPy on
+    (3,)-shaped arrays cost 40 us a cycle. The leg axis w_i = cos psi_i n_i + sin psi_i z
+    (n_i = (cos theta_i, sin theta_i, 0)), a_i = A_i + L_i w_i, and R_base_leg's
+    quaternion the product of the half-angle turns about z (theta_i - 90 deg) and about
+    u_i (psi_i - 90 deg), w >= 0.
+    """
+    angles = results.LEG_ANGLES.start
+    cos_a, sin_a = np.empty(3), np.empty(3)
+    for i in range(3):  # about z, taking (x, y, z) to (u, n, z)
+        half_a = 0.5 * (math.atan2(radial[i, 1], radial[i, 0]) - 0.5 * math.pi)
+        cos_a[i], sin_a[i] = math.cos(half_a), math.sin(half_a)
+    for k in range(rows.shape[0]):
+        row, values = rows[k], out[k]
+        values[0, :3] = row[results.POSITION]
+        values[0, 3:] = row[results.ORIENTATION]
+        for i in range(3):
+            psi = row[angles + i]
+            c, s = math.cos(psi), math.sin(psi)
+            half = 0.5 * (psi - 0.5 * math.pi)
+            cb, sb = math.cos(half), math.sin(half)
+            ca, sa = cos_a[i], sin_a[i]
+            sign = -1.0 if ca * cb < 0.0 else 1.0
+            top = values[2 + 2 * i]
+            for j in range(3):
+                values[1 + 2 * i, j] = base_joints[i, j]
+                top[j] = base_joints[i, j] + lengths[k, i] * (c * radial[i, j]
+                                                              + (s if j == 2 else 0.0))
+            for at in (1 + 2 * i, 2 + 2 * i):
+                values[at, 3] = sign * ca * sb
+                values[at, 4] = sign * sa * sb
+                values[at, 5] = sign * sa * cb
+                values[at, 6] = sign * ca * cb
 
 
 def cycle_transforms(geometry: Geometry, solution: Solution, *, frame_prefix: str = '',

@@ -6,8 +6,9 @@ The sub-packages are layers; each imports only those above it in this list:
 - :mod:`.params`: the parameters, as data, validated (YAML only to read a file);
 - :mod:`.core`: the pure mechanics and the solver (NumPy only);
 - :mod:`.monitoring`: the ROS-free monitoring cycle the node and the replay share;
+- :mod:`.analysis`: ROS-free analyses over many poses (the load map of ``rps-force-map``);
 - :mod:`.cli`: what every command shares (one-line errors, atomic outputs, signals)
-  and the one front end that needs no adapter, ``rps-force-solve``;
+  and the front ends that need no adapter, ``rps-force-solve`` and ``rps-force-map``;
 - :mod:`.ros` (rclpy) and :mod:`.bag` (rosbags): the adapters and their commands,
   neither importing the other;
 - :mod:`.bridge`: bags in and out of a live graph, the one place with both.

@@ -1,8 +1,9 @@
 """
-What every command shares, and the one front end that needs no adapter.
+What every command shares, and the front ends that need no adapter.
 
 One-line ``ERROR:`` reporting of bad arguments (:mod:`.arguments`), outputs written
-atomically and signals turned into a clean stop (:mod:`.outputs`), and the one-shot
-solver ``rps-force-solve`` (:mod:`.solve`). Below the adapters: the node, the replay,
+atomically and signals turned into a clean stop (:mod:`.outputs`), the one-shot
+solver ``rps-force-solve`` (:mod:`.solve`) and the load maps ``rps-force-map``
+(:mod:`.map`). Below the adapters: the node, the replay,
 the player and the recorder build their command lines from it.
 """

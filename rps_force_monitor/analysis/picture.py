@@ -81,7 +81,7 @@ def draw_load_map(load_map: LoadMap, shape: tuple[int, int, int], path: Path, *,
     panels = sorted({int(round(x)) for x in np.linspace(0, nh - 1, min(nh, MAX_PANELS))})
     columns = min(len(panels), 4)
     rows = math.ceil(len(panels) / columns)
-    figure = Figure(figsize=(4.2 * columns + 1.2, 4.2 * rows + 0.8))
+    figure = Figure(figsize=(4.4 * columns + 1.4, 4.4 * rows + 1.0), layout='constrained')
     FigureCanvasAgg(figure)
     degrees = np.degrees(tilts)
     theta_edges = _edges(azimuths) if na > 1 else np.array([0.0, 2.0 * math.pi])
@@ -110,6 +110,7 @@ def draw_load_map(load_map: LoadMap, shape: tuple[int, int, int], path: Path, *,
         axes.set_ylim(0.0, float(r_edges[-1]))
         axes.set_title(f'height {heights[ih]:.4g} m', fontsize=10)
         axes.tick_params(labelsize=7)
+        axes.set_rlabel_position(100.0)  # the tilt labels clear of the 0 deg azimuth
     if image is not None:
         bar = figure.colorbar(image, ax=figure.axes, shrink=0.8)
         bar.set_label(label)

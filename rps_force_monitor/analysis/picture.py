@@ -90,7 +90,7 @@ def draw_load_map(load_map: LoadMap, shape: tuple[int, int, int], path: Path, *,
     theta_wrap = np.concatenate((azimuths, [azimuths[0] + 2.0 * math.pi]))
     image = None
     for panel, ih in enumerate(panels):
-        axes = figure.add_subplot(rows, columns, panel + 1, projection='polar')
+        axes: Any = figure.add_subplot(rows, columns, panel + 1, projection='polar')  # PolarAxes
         axes.set_facecolor('0.85')
         grid = np.ma.masked_invalid(values[ih])
         image = axes.pcolormesh(theta_edges, r_edges, grid, cmap=cmap, norm=norm,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import signal
 import subprocess
 
 from helpers import installed_command
@@ -117,6 +118,41 @@ def test_an_existing_output_is_replaced_only_with_force(tmp_path, params_file):
     assert run.stderr == ''
     with np.load(out) as data:
         assert data['poses'].tolist() == [[0.35, 0.0, 0.0]] and bool(data['reachable'][0])
+
+
+def test_the_default_mechanism_has_no_ratings_and_says_so(tmp_path):
+    """The installed paper_3rps.yaml: fractions NaN, the largest actuator force instead."""
+    out, png = tmp_path / 'map.npz', tmp_path / 'map.png'
+    run = _run('--output', out, '--plot', png, '--height', '0.3', '0.4', '2', '--tilt', '30',
+               '4', '--azimuth', '12', '--wrench-box', '5', '5', '5', '0', '0', '0', '--quiet')
+    assert run.returncode == 0, run.stderr
+    assert 'no load is rated' in run.stdout and 'largest worst-case actuator force' in run.stdout
+    with np.load(out) as data:
+        assert np.all(np.isnan(data['worst_fraction'])) and np.all(data['ratings'] == 0.0)
+        assert data['params_file'].item().endswith('paper_3rps.yaml')
+        # Massless, no payload: the worst actuator force is the box's alone.
+        assert np.all(data['worst_load'][data['reachable']] > 0.0)
+    assert png.read_bytes()[:4] == b'\x89PNG'
+
+
+def test_sigterm_mid_run_exits_143_and_writes_nothing(tmp_path, params_file):
+    out, png = tmp_path / 'map.npz', tmp_path / 'map.png'
+    process = subprocess.Popen(
+        [installed_command('rps-force-map'), '--params-file', str(params_file), '--output',
+         str(out), '--plot', str(png), '--height', '0.3', '0.4', '10', '--tilt', '20', '100',
+         '--azimuth', '1000', '--wrench-box', '1', '1', '1', '1', '1', '1'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        first = process.stderr.readline()  # a quarter of the million poses done
+        assert first.startswith('rps-force-map: ') and 'poses/s' in first, first
+        process.send_signal(signal.SIGTERM)
+        stdout, stderr = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    assert process.returncode == 143, stderr
+    assert 'stopped by SIGTERM; no output written' in stderr
+    assert stdout == ''
+    assert sorted(tmp_path.iterdir()) == [params_file]
 
 
 @pytest.mark.parametrize(('args', 'message'), [

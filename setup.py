@@ -29,7 +29,9 @@ setup(
     # numba: the compiled kernels (binary wheels, no compiler needed; it brings llvmlite).
     install_requires=['setuptools', 'numpy>=1.24', 'numba>=0.60', 'PyYAML>=6',
                       'rosbags>=0.11,<0.12',
-                      'apsw'],  # rosbags reads sqlite3 through apsw; its errors are caught
+                      'apsw',  # rosbags reads sqlite3 through apsw; its errors are caught
+                      # rainflow: ASTM E1049-85 cycle counting, pure Python, no dependencies.
+                      'rainflow>=3.2,<4'],
     extras_require={
         # A ROS user has these from their distribution; on a bare machine, PyPI has them.
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],

@@ -20,6 +20,7 @@ failure, SIGINT or SIGTERM leaves nothing behind.
 
 from __future__ import annotations
 
+import argparse
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 import contextlib
@@ -53,6 +54,8 @@ from rps_force_monitor.monitoring.cycle import (
 from rps_force_monitor.monitoring.decode import decode_joint_states, decode_wrenches
 from rps_force_monitor.monitoring.diagnostics import (
     load_magnitudes_many, MonitorDiagnostics, peak_load_fractions)
+from rps_force_monitor.monitoring.fatigue import (
+    DEFAULT_EXPONENTS, exponent_label, FatigueCounter, KINDS, N_REF, SignalFatigue)
 from rps_force_monitor.monitoring.frames import (
     TfSchedule, transform_frames, transform_values_many)
 from rps_force_monitor.monitoring.messages import (
@@ -63,7 +66,7 @@ from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.share import share_directory
 from rps_force_monitor.params.tables import NODE_NAME
 
-__all__ = ['ReplaySummary', 'main', 'replay']
+__all__ = ['ReplaySummary', 'fatigue_lines', 'main', 'replay', 'write_fatigue_csv']
 
 EXIT_OK = 0
 EXIT_REFUSED = 3  # the replay completed, but some cycles were refused or time jumped
@@ -95,6 +98,8 @@ class ReplaySummary:
     seconds: float = 0.0
     # Set when the bag has no platform wrench and the parameters allow it.
     wrench_missing: str = ''
+    # With wohler_exponents: every signal's rainflow count and damage sums (fatigue).
+    fatigue: list[SignalFatigue] = dataclasses.field(default_factory=list)
 
     def lines(self) -> list[str]:
         out = [f'cycles read {self.joint_states}, solved {self.solved}, refused '
@@ -120,6 +125,7 @@ class ReplaySummary:
                 value, stamp, since = self.peaks[key]
                 out.append(f'  {key:24s} {value:10.3f}  at {stamp * 1e-9:.6f}  '
                            f'(+{since:.3f} s)')
+        out += fatigue_lines(self.fatigue)
         return out
 
     def _by_topic(self) -> list[tuple[str, int]]:
@@ -130,6 +136,39 @@ class ReplaySummary:
             key = f'{head}/reactions/* (9 topics)' if found else topic
             grouped[key] = grouped.get(key, 0) + count
         return list(grouped.items())
+
+
+def fatigue_lines(signals: Sequence[SignalFatigue]) -> list[str]:
+    """Return the summary's fatigue lines: per joint load, the worst DEL at each exponent."""
+    if not signals:
+        return []
+    exponents = signals[0].exponents
+    out = [f'fatigue (rainflow, ASTM E1049-85; DEL = (sum n S^m / {signals[0].n_ref:.0e})^(1/m) '
+           'of the signed ranges S), the worst signal of each joint load:']
+    for kind in KINDS:
+        mine = [s for s in signals if s.kind == kind]
+        cells = []
+        for k, m in enumerate(exponents):
+            worst = max(mine, key=lambda s: s.equivalent_loads()[k])
+            cells.append(f'm={exponent_label(m)} {worst.equivalent_loads()[k]:9.3f} '
+                         f'{worst.unit} ({worst.name})')
+        out.append(f'  {kind:16s} ' + ', '.join(cells))
+    return out
+
+
+def write_fatigue_csv(stream: IO[str], signals: Sequence[SignalFatigue]) -> None:
+    """Write the ``--fatigue`` table: a row per signal, its counts, D_m and DEL_m per m."""
+    writer = csv.writer(stream)
+    exponents = signals[0].exponents if signals else DEFAULT_EXPONENTS
+    header = ['signal', 'unit', 'cycles', 'max_range']
+    for m in exponents:
+        header += [f'damage_sum_m{exponent_label(m)}', f'del_m{exponent_label(m)}']
+    writer.writerow(header)
+    for s in signals:
+        cells = [s.name, s.unit, repr(s.cycles), repr(s.max_range)]
+        for d, e in zip(s.damage, s.equivalent_loads()):
+            cells += [repr(d), repr(e)]
+        writer.writerow(cells)
 
 
 class _Progress:
@@ -221,7 +260,8 @@ _CSV_COLUMNS = np.array(list(range(3)) + [
 def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any],
            joint_topic: str = '/joint_states', wrench_topic: str = '/platform_wrench',
            storage: str | None = None, csv_stream: IO[str] | None = None,
-           progress: IO[str] | None = None, namespace: str = '') -> ReplaySummary:
+           progress: IO[str] | None = None, namespace: str = '',
+           wohler_exponents: Sequence[float] | None = None) -> ReplaySummary:
     """
     Replay a bag through the monitoring cycle into a new bag; return what happened.
 
@@ -229,12 +269,17 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
     Raises :class:`~rps_force_monitor.bag.storage.BagError` for an unusable bag (and then
     leaves no output behind) and :class:`~rps_force_monitor.errors.ConfigError` for bad
     parameters. A bag without the platform wrench topic is replayed when
-    ``platform_wrench_required`` is false: every cycle with gravity alone.
+    ``platform_wrench_required`` is false: every cycle with gravity alone. With
+    ``wohler_exponents``, every signal of :mod:`~rps_force_monitor.monitoring.fatigue`
+    is counted over the solved cycles in bag order (a refused cycle is absent from the
+    histories) into ``summary.fatigue``.
     """
     mechanism_config = MechanismConfig.from_params(params)
     monitor_config = MonitorConfig.from_params(params)
     cycle = MonitorCycle(Mechanism(mechanism_config), monitor_config)
     summary = ReplaySummary()
+    fatigue = (None if wohler_exponents is None
+               else FatigueCounter(wohler_exponents, n_ref=N_REF))
     started = time.monotonic()
     with InputBag(input_path, joint_topic, wrench_topic,
                   wrench_required=monitor_config.platform_wrench_required) as source:
@@ -252,7 +297,8 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
         meter = _Progress(source.joint_count, progress) if progress is not None else None
         try:
             _run(source, output, cycle, mechanism_config, monitor_config, summary,
-                 csv_stream, meter, f'{absolute_namespace(namespace).rstrip("/")}/{NODE_NAME}')
+                 csv_stream, meter, f'{absolute_namespace(namespace).rstrip("/")}/{NODE_NAME}',
+                 fatigue)
             output.close()
         except BaseException:
             output.abort()
@@ -263,6 +309,8 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
         summary.written = {output_topic(topic, namespace): n
                            for topic, n in output.counts.items()}
     summary.time_jumps = cycle.time_jumps
+    if fatigue is not None:
+        summary.fatigue = fatigue.results()
     summary.seconds = time.monotonic() - started
     return summary
 
@@ -289,7 +337,7 @@ class _NoOutput:
 def _run(source: InputBag, output: OutputBag | _NoOutput, cycle: MonitorCycle,
          mechanism_config: MechanismConfig, monitor_config: MonitorConfig,
          summary: ReplaySummary, csv_stream: IO[str] | None, progress: _Progress | None,
-         node_name: str) -> None:
+         node_name: str, fatigue: FatigueCounter | None = None) -> None:
     """Stream the bag through the cycle a chunk at a time, and write what each chunk gives."""
     types = message_types()
     # The node's templates, built from rosbags' serialiser: the bytes of the messages
@@ -331,6 +379,8 @@ def _run(source: InputBag, output: OutputBag | _NoOutput, cycle: MonitorCycle,
                                    [r.value for r in result.refusals])
         if table is not None:
             table.rows(result)
+        if fatigue is not None:  # the solved cycles' rows, in bag order
+            fatigue.add_rows(result.rows)
         # Outputs and reports in log-time order: each report before the cycles at its time.
         for first, end, report_at in reports.periods(result):
             writer.write(result, first, end)
@@ -604,6 +654,13 @@ def _parser() -> ArgumentParser:
                         help="output storage (default: the input's)")
     parser.add_argument('--namespace', default='', help='prefix of the output topics')
     parser.add_argument('--csv', metavar='FILE.csv', type=Path, help='one row per cycle')
+    parser.add_argument('--fatigue', metavar='FILE.csv', type=Path,
+                        help='rainflow counts (ASTM E1049) of every actuator force and signed '
+                             'reaction component: a row per signal with its cycles, largest '
+                             'range, damage sum and damage-equivalent load per Wöhler exponent')
+    parser.add_argument('--wohler-exponents', metavar='M', type=_exponent, nargs='+',
+                        help='Wöhler exponents of the damage sums and DELs (default 3 5 10); '
+                             'the summary gives the worst DEL per joint load')
     parser.add_argument('--plot', metavar='FILE', type=Path,
                         help="actuator forces over time and each joint's peak load, in the "
                              'format of its suffix: .png, .svg, .pdf, ...')
@@ -612,6 +669,16 @@ def _parser() -> ArgumentParser:
                              'is not a bag)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar, no summary')
     return parser
+
+
+def _exponent(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f'{text!r} is not a positive number')
+    return value
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -629,23 +696,29 @@ def _main(argv: Sequence[str] | None) -> int:
         params_file = args.params_file or share_directory() / 'config' / 'paper_3rps.yaml'
         params = read_params_file(params_file)
         _check_outputs(args, params_file)
+        exponents = (args.wohler_exponents or (
+            DEFAULT_EXPONENTS if args.fatigue is not None else None))
         with contextlib.ExitStack() as stack:
             bag = stack.enter_context(StagedOutput(args.output))
-            table, picture = (None if path is None else stack.enter_context(StagedOutput(path))
-                              for path in (args.csv, args.plot))
+            table, picture, damage = (
+                None if path is None else stack.enter_context(StagedOutput(path))
+                for path in (args.csv, args.plot, args.fatigue))
             csv_stream = (None if table is None else stack.enter_context(
                 table.temporary.open('x', newline='', encoding='utf-8')))
             summary = replay(args.input, bag.temporary, params=params,
                              joint_topic=args.joint_states_topic,
                              wrench_topic=args.platform_wrench_topic, storage=args.storage,
                              csv_stream=csv_stream, progress=None if args.quiet else sys.stderr,
-                             namespace=args.namespace)
+                             namespace=args.namespace, wohler_exponents=exponents)
+            if damage is not None:
+                with damage.temporary.open('x', newline='', encoding='utf-8') as stream:
+                    write_fatigue_csv(stream, summary.fatigue)
             if csv_stream is not None:
                 csv_stream.close()  # flushed now: a full disk is an error before the commit
             if picture is not None:
                 from rps_force_monitor.bag.plot import plot_replay
                 plot_replay(summary, picture.temporary)
-            commit_all([bag, table, picture])  # last: SIGINT and SIGTERM are ignored now
+            commit_all([bag, table, picture, damage])  # last: SIGINT and SIGTERM are ignored now
     except (UsageError, RpsForceMonitorError, OSError) as err:  # BagError, ConfigError too
         text = ' '.join(str(err).splitlines())  # one line, whatever a library put in it
         print(f'ERROR: {text}', file=sys.stderr)
@@ -670,11 +743,15 @@ def _check_outputs(args: Any, params_file: Path) -> None:
     if args.csv is not None:
         check_output(args.csv, option='--csv', inputs=inputs, force=args.force,
                      suffixes=('.csv',))
+    if args.fatigue is not None:
+        check_output(args.fatigue, option='--fatigue', inputs=inputs, force=args.force,
+                     suffixes=('.csv',))
     if args.plot is not None:
         from rps_force_monitor.bag.plot import formats
         check_output(args.plot, option='--plot', inputs=inputs, force=args.force,
                      suffixes=formats())
-    check_apart({'--output': args.output, '--csv': args.csv, '--plot': args.plot})
+    check_apart({'--output': args.output, '--csv': args.csv, '--plot': args.plot,
+                 '--fatigue': args.fatigue})
 
 
 def _is_bag_folder(path: Path) -> bool:

@@ -305,4 +305,4 @@ class SnCurve:
 
 def miner_sum(damage_sum: float, curve: SnCurve) -> float:
     """Return Miner's sum sum n_i / N(S_i) = D_m / (n_ref s_ref^m), D_m = sum n S^m at m."""
-    return damage_sum / (curve.n_ref * curve.s_ref ** curve.m)
+    return float(damage_sum / (curve.n_ref * curve.s_ref ** curve.m))

@@ -13,6 +13,7 @@ finished and exits 130 or 143.
 
 from __future__ import annotations
 
+import argparse
 from collections import Counter
 from collections.abc import Sequence
 import os
@@ -27,10 +28,13 @@ from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import stop_on_signals, Terminated
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.fleet.bags import BagFile, find_bags
+from rps_force_monitor.fleet.curves import curve_exponents, read_sn_curves, signal_curves
 from rps_force_monitor.fleet.runner import Progress, run_local, run_ray
 from rps_force_monitor.fleet.table import (
-    append_journal, read_journal, Row, STATUS_ERROR, STATUS_OK, STATUS_REFUSALS, write_tables)
+    append_journal, machine_rows, read_journal, Row, STATUS_ERROR, STATUS_OK, STATUS_REFUSALS,
+    write_tables)
 from rps_force_monitor.fleet.task import BagTask, FleetOptions
+from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS, SnCurve
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.share import share_directory
@@ -85,8 +89,27 @@ def _parser() -> ArgumentParser:
                              'of, else a new local one) or the address of a cluster')
     parser.add_argument('--summaries-only', action='store_true',
                         help='write no output bags: the table and the picture only')
+    parser.add_argument('--wohler-exponents', metavar='M', type=_exponent, nargs='+',
+                        default=list(DEFAULT_EXPONENTS),
+                        help='Wöhler exponents of the rainflow damage sums (default 3 5 10): '
+                             "each signal's DEL per bag in fleet.csv, each machine's total in "
+                             'machines.csv')
+    parser.add_argument('--sn-curve', metavar='FILE', type=Path,
+                        help='S-N curves (YAML or .csv) per joint load kind or per signal: '
+                             "s_ref (a range), m, n_ref (default 1e6); machines.csv's Miner "
+                             'sums')
     parser.add_argument('--quiet', action='store_true', help='no progress, no summary')
     return parser
+
+
+def _exponent(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float('nan')
+    if not (value > 0 and value < float('inf')):
+        raise argparse.ArgumentTypeError(f'{text!r} is not a positive number')
+    return value
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -155,7 +178,8 @@ def _still_done(row: Row, bag: BagFile, digest: str, summaries_only: bool) -> bo
 def _main(argv: Sequence[str] | None) -> int:
     try:
         args = _parser().parse_args(argv)
-        options, monitor = _options(args)
+        curves = signal_curves(read_sn_curves(args.sn_curve)) if args.sn_curve else {}
+        options, monitor = _options(args, curves)
         jobs = args.jobs if args.jobs is not None else _default_jobs()
         if jobs < 1:
             raise UsageError(f'--jobs {jobs}: at least 1')
@@ -167,14 +191,14 @@ def _main(argv: Sequence[str] | None) -> int:
                              f'{str(output.resolve().parent)!r} does not exist')
         work = plan(args.inputs, output, options)
         output.mkdir(exist_ok=True)
-        return _run(args, work, options, monitor, jobs, output.resolve())
+        return _run(args, work, options, monitor, jobs, output.resolve(), curves)
     except (UsageError, RpsForceMonitorError, OSError, ImportError) as err:
         text = ' '.join(str(err).splitlines())
         print(f'ERROR: {text}', file=sys.stderr)
         return EXIT_FAILED
 
 
-def _options(args: Any) -> tuple[FleetOptions, MonitorConfig]:
+def _options(args: Any, curves: dict[str, SnCurve]) -> tuple[FleetOptions, MonitorConfig]:
     params_file = args.params_file or share_directory() / 'config' / 'paper_3rps.yaml'
     params = read_params_file(params_file)
     MechanismConfig.from_params(params)  # bad parameters: one error now, not one per bag
@@ -187,11 +211,13 @@ def _options(args: Any) -> tuple[FleetOptions, MonitorConfig]:
     return FleetOptions(params=params, joint_topic=args.joint_states_topic,
                         wrench_topic=args.platform_wrench_topic, storage=args.storage,
                         namespace=args.namespace, machine_from=args.machine_from,
-                        summaries_only=args.summaries_only), monitor
+                        summaries_only=args.summaries_only,
+                        wohler_exponents=tuple(dict.fromkeys(
+                            [*args.wohler_exponents, *curve_exponents(curves)]))), monitor
 
 
 def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, jobs: int,
-         output: Path) -> int:
+         output: Path, curves: dict[str, SnCurve]) -> int:
     rows: dict[str, Row] = dict(work.done)
     if work.done and not args.quiet:
         print(f'{PROG}: {len(work.done)} of {len(work.bags)} bags already done with these '
@@ -203,11 +229,12 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
 
     def rebuild(now: bool = False) -> None:
         if now or time.monotonic() - last[0] >= REBUILD_S:
-            warnings[:] = write_tables(output, rows.values())
+            warnings[:] = write_tables(output, rows.values(),
+                                       exponents=options.wohler_exponents, curves=curves)
             last[0] = time.monotonic()
 
     def on_row(row: Row) -> None:
-        append_journal(output, row)
+        append_journal(output, row, options.wohler_exponents)
         rows[row['bag']] = row
         progress.add(row)
         rebuild()
@@ -240,7 +267,7 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
     statuses = Counter(str(r.get('status')) for r in mine)
     if not args.quiet:
         _print_summary(mine, statuses, len(work.done), progress, time.monotonic() - started,
-                       output)
+                       output, machine_rows(mine, options.wohler_exponents, curves))
     if statuses[STATUS_ERROR]:
         print(f'ERROR: {statuses[STATUS_ERROR]} of {len(mine)} bags could not be replayed '
               "(fleet.csv's error column says why)", file=sys.stderr)
@@ -253,7 +280,7 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
 
 
 def _print_summary(rows: list[Row], statuses: Counter[str], skipped: int, progress: Progress,
-                   seconds: float, output: Path) -> None:
+                   seconds: float, output: Path, machines: list[Row]) -> None:
     cycles = sum(int(r.get('cycles') or 0) for r in rows)
     lines = [f'bags {len(rows)}: ok {statuses[STATUS_OK]}, refusals '
              f'{statuses[STATUS_REFUSALS]}, error {statuses[STATUS_ERROR]}, skipped {skipped} '
@@ -270,9 +297,15 @@ def _print_summary(rows: list[Row], statuses: Counter[str], skipped: int, progre
                      f'{float(worst["peak_fraction"]):.3g} of its rating (bag {worst["bag"]})')
     else:
         lines.append('worst: no rating configured (the table has each peak)')
+    damaged = [m for m in machines if m.get('miner_max') is not None]
+    if damaged:
+        worst = max(damaged, key=lambda m: float(m['miner_max']))
+        lines.append(f'most damaged: machine {worst["machine"]}, {worst["miner_max_signal"]} '
+                     f'at a Miner sum of {float(worst["miner_max"]):.3g} (machines.csv)')
     for r in [r for r in rows if r.get('status') == STATUS_ERROR][:20]:
         lines.append(f'error: {r["bag"]}: {r.get("error")}')
-    lines.append(f'table {output / "fleet.csv"} (and .parquet), picture {output / "fleet.png"}')
+    lines.append(f'table {output / "fleet.csv"} (and .parquet), machines '
+                 f'{output / "machines.csv"}, picture {output / "fleet.png"}')
     try:
         print('\n'.join(lines), flush=True)
     except BrokenPipeError:

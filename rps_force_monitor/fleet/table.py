@@ -6,6 +6,12 @@ bag's row is appended to the journal ``fleet-rows.jsonl`` (one JSON line, flushe
 disk) as soon as its task returns; ``fleet.csv`` and ``fleet.parquet`` are rebuilt
 from the journal, each written under a temporary name and renamed into place, so
 either is always a whole table. A rerun reads the journal to skip the bags done.
+
+The fatigue counts: each row has every signal's DEL at every Wöhler exponent, and the
+journal keeps the row's damage sums (``fatigue``: cycles, largest range and D_m = sum
+n S^m per signal), from which ``machines.csv`` and ``machines.parquet`` give each
+machine's total: the damage sums of its bags added (never their DELs averaged), the
+DEL of the total and, with S-N curves, Miner's sum.
 """
 
 from __future__ import annotations
@@ -22,10 +28,14 @@ import numpy as np
 
 from rps_force_monitor.bag.replay import ReplaySummary
 from rps_force_monitor.monitoring.diagnostics import LOAD_KEYS
+from rps_force_monitor.monitoring.fatigue import (
+    DEFAULT_EXPONENTS, equivalent_load, exponent_label, miner_sum, SignalFatigue, SIGNALS,
+    SnCurve, sum_fatigue)
 
 __all__ = ['COLUMNS', 'JOURNAL', 'LOAD_COLUMNS', 'Row', 'STATUS_ERROR', 'STATUS_OK',
-           'STATUS_REFUSALS', 'append_journal', 'read_csv', 'read_journal', 'summary_columns',
-           'time_above', 'write_tables']
+           'STATUS_REFUSALS', 'append_journal', 'columns', 'fatigue_of', 'machine_columns',
+           'machine_rows', 'read_csv', 'read_journal', 'summary_columns', 'time_above',
+           'write_tables']
 
 Row = dict[str, Any]
 
@@ -44,9 +54,41 @@ LOAD_COLUMNS: list[tuple[str, type]] = [
 _TAIL: list[tuple[str, type]] = [
     ('output', str), ('size_bytes', int), ('mtime_ns', int), ('options_hash', str),
     ('replay_s', float)]
-COLUMNS: list[tuple[str, type]] = _HEAD + [
-    (f'{key}_{suffix}', kind) for key in LOAD_KEYS for suffix, kind in LOAD_COLUMNS] + _TAIL
+
+
+def columns(exponents: Sequence[float] = DEFAULT_EXPONENTS) -> list[tuple[str, type]]:
+    """Return the table's columns: with every signal's DEL at each of ``exponents``."""
+    return _HEAD + [(f'{key}_{suffix}', kind) for key in LOAD_KEYS
+                    for suffix, kind in LOAD_COLUMNS] + [
+        (f'{s.name}_del_m{exponent_label(m)}', float) for s in SIGNALS for m in exponents
+    ] + _TAIL
+
+
+COLUMNS: list[tuple[str, type]] = columns()
 _TYPES = dict(COLUMNS)
+_MACHINE_HEAD: list[tuple[str, type]] = [
+    ('machine', str), ('bags', int), ('solved', int), ('duration_s', float),
+    ('miner_max', float), ('miner_max_signal', str)]
+
+
+def machine_columns(exponents: Sequence[float] = DEFAULT_EXPONENTS) -> list[tuple[str, type]]:
+    """Return the columns of ``machines.csv``: a machine's totals, signal by signal."""
+    out = list(_MACHINE_HEAD)
+    for s in SIGNALS:
+        out += [(f'{s.name}_cycles', float), (f'{s.name}_max_range', float)]
+        for m in exponents:
+            out += [(f'{s.name}_damage_m{exponent_label(m)}', float),
+                    (f'{s.name}_del_m{exponent_label(m)}', float)]
+        out.append((f'{s.name}_miner', float))
+    return out
+
+
+def _column_type(name: str) -> type:
+    """Return a column's type: those of both tables, a signal's numbers float."""
+    kind = _TYPES.get(name) or dict(_MACHINE_HEAD).get(name)
+    if kind is not None:
+        return kind
+    return float if any(name.startswith(s.name + '_') for s in SIGNALS) else str
 
 
 def time_above(solved_t: np.ndarray, refused_t: np.ndarray, loads: np.ndarray,
@@ -106,16 +148,87 @@ def summary_columns(summary: ReplaySummary) -> Row:
                     f'{key}_above_warn_s': above['warn'][k],
                     f'{key}_above_error_s': above['error'][k]})
     row['peak_fraction'], row['peak_load'] = worst if worst is not None else (None, '')
+    if summary.fatigue:
+        for signal in summary.fatigue:
+            for m, value in zip(signal.exponents, signal.equivalent_loads()):
+                row[f'{signal.name}_del_m{exponent_label(m)}'] = value
+        first = summary.fatigue[0]
+        row['fatigue'] = {'exponents': list(first.exponents), 'n_ref': first.n_ref,
+                          'signals': {s.name: [s.cycles, s.max_range, *s.damage]
+                                      for s in summary.fatigue}}
     return row
+
+
+def fatigue_of(row: Row) -> list[SignalFatigue] | None:
+    """Return a row's fatigue counts (from its ``fatigue`` field), None when it has none."""
+    payload = row.get('fatigue')
+    if not isinstance(payload, dict):
+        return None
+    exponents = tuple(float(m) for m in payload['exponents'])
+    signals = payload['signals']
+    return [SignalFatigue(s.name, s.unit, s.kind, float(signals[s.name][0]),
+                          float(signals[s.name][1]), exponents,
+                          tuple(float(d) for d in signals[s.name][2:]),
+                          float(payload['n_ref'])) for s in SIGNALS]
+
+
+def machine_rows(rows: Iterable[Row], exponents: Sequence[float] = DEFAULT_EXPONENTS,
+                 curves: dict[str, SnCurve] | None = None) -> list[Row]:
+    """
+    Return a row per machine: its bags' fatigue counts added, sorted by machine.
+
+    Bags in ``error`` (or without counts) are left out. Per signal: the cycles and the
+    damage sums D_m of its bags added, the largest range, DEL_m = (D_m / N_ref)^(1/m)
+    of the added sums, and with a curve (``curves`` by signal) Miner's sum
+    D_m / (n_ref s_ref^m) at the curve's exponent; ``miner_max`` is the largest.
+    """
+    wanted = tuple(float(m) for m in exponents)
+    parts: dict[str, list[tuple[Row, list[SignalFatigue]]]] = {}
+    for row in rows:
+        counts = fatigue_of(row) if row.get('status') != STATUS_ERROR else None
+        if counts is not None:
+            parts.setdefault(str(row.get('machine') or ''), []).append((row, counts))
+    out = []
+    for machine in sorted(parts):
+        bags = parts[machine]
+        total = sum_fatigue(counts for _, counts in bags)
+        spans = [float(r['end_s']) - float(r['start_s']) for r, _ in bags
+                 if r.get('start_s') is not None and r.get('end_s') is not None]
+        machine_row: Row = {'machine': machine, 'bags': len(bags),
+                            'solved': sum(int(r.get('solved') or 0) for r, _ in bags),
+                            'duration_s': math.fsum(spans) if spans else None}
+        worst: tuple[float, str] | None = None
+        for signal in total:
+            at = {m: k for k, m in enumerate(signal.exponents)}
+            machine_row[f'{signal.name}_cycles'] = signal.cycles
+            machine_row[f'{signal.name}_max_range'] = signal.max_range
+            for m in wanted:
+                label = exponent_label(m)
+                damage = signal.damage[at[m]] if m in at else None
+                machine_row[f'{signal.name}_damage_m{label}'] = damage
+                machine_row[f'{signal.name}_del_m{label}'] = (
+                    None if damage is None else equivalent_load(damage, m, signal.n_ref))
+            curve = (curves or {}).get(signal.name)
+            miner = (miner_sum(signal.damage[at[curve.m]], curve)
+                     if curve is not None and curve.m in at else None)
+            machine_row[f'{signal.name}_miner'] = miner
+            if miner is not None and (worst is None or miner > worst[0]):
+                worst = (miner, signal.name)
+        machine_row['miner_max'], machine_row['miner_max_signal'] = (
+            worst if worst is not None else (None, ''))
+        out.append(machine_row)
+    return out
 
 
 def _finite(x: float) -> float | None:
     return None if math.isnan(x) else float(x)
 
 
-def append_journal(folder: Path, row: Row) -> None:
-    """Append a finished bag's row to the journal, on disk before this returns."""
-    line = json.dumps({name: row.get(name) for name, _ in COLUMNS}, allow_nan=False)
+def append_journal(folder: Path, row: Row,
+                   exponents: Sequence[float] = DEFAULT_EXPONENTS) -> None:
+    """Append a finished bag's row and its damage sums to the journal, on disk at return."""
+    line = json.dumps({**{name: row.get(name) for name, _ in columns(exponents)},
+                       'fatigue': row.get('fatigue')}, allow_nan=False)
     with (folder / JOURNAL).open('a', encoding='utf-8') as stream:
         stream.write(line + '\n')
         stream.flush()
@@ -139,22 +252,33 @@ def read_journal(folder: Path) -> dict[str, Row]:
     return rows
 
 
-def write_tables(folder: Path, rows: Iterable[Row], *, parquet: bool = True) -> list[str]:
+def write_tables(folder: Path, rows: Iterable[Row], *, parquet: bool = True,
+                 exponents: Sequence[float] = DEFAULT_EXPONENTS,
+                 curves: dict[str, SnCurve] | None = None) -> list[str]:
     """
-    Write ``fleet.csv`` (and ``fleet.parquet``) atomically, rows sorted by bag.
+    Write ``fleet.csv`` and ``machines.csv`` (and their ``.parquet``) atomically.
 
-    Return the warnings to show: parquet is skipped, with one, when pyarrow is missing.
+    Bags sorted by bag, machines by machine (:func:`machine_rows`, ``curves`` by
+    signal). Return the warnings to show: parquet is skipped, with one, when pyarrow is
+    missing.
     """
     ordered = sorted(rows, key=lambda row: row['bag'])
-    _replace(folder / 'fleet.csv', lambda path: _write_csv(path, ordered))
+    machines = machine_rows(ordered, exponents, curves)
+    tables = [('fleet', columns(exponents), ordered),
+              ('machines', machine_columns(exponents), machines)]
+    for name, names, content in tables:
+        _replace(folder / f'{name}.csv',
+                 lambda path, n=names, c=content: _write_csv(path, c, n))
     if not parquet:
         return []
     try:
         import pyarrow  # noqa: F401 (only to say so when it is missing)
     except ImportError:
-        return ['fleet.parquet not written: pyarrow is not installed (pip install '
-                "'rps_force_monitor[fleet]')"]
-    _replace(folder / 'fleet.parquet', lambda path: _write_parquet(path, ordered))
+        return ['fleet.parquet and machines.parquet not written: pyarrow is not installed '
+                "(pip install 'rps_force_monitor[fleet]')"]
+    for name, names, content in tables:
+        _replace(folder / f'{name}.parquet',
+                 lambda path, n=names, c=content: _write_parquet(path, c, n))
     return []
 
 
@@ -175,29 +299,32 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
-def _write_csv(path: Path, rows: list[Row]) -> None:
+def _write_csv(path: Path, rows: list[Row], names: list[tuple[str, type]]) -> None:
     with path.open('x', newline='', encoding='utf-8') as stream:
         writer = csv.writer(stream)
-        writer.writerow([name for name, _ in COLUMNS])
+        writer.writerow([name for name, _ in names])
         for row in rows:
-            writer.writerow([_cell(row.get(name)) for name, _ in COLUMNS])
+            writer.writerow([_cell(row.get(name)) for name, _ in names])
         stream.flush()
         os.fsync(stream.fileno())
 
 
-def _write_parquet(path: Path, rows: list[Row]) -> None:
+def _write_parquet(path: Path, rows: list[Row], names: list[tuple[str, type]]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     kinds = {str: pa.string(), int: pa.int64(), float: pa.float64()}
     table = pa.table({name: pa.array([row.get(name) for row in rows], type=kinds[kind])
-                      for name, kind in COLUMNS})
+                      for name, kind in names})
     pq.write_table(table, path)
 
 
 def read_csv(path: Path) -> list[Row]:
-    """Read ``fleet.csv`` back, each cell as its column's type (None where empty)."""
+    """Read ``fleet.csv`` or ``machines.csv`` back, each cell as its column's type."""
     with path.open(newline='', encoding='utf-8') as stream:
-        return [{name: (None if text == '' and _TYPES.get(name, str) is not str
-                        else _TYPES.get(name, str)(text)) for name, text in row.items()}
-                for row in csv.DictReader(stream)]
+        rows = list(csv.DictReader(stream))
+    if not rows:
+        return []
+    kinds = {name: _column_type(name) for name in rows[0]}
+    return [{name: (None if text == '' and kinds[name] is not str else kinds[name](text))
+             for name, text in row.items()} for row in rows]

@@ -23,6 +23,7 @@ from typing import Any
 from rps_force_monitor.cli.outputs import StagedOutput, Terminated
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.fleet.table import Row, STATUS_ERROR, summary_columns
+from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS
 
 __all__ = ['BagTask', 'FleetOptions', 'run_bag', 'single_threaded', 'worker_init']
 
@@ -38,6 +39,8 @@ class FleetOptions:
     namespace: str | None = None  # None: each bag's own (its topics'), '' the root
     machine_from: str | None = None
     summaries_only: bool = False
+    # The Wöhler exponents of the damage sums: --wohler-exponents', then the S-N curves'.
+    wohler_exponents: tuple[float, ...] = DEFAULT_EXPONENTS
 
     def digest(self) -> str:
         """Return a hash of everything that changes a row: a rerun with another replays."""
@@ -123,7 +126,7 @@ def _replay(task: BagTask, row: Row) -> Row:
         row['end_s'] = end * 1e-9 if end is not None else None
     arguments: dict[str, Any] = {
         'params': options.params, 'joint_topic': joint_topic, 'wrench_topic': wrench_topic,
-        'storage': options.storage,
+        'storage': options.storage, 'wohler_exponents': options.wohler_exponents,
         'namespace': namespace if options.namespace is None else options.namespace}
     if task.output is None:
         summary = replay(path, None, **arguments)

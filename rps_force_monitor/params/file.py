@@ -2,7 +2,8 @@
 ROS 2 parameters files, read as rcl reads them.
 
 The only module of the package that reads YAML: the node checks what rcl will make of
-its files, and the offline tools read the same files the same way.
+its files, and the offline tools read the same files the same way. It also reads the
+plain YAML of the fleet's S-N curves (:func:`read_yaml_file`).
 """
 
 from __future__ import annotations
@@ -44,6 +45,21 @@ def read_params_file(path: str | Path, *, node_name: str = NODE_NAME) -> dict[st
         raise ConfigError(f"{where} has no '/**' or {node_name!r} section with "
                           "'ros__parameters'")
     return merged
+
+
+def read_yaml_file(path: str | Path, what: str) -> Any:
+    """Return a plain YAML file's content (safe loader); ConfigError naming ``what`` if not."""
+    where = f'{what} {str(path)!r}'
+    try:
+        text = Path(path).read_text(encoding='utf-8')
+    except OSError as err:
+        raise ConfigError(f'{where}: {err.strerror or err}') from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(f'{where} is not UTF-8 text: {err.reason}') from err
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ConfigError(f'{where} is not valid YAML: {_yaml_problem(err)}') from err
 
 
 def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:

@@ -28,6 +28,36 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_replay  # noqa: E402, I100 (beside this file)
 
 
+def counter_alone(cycles: int) -> None:
+    """Time FatigueCounter alone: on the input's rows (from the API), with 1 % noise, on noise."""
+    from rps_force_monitor.core.mechanism import Mechanism
+    from rps_force_monitor.monitoring.fatigue import FatigueCounter, SIGNALS
+    from rps_force_monitor.params.share import share_directory
+
+    mechanism = Mechanism.from_params_file(share_directory() / 'config' / 'paper_3rps.yaml')
+    t = np.arange(cycles) * 1e-3  # bench_replay.make_input's motion and wrench
+    lengths = mechanism.inverse_kinematics(0.35 + 0.04 * np.sin(1.1 * t), 0.8 * t,
+                                           np.radians(10.0) * np.abs(np.sin(0.5 * t))).lengths
+    batch = mechanism.solve_batch(lengths, np.array([1.0, 2.0, -60.0, 0, 0, 0.1]),
+                                  platform_wrench_frame='base')
+    rows = batch.rows[batch.ok.astype(bool)]
+    rng = np.random.default_rng(0)
+    noisy = rows * (1 + 0.01 * rng.normal(size=rows.shape))
+    noise = np.zeros_like(rows)
+    noise[:, [s.column for s in SIGNALS]] = rng.normal(size=(len(rows), len(SIGNALS)))
+    for label, data in (("the input's rows", rows), ('the same with 1 % noise', noisy),
+                        ('white noise in all 42 signals (the worst case)', noise)):
+        counter = FatigueCounter()
+        started = time.perf_counter()
+        for first in range(0, len(data), 8192):
+            counter.add_rows(data[first:first + 8192])
+        results = counter.results()
+        seconds = time.perf_counter() - started
+        print(f'the counter alone, {len(data):,} cycles of {label}: {seconds:.3f} s '
+              f'({len(data) / seconds:,.0f} cycles/s; a median of '
+              f'{statistics.median(r.cycles for r in results):,.1f} rainflow cycles a signal)')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -63,18 +93,7 @@ def main() -> None:
         print('  samples (s): ' + '; '.join(
             f'{name} ' + ', '.join(f'{s:.2f}' for s, _ in samples)
             for name, samples in runs.items()))
-        from rps_force_monitor.monitoring.fatigue import FatigueCounter, SIGNALS
-        noise = np.random.default_rng(0).normal(size=(args.cycles, len(SIGNALS)))
-        counter = FatigueCounter()
-        started = time.perf_counter()
-        for first in range(0, args.cycles, 8192):
-            counter.add(noise[first:first + 8192])
-        results = counter.results()
-        seconds = time.perf_counter() - started
-        print(f'the counter alone on {args.cycles:,} cycles of white noise in all '
-              f'{len(SIGNALS)} signals (the worst case): {seconds:.2f} s '
-              f'({args.cycles / seconds:,.0f} cycles/s, '
-              f'{sum(r.cycles for r in results) / len(results):,.0f} cycles counted a signal)')
+        counter_alone(args.cycles)
     finally:
         bench_replay.SPAWN.close()
         shutil.rmtree(work, ignore_errors=True)

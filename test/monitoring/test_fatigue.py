@@ -181,3 +181,14 @@ def test_damage_adds_across_histories_and_the_miner_sum():
     stream4.finish()
     assert miner_sum(float(stream4.damage[0]), curve) == pytest.approx(by_hand, rel=1e-12)
     assert stream.cycles == stream4.cycles
+
+
+def test_memory_holds_the_residue_and_one_batch_of_turning_points():
+    rng = np.random.default_rng(5)
+    points, stream = TurningPoints(), RainflowStream((3.0,), compact_at=4096)
+    largest = 0
+    for _ in range(100):  # 1,000,000 samples of noise: 670,000 turning points
+        stream.add(points.add(rng.normal(size=10_000)))
+        largest = max(largest, len(stream._residue) + stream._waiting_count)
+    assert largest < 2 * 4096 + 10_000  # never the history's turning points
+    assert len(stream._residue) < 100  # a stationary signal's residue stays short

@@ -143,8 +143,9 @@ def fatigue_lines(signals: Sequence[SignalFatigue]) -> list[str]:
     if not signals:
         return []
     exponents = signals[0].exponents
-    out = [f'fatigue (rainflow, ASTM E1049-85; DEL = (sum n S^m / {signals[0].n_ref:.0e})^(1/m) '
-           'of the signed ranges S), the worst signal of each joint load:']
+    n_ref = f'{signals[0].n_ref:.0e}'.replace('e+0', 'e').replace('e+', 'e')
+    out = [f'fatigue (rainflow, ASTM E1049-85; DEL = (sum n S^m / {n_ref})^(1/m) of the signed '
+           'ranges S), the worst signal of each joint load:']
     for kind in KINDS:
         mine = [s for s in signals if s.kind == kind]
         cells = []

@@ -44,6 +44,7 @@ from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
     Terminated)
+from rps_force_monitor.cli.progress import duration
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.results import CONDITION, SampleStatus, Solution
 from rps_force_monitor.core.screws import FloatArray
@@ -190,7 +191,7 @@ class _Progress:
             left = (self.total - done) / rate if done else math.inf
             self.stream.write(f'\rreplay [{bar:40s}] {100 * fraction:5.1f}% {done:,}/'
                               f'{self.total:,} cycles, {rate:,.0f} cycles/s, '
-                              f'{_duration(left)} left ')
+                              f'{duration(left)} left ')
             self.stream.flush()
             self.shown = fraction
         elif not self.tty and math.floor(4 * fraction) > math.floor(4 * max(self.shown, 0)):
@@ -200,15 +201,6 @@ class _Progress:
     def close(self) -> None:
         if self.tty and self.shown >= 0:  # end the bar's line
             self.stream.write('\n')
-
-
-def _duration(seconds: float) -> str:
-    """Return ``h:mm:ss`` or ``m:ss``; ``?`` while unknown."""
-    if not math.isfinite(seconds):
-        return '?'
-    minutes, secs = divmod(int(round(seconds)), 60)
-    hours, minutes = divmod(minutes, 60)
-    return f'{hours}:{minutes:02d}:{secs:02d}' if hours else f'{minutes}:{secs:02d}'
 
 
 class _CsvWriter:

@@ -18,6 +18,7 @@ from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
     Terminated)
+from rps_force_monitor.cli.progress import duration
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.share import share_directory
@@ -131,7 +132,7 @@ class _Progress:
         elapsed = max(time.monotonic() - self.start, 1e-9)
         rate = done / elapsed
         left = (total - done) / rate if done else math.inf
-        text = f'{done:,}/{total:,} poses, {rate:,.0f} poses/s, {_duration(left)} left'
+        text = f'{done:,}/{total:,} poses, {rate:,.0f} poses/s, {duration(left)} left'
         if self.tty:
             bar = '#' * int(30 * done / max(total, 1))
             self.stream.write(f'\rmap [{bar:30s}] {100 * done / max(total, 1):5.1f}% {text} ')
@@ -146,14 +147,6 @@ class _Progress:
         if self.tty and self.drawn and self.stream is not None:
             self.stream.write('\n')
             self.stream.flush()
-
-
-def _duration(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return '?'
-    minutes, secs = divmod(int(round(seconds)), 60)
-    hours, minutes = divmod(minutes, 60)
-    return f'{hours}:{minutes:02d}:{secs:02d}' if hours else f'{minutes}:{secs:02d}'
 
 
 def _save(path: Path, result: LoadMap, inputs: dict[str, Any]) -> None:

@@ -26,6 +26,7 @@ import time
 from typing import Any, IO
 
 from rps_force_monitor.cli.outputs import Terminated
+from rps_force_monitor.cli.progress import duration
 from rps_force_monitor.fleet.table import Row, STATUS_ERROR
 from rps_force_monitor.fleet.task import BagTask, run_bag, worker_init
 
@@ -176,7 +177,7 @@ class Progress:
         left = (elapsed * (self.size - self.done_bytes) / self.done_bytes
                 if self.done_bytes else math.inf)  # by bytes: bags differ in length
         text = (f'{self.done:,}/{self.bags:,} bags, {self.rate():,.0f} cycles/s, '
-                f'{_duration(left)} left')
+                f'{duration(left)} left')
         if self.tty:
             bar = '#' * int(30 * self.done / self.bags)
             self.stream.write(f'\rfleet [{bar:30s}] {text} ')
@@ -192,11 +193,3 @@ class Progress:
         if self.tty and self.drawn and self.stream is not None:
             self.stream.write('\n')
             self.stream.flush()
-
-
-def _duration(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return '?'
-    minutes, secs = divmod(int(round(seconds)), 60)
-    hours, minutes = divmod(minutes, 60)
-    return f'{hours}:{minutes:02d}:{secs:02d}' if hours else f'{minutes}:{secs:02d}'

@@ -107,6 +107,16 @@ def pose_grid(heights: ArrayLike, tilts: ArrayLike, azimuths: ArrayLike) -> Floa
 
 
 @kernel
+def _worst_actuators(base: FloatArray, directions: FloatArray, i: int, out: FloatArray) -> None:
+    """Write pose i's worst |A_j| over the box: |b| + sum of |d| (the triangle inequality)."""
+    for a in range(3):
+        total = abs(base[i, a])
+        for j in range(directions.shape[0]):
+            total += abs(directions[j, i, a])
+        out[i, a] = total
+
+
+@kernel
 def _worst_norm(base: FloatArray, directions: FloatArray, i: int, start: int) -> float:
     """
     Return max over the signs s of |b + sum_j s_j d_j|, b and d_j 3-vectors of row i.
@@ -209,11 +219,7 @@ def worst_case_loads(base: FloatArray, directions: FloatArray, out: FloatArray) 
         b, u = np.zeros((3, 16)), np.zeros((3, 16))
         d, best = np.zeros((max(k, 1), 3, 16)), np.zeros(16)
         for i in range(block * _BLOCK, min(n, (block + 1) * _BLOCK)):
-            for a in range(3):
-                total = abs(base[i, a])
-                for j in range(k):
-                    total += abs(directions[j, i, a])
-                out[i, a] = total
+            _worst_actuators(base, directions, i, out)
             _worst_of_pose(base, directions, i, b, d, u, best, out)
 
 
@@ -221,14 +227,10 @@ def worst_case_loads(base: FloatArray, directions: FloatArray, out: FloatArray) 
 def worst_case_loads_by_load(base: FloatArray, directions: FloatArray,
                              out: FloatArray) -> None:
     """:func:`worst_case_loads` one load at a time (:func:`_worst_norm`): the reference."""
-    n, k = base.shape[0], directions.shape[0]
+    n = base.shape[0]
     for block in parallel_range((n + _BLOCK - 1) // _BLOCK):
         for i in range(block * _BLOCK, min(n, (block + 1) * _BLOCK)):
-            for a in range(3):
-                total = abs(base[i, a])
-                for j in range(k):
-                    total += abs(directions[j, i, a])
-                out[i, a] = total
+            _worst_actuators(base, directions, i, out)
             for v in range(15):
                 out[i, 3 + v] = _worst_norm(base, directions, i, 3 + 3 * v)
 

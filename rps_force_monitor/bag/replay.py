@@ -20,7 +20,6 @@ failure, SIGINT or SIGTERM leaves nothing behind.
 
 from __future__ import annotations
 
-import argparse
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 import contextlib
@@ -40,7 +39,7 @@ from rps_force_monitor.bag.series import ReplaySeries
 from rps_force_monitor.bag.storage import (
     absolute_namespace, BagError, deserialise, InputBag, message_types, output_topic, OutputBag,
     RawChunk, REPLAY_TYPES, serialise, STORAGES, typestore, UNREADABLE)
-from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.cli.arguments import ArgumentParser, positive_number, UsageError
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
     Terminated)
@@ -651,7 +650,7 @@ def _parser() -> ArgumentParser:
                         help='rainflow counts (ASTM E1049) of every actuator force and signed '
                              'reaction component: a row per signal with its cycles, largest '
                              'range, damage sum and damage-equivalent load per Wöhler exponent')
-    parser.add_argument('--wohler-exponents', metavar='M', type=_exponent, nargs='+',
+    parser.add_argument('--wohler-exponents', metavar='M', type=positive_number, nargs='+',
                         help='Wöhler exponents of the damage sums and DELs (default 3 5 10); '
                              'the summary gives the worst DEL per joint load')
     parser.add_argument('--plot', metavar='FILE', type=Path,
@@ -662,16 +661,6 @@ def _parser() -> ArgumentParser:
                              'is not a bag)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar, no summary')
     return parser
-
-
-def _exponent(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f'{text!r} is not a positive number')
-    return value
 
 
 def main(argv: Sequence[str] | None = None) -> int:

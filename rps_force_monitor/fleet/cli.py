@@ -13,7 +13,6 @@ finished and exits 130 or 143.
 
 from __future__ import annotations
 
-import argparse
 from collections import Counter
 from collections.abc import Sequence
 import os
@@ -24,7 +23,7 @@ import time
 from typing import Any
 
 from rps_force_monitor.bag.storage import STORAGES
-from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.cli.arguments import ArgumentParser, positive_number, UsageError
 from rps_force_monitor.cli.outputs import stop_on_signals, Terminated
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.fleet.bags import BagFile, find_bags
@@ -89,7 +88,7 @@ def _parser() -> ArgumentParser:
                              'of, else a new local one) or the address of a cluster')
     parser.add_argument('--summaries-only', action='store_true',
                         help='write no output bags: the table and the picture only')
-    parser.add_argument('--wohler-exponents', metavar='M', type=_exponent, nargs='+',
+    parser.add_argument('--wohler-exponents', metavar='M', type=positive_number, nargs='+',
                         default=list(DEFAULT_EXPONENTS),
                         help='Wöhler exponents of the rainflow damage sums (default 3 5 10): '
                              "each signal's DEL per bag in fleet.csv, each machine's total in "
@@ -100,16 +99,6 @@ def _parser() -> ArgumentParser:
                              'sums')
     parser.add_argument('--quiet', action='store_true', help='no progress, no summary')
     return parser
-
-
-def _exponent(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float('nan')
-    if not (value > 0 and value < float('inf')):
-        raise argparse.ArgumentTypeError(f'{text!r} is not a positive number')
-    return value
 
 
 def main(argv: Sequence[str] | None = None) -> int:

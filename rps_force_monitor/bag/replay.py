@@ -41,8 +41,8 @@ from rps_force_monitor.bag.storage import (
     RawChunk, REPLAY_TYPES, serialise, STORAGES, typestore, UNREADABLE)
 from rps_force_monitor.cli.arguments import ArgumentParser, positive_number, UsageError
 from rps_force_monitor.cli.outputs import (
-    check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
-    Terminated)
+    check_apart, check_output, commit_all, raise_if_stopped, report_terminated, StagedOutput,
+    stop_on_signals, Terminated)
 from rps_force_monitor.cli.progress import duration
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.results import CONDITION, SampleStatus, Solution
@@ -379,6 +379,7 @@ def _run(source: InputBag, output: OutputBag | _NoOutput, cycle: MonitorCycle,
             if report_at is not None:
                 reports.write(report_at)
         cycles += len(chunk.joint_states)
+        raise_if_stopped()  # between chunks: a signal whose exception was swallowed
         if progress is not None:
             progress.update(cycles)
     reports.finish()

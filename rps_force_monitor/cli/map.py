@@ -16,8 +16,8 @@ from rps_force_monitor.analysis.load_map import (
     JOINT_NAMES, load_map, LoadMap, pose_grid, PoseStatus, ratings_of)
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import (
-    check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
-    Terminated)
+    check_apart, check_output, commit_all, raise_if_stopped, report_terminated, StagedOutput,
+    stop_on_signals, Terminated)
 from rps_force_monitor.cli.progress import duration
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
@@ -127,6 +127,7 @@ class _Progress:
         self.drawn = False
 
     def __call__(self, done: int, total: int) -> None:
+        raise_if_stopped()  # between chunks: a signal whose exception was swallowed
         if self.stream is None:
             return
         elapsed = max(time.monotonic() - self.start, 1e-9)

@@ -7,8 +7,11 @@ final path, and renamed into place only when the whole run succeeded.
 SIGINT and SIGTERM become a :class:`Terminated` exception inside
 :func:`stop_on_signals`, so that the same clean-up that follows an error follows a
 signal, and the command ends with the shell's status for it (130, 143) and no
-traceback. A run killed outright (SIGKILL) leaves only its ``.NAME.partial-PID``
-staging folder, never a file under the final name.
+traceback. The exception is raised wherever the interpreter happens to be, and C code
+that calls back into Python (NumPy looking up an attribute, say) may swallow it: so
+the signal is also recorded, and :func:`raise_if_stopped`, :func:`commit_all` and the
+end of the block raise it again. A run killed outright (SIGKILL) leaves only its
+``.NAME.partial-PID`` staging folder, never a file under the final name.
 
 The order of a command: :func:`check_output` (and :func:`check_apart`) for every
 output before any work, a :class:`StagedOutput` for each, the work, then
@@ -30,9 +33,10 @@ from types import FrameType
 from rps_force_monitor.cli.arguments import UsageError
 
 __all__ = ['StagedOutput', 'Terminated', 'check_apart', 'check_output', 'commit_all',
-           'report_terminated', 'stop_on_signals']
+           'raise_if_stopped', 'report_terminated', 'stop_on_signals']
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_received: list[int] = []  # the signal stop_on_signals' block has had, if any
 
 
 class Terminated(BaseException):
@@ -54,18 +58,29 @@ def stop_on_signals() -> Iterator[None]:
     Raise :class:`Terminated` on SIGINT and SIGTERM while the block runs.
 
     Only the first signal raises: later ones are ignored until the block ends, so that
-    a second Ctrl-C cannot cut short the clean-up the first one started.
+    a second Ctrl-C cannot cut short the clean-up the first one started. A block that
+    ends normally after a signal whose exception was swallowed raises it on the way out.
     """
     def handler(signum: int, frame: FrameType | None) -> None:
         _ignore_signals()
+        _received.append(signum)
         raise Terminated(signum)
 
+    _received.clear()
     previous = {s: signal.signal(s, handler) for s in _SIGNALS}
     try:
         yield
+        raise_if_stopped()
     finally:
         for signum, old in previous.items():
             signal.signal(signum, old)
+        _received.clear()
+
+
+def raise_if_stopped() -> None:
+    """Raise :class:`Terminated` if the :func:`stop_on_signals` block has had a signal."""
+    if _received:
+        raise Terminated(_received[0])
 
 
 def _ignore_signals() -> None:
@@ -122,9 +137,11 @@ def commit_all(outputs: Iterable[StagedOutput | None]) -> None:
     Move every finished output into place: the last step of a run that succeeded.
 
     Inside :func:`stop_on_signals`, SIGINT and SIGTERM are ignored from here on: a
-    signal now would report "no output written" about outputs already in place.
+    signal now would report "no output written" about outputs already in place. A
+    signal that came before (its exception swallowed) is raised instead: nothing moves.
     """
     _ignore_signals()
+    raise_if_stopped()
     for output in outputs:
         if output is not None:
             output.commit()

@@ -9,8 +9,9 @@ plain Python (the test suite runs the core tests both ways).
 Compiled code is cached on disk, so that only the first start after an install pays
 for compilation. Numba invalidates a cached function when its own file changes but
 not when a kernel it calls from another file does; so every kernel of the package is
-cached in a folder named after a hash of the core's sources and the versions of
-Python and Numba: any change to any of them compiles afresh. The folder is
+cached in a folder named after a hash of the core's sources, of the kernel files
+outside it that other files' kernels call, and of the versions of Python and Numba:
+any change to any of them compiles afresh. The folder is
 ``$RPS_FORCE_MONITOR_CACHE`` when set, else ``rps_force_monitor`` in the user's cache
 folder (``$XDG_CACHE_HOME`` or ``~/.cache``). Where it cannot be written (a read-only
 home, say), the kernels are compiled in memory at every start, and a warning says so
@@ -45,10 +46,16 @@ class CacheWarning(UserWarning):
     """The compiled kernels cannot be cached on disk: every start compiles them again."""
 
 
+# Kernel files outside the core that a kernel in another file calls (the live cycle
+# calls the input step's): their sources join the core's in the cache folder's hash.
+_CALLED = ('monitoring/inputs.py',)
+
+
 def _source_key() -> str:
     """Hash the core's sources and the versions that decide what Numba compiles."""
     digest = hashlib.sha256(f'{sys.version} numba {numba.__version__}'.encode())
-    for path in sorted(Path(__file__).parent.glob('*.py')):
+    package = Path(__file__).parent.parent
+    for path in [*sorted(package.glob('core/*.py')), *(package / name for name in _CALLED)]:
         digest.update(path.name.encode() + b'\0' + path.read_bytes())
     return digest.hexdigest()[:16]
 

@@ -125,6 +125,24 @@ class Mechanism:
         out = np.empty(ROW)
         status = solve_one(self.geometry.kernel, self._inputs, WARM, self._memory, self._count,
                            frame, moving, out)
+        return self.solved(status, out)
+
+    def warm_start(self) -> tuple[FloatArray, FloatArray, FloatArray, int]:
+        """
+        Return what a compiled caller needs to solve as :meth:`solve` does, warm-started.
+
+        The geometry's kernel array, the packed inputs (lengths, wrench, rates and
+        accelerations to fill; no body wrenches), the last leg angles and how many of
+        them are set. Pass the solve's status and row to :meth:`solved` afterwards.
+        """
+        if self._bodies_loaded:
+            self._views['body_wrenches'][:] = 0.0
+            self._bodies_loaded = False
+        self._moved = True  # the caller may leave rates behind: the next solve() clears them
+        return self.geometry.kernel, self._inputs, self._memory, self._count
+
+    def solved(self, status: int, out: FloatArray) -> Solution:
+        """Remember a warm-started solve's pose; return its Solution, or raise for ``status``."""
         if status == _OK or status == _SINGULAR:  # the pose is remembered, singular or not
             self._count = min(self._count + 1, 2)
         return self._solution(status, out)

@@ -10,22 +10,23 @@ compute the same thing.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 import dataclasses
 import enum
 import math
-from typing import Union
+from typing import NamedTuple, Union
 
 import numpy as np
 import numpy.typing as npt
 
+from rps_force_monitor.core.loads import PLATFORM_WRENCH_FRAMES
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.results import ROW, SampleStatus, Solution
 from rps_force_monitor.core.screws import FloatArray, rotation_from_quaternion
 from rps_force_monitor.errors import (
     BeyondStrokeError, ForwardKinematicsError, InputError, SingularPoseError,
     UnreachableLengthsError)
-from rps_force_monitor.monitoring import inputs
+from rps_force_monitor.monitoring import inputs, live
 from rps_force_monitor.monitoring.conditioning import WrenchConditioner
 from rps_force_monitor.params.records import MonitorConfig
 
@@ -54,8 +55,9 @@ class WrenchProblem(enum.Enum):
     UNKNOWN_FRAME = 'unknown_frame'
 
 
-@dataclasses.dataclass(frozen=True)
-class JointStateInput:
+# The two input records are named tuples: the live node builds one per message, at
+# a third of the cost of a frozen dataclass.
+class JointStateInput(NamedTuple):
     """The fields of a sensor_msgs/JointState the cycle reads."""
 
     stamp_ns: int
@@ -64,8 +66,7 @@ class JointStateInput:
     velocities: Sequence[float] = ()
 
 
-@dataclasses.dataclass(frozen=True)
-class WrenchInput:
+class WrenchInput(NamedTuple):
     """The fields of a geometry_msgs/WrenchStamped the cycle reads."""
 
     stamp_ns: int
@@ -90,12 +91,13 @@ class Prepared:
 
 @dataclasses.dataclass(frozen=True)
 class Solved:
-    """A cycle that produced numbers."""
+    """A cycle that produced numbers (``loads``: its load magnitudes, when it measured them)."""
 
     stamp_ns: int
     positions: tuple[float, float, float]
     velocities: tuple[float, float, float] | None
     solution: Solution
+    loads: list[float] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,6 +121,10 @@ INPUT_REFUSALS = {
 }
 _SOLVER_FRAMES = {inputs.FRAME_BASE: 'base', inputs.FRAME_PLATFORM: 'platform',
                   inputs.FRAME_NONE: 'base_axes_at_c'}
+# The solver's index of each (live_cycle); FRAME_NONE's wrench is zero in any frame.
+_SOLVER_FRAME_INDEX = np.array([PLATFORM_WRENCH_FRAMES.index(_SOLVER_FRAMES[code])
+                                for code in range(len(_SOLVER_FRAMES))], dtype=np.int64)
+_SOLVED = int(SampleStatus.OK)
 
 SAMPLE_REFUSALS = {
     SampleStatus.NON_FINITE_INPUT: Refusal.NON_FINITE_INPUT,
@@ -133,10 +139,12 @@ def warm_up(mechanism: Mechanism, *, batch: bool = True) -> float:
     """
     Compile every kernel a monitor runs, or load them from the cache; return the seconds.
 
-    The mechanism's (:meth:`Mechanism.warm_up`; ``batch`` as there) and the input
-    step's (:func:`~rps_force_monitor.monitoring.inputs.warm_up`).
+    The mechanism's (:meth:`Mechanism.warm_up`; ``batch`` as there), the input
+    step's (:func:`~rps_force_monitor.monitoring.inputs.warm_up`) and the live cycle's
+    (:func:`~rps_force_monitor.monitoring.live.warm_up`).
     """
-    return mechanism.warm_up(batch=batch) + inputs.warm_up()
+    return (mechanism.warm_up(batch=batch) + inputs.warm_up()
+            + live.warm_up(mechanism.geometry.kernel))
 
 
 class MonitorCycle:
@@ -179,8 +187,11 @@ class MonitorCycle:
         self._values = np.zeros((1, inputs.EVENT_FLOATS))
         self._verdict = np.zeros((1, 3), dtype=np.int64)
         self._out = np.zeros((1, inputs.OUT_FLOATS))
+        self._row, self._loads = np.zeros(ROW), np.zeros(live.LOADS)
         self.retune(config)
-        inputs.warm_up()  # compiled (or loaded) now, not at the first message
+        # Compiled (or loaded) now, not at the first message.
+        inputs.warm_up()
+        live.warm_up(mechanism.geometry.kernel)
         # The joint names of the last joint_states that had them all, and where they were.
         self._names_seen: list[str] | None = None
         self._picked: list[int] = []
@@ -308,19 +319,19 @@ class MonitorCycle:
 
     def on_wrench(self, message: WrenchInput) -> WrenchProblem | None:
         """Hold a platform wrench for the cycles to come; say why if it is not taken."""
-        code = self.frame_code(message.frame_id)
+        code = self._codes.get(message.frame_id.lstrip('/'), -1)  # frame_code, inlined
         if code < 0:
             return WrenchProblem.UNKNOWN_FRAME
-        if len(message.force) != 3 or len(message.torque) != 3:
+        force, torque = message.force, message.torque
+        if len(force) != 3 or len(torque) != 3:
             return WrenchProblem.NON_FINITE
-        event, values = self._event, self._values
-        event[0, 0], event[0, 1], event[0, 2] = inputs.WRENCH, message.stamp_ns, code
-        values[0, :3], values[0, 3:] = message.force, message.torque
-        self._inputs.run(event, values, self._verdict, self._out)
+        reading = (*force, *torque)
+        self._event[0] = inputs.WRENCH, message.stamp_ns, code
+        self._values[0] = reading
+        self._inputs.run(self._event, self._values, self._verdict, self._out)
         if self._verdict[0, 0] != inputs.TAKEN:
             return WrenchProblem.NON_FINITE
-        self.wrench_conditioner.record(self._frame_names[code],
-                                       tuple(values[0].tolist()))  # type: ignore[arg-type]
+        self.wrench_conditioner.record(self._frame_names[code], reading)  # type: ignore[arg-type]
         return None
 
     def prepare(self, message: JointStateInput) -> Prepared | Refused:
@@ -350,7 +361,11 @@ class MonitorCycle:
                             _SOLVER_FRAMES[frame],
                             *(((o[9], o[10], o[11]), (o[12], o[13], o[14]))
                               if self.config.inertia_enabled else (None, None)))
-        reason = INPUT_REFUSALS[result]
+        return self._refused(result, stamp, detail, measured)
+
+    def _refused(self, result: int, stamp: int, detail: str, measured: bool) -> Refused:
+        """Return the refusal of an input step's verdict, with what the verdict leaves to say."""
+        values = self._values
         if result == inputs.NON_FINITE_INPUT:
             q, qd = tuple(values[0, :3].tolist()), tuple(values[0, 3:].tolist())
             detail = f'positions {q}, velocities {qd if measured else None}'
@@ -360,28 +375,66 @@ class MonitorCycle:
             detail = f'platform wrench {age:.3f} s older than joint_states'
         elif result == inputs.NO_WRENCH:
             detail = 'no platform wrench received yet'
-        return Refused(stamp, reason, detail)
+        return Refused(stamp, INPUT_REFUSALS[result], detail)
 
     def solve(self, prepared: Prepared) -> Outcome:
         """Solve one prepared cycle with the warm-started single-sample path."""
-        try:
-            solution = self.mechanism.solve(prepared.lengths, prepared.platform_wrench,
-                                            platform_wrench_frame=prepared.platform_wrench_frame,
-                                            leg_rates=prepared.leg_rates,
-                                            leg_accelerations=prepared.leg_accelerations)
-        except UnreachableLengthsError as err:
-            return Refused(prepared.stamp_ns, Refusal.UNREACHABLE, str(err))
-        except ForwardKinematicsError as err:
-            return Refused(prepared.stamp_ns, Refusal.OTHER_ASSEMBLY_MODE, str(err))
-        except BeyondStrokeError as err:
-            return Refused(prepared.stamp_ns, Refusal.BEYOND_STROKE, str(err))
-        except SingularPoseError as err:
-            return Refused(prepared.stamp_ns, Refusal.SINGULAR, str(err))
-        except InputError as err:  # validated above; kept so a cycle can never raise
-            return Refused(prepared.stamp_ns, Refusal.NON_FINITE_INPUT, str(err))
-        return Solved(prepared.stamp_ns, prepared.positions, prepared.velocities, solution)
+        return _outcome(prepared.stamp_ns, prepared.positions, prepared.velocities,
+                        lambda: self.mechanism.solve(
+                            prepared.lengths, prepared.platform_wrench,
+                            platform_wrench_frame=prepared.platform_wrench_frame,
+                            leg_rates=prepared.leg_rates,
+                            leg_accelerations=prepared.leg_accelerations))
 
     def on_joint_state(self, message: JointStateInput) -> Outcome:
-        """Run one whole cycle: check, pair, solve."""
-        prepared = self.prepare(message)
-        return prepared if isinstance(prepared, Refused) else self.solve(prepared)
+        """
+        Run one whole cycle: check, pair, solve; what :meth:`prepare` then :meth:`solve` do.
+
+        In one compiled call (:func:`~rps_force_monitor.monitoring.live.live_cycle`), as
+        the live node wants it; a solved cycle carries its load magnitudes.
+        """
+        stamp = message.stamp_ns
+        names, positions, velocities = message.names, message.positions, message.velocities
+        event, values, verdict = self._event, self._values, self._verdict
+        code, picked, detail = self.pick(names, len(positions), len(velocities))
+        measured = bool(len(velocities))
+        if code == inputs.PREPARED:
+            a, b, c = picked
+            values[0] = (positions[a], positions[b], positions[c],
+                         *((velocities[a], velocities[b], velocities[c]) if measured
+                           else (0.0, 0.0, 0.0)))
+        event[0] = (inputs.JOINTS_WITH_VELOCITIES if measured else inputs.JOINTS), stamp, code
+        state, mechanism, row, loads = self._inputs, self.mechanism, self._row, self._loads
+        g, solve_inputs, warm, count = mechanism.warm_start()
+        status = live.live_cycle(event, values, state.settings, state.frames, state.state,
+                                 state.memory, verdict, self._out, g, solve_inputs, warm, count,
+                                 _SOLVER_FRAME_INDEX, self.config.inertia_enabled, row, loads)
+        if verdict[0, 2]:
+            mechanism.reset()  # time went backwards: no warm start from the future
+        if status == live.NOT_PREPARED:
+            return self._refused(int(verdict[0, 0]), stamp, detail, measured)
+        v = values[0].tolist()
+        joints, rates = (v[0], v[1], v[2]), (v[3], v[4], v[5]) if measured else None
+        if status == _SOLVED:  # the usual case, without the error path's calls
+            return Solved(stamp, joints, rates, mechanism.solved(status, row.copy()),
+                          loads.tolist())
+        return _outcome(stamp, joints, rates, lambda: mechanism.solved(status, row.copy()))
+
+
+def _outcome(stamp: int, positions: tuple[float, float, float],
+             velocities: tuple[float, float, float] | None, solution_of: Callable[[], Solution],
+             loads: list[float] | None = None) -> Outcome:
+    """Solved with ``solution_of()``, or Refused with the reason its error gives."""
+    try:
+        solution = solution_of()
+    except UnreachableLengthsError as err:
+        return Refused(stamp, Refusal.UNREACHABLE, str(err))
+    except ForwardKinematicsError as err:
+        return Refused(stamp, Refusal.OTHER_ASSEMBLY_MODE, str(err))
+    except BeyondStrokeError as err:
+        return Refused(stamp, Refusal.BEYOND_STROKE, str(err))
+    except SingularPoseError as err:
+        return Refused(stamp, Refusal.SINGULAR, str(err))
+    except InputError as err:  # validated above; kept so a cycle can never raise
+        return Refused(stamp, Refusal.NON_FINITE_INPUT, str(err))
+    return Solved(stamp, positions, velocities, solution, loads)

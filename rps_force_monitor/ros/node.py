@@ -124,6 +124,21 @@ class _Publisher:
         self.on_change()
 
 
+def raw_publish(publisher: Any) -> Callable[[bytes], None]:
+    """
+    Return the cheapest call that publishes serialised bytes on an rclpy ``publisher``.
+
+    ``Publisher.publish`` checks the message's type and enters its handle's context in
+    Python, 1.1 us a message measured here (13 a cycle at 1 kHz); its pybind11 handle's
+    ``publish_raw`` sends the same bytes without. The node publishes only while active
+    and destroys its publishers from the executor's one thread, so the handle's guard
+    against destruction during a call is not needed. An rclpy whose handle has no
+    ``publish_raw`` gets ``publish``.
+    """
+    raw = getattr(getattr(publisher, 'handle', None), 'publish_raw', None)
+    return raw if callable(raw) else publisher.publish  # type: ignore[no-any-return]
+
+
 class _Outputs:
     """
     The eleven output topics, published as serialised CDR cut from templates.
@@ -143,7 +158,7 @@ class _Outputs:
         types = {'actuator_forces': JointState, 'platform_pose': PoseStamped}
         self.publishers = [_Publisher(node, types.get(topic, WrenchStamped), topic, qos)
                            for topic in OUTPUT_TOPICS]
-        self._publish = [publisher.publisher.publish for publisher in self.publishers]
+        self._publish = [raw_publish(publisher.publisher) for publisher in self.publishers]
         self.wanted = 0
         for publisher in self.publishers:
             publisher.on_change = self._count
@@ -177,8 +192,8 @@ class _LoadOutputs:
         for publisher in self.publishers:
             publisher.on_change = self._count
         self._count()
-        self._publish_overload = self.overload.publisher.publish
-        self._publish_peak = self.peak.publisher.publish
+        self._publish_overload = raw_publish(self.overload.publisher)
+        self._publish_peak = raw_publish(self.peak.publisher)
 
     def _count(self) -> None:
         self.wanted = bool(self.overload.subscriptions or self.peak.subscriptions)
@@ -725,7 +740,8 @@ class ForceMonitorNode(LifecycleNode):
             return
         magnitudes = None
         if isinstance(outcome, Solved):  # publish first: the bookkeeping can wait
-            magnitudes = load_magnitudes(outcome.solution)  # for the loads and diagnostics
+            # For the loads and diagnostics: the cycle measured them.
+            magnitudes = outcome.loads or load_magnitudes(outcome.solution)
             if self._active:
                 outputs, loads = self.outputs, self.loads
                 if outputs is not None and outputs.wanted:

@@ -1,17 +1,24 @@
 """
 The compiled input step: a chunk of events gives what the messages give one by one.
 
-The replay runs :meth:`MonitorCycle.prepare_events` over chunks of a bag; the live node
+The replay runs :meth:`MonitorCycle.prepare_events` over chunks of a bag; the API
 calls :meth:`MonitorCycle.on_wrench` and :meth:`MonitorCycle.prepare` message by message.
 Over a random stream with every kind of input (sensor and solver frames, unknown
 frames, non-finite values, missing joints, mismatched arrays, stale and missing
 wrenches, repeated stamps and time jumps, with the filter, the bias and the inertia
 terms on), both must give the same verdicts and numbers. The leg rates are checked
 against the backward differences written out here.
+
+The live node's :meth:`MonitorCycle.on_joint_state` runs the input step, the
+warm-started solve and the load magnitudes in one compiled call: over the same stream
+(plus unreachable and beyond-stroke lengths) it must give what :meth:`MonitorCycle.prepare`
+then :meth:`MonitorCycle.solve` give, every row and load bit for bit (the loads to
+:func:`load_magnitudes` of the row), every refusal the same reason and detail.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -19,12 +26,15 @@ import pytest
 from rps_force_monitor import Mechanism, MechanismConfig
 from rps_force_monitor.monitoring import inputs
 from rps_force_monitor.monitoring.cycle import (
-    JointStateInput, MonitorCycle, Prepared, Refusal, WrenchInput, WrenchProblem)
+    JointStateInput, MonitorCycle, Prepared, Refusal, Refused, Solved, WrenchInput,
+    WrenchProblem)
+from rps_force_monitor.monitoring.diagnostics import load_magnitudes
 from rps_force_monitor.params.records import MonitorConfig, SensorFrame
 
 MS = 1_000_000
 PAPER = MechanismConfig(base_radius=0.4, platform_radius=0.3, link_s_length=0.3,
                         link_t_length=0.3, platform_mass=2.0, link_t_mass=(0.5,) * 3)
+STROKE = dataclasses.replace(PAPER, leg_length_range=(0.3, 0.45))
 JOINTS = ('limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic')
 SENSOR = SensorFrame(translation=(0.01, -0.02, 0.05),
                      rotation_xyzw=(0.0, 0.0, math.sin(0.3), math.cos(0.3)))
@@ -186,3 +196,70 @@ def test_a_timeout_of_centuries_keeps_every_wrench_fresh(stamp):
     values = np.array([[0.0, 0.0, -5.0, 0.0, 0.0, 0.0], [0.35, 0.35, 0.35, 0.0, 0.0, 0.0]])
     verdicts, _ = bulk.prepare_events(events, values)
     assert verdicts[1, 0] == inputs.PREPARED and verdicts[1, 1] == inputs.FRAME_PLATFORM
+
+
+def _with_far_lengths(messages, seed):
+    """Make some joint_states unreachable (a leg far too long) or beyond :data:`STROKE`."""
+    rng = np.random.default_rng(seed)
+    changed = []
+    for message in messages:
+        if isinstance(message, JointStateInput) and rng.random() < 0.04:
+            positions = list(message.positions)
+            positions[int(rng.integers(len(positions)))] = float(rng.choice([5.0, 0.47]))
+            message = JointStateInput(message.stamp_ns, message.names, tuple(positions),
+                                      message.velocities)
+        changed.append(message)
+    return changed
+
+
+@pytest.mark.parametrize('settings', [
+    {},
+    {'wrench_filter_time_constant': 0.003, 'wrench_bias': (1.0, -2.0, 3.0, 0.1, 0.2, -0.3),
+     'wrench_bias_frame': 'ft', 'inertia_enabled': True},
+    {'platform_wrench_required': False, 'inertia_enabled': True,
+     'length_offsets': (0.01, -0.02, 0.03)},
+])
+def test_the_live_cycle_equals_prepare_then_solve(settings):
+    messages = _with_far_lengths(_stream(seed=10 + len(settings)), seed=len(settings))
+    live = MonitorCycle(Mechanism(STROKE), _config(**settings))
+    steps = MonitorCycle(Mechanism(STROKE), _config(**settings))
+    solved = 0
+    reasons = set()
+    for message in messages:
+        if isinstance(message, WrenchInput):
+            assert live.on_wrench(message) == steps.on_wrench(message)
+            continue
+        got = live.on_joint_state(message)
+        prepared = steps.prepare(message)
+        expected = prepared if isinstance(prepared, Refused) else steps.solve(prepared)
+        assert type(got) is type(expected)
+        if isinstance(expected, Refused):
+            assert (got.stamp_ns, got.reason, got.detail) == (
+                expected.stamp_ns, expected.reason, expected.detail)
+            reasons.add(expected.reason)
+            continue
+        solved += 1
+        assert (got.stamp_ns, got.positions, got.velocities) == (
+            expected.stamp_ns, expected.positions, expected.velocities)
+        np.testing.assert_array_equal(got.solution.lengths, expected.solution.lengths)
+        assert got.solution.row.tobytes() == expected.solution.row.tobytes()
+        assert np.array(got.loads).tobytes() == np.array(
+            load_magnitudes(expected.solution)).tobytes()
+    assert solved > 500
+    assert {Refusal.UNREACHABLE, Refusal.BEYOND_STROKE, Refusal.MISSING_JOINT,
+            Refusal.NON_FINITE_INPUT} <= reasons
+    assert live.time_jumps == steps.time_jumps > 0
+    assert live.held_wrench == steps.held_wrench
+
+
+def test_a_solved_cycle_of_the_live_call_owns_its_numbers():
+    """The kernel's buffers are reused every cycle: a cycle kept must not change after."""
+    cycle = MonitorCycle(Mechanism(PAPER), _config(platform_wrench_required=False))
+    names = ('limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic')
+    first = cycle.on_joint_state(JointStateInput(0, names, (0.35, 0.36, 0.37)))
+    assert isinstance(first, Solved)
+    row, loads = first.solution.row.copy(), list(first.loads)
+    second = cycle.on_joint_state(JointStateInput(1_000_000, names, (0.38, 0.34, 0.36)))
+    assert isinstance(second, Solved)
+    assert first.solution.row.tobytes() == row.tobytes() and first.loads == loads
+    assert second.solution.row.tobytes() != row.tobytes()

@@ -21,7 +21,7 @@ from rps_force_monitor.core.results import ROW, Solution
 from rps_force_monitor.monitoring.cycle import Solved
 from rps_force_monitor.monitoring.messages import cycle_outputs, output_messages, OUTPUT_TOPICS
 from rps_force_monitor.monitoring.wire import ALL_OUTPUTS, OutputWire, TemplateError
-from rps_force_monitor.ros.node import RCLPY_TYPES
+from rps_force_monitor.ros.node import raw_publish, RCLPY_TYPES
 
 JOINTS = ('leg_a', 'leg_b', 'leg_c')
 SECOND = 1_000_000_000
@@ -185,7 +185,12 @@ def test_the_build_time_check_refuses_a_template_the_serialiser_does_not_follow(
 
 
 def test_bytes_equal_what_publishing_the_message_objects_sends():
-    """Over DDS in this process: a raw subscriber's bytes from the objects and from the wire."""
+    """
+    Over DDS in this process: a raw subscriber's bytes from the objects and from the wire.
+
+    The wire's bytes go out as the node sends them, through :func:`raw_publish`: on this
+    rclpy, its publisher handle's ``publish_raw``.
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -217,6 +222,8 @@ def test_bytes_equal_what_publishing_the_message_objects_sends():
         while time.monotonic() < deadline and not all(
                 p.get_subscription_count() for p in publishers.values()):
             executor.spin_once(timeout_sec=0.01)
+        sends = {name: raw_publish(publisher) for name, publisher in publishers.items()}
+        assert all(send.__name__ == 'publish_raw' for send in sends.values())
         wire = _wire('cell/')
         rng = np.random.default_rng(11)
         for k in range(20):
@@ -225,7 +232,7 @@ def test_bytes_equal_what_publishing_the_message_objects_sends():
             messages = output_messages(RCLPY_TYPES, cycle_outputs(solved, JOINTS, 'cell/'))
             for (_, data), (topic, msg) in zip(wire.encode(solved), messages):
                 publishers[f'objects_{int(velocities)}/{topic}'].publish(msg)
-                publishers[f'wire_{int(velocities)}/{topic}'].publish(data)
+                sends[f'wire_{int(velocities)}/{topic}'](data)
             executor.spin_once(timeout_sec=0)
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline and sum(map(len, received.values())) < 20 * 22:
@@ -239,3 +246,15 @@ def test_bytes_equal_what_publishing_the_message_objects_sends():
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def test_raw_publish_falls_back_to_publish_without_a_raw_handle():
+    """An rclpy whose publisher handle has no publish_raw (a stand-in: none such is here)."""
+    class Publisher:
+        handle = object()
+
+        def publish(self, msg):
+            return msg
+
+    publisher = Publisher()
+    assert raw_publish(publisher) == publisher.publish

@@ -188,6 +188,10 @@ class MonitorCycle:
         self._verdict = np.zeros((1, 3), dtype=np.int64)
         self._out = np.zeros((1, inputs.OUT_FLOATS))
         self._row, self._loads = np.zeros(ROW), np.zeros(live.LOADS)
+        # The events of on_cycle: the wrenches held since the last joint_states, then it.
+        self._held_events = self._held_values = np.zeros((0, 3))
+        self._held_verdicts = self._held_outs = np.zeros((0, 3))
+        self._grow(8)
         self.retune(config)
         # Compiled (or loaded) now, not at the first message.
         inputs.warm_up()
@@ -319,20 +323,24 @@ class MonitorCycle:
 
     def on_wrench(self, message: WrenchInput) -> WrenchProblem | None:
         """Hold a platform wrench for the cycles to come; say why if it is not taken."""
-        code = self._codes.get(message.frame_id.lstrip('/'), -1)  # frame_code, inlined
+        checked = self._reading(message)
+        if isinstance(checked, WrenchProblem):
+            return checked
+        code, reading = checked
+        self._event[0] = inputs.WRENCH, message.stamp_ns, code
+        self._values[0] = reading
+        self._inputs.run(self._event, self._values, self._verdict, self._out)
+        return self._taken(self._values[0], code, int(self._verdict[0, 0]))
+
+    def _reading(self, message: WrenchInput) -> tuple[int, tuple[float, ...]] | WrenchProblem:
+        """Return a wrench's frame code and six numbers for the input step, or why not."""
+        code = self.frame_code(message.frame_id)
         if code < 0:
             return WrenchProblem.UNKNOWN_FRAME
         force, torque = message.force, message.torque
         if len(force) != 3 or len(torque) != 3:
             return WrenchProblem.NON_FINITE
-        reading = (*force, *torque)
-        self._event[0] = inputs.WRENCH, message.stamp_ns, code
-        self._values[0] = reading
-        self._inputs.run(self._event, self._values, self._verdict, self._out)
-        if self._verdict[0, 0] != inputs.TAKEN:
-            return WrenchProblem.NON_FINITE
-        self.wrench_conditioner.record(self._frame_names[code], reading)  # type: ignore[arg-type]
-        return None
+        return code, (*force, *torque)
 
     def prepare(self, message: JointStateInput) -> Prepared | Refused:
         """Check a joint_states message and pair it with the held wrench."""
@@ -361,13 +369,13 @@ class MonitorCycle:
                             _SOLVER_FRAMES[frame],
                             *(((o[9], o[10], o[11]), (o[12], o[13], o[14]))
                               if self.config.inertia_enabled else (None, None)))
-        return self._refused(result, stamp, detail, measured)
+        return self._refused(result, stamp, detail, measured, values[0])
 
-    def _refused(self, result: int, stamp: int, detail: str, measured: bool) -> Refused:
+    def _refused(self, result: int, stamp: int, detail: str, measured: bool,
+                 values: FloatArray) -> Refused:
         """Return the refusal of an input step's verdict, with what the verdict leaves to say."""
-        values = self._values
         if result == inputs.NON_FINITE_INPUT:
-            q, qd = tuple(values[0, :3].tolist()), tuple(values[0, 3:].tolist())
+            q, qd = tuple(values[:3].tolist()), tuple(values[3:].tolist())
             detail = f'positions {q}, velocities {qd if measured else None}'
         elif result == inputs.STALE_WRENCH:
             held = self._inputs.held
@@ -393,32 +401,86 @@ class MonitorCycle:
         In one compiled call (:func:`~rps_force_monitor.monitoring.live.live_cycle`), as
         the live node wants it; a solved cycle carries its load magnitudes.
         """
+        return self.on_cycle((), message)[1]
+
+    def on_cycle(self, wrenches: Sequence[WrenchInput], message: JointStateInput
+                 ) -> tuple[list[WrenchProblem | None], Outcome]:
+        """
+        Take the wrenches that came since the last joint_states, in order, then run its cycle.
+
+        What :meth:`on_wrench` for each and then :meth:`on_joint_state` give, in one
+        compiled call: the live node holds its wrench messages until the next
+        joint_states, the one cycle that uses them. Returns each wrench's problem (None
+        when taken) and the cycle's outcome.
+        """
+        n = len(wrenches) + 1
+        if n > len(self._held_events):
+            self._grow(n)
+        events, values = self._held_events[:n], self._held_values[:n]
+        verdicts, outs = self._held_verdicts[:n], self._held_outs[:n]
+        problems: list[WrenchProblem | None] = []
+        given: list[int] = []  # where in problems each wrench the kernel gets is
+        taken = 0
+        for wrench in wrenches:
+            checked = self._reading(wrench)
+            if isinstance(checked, WrenchProblem):
+                problems.append(checked)
+                continue
+            events[taken, 0], events[taken, 1], events[taken, 2] = (
+                inputs.WRENCH, wrench.stamp_ns, checked[0])
+            values[taken] = checked[1]
+            given.append(len(problems))
+            problems.append(None)
+            taken += 1
+        if taken < n - 1:  # the kernel runs every event it is given
+            events, values, verdicts, outs = (a[:taken + 1] for a in (events, values, verdicts,
+                                                                      outs))
         stamp = message.stamp_ns
         names, positions, velocities = message.names, message.positions, message.velocities
-        event, values, verdict = self._event, self._values, self._verdict
         code, picked, detail = self.pick(names, len(positions), len(velocities))
         measured = bool(len(velocities))
         if code == inputs.PREPARED:
             a, b, c = picked
-            values[0] = (positions[a], positions[b], positions[c],
-                         *((velocities[a], velocities[b], velocities[c]) if measured
-                           else (0.0, 0.0, 0.0)))
-        event[0] = (inputs.JOINTS_WITH_VELOCITIES if measured else inputs.JOINTS), stamp, code
+            values[taken] = (positions[a], positions[b], positions[c],
+                             *((velocities[a], velocities[b], velocities[c]) if measured
+                               else (0.0, 0.0, 0.0)))
+        kind = inputs.JOINTS_WITH_VELOCITIES if measured else inputs.JOINTS
+        events[taken] = kind, stamp, code
         state, mechanism, row, loads = self._inputs, self.mechanism, self._row, self._loads
         g, solve_inputs, warm, count = mechanism.warm_start()
-        status = live.live_cycle(event, values, state.settings, state.frames, state.state,
-                                 state.memory, verdict, self._out, g, solve_inputs, warm, count,
+        status = live.live_cycle(events, values, state.settings, state.frames, state.state,
+                                 state.memory, verdicts, outs, g, solve_inputs, warm, count,
                                  _SOLVER_FRAME_INDEX, self.config.inertia_enabled, row, loads)
-        if verdict[0, 2]:
+        for k, index in enumerate(given):
+            problems[index] = self._taken(values[k], int(events[k, 2]), int(verdicts[k, 0]))
+        if verdicts[taken, 2]:
             mechanism.reset()  # time went backwards: no warm start from the future
         if status == live.NOT_PREPARED:
-            return self._refused(int(verdict[0, 0]), stamp, detail, measured)
-        v = values[0].tolist()
+            return problems, self._refused(int(verdicts[taken, 0]), stamp, detail, measured,
+                                           values[taken])
+        v = values[taken].tolist()
         joints, rates = (v[0], v[1], v[2]), (v[3], v[4], v[5]) if measured else None
         if status == _SOLVED:  # the usual case, without the error path's calls
-            return Solved(stamp, joints, rates, mechanism.solved(status, row.copy()),
-                          loads.tolist())
-        return _outcome(stamp, joints, rates, lambda: mechanism.solved(status, row.copy()))
+            return problems, Solved(stamp, joints, rates, mechanism.solved(status, row.copy()),
+                                    loads.tolist())
+        return problems, _outcome(stamp, joints, rates,
+                                  lambda: mechanism.solved(status, row.copy()))
+
+    def _taken(self, reading: FloatArray, code: int, verdict: int) -> WrenchProblem | None:
+        """Record a wrench the input step took (as on_wrench does), or say why it did not."""
+        if verdict != inputs.TAKEN:
+            return WrenchProblem.NON_FINITE
+        self.wrench_conditioner.record(self._frame_names[code],
+                                       tuple(reading.tolist()))  # type: ignore[arg-type]
+        return None
+
+    def _grow(self, rows: int) -> None:
+        """Make the event buffers of :meth:`on_cycle` hold ``rows`` events at least."""
+        rows = max(rows, 2 * len(self._held_events))
+        self._held_events = np.zeros((rows, 3), dtype=np.int64)
+        self._held_values = np.zeros((rows, inputs.EVENT_FLOATS))
+        self._held_verdicts = np.zeros((rows, 3), dtype=np.int64)
+        self._held_outs = np.zeros((rows, inputs.OUT_FLOATS))
 
 
 def _outcome(stamp: int, positions: tuple[float, float, float],

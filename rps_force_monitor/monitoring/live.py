@@ -55,9 +55,10 @@ def live_cycle(event: np.ndarray, values: FloatArray, settings: FloatArray, fram
                warm: FloatArray, count: int, solver_frames: np.ndarray, moving: bool,
                row: FloatArray, loads: FloatArray) -> int:
     """
-    Run one joint_states event (1, 3) through the input step and, if prepared, the solve.
+    Run events (N, 3) through the input step, the last a joint_states, and solve it.
 
-    The input step's arrays as :func:`~rps_force_monitor.monitoring.inputs.run_events`
+    The wrench events before it are the ones held since the last joint_states. The
+    input step's arrays as :func:`~rps_force_monitor.monitoring.inputs.run_events`
     takes them; ``g``, ``solve_inputs`` (packed as :func:`~rps_force_monitor.core.sample.solve_one`
     takes them), ``warm`` and ``count`` the mechanism's warm start; ``solver_frames``
     the solver's frame index of each wrench frame of the input step. Returns
@@ -65,17 +66,18 @@ def live_cycle(event: np.ndarray, values: FloatArray, settings: FloatArray, fram
     written and, when it solved, ``loads`` (18,).
     """
     run_events(event, values, settings, frames, state, memory, verdict, prepared)
-    if verdict[0, 0] != PREPARED:
+    last = event.shape[0] - 1
+    if verdict[last, 0] != PREPARED:
         return NOT_PREPARED
-    if verdict[0, 2] != 0:
+    if verdict[last, 2] != 0:
         count = 0  # time went backwards: no warm start from the future
-    numbers = prepared[0]
+    numbers = prepared[last]
     for j in range(9):  # the lengths, then the held wrench (zero when none is held)
         solve_inputs[j] = numbers[j]
     for j in range(9, 15):
         solve_inputs[j] = numbers[j] if moving else 0.0
     status = solve_sample(g, solve_inputs[IN_LENGTHS], WARM, warm, count,
-                          solve_inputs[IN_WRENCH], solver_frames[verdict[0, 1]],
+                          solve_inputs[IN_WRENCH], solver_frames[verdict[last, 1]],
                           solve_inputs[IN_BODIES].reshape(7, 6), solve_inputs[IN_RATES],
                           solve_inputs[IN_ACCELERATIONS], moving, row, new_scratch())
     if status == _OK:

@@ -47,7 +47,7 @@ from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
 from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
-from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved, warm_up
+from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved, warm_up, WrenchProblem
 from rps_force_monitor.monitoring.diagnostics import (
     JOINT_LOADS, Level, load_magnitudes, MonitorDiagnostics, peak_load_fraction, StatusReport)
 from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
@@ -87,6 +87,9 @@ RCLPY_TYPES = MessageTypes(
 RCLError = rclpy_implementation.RCLError
 UnknownROSArgsError = rclpy_implementation.UnknownROSArgsError
 INPUT_QUEUE_DEPTH = 100
+# Wrench messages held for the next joint_states before they are taken without one: a
+# wrench stream whose joint_states stopped is still taken and counted.
+HELD_WRENCHES = 64
 # Seconds between two reports of a failed configuration on /diagnostics (its parameters
 # could not be read, diagnostics_period among them).
 FAILURE_REPORT_PERIOD = 1.0
@@ -443,6 +446,7 @@ class ForceMonitorNode(LifecycleNode):
             self._refused_overrides.pop(name, None)
         if not changes or self.config is None:
             return
+        self._take_held_wrenches()  # with the settings they came under
         old, config = self.config, self.config.retuned(changes)
         changed = [f'{name} = {yaml_text(value)}' for name, value in changes.items()]
         self.config = config
@@ -598,6 +602,7 @@ class ForceMonitorNode(LifecycleNode):
             self.destroy_publisher(self.marker_publisher)
         if getattr(self, 'diagnostics_timer', None) is not None:
             self.destroy_timer(self.diagnostics_timer)
+        self._held_wrenches: list[tuple[WrenchStamped, int]] = []
         self.config = None
         self.mechanism = None
         self.cycle = None
@@ -662,6 +667,7 @@ class ForceMonitorNode(LifecycleNode):
         if self.cycle is None or self.diagnostics is None:
             response.success, response.message = False, 'not configured: nothing to reset'
             return response
+        self._take_held_wrenches()
         self.cycle.restart()
         self.diagnostics.reset_peaks()
         response.success = True
@@ -681,6 +687,7 @@ class ForceMonitorNode(LifecycleNode):
         if self.cycle is None:
             response.success, response.message = False, 'not configured: no readings held'
             return response
+        self._take_held_wrenches()
         try:
             bias, frame = self.cycle.wrench_conditioner.bias_from_readings()
         except ZeroWrenchError as err:
@@ -713,31 +720,56 @@ class ForceMonitorNode(LifecycleNode):
         return time.time_ns()
 
     def platform_wrench_callback(self, msg: WrenchStamped) -> None:
-        """Hold the wrench for the next cycles (or count why not)."""
-        cycle, diagnostics = self.cycle, self.diagnostics
-        if cycle is None or diagnostics is None:  # released while a message was in flight
+        """
+        Hold the wrench message, with its arrival time, for the next joint_states.
+
+        The next cycle takes every wrench held before its own input step, in one
+        compiled call (:meth:`MonitorCycle.on_cycle`): only it can use them. Held
+        wrenches are taken without a cycle before anything else reads the wrench state
+        (the diagnostics report, the services, a parameter set) and when
+        :data:`HELD_WRENCHES` have piled up without a joint_states.
+        """
+        if self.cycle is None:  # released while a message was in flight
             return
-        try:
-            problem = cycle.on_wrench(wrench_input(msg))
-        except RpsForceMonitorError as err:  # never expected: the cycle validates
-            self.get_logger().error(f'platform_wrench: {err}', throttle_duration_sec=1.0)
+        held = self._held_wrenches
+        held.append((msg, self._now_ns()))
+        if len(held) >= HELD_WRENCHES:
+            self._take_held_wrenches()
+
+    def _take_held_wrenches(self) -> None:
+        """Take the wrenches held, without a cycle, as they came (or count why not)."""
+        held, self._held_wrenches = self._held_wrenches, []
+        if self.cycle is None:
             return
-        diagnostics.record_wrench(problem, self._now_ns())
-        if problem is not None:
-            self.get_logger().warning(
-                f'platform_wrench refused ({problem.value}): frame {msg.header.frame_id!r}',
-                throttle_duration_sec=1.0)
+        self._record_wrenches(held, [self.cycle.on_wrench(wrench_input(msg)) for msg, _ in held])
+
+    def _record_wrenches(self, held: list[tuple[WrenchStamped, int]],
+                         problems: list[WrenchProblem | None]) -> None:
+        """Count each wrench taken at its arrival time, and say why a refused one was."""
+        diagnostics = self.diagnostics
+        if diagnostics is None:
+            return
+        for (msg, arrived), problem in zip(held, problems):
+            diagnostics.record_wrench(problem, arrived)
+            if problem is not None:
+                self.get_logger().warning(
+                    f'platform_wrench refused ({problem.value}): frame {msg.header.frame_id!r}',
+                    throttle_duration_sec=1.0)
 
     def joint_states_callback(self, msg: JointState) -> None:
         """Run one monitoring cycle and publish it when active, or report why not."""
         cycle, diagnostics = self.cycle, self.diagnostics
         if cycle is None or diagnostics is None:  # released while a message was in flight
             return
+        held, self._held_wrenches = self._held_wrenches, []
         try:
-            outcome = cycle.on_joint_state(joint_state_input(msg))
+            problems, outcome = cycle.on_cycle([wrench_input(m) for m, _ in held],
+                                               joint_state_input(msg))
         except RpsForceMonitorError as err:  # never expected: the cycle returns refusals
             self.get_logger().error(f'joint_states: {err}', throttle_duration_sec=1.0)
             return
+        if held:
+            self._record_wrenches(held, problems)
         magnitudes = None
         if isinstance(outcome, Solved):  # publish first: the bookkeeping can wait
             # For the loads and diagnostics: the cycle measured them.
@@ -762,6 +794,7 @@ class ForceMonitorNode(LifecycleNode):
         """Publish the health of the last period on /diagnostics."""
         if self.diagnostics is None or not self.context.ok():  # released, or shutting down
             return
+        self._take_held_wrenches()
         self._ros_time = self._uses_ros_time()
         now = self._now_ns()
         for group in (self.outputs, self.loads, self.tf):

@@ -9,11 +9,13 @@ wrenches, repeated stamps and time jumps, with the filter, the bias and the iner
 terms on), both must give the same verdicts and numbers. The leg rates are checked
 against the backward differences written out here.
 
-The live node's :meth:`MonitorCycle.on_joint_state` runs the input step, the
-warm-started solve and the load magnitudes in one compiled call: over the same stream
-(plus unreachable and beyond-stroke lengths) it must give what :meth:`MonitorCycle.prepare`
-then :meth:`MonitorCycle.solve` give, every row and load bit for bit (the loads to
-:func:`load_magnitudes` of the row), every refusal the same reason and detail.
+The live node's :meth:`MonitorCycle.on_cycle` runs the wrenches held since the last
+joint_states, its input step, the warm-started solve and the load magnitudes in one
+compiled call: over the same stream (plus unreachable and beyond-stroke lengths) it
+must give what :meth:`MonitorCycle.on_wrench` for each wrench, then
+:meth:`MonitorCycle.prepare` and :meth:`MonitorCycle.solve` give: every wrench's
+problem, every row and load bit for bit (the loads to :func:`load_magnitudes` of the
+row), every refusal the same reason and detail.
 """
 
 from __future__ import annotations
@@ -219,17 +221,25 @@ def _with_far_lengths(messages, seed):
     {'platform_wrench_required': False, 'inertia_enabled': True,
      'length_offsets': (0.01, -0.02, 0.03)},
 ])
-def test_the_live_cycle_equals_prepare_then_solve(settings):
+def test_the_live_cycle_equals_on_wrench_then_prepare_then_solve(settings):
     messages = _with_far_lengths(_stream(seed=10 + len(settings)), seed=len(settings))
     live = MonitorCycle(Mechanism(STROKE), _config(**settings))
     steps = MonitorCycle(Mechanism(STROKE), _config(**settings))
     solved = 0
     reasons = set()
-    for message in messages:
-        if isinstance(message, WrenchInput):
-            assert live.on_wrench(message) == steps.on_wrench(message)
+    held, problems = [], []
+    for k, message in enumerate(messages):
+        if isinstance(message, WrenchInput):  # held for the next joint_states, as the node does
+            held.append(message)
+            problems.append(steps.on_wrench(message))
+            if k % 97 == 0:  # sometimes a long run of them: the buffers grow
+                for _ in range(20):
+                    held.append(message)
+                    problems.append(steps.on_wrench(message))
             continue
-        got = live.on_joint_state(message)
+        got_problems, got = live.on_cycle(held, message)
+        assert got_problems == problems
+        held, problems = [], []
         prepared = steps.prepare(message)
         expected = prepared if isinstance(prepared, Refused) else steps.solve(prepared)
         assert type(got) is type(expected)
@@ -245,11 +255,13 @@ def test_the_live_cycle_equals_prepare_then_solve(settings):
         assert got.solution.row.tobytes() == expected.solution.row.tobytes()
         assert np.array(got.loads).tobytes() == np.array(
             load_magnitudes(expected.solution)).tobytes()
+    assert [live.on_wrench(m) for m in held] == problems  # held at the end: taken alone
     assert solved > 500
     assert {Refusal.UNREACHABLE, Refusal.BEYOND_STROKE, Refusal.MISSING_JOINT,
             Refusal.NON_FINITE_INPUT} <= reasons
     assert live.time_jumps == steps.time_jumps > 0
     assert live.held_wrench == steps.held_wrench
+    assert live.wrench_conditioner._readings == steps.wrench_conditioner._readings
 
 
 def test_a_solved_cycle_of_the_live_call_owns_its_numbers():

@@ -416,8 +416,7 @@ class MonitorCycle:
         n = len(wrenches) + 1
         if n > len(self._held_events):
             self._grow(n)
-        events, values = self._held_events[:n], self._held_values[:n]
-        verdicts, outs = self._held_verdicts[:n], self._held_outs[:n]
+        events, values = self._held_events, self._held_values
         problems: list[WrenchProblem | None] = []
         given: list[int] = []  # where in problems each wrench the kernel gets is
         taken = 0
@@ -426,31 +425,35 @@ class MonitorCycle:
             if isinstance(checked, WrenchProblem):
                 problems.append(checked)
                 continue
-            events[taken, 0], events[taken, 1], events[taken, 2] = (
-                inputs.WRENCH, wrench.stamp_ns, checked[0])
+            events[taken] = inputs.WRENCH, wrench.stamp_ns, checked[0]
             values[taken] = checked[1]
             given.append(len(problems))
             problems.append(None)
             taken += 1
-        if taken < n - 1:  # the kernel runs every event it is given
-            events, values, verdicts, outs = (a[:taken + 1] for a in (events, values, verdicts,
-                                                                      outs))
         stamp = message.stamp_ns
         names, positions, velocities = message.names, message.positions, message.velocities
-        code, picked, detail = self.pick(names, len(positions), len(velocities))
         measured = bool(len(velocities))
+        if (names == self._names_seen and len(positions) == len(names)
+                and (not measured or len(velocities) == len(names))):
+            code, picked, detail = inputs.PREPARED, self._picked, ''  # pick's usual answer
+        else:
+            code, picked, detail = self.pick(names, len(positions), len(velocities))
+        joints: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        rates = joints
         if code == inputs.PREPARED:
             a, b, c = picked
-            values[taken] = (positions[a], positions[b], positions[c],
-                             *((velocities[a], velocities[b], velocities[c]) if measured
-                               else (0.0, 0.0, 0.0)))
-        kind = inputs.JOINTS_WITH_VELOCITIES if measured else inputs.JOINTS
-        events[taken] = kind, stamp, code
+            # Floats, whatever the sequence held: an int would compile the kernel afresh.
+            joints = float(positions[a]), float(positions[b]), float(positions[c])
+            if measured:
+                rates = float(velocities[a]), float(velocities[b]), float(velocities[c])
         state, mechanism, row, loads = self._inputs, self.mechanism, self._row, self._loads
         g, solve_inputs, warm, count = mechanism.warm_start()
-        status = live.live_cycle(events, values, state.settings, state.frames, state.state,
-                                 state.memory, verdicts, outs, g, solve_inputs, warm, count,
-                                 _SOLVER_FRAME_INDEX, self.config.inertia_enabled, row, loads)
+        verdicts = self._held_verdicts
+        status = live.live_cycle(
+            events, values, taken, inputs.JOINTS_WITH_VELOCITIES if measured else inputs.JOINTS,
+            stamp, code, *joints, *rates, state.settings, state.frames, state.state,
+            state.memory, verdicts, self._held_outs, g, solve_inputs, warm, count,
+            _SOLVER_FRAME_INDEX, self.config.inertia_enabled, row, loads)
         for k, index in enumerate(given):
             problems[index] = self._taken(values[k], int(events[k, 2]), int(verdicts[k, 0]))
         if verdicts[taken, 2]:
@@ -458,12 +461,10 @@ class MonitorCycle:
         if status == live.NOT_PREPARED:
             return problems, self._refused(int(verdicts[taken, 0]), stamp, detail, measured,
                                            values[taken])
-        v = values[taken].tolist()
-        joints, rates = (v[0], v[1], v[2]), (v[3], v[4], v[5]) if measured else None
         if status == _SOLVED:  # the usual case, without the error path's calls
-            return problems, Solved(stamp, joints, rates, mechanism.solved(status, row.copy()),
-                                    loads.tolist())
-        return problems, _outcome(stamp, joints, rates,
+            return problems, Solved(stamp, joints, rates if measured else None,
+                                    mechanism.solved(status, row.copy()), loads.tolist())
+        return problems, _outcome(stamp, joints, rates if measured else None,
                                   lambda: mechanism.solved(status, row.copy()))
 
     def _taken(self, reading: FloatArray, code: int, verdict: int) -> WrenchProblem | None:

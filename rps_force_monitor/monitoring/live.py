@@ -49,27 +49,38 @@ def load_magnitudes_of(row: FloatArray, loads: FloatArray) -> None:
 
 
 @kernel
-def live_cycle(event: np.ndarray, values: FloatArray, settings: FloatArray, frames: FloatArray,
-               state: np.ndarray, memory: FloatArray, verdict: np.ndarray,
-               prepared: FloatArray, g: FloatArray, solve_inputs: FloatArray,
-               warm: FloatArray, count: int, solver_frames: np.ndarray, moving: bool,
-               row: FloatArray, loads: FloatArray) -> int:
+def live_cycle(events: np.ndarray, values: FloatArray, held: int, kind: int, stamp: int,
+               code: int, q0: float, q1: float, q2: float, v0: float, v1: float, v2: float,
+               settings: FloatArray, frames: FloatArray, state: np.ndarray, memory: FloatArray,
+               verdicts: np.ndarray, prepared: FloatArray, g: FloatArray,
+               solve_inputs: FloatArray, warm: FloatArray, count: int,
+               solver_frames: np.ndarray, moving: bool, row: FloatArray,
+               loads: FloatArray) -> int:
     """
-    Run events (N, 3) through the input step, the last a joint_states, and solve it.
+    Run ``held`` wrench events, then one joint_states, through the input step; solve it.
 
-    The wrench events before it are the ones held since the last joint_states. The
-    input step's arrays as :func:`~rps_force_monitor.monitoring.inputs.run_events`
-    takes them; ``g``, ``solve_inputs`` (packed as :func:`~rps_force_monitor.core.sample.solve_one`
-    takes them), ``warm`` and ``count`` the mechanism's warm start; ``solver_frames``
-    the solver's frame index of each wrench frame of the input step. Returns
-    :data:`NOT_PREPARED`, or the solve's :class:`SampleStatus` code with ``row`` (ROW,)
-    written and, when it solved, ``loads`` (18,).
+    ``events`` and ``values`` hold the wrench events in their first ``held`` rows and
+    room for one more, which the joint_states event (``kind``, ``stamp``, ``code``; its
+    picked positions ``q`` and velocities ``v``) takes. The input step's arrays as
+    :func:`~rps_force_monitor.monitoring.inputs.run_events` takes them (``verdicts``
+    and ``prepared`` with as many rows); ``g``, ``solve_inputs`` (packed as
+    :func:`~rps_force_monitor.core.sample.solve_one` takes them), ``warm`` and
+    ``count`` the mechanism's warm start; ``solver_frames`` the solver's frame index of
+    each wrench frame of the input step. Scalars rather than a row to fill: at 1 kHz
+    every NumPy call the caller saves counts. Returns :data:`NOT_PREPARED`, or the
+    solve's :class:`SampleStatus` code with ``row`` (ROW,) written and, when it solved,
+    ``loads`` (18,).
     """
-    run_events(event, values, settings, frames, state, memory, verdict, prepared)
-    last = event.shape[0] - 1
-    if verdict[last, 0] != PREPARED:
+    last = held
+    events[last, 0], events[last, 1], events[last, 2] = kind, stamp, code
+    joint = values[last]
+    joint[0], joint[1], joint[2], joint[3], joint[4], joint[5] = q0, q1, q2, v0, v1, v2
+    used = last + 1
+    run_events(events[:used], values[:used], settings, frames, state, memory,
+               verdicts[:used], prepared[:used])
+    if verdicts[last, 0] != PREPARED:
         return NOT_PREPARED
-    if verdict[last, 2] != 0:
+    if verdicts[last, 2] != 0:
         count = 0  # time went backwards: no warm start from the future
     numbers = prepared[last]
     for j in range(9):  # the lengths, then the held wrench (zero when none is held)
@@ -77,7 +88,7 @@ def live_cycle(event: np.ndarray, values: FloatArray, settings: FloatArray, fram
     for j in range(9, 15):
         solve_inputs[j] = numbers[j] if moving else 0.0
     status = solve_sample(g, solve_inputs[IN_LENGTHS], WARM, warm, count,
-                          solve_inputs[IN_WRENCH], solver_frames[verdict[last, 1]],
+                          solve_inputs[IN_WRENCH], solver_frames[verdicts[last, 1]],
                           solve_inputs[IN_BODIES].reshape(7, 6), solve_inputs[IN_RATES],
                           solve_inputs[IN_ACCELERATIONS], moving, row, new_scratch())
     if status == _OK:
@@ -88,11 +99,10 @@ def live_cycle(event: np.ndarray, values: FloatArray, settings: FloatArray, fram
 def warm_up(g: FloatArray) -> float:
     """Compile :func:`live_cycle` for the geometry kernel ``g``, or load it; return the seconds."""
     start = time.perf_counter()
-    live_cycle(np.array([[JOINTS, 0, MISSING_JOINT]], dtype=np.int64),
-               np.zeros((1, EVENT_FLOATS)),
-               np.zeros(SETTINGS), np.zeros((1, FRAME_COLUMNS)),
-               np.zeros(STATE_INTS, dtype=np.int64), np.zeros(STATE_FLOATS),
-               np.zeros((1, 3), dtype=np.int64), np.zeros((1, OUT_FLOATS)), g, np.zeros(INPUTS),
-               np.zeros((2, 3)), 0, np.zeros(3, dtype=np.int64), False, np.zeros(ROW),
-               np.zeros(LOADS))
+    live_cycle(np.zeros((1, 3), dtype=np.int64), np.zeros((1, EVENT_FLOATS)), 0, JOINTS, 0,
+               MISSING_JOINT, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(SETTINGS),
+               np.zeros((1, FRAME_COLUMNS)), np.zeros(STATE_INTS, dtype=np.int64),
+               np.zeros(STATE_FLOATS), np.zeros((1, 3), dtype=np.int64),
+               np.zeros((1, OUT_FLOATS)), g, np.zeros(INPUTS), np.zeros((2, 3)), 0,
+               np.zeros(3, dtype=np.int64), False, np.zeros(ROW), np.zeros(LOADS))
     return time.perf_counter() - start

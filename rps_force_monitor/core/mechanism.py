@@ -144,7 +144,10 @@ class Mechanism:
     def solved(self, status: int, out: FloatArray) -> Solution:
         """Remember a warm-started solve's pose; return its Solution, or raise for ``status``."""
         if status == _OK or status == _SINGULAR:  # the pose is remembered, singular or not
-            self._count = min(self._count + 1, 2)
+            if self._count < 2:
+                self._count += 1
+            if status == _OK:  # what _solution gives, without its call
+                return Solution(self._inputs[:3].copy(), out)
         return self._solution(status, out)
 
     def solve_pose(self, height: float, tilt_azimuth: float, tilt: float,

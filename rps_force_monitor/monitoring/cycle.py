@@ -55,8 +55,8 @@ class WrenchProblem(enum.Enum):
     UNKNOWN_FRAME = 'unknown_frame'
 
 
-# The two input records are named tuples: the live node builds one per message, at
-# a third of the cost of a frozen dataclass.
+# The input records and Solved are named tuples: the live node builds one of each per
+# message, at a third of the cost of a frozen dataclass.
 class JointStateInput(NamedTuple):
     """The fields of a sensor_msgs/JointState the cycle reads."""
 
@@ -89,15 +89,14 @@ class Prepared:
     leg_accelerations: tuple[float, float, float] | None = None
 
 
-@dataclasses.dataclass(frozen=True)
-class Solved:
+class Solved(NamedTuple):
     """A cycle that produced numbers (``loads``: its load magnitudes, when it measured them)."""
 
     stamp_ns: int
     positions: tuple[float, float, float]
     velocities: tuple[float, float, float] | None
     solution: Solution
-    loads: list[float] | None = None
+    loads: FloatArray | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -330,7 +329,7 @@ class MonitorCycle:
         self._event[0] = inputs.WRENCH, message.stamp_ns, code
         self._values[0] = reading
         self._inputs.run(self._event, self._values, self._verdict, self._out)
-        return self._taken(self._values[0], code, int(self._verdict[0, 0]))
+        return self._taken(code, reading, int(self._verdict[0, 0]))
 
     def _reading(self, message: WrenchInput) -> tuple[int, tuple[float, ...]] | WrenchProblem:
         """Return a wrench's frame code and six numbers for the input step, or why not."""
@@ -418,7 +417,7 @@ class MonitorCycle:
             self._grow(n)
         events, values = self._held_events, self._held_values
         problems: list[WrenchProblem | None] = []
-        given: list[int] = []  # where in problems each wrench the kernel gets is
+        given: list[tuple[int, int, tuple[float, ...]]] = []  # (in problems, code, reading)
         taken = 0
         for wrench in wrenches:
             checked = self._reading(wrench)
@@ -427,7 +426,7 @@ class MonitorCycle:
                 continue
             events[taken] = inputs.WRENCH, wrench.stamp_ns, checked[0]
             values[taken] = checked[1]
-            given.append(len(problems))
+            given.append((len(problems), *checked))
             problems.append(None)
             taken += 1
         stamp = message.stamp_ns
@@ -454,8 +453,8 @@ class MonitorCycle:
             stamp, code, *joints, *rates, state.settings, state.frames, state.state,
             state.memory, verdicts, self._held_outs, g, solve_inputs, warm, count,
             _SOLVER_FRAME_INDEX, self.config.inertia_enabled, row, loads)
-        for k, index in enumerate(given):
-            problems[index] = self._taken(values[k], int(events[k, 2]), int(verdicts[k, 0]))
+        for k, (index, wrench_code, reading) in enumerate(given):
+            problems[index] = self._taken(wrench_code, reading, int(verdicts[k, 0]))
         if verdicts[taken, 2]:
             mechanism.reset()  # time went backwards: no warm start from the future
         if status == live.NOT_PREPARED:
@@ -463,16 +462,16 @@ class MonitorCycle:
                                            values[taken])
         if status == _SOLVED:  # the usual case, without the error path's calls
             return problems, Solved(stamp, joints, rates if measured else None,
-                                    mechanism.solved(status, row.copy()), loads.tolist())
+                                    mechanism.solved(status, row.copy()), loads.copy())
         return problems, _outcome(stamp, joints, rates if measured else None,
                                   lambda: mechanism.solved(status, row.copy()))
 
-    def _taken(self, reading: FloatArray, code: int, verdict: int) -> WrenchProblem | None:
+    def _taken(self, code: int, reading: tuple[float, ...], verdict: int
+               ) -> WrenchProblem | None:
         """Record a wrench the input step took (as on_wrench does), or say why it did not."""
         if verdict != inputs.TAKEN:
             return WrenchProblem.NON_FINITE
-        self.wrench_conditioner.record(self._frame_names[code],
-                                       tuple(reading.tolist()))  # type: ignore[arg-type]
+        self.wrench_conditioner.record(self._frame_names[code], reading)  # type: ignore[arg-type]
         return None
 
     def _grow(self, rows: int) -> None:
@@ -485,8 +484,8 @@ class MonitorCycle:
 
 
 def _outcome(stamp: int, positions: tuple[float, float, float],
-             velocities: tuple[float, float, float] | None, solution_of: Callable[[], Solution],
-             loads: list[float] | None = None) -> Outcome:
+             velocities: tuple[float, float, float] | None, solution_of: Callable[[], Solution]
+             ) -> Outcome:
     """Solved with ``solution_of()``, or Refused with the reason its error gives."""
     try:
         solution = solution_of()
@@ -500,4 +499,4 @@ def _outcome(stamp: int, positions: tuple[float, float, float],
         return Refused(stamp, Refusal.SINGULAR, str(err))
     except InputError as err:  # validated above; kept so a cycle can never raise
         return Refused(stamp, Refusal.NON_FINITE_INPUT, str(err))
-    return Solved(stamp, positions, velocities, solution, loads)
+    return Solved(stamp, positions, velocities, solution)

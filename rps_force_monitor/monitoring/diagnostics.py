@@ -16,6 +16,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, WrenchProblem
@@ -92,6 +93,21 @@ def load_magnitudes(solution: Solution) -> list[float]:
         sqrt(r[k] * r[k] + r[k + 1] * r[k + 1] + r[k + 2] * r[k + 2]) for k in range(3, 48, 3)]
 
 
+@kernel
+def _raise_peaks(loads: FloatArray, period: FloatArray, peaks: FloatArray,
+                 peak_stamps: npt.NDArray[np.int64], peak_times: npt.NDArray[np.int64],
+                 stamp: int, now: int) -> None:
+    """Raise the period's and the run's peaks to one cycle's loads; note when each came."""
+    for k in range(loads.shape[0]):
+        value = loads[k]
+        if value > period[k]:
+            period[k] = value
+        if value > peaks[k]:
+            peaks[k] = value
+            peak_stamps[k] = stamp
+            peak_times[k] = now
+
+
 def load_magnitudes_many(rows: FloatArray) -> FloatArray:
     """Return :func:`load_magnitudes` of N kernel rows at once, (N, 18), LOAD_KEYS in order."""
     loads = np.empty((len(rows), len(LOAD_KEYS)))
@@ -132,7 +148,8 @@ def rating_inverses(config: MonitorConfig) -> list[float]:
 _INVERSES: dict[int, tuple[MonitorConfig, list[float]]] = {}
 
 
-def peak_load_fraction(loads: dict[str, float] | list[float], config: MonitorConfig) -> float:
+def peak_load_fraction(loads: dict[str, float] | list[float] | FloatArray,
+                       config: MonitorConfig) -> float:
     """
     Return the largest fraction of its rating any rated load reaches.
 
@@ -141,7 +158,8 @@ def peak_load_fraction(loads: dict[str, float] | list[float], config: MonitorCon
     ``load_error_fraction``: what the ``overload`` output says, cycle by cycle.
     """
     values = [loads[key] for key in LOAD_KEYS] if isinstance(loads, dict) else loads
-    return max(0.0, max(v * inverse for v, inverse in zip(values, rating_inverses(config))))
+    inverses = rating_inverses(config)
+    return float(max(0.0, max(v * inverse for v, inverse in zip(values, inverses))))
 
 
 def _number(x: float) -> str:
@@ -165,11 +183,14 @@ class MonitorDiagnostics:
         self.wrench_problems_total: Counter[WrenchProblem] = Counter()
         self.solved_total = 0
         self.time_jumps = 0
-        # Over the whole run: each load's peak and its stamp; -1 for none yet.
-        self._peaks = [-1.0] * len(LOAD_KEYS)
-        self._peak_stamps = [0] * len(LOAD_KEYS)
-        self._peak_times = [0] * len(LOAD_KEYS)  # the caller's clock when each peak came
-        self._period_peaks = [-1.0] * len(LOAD_KEYS)
+        # Over the whole run: each load's peak and its stamp; -1 for none yet. Arrays, for
+        # the kernel that raises them every cycle (_raise_peaks).
+        self._peaks = np.full(len(LOAD_KEYS), -1.0)
+        self._peak_stamps = np.zeros(len(LOAD_KEYS), dtype=np.int64)
+        self._peak_times = np.zeros(len(LOAD_KEYS), dtype=np.int64)  # the caller's clock
+        self._period_peaks = np.full(len(LOAD_KEYS), -1.0)
+        _raise_peaks(np.zeros(0), self._period_peaks, self._peaks, self._peak_stamps,
+                     self._peak_times, 0, 0)  # compiled (or loaded) now, not at a cycle
         self.retune(config)
         self.changes: list[str] = []  # parameters set while running, for the next report
         self._last_joint_ns: int | None = None
@@ -188,18 +209,18 @@ class MonitorDiagnostics:
     def peak_loads(self) -> dict[str, tuple[float, int]]:
         """Return the peak of each load over the run, with its stamp: ``{key: (value, stamp)}``."""
         return {key: (value, stamp) for key, value, stamp in zip(
-            LOAD_KEYS, self._peaks, self._peak_stamps) if value >= 0.0}
+            LOAD_KEYS, self._peaks.tolist(), self._peak_stamps.tolist()) if value >= 0.0}
 
     @property
     def peak_times(self) -> dict[str, int]:
         """Return when each load's peak came, in the clock the caller records with, ns."""
-        return {key: when for key, value, when in zip(LOAD_KEYS, self._peaks, self._peak_times)
-                if value >= 0.0}
+        return {key: when for key, value, when in zip(
+            LOAD_KEYS, self._peaks.tolist(), self._peak_times.tolist()) if value >= 0.0}
 
     def reset_peaks(self) -> None:
         """Forget the peaks of the run and of the period."""
-        self._peaks[:] = [-1.0] * len(LOAD_KEYS)
-        self._period_peaks[:] = [-1.0] * len(LOAD_KEYS)
+        self._peaks[:] = -1.0
+        self._period_peaks[:] = -1.0
 
     def _new_period(self, now_ns: int) -> None:
         self._period_start = now_ns
@@ -209,7 +230,7 @@ class MonitorDiagnostics:
         self._refused: Counter[Refusal] = Counter()
         self._wrench_problems: Counter[WrenchProblem] = Counter()
         self._max_condition = math.nan
-        self._period_peaks[:] = [-1.0] * len(LOAD_KEYS)
+        self._period_peaks[:] = -1.0
 
     def record_wrench(self, problem: WrenchProblem | None, now_ns: int) -> None:
         """Count one platform_wrench message and what the cycle made of it."""
@@ -220,7 +241,7 @@ class MonitorDiagnostics:
             self.wrench_problems_total[problem] += 1
 
     def record_cycle(self, outcome: Outcome, now_ns: int,
-                     loads: list[float] | None = None) -> None:
+                     loads: FloatArray | list[float] | None = None) -> None:
         """Count one joint_states message and its outcome (``loads``: its load_magnitudes)."""
         self._joints += 1
         self._last_joint_ns = now_ns
@@ -234,14 +255,11 @@ class MonitorDiagnostics:
         self._last_condition = condition
         self._max_condition = condition if math.isnan(self._max_condition) else max(
             self._max_condition, condition)
-        period, peaks = self._period_peaks, self._peaks
-        for k, value in enumerate(loads or load_magnitudes(outcome.solution)):
-            if value > period[k]:
-                period[k] = value
-            if value > peaks[k]:
-                peaks[k] = value
-                self._peak_stamps[k] = outcome.stamp_ns
-                self._peak_times[k] = now_ns
+        if loads is None:
+            loads = load_magnitudes(outcome.solution)
+        _raise_peaks(loads if isinstance(loads, np.ndarray) else np.array(loads),
+                     self._period_peaks, self._peaks, self._peak_stamps, self._peak_times,
+                     outcome.stamp_ns, now_ns)
 
     def record_many(self, *, joint_times: IntArray, refusals: Counter[Refusal],
                     solved_stamps: IntArray, solved_times: IntArray, conditions: FloatArray,
@@ -356,7 +374,7 @@ class MonitorDiagnostics:
     def _loads(self) -> StatusReport:
         values: list[tuple[str, str]] = []
         worst, worst_key = 0.0, ''
-        period_peaks = {key: value for key, value in zip(LOAD_KEYS, self._period_peaks)
+        period_peaks = {key: value for key, value in zip(LOAD_KEYS, self._period_peaks.tolist())
                         if value >= 0.0}
         for key in sorted(period_peaks):
             value = period_peaks[key]

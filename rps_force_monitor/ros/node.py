@@ -45,6 +45,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rps_force_monitor.cli.arguments import UsageError
 from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
+from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
 from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved, warm_up, WrenchProblem
@@ -201,7 +202,8 @@ class _LoadOutputs:
     def _count(self) -> None:
         self.wanted = bool(self.overload.subscriptions or self.peak.subscriptions)
 
-    def publish(self, loads: list[float], config: MonitorConfig, rated: bool) -> None:
+    def publish(self, loads: list[float] | FloatArray, config: MonitorConfig,
+                rated: bool) -> None:
         fraction = peak_load_fraction(loads, config) if rated else 0.0
         overload, peak = self.wire.encode(fraction, config.load_error_fraction)
         if self.overload.subscriptions:
@@ -773,7 +775,8 @@ class ForceMonitorNode(LifecycleNode):
         magnitudes = None
         if isinstance(outcome, Solved):  # publish first: the bookkeeping can wait
             # For the loads and diagnostics: the cycle measured them.
-            magnitudes = outcome.loads or load_magnitudes(outcome.solution)
+            magnitudes = (outcome.loads if outcome.loads is not None
+                          else load_magnitudes(outcome.solution))
             if self._active:
                 outputs, loads = self.outputs, self.loads
                 if outputs is not None and outputs.wanted:

@@ -273,5 +273,5 @@ def test_a_solved_cycle_of_the_live_call_owns_its_numbers():
     row, loads = first.solution.row.copy(), list(first.loads)
     second = cycle.on_joint_state(JointStateInput(1_000_000, names, (0.38, 0.34, 0.36)))
     assert isinstance(second, Solved)
-    assert first.solution.row.tobytes() == row.tobytes() and first.loads == loads
+    assert first.solution.row.tobytes() == row.tobytes() and first.loads.tolist() == loads
     assert second.solution.row.tobytes() != row.tobytes()

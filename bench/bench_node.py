@@ -520,6 +520,7 @@ def measure(args: argparse.Namespace, target: NodeUnderTest, namespace: str,
     # The least-squares slope over the samples from the first minute on.
     growth = float(np.polyfit(later[:, 0] / 60, later[:, 1], 1)[0]) if len(later) > 1 else None
     delivered = figures['cycles_sent'] - figures['focus_lost']
+    others = 100 * (ticks[:, 0] / ticks[:, 2]).sum() - sum(cpu.values())
     figures |= {
         'cpu_percent': cpu['node'],
         # Comparable when a node saturates its core, where its CPU use is capped at 100 %.
@@ -528,8 +529,9 @@ def measure(args: argparse.Namespace, target: NodeUnderTest, namespace: str,
         'sink_cpu_percent': cpu['sink'],
         # Everything else on the machine (this script's other process and the kernel's
         # interrupt work included) and the hypervisor's steal: how much of the machine
-        # the benchmark did not have.
-        'others_cpu_percent': 100 * (ticks[:, 0] / ticks[:, 2]).sum() - sum(cpu.values()),
+        # the benchmark did not have. None where the machine's own count (/proc/stat)
+        # falls short of its processes' (some virtual machines and sandboxes): unknown.
+        'others_cpu_percent': others if others > -1.0 else None,
         'steal_percent': 100 * ticks[:, 1].sum() / ticks[:, 2].sum(),
         'core_busy_percent': (100 * ticks[:, 0] / ticks[:, 2]).round(1).tolist(),
         'core_steal_percent': (100 * ticks[:, 1] / ticks[:, 2]).round(1).tolist(),

@@ -36,6 +36,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rps_force_monitor.core import results
+from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.cycle import Solved
@@ -59,20 +60,19 @@ _WORDS = 62
 # The actuator forces to the orientation, as the kernel's row (core.results) lays them out.
 _ROW_NUMBERS = slice(results.ACTUATOR.start, results.ORIENTATION.stop)
 _NUMBERS = slice(7, _WORDS)
+_NUMBERS_START, _ROW_START = _NUMBERS.start, _ROW_NUMBERS.start  # for _fill_words
 _ROW_SLICES = {'actuator_forces': results.ACTUATOR, 'spherical': results.SPHERICAL,
                'prismatic': results.PRISMATIC, 'revolute': results.REVOLUTE,
                'position': results.POSITION, 'orientation_xyzw': results.ORIENTATION}
 assert all(start - _NUMBERS.start == _ROW_SLICES[name].start
            for name, start, _ in _FIELDS[2:]), 'the source vector must follow the row'
 _VELOCITIES = range(4, 7)
-_OTHERS = 10  # words from here on are the reactions' and the pose's
 
 _CDR_LE = b'\x00\x01\x00\x00'  # the encapsulation header of little-endian plain CDR
 _HEADER = len(_CDR_LE)
 _BILLION = 1_000_000_000
+_INT32 = 1 << 31
 _TIME = struct.Struct('<iI')  # builtin_interfaces/Time: sec, nanosec
-_THREE = struct.Struct('<3d')
-_SIX = struct.Struct('<6d')
 
 # The reference cycle's stamp: distinct bytes, a valid int32 sec and nanosec < 10**9.
 _STAMP_SEC = 0x3A5CE1F7
@@ -235,12 +235,35 @@ class _Template:
     padding: tuple[int, ...]  # offsets of the alignment padding (zero in the template)
 
 
+@kernel
+def _fill_words(source: npt.NDArray[np.float64], source_words: npt.NDArray[np.uint64],
+                buffer: npt.NDArray[np.uint64], sources: npt.NDArray[np.intp],
+                destinations: npt.NDArray[np.intp], row: npt.NDArray[np.float64], sec: int,
+                nanosec: int, positions: tuple[float, float, float],
+                velocities: tuple[float, float, float], measured: bool) -> None:
+    """
+    Write one cycle into the source vector, and its words into the templates' buffer.
+
+    Word 0 is the stamp (int32 sec, uint32 nanosec, little-endian), words 1 to 3 the
+    positions, 4 to 6 the velocities when ``measured``, then the row's numbers
+    (:data:`_NUMBERS`); then word ``sources[i]`` goes to ``buffer[destinations[i]]``.
+    One call: at 1 kHz, what NumPy's and struct's calls of the same cost.
+    """
+    source_words[0] = np.uint64((sec & 0xFFFFFFFF) | (nanosec << 32))
+    for j in range(3):
+        source[1 + j] = positions[j]
+        if measured:
+            source[4 + j] = velocities[j]
+    for k in range(_NUMBERS_START, _WORDS):
+        source[k] = row[_ROW_START + k - _NUMBERS_START]
+    for i in range(sources.shape[0]):
+        buffer[destinations[i]] = source_words[sources[i]]
+
+
 @dataclasses.dataclass(frozen=True)
 class _Plan:
     """What one cycle of one layout, for one set of wanted topics, writes and cuts out."""
 
-    joints: bool  # whether any of words 1 to 9 is used
-    others: bool  # whether any word from _OTHERS on is used
     sources: npt.NDArray[np.intp]
     destinations: npt.NDArray[np.intp]
     spans: tuple[tuple[int, int, int], ...]  # (index in OUTPUT_TOPICS, first byte, end)
@@ -460,9 +483,7 @@ class OutputWire:
                 sources.append(source)
                 destinations.append(destination)
             spans.append((topic, template.start, template.start + template.size))
-        plan = _Plan(joints=any(0 < k < _OTHERS for k in sources),
-                     others=any(k >= _OTHERS for k in sources),
-                     sources=np.array(sources, dtype=np.intp),
+        plan = _Plan(sources=np.array(sources, dtype=np.intp),
                      destinations=np.array(destinations, dtype=np.intp), spans=tuple(spans))
         self._plans[velocities, wanted] = plan
         return plan
@@ -489,25 +510,22 @@ class OutputWire:
         is that topic's message, as :meth:`encode` returns it (which this saves a list
         of tuples per cycle).
         """
-        velocities = bool(solved.velocities)
-        key = velocities, wanted & ALL_OUTPUTS
+        velocities = solved.velocities
+        key = bool(velocities), wanted & ALL_OUTPUTS
         plan = self._plans.get(key) or self._plan(*key)
         if not plan.spans:
             return b'', ()
-        source, solution = self._source, solved.solution
-        if plan.joints:
-            if velocities:
-                _SIX.pack_into(self._source_bytes, 8, *solved.positions,
-                               *solved.velocities)  # type: ignore[misc]
-            else:
-                _THREE.pack_into(self._source_bytes, 8, *solved.positions)
-        # The solution's row holds its numbers in the source's order: one copy for all.
-        source[_NUMBERS] = solution.row[_ROW_NUMBERS]
-        try:
-            _TIME.pack_into(self._source_bytes, 0, *divmod(solved.stamp_ns, _BILLION))
-        except struct.error:
-            raise _out_of_range(solved.stamp_ns) from None
-        self._buffer[plan.destinations] = self._source_words[plan.sources]
+        sec, nanosec = divmod(solved.stamp_ns, _BILLION)
+        if not -_INT32 <= sec < _INT32:
+            raise _out_of_range(solved.stamp_ns)
+        a, b, c = solved.positions
+        positions = float(a), float(b), float(c)  # floats: one compiled signature
+        if velocities:
+            a, b, c = velocities
+            moving = float(a), float(b), float(c)
+        _fill_words(self._source, self._source_words, self._buffer, plan.sources,
+                    plan.destinations, solved.solution.row, sec, nanosec, positions,
+                    moving if velocities else positions, bool(velocities))
         return self._buffer.tobytes(), plan.spans
 
     def _batch(self, velocities: bool, wanted: int) -> _Batch:

@@ -188,8 +188,7 @@ class MonitorCycle:
         self._out = np.zeros((1, inputs.OUT_FLOATS))
         self._row, self._loads = np.zeros(ROW), np.zeros(live.LOADS)
         # The events of on_cycle: the wrenches held since the last joint_states, then it.
-        self._held_events = self._held_values = np.zeros((0, 3))
-        self._held_verdicts = self._held_outs = np.zeros((0, 3))
+        self._held_events = np.zeros((0, 3), dtype=np.int64)
         self._grow(8)
         self.retune(config)
         # Compiled (or loaded) now, not at the first message.
@@ -432,11 +431,7 @@ class MonitorCycle:
         stamp = message.stamp_ns
         names, positions, velocities = message.names, message.positions, message.velocities
         measured = bool(len(velocities))
-        if (names == self._names_seen and len(positions) == len(names)
-                and (not measured or len(velocities) == len(names))):
-            code, picked, detail = inputs.PREPARED, self._picked, ''  # pick's usual answer
-        else:
-            code, picked, detail = self.pick(names, len(positions), len(velocities))
+        code, picked, detail = self.pick(names, len(positions), len(velocities))
         joints: tuple[float, float, float] = (0.0, 0.0, 0.0)
         rates = joints
         if code == inputs.PREPARED:

@@ -48,6 +48,16 @@ _FRAMES = {'base': inputs.FRAME_BASE, 'platform': inputs.FRAME_PLATFORM,
            'base_axes_at_c': inputs.FRAME_NONE}
 
 
+# The settings each stream runs under: none, the filter, bias and inertia, no wrench needed.
+SETTINGS = [
+    {},
+    {'wrench_filter_time_constant': 0.003, 'wrench_bias': (1.0, -2.0, 3.0, 0.1, 0.2, -0.3),
+     'wrench_bias_frame': 'ft', 'inertia_enabled': True},
+    {'platform_wrench_required': False, 'inertia_enabled': True,
+     'length_offsets': (0.01, -0.02, 0.03)},
+]
+
+
 def _config(**values):
     return MonitorConfig(sensor_frame_names=('ft',), sensor_frames={'ft': SENSOR},
                          wrench_timeout=0.004, **values)
@@ -103,13 +113,7 @@ def _events(cycle, messages):
     return events, values
 
 
-@pytest.mark.parametrize('settings', [
-    {},
-    {'wrench_filter_time_constant': 0.003, 'wrench_bias': (1.0, -2.0, 3.0, 0.1, 0.2, -0.3),
-     'wrench_bias_frame': 'ft', 'inertia_enabled': True},
-    {'platform_wrench_required': False, 'inertia_enabled': True,
-     'length_offsets': (0.01, -0.02, 0.03)},
-])
+@pytest.mark.parametrize('settings', SETTINGS)
 def test_a_chunk_of_events_gives_what_the_messages_give_one_by_one(settings):
     messages = _stream(seed=len(settings))
     one = MonitorCycle(Mechanism(PAPER), _config(**settings))
@@ -214,13 +218,7 @@ def _with_far_lengths(messages, seed):
     return changed
 
 
-@pytest.mark.parametrize('settings', [
-    {},
-    {'wrench_filter_time_constant': 0.003, 'wrench_bias': (1.0, -2.0, 3.0, 0.1, 0.2, -0.3),
-     'wrench_bias_frame': 'ft', 'inertia_enabled': True},
-    {'platform_wrench_required': False, 'inertia_enabled': True,
-     'length_offsets': (0.01, -0.02, 0.03)},
-])
+@pytest.mark.parametrize('settings', SETTINGS)
 def test_the_live_cycle_equals_on_wrench_then_prepare_then_solve(settings):
     messages = _with_far_lengths(_stream(seed=10 + len(settings)), seed=len(settings))
     live = MonitorCycle(Mechanism(STROKE), _config(**settings))

@@ -47,15 +47,20 @@ def read_params_file(path: str | Path, *, node_name: str = NODE_NAME) -> dict[st
     return merged
 
 
-def read_yaml_file(path: str | Path, what: str) -> Any:
-    """Return a plain YAML file's content (safe loader); ConfigError naming ``what`` if not."""
-    where = f'{what} {str(path)!r}'
+def _read_text(path: str | Path, where: str) -> str:
+    """Return a file's UTF-8 text; ConfigError naming ``where`` if it cannot be read."""
     try:
-        text = Path(path).read_text(encoding='utf-8')
+        return Path(path).read_text(encoding='utf-8')
     except OSError as err:
         raise ConfigError(f'{where}: {err.strerror or err}') from err
     except UnicodeDecodeError as err:
         raise ConfigError(f'{where} is not UTF-8 text: {err.reason}') from err
+
+
+def read_yaml_file(path: str | Path, what: str) -> Any:
+    """Return a plain YAML file's content (safe loader); ConfigError naming ``what`` if not."""
+    where = f'{what} {str(path)!r}'
+    text = _read_text(path, where)
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as err:
@@ -73,12 +78,7 @@ def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
     refuses is refused here, naming the file: an empty value, a list that mixes types.
     """
     where = f'parameters file {str(path)!r}'
-    try:
-        text = Path(path).read_text(encoding='utf-8')
-    except OSError as err:
-        raise ConfigError(f'{where}: {err.strerror or err}') from err
-    except UnicodeDecodeError as err:
-        raise ConfigError(f'{where} is not UTF-8 text: {err.reason}') from err
+    text = _read_text(path, where)
     try:
         root = yaml.compose(text, Loader=_RclLoader)
     except yaml.YAMLError as err:

@@ -20,6 +20,7 @@ from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, WrenchProblem
+from rps_force_monitor.monitoring.live import load_magnitudes_of, LOADS
 from rps_force_monitor.params.records import MonitorConfig
 
 __all__ = ['JOINT_LOADS', 'LOAD_KEYS', 'Level', 'MonitorDiagnostics', 'StatusReport',
@@ -82,15 +83,14 @@ def load_magnitudes(solution: Solution) -> list[float]:
 
     Forces and moments are vector norms, ``sqrt(x*x + y*y + z*z)`` in that order (the
     actuator force its absolute value); the P force has no w component and the R
-    moment no u component. Plain floats from one ``tolist`` of the solution's row: for
-    18 numbers, faster than NumPy's per-call cost, and the node does this every cycle.
-    The same arithmetic as :func:`load_magnitudes_many`, so that the node and the
-    replay agree to the bit.
+    moment no u component. The live cycle's own arithmetic
+    (:func:`~rps_force_monitor.monitoring.live.load_magnitudes_of`), as plain floats;
+    the same as :func:`load_magnitudes_many`, so that the node and the replay agree to
+    the bit.
     """
-    r = solution.row.tolist()
-    sqrt = math.sqrt
-    return [abs(r[0]), abs(r[1]), abs(r[2])] + [
-        sqrt(r[k] * r[k] + r[k + 1] * r[k + 1] + r[k + 2] * r[k + 2]) for k in range(3, 48, 3)]
+    loads = np.empty(LOADS)
+    load_magnitudes_of(solution.row, loads)
+    return loads.tolist()  # type: ignore[no-any-return]
 
 
 @kernel

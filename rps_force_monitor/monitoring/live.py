@@ -6,9 +6,9 @@ the arithmetic. :func:`live_cycle` runs one ``joint_states`` message through the
 compiled pieces :meth:`MonitorCycle.prepare` and :meth:`MonitorCycle.solve` call one
 after the other (:func:`~rps_force_monitor.monitoring.inputs.run_events` and
 :func:`~rps_force_monitor.core.sample.solve_sample`, warm-started), and measures the
-load magnitudes with :func:`load_magnitudes_of`, the arithmetic of
-:func:`~rps_force_monitor.monitoring.diagnostics.load_magnitudes`; so its numbers are
-those of the two steps, to the bit. The records and the refusals stay in Python,
+load magnitudes with :func:`load_magnitudes_of`, which
+:func:`~rps_force_monitor.monitoring.diagnostics.load_magnitudes` calls too; so its
+numbers are those of the two steps, to the bit. The records and the refusals stay in Python,
 in :class:`~rps_force_monitor.monitoring.cycle.MonitorCycle`.
 """
 

@@ -47,8 +47,10 @@ class CacheWarning(UserWarning):
 
 
 # Kernel files outside the core that a kernel in another file calls (the live cycle
-# calls the input step's): their sources join the core's in the cache folder's hash.
-_CALLED = ('monitoring/inputs.py',)
+# calls the input step's; the node's cycle the live cycle's, the wire's fill and the
+# diagnostics' peaks): their sources join the core's in the cache folder's hash.
+_CALLED = ('monitoring/inputs.py', 'monitoring/live.py', 'monitoring/wire.py',
+           'monitoring/diagnostics.py')
 
 
 def _source_key() -> str:

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 import dataclasses
 import enum
 import math
-from typing import NamedTuple, Union
+from typing import Any, NamedTuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -139,11 +139,15 @@ def warm_up(mechanism: Mechanism, *, batch: bool = True) -> float:
     Compile every kernel a monitor runs, or load them from the cache; return the seconds.
 
     The mechanism's (:meth:`Mechanism.warm_up`; ``batch`` as there), the input
-    step's (:func:`~rps_force_monitor.monitoring.inputs.warm_up`) and the live cycle's
-    (:func:`~rps_force_monitor.monitoring.live.warm_up`).
+    step's (:func:`~rps_force_monitor.monitoring.inputs.warm_up`), the live cycle's
+    (:func:`~rps_force_monitor.monitoring.live.warm_up`) and the node's
+    (:func:`~rps_force_monitor.monitoring.node_cycle.warm_up`).
     """
+    from rps_force_monitor.monitoring import node_cycle  # it imports this module
+
     return (mechanism.warm_up(batch=batch) + inputs.warm_up()
-            + live.warm_up(mechanism.geometry.kernel))
+            + live.warm_up(mechanism.geometry.kernel)
+            + node_cycle.warm_up(mechanism.geometry.kernel))
 
 
 class MonitorCycle:
@@ -401,7 +405,8 @@ class MonitorCycle:
         """
         return self.on_cycle((), message)[1]
 
-    def on_cycle(self, wrenches: Sequence[WrenchInput], message: JointStateInput
+    def on_cycle(self, wrenches: Sequence[WrenchInput], message: JointStateInput,
+                 kernel: Callable[..., int] = live.live_cycle, extra: tuple[Any, ...] = ()
                  ) -> tuple[list[WrenchProblem | None], Outcome]:
         """
         Take the wrenches that came since the last joint_states, in order, then run its cycle.
@@ -409,7 +414,10 @@ class MonitorCycle:
         What :meth:`on_wrench` for each and then :meth:`on_joint_state` give, in one
         compiled call: the live node holds its wrench messages until the next
         joint_states, the one cycle that uses them. Returns each wrench's problem (None
-        when taken) and the cycle's outcome.
+        when taken) and the cycle's outcome. ``kernel`` is
+        :func:`~rps_force_monitor.monitoring.live.live_cycle`, or a kernel that calls it
+        with its arguments and then does more with ``extra`` after them
+        (:func:`~rps_force_monitor.monitoring.node_cycle.node_cycle`).
         """
         n = len(wrenches) + 1
         if n > len(self._held_events):
@@ -443,11 +451,11 @@ class MonitorCycle:
         state, mechanism, row, loads = self._inputs, self.mechanism, self._row, self._loads
         g, solve_inputs, warm, count = mechanism.warm_start()
         verdicts = self._held_verdicts
-        status = live.live_cycle(
+        status = kernel(
             events, values, taken, inputs.JOINTS_WITH_VELOCITIES if measured else inputs.JOINTS,
             stamp, code, *joints, *rates, state.settings, state.frames, state.state,
             state.memory, verdicts, self._held_outs, g, solve_inputs, warm, count,
-            _SOLVER_FRAME_INDEX, self.config.inertia_enabled, row, loads)
+            _SOLVER_FRAME_INDEX, self.config.inertia_enabled, row, loads, *extra)
         for k, (index, wrench_code, reading) in enumerate(given):
             problems[index] = self._taken(wrench_code, reading, int(verdicts[k, 0]))
         if verdicts[taken, 2]:

@@ -19,13 +19,13 @@ import numpy.typing as npt
 from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, WrenchProblem
+from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, Solved, WrenchProblem
 from rps_force_monitor.monitoring.live import load_magnitudes_of, LOADS
 from rps_force_monitor.params.records import MonitorConfig
 
 __all__ = ['JOINT_LOADS', 'LOAD_KEYS', 'Level', 'MonitorDiagnostics', 'StatusReport',
            'joint_loads', 'load_magnitudes', 'load_magnitudes_many', 'peak_load_fraction',
-           'peak_load_fractions', 'rating_inverses']
+           'peak_load_fractions', 'raise_peaks', 'rating_inverses']
 
 IntArray = npt.NDArray[np.int64]
 
@@ -94,9 +94,9 @@ def load_magnitudes(solution: Solution) -> list[float]:
 
 
 @kernel
-def _raise_peaks(loads: FloatArray, period: FloatArray, peaks: FloatArray,
-                 peak_stamps: npt.NDArray[np.int64], peak_times: npt.NDArray[np.int64],
-                 stamp: int, now: int) -> None:
+def raise_peaks(loads: FloatArray, period: FloatArray, peaks: FloatArray,
+                peak_stamps: npt.NDArray[np.int64], peak_times: npt.NDArray[np.int64],
+                stamp: int, now: int) -> None:
     """Raise the period's and the run's peaks to one cycle's loads; note when each came."""
     for k in range(loads.shape[0]):
         value = loads[k]
@@ -184,13 +184,13 @@ class MonitorDiagnostics:
         self.solved_total = 0
         self.time_jumps = 0
         # Over the whole run: each load's peak and its stamp; -1 for none yet. Arrays, for
-        # the kernel that raises them every cycle (_raise_peaks).
+        # the kernel that raises them every cycle (raise_peaks).
         self._peaks = np.full(len(LOAD_KEYS), -1.0)
         self._peak_stamps = np.zeros(len(LOAD_KEYS), dtype=np.int64)
         self._peak_times = np.zeros(len(LOAD_KEYS), dtype=np.int64)  # the caller's clock
         self._period_peaks = np.full(len(LOAD_KEYS), -1.0)
-        _raise_peaks(np.zeros(0), self._period_peaks, self._peaks, self._peak_stamps,
-                     self._peak_times, 0, 0)  # compiled (or loaded) now, not at a cycle
+        raise_peaks(np.zeros(0), self._period_peaks, self._peaks, self._peak_stamps,
+                    self._peak_times, 0, 0)  # compiled (or loaded) now, not at a cycle
         self.retune(config)
         self.changes: list[str] = []  # parameters set while running, for the next report
         self._last_joint_ns: int | None = None
@@ -243,23 +243,40 @@ class MonitorDiagnostics:
     def record_cycle(self, outcome: Outcome, now_ns: int,
                      loads: FloatArray | list[float] | None = None) -> None:
         """Count one joint_states message and its outcome (``loads``: its load_magnitudes)."""
+        if not self.count_cycle(outcome, now_ns):
+            return
+        assert isinstance(outcome, Solved)
+        if loads is None:
+            loads = load_magnitudes(outcome.solution)
+        raise_peaks(loads if isinstance(loads, np.ndarray) else np.array(loads),
+                    *self.peak_arrays, outcome.stamp_ns, now_ns)
+
+    def count_cycle(self, outcome: Outcome, now_ns: int) -> bool:
+        """
+        Count a joint_states message and its outcome as :meth:`record_cycle` does; not its loads.
+
+        Returns whether it solved. For a caller that raises the peaks itself, in its own
+        compiled call: with :func:`raise_peaks` on :attr:`peak_arrays`, at ``now_ns``.
+        """
         self._joints += 1
         self._last_joint_ns = now_ns
         if isinstance(outcome, Refused):
             self._refused[outcome.reason] += 1
             self.refused_total[outcome.reason] += 1
-            return
+            return False
         self._solved += 1
         self.solved_total += 1
         condition = outcome.solution.condition_number
         self._last_condition = condition
         self._max_condition = condition if math.isnan(self._max_condition) else max(
             self._max_condition, condition)
-        if loads is None:
-            loads = load_magnitudes(outcome.solution)
-        _raise_peaks(loads if isinstance(loads, np.ndarray) else np.array(loads),
-                     self._period_peaks, self._peaks, self._peak_stamps, self._peak_times,
-                     outcome.stamp_ns, now_ns)
+        return True
+
+    @property
+    def peak_arrays(self) -> tuple[FloatArray, FloatArray, npt.NDArray[np.int64],
+                                   npt.NDArray[np.int64]]:
+        """Return :func:`raise_peaks`' arrays: the period's peaks, the run's, stamps, times."""
+        return self._period_peaks, self._peaks, self._peak_stamps, self._peak_times
 
     def record_many(self, *, joint_times: IntArray, refusals: Counter[Refusal],
                     solved_stamps: IntArray, solved_times: IntArray, conditions: FloatArray,

@@ -44,7 +44,8 @@ from rps_force_monitor.monitoring.frames import FrameTransform
 from rps_force_monitor.monitoring.messages import (
     cycle_outputs, load_messages, MessageTypes, output_messages, OUTPUT_TOPICS, tf_message)
 
-__all__ = ['ALL_OUTPUTS', 'LoadWire', 'OutputWire', 'TemplateError', 'TfWire']
+__all__ = ['ALL_OUTPUTS', 'FillPlan', 'LoadWire', 'OutputWire', 'TemplateError', 'TfWire',
+           'fill_words']
 
 ALL_OUTPUTS = (1 << len(OUTPUT_TOPICS)) - 1  # a ``wanted`` mask: bit i is OUTPUT_TOPICS[i]
 
@@ -60,7 +61,7 @@ _WORDS = 62
 # The actuator forces to the orientation, as the kernel's row (core.results) lays them out.
 _ROW_NUMBERS = slice(results.ACTUATOR.start, results.ORIENTATION.stop)
 _NUMBERS = slice(7, _WORDS)
-_NUMBERS_START, _ROW_START = _NUMBERS.start, _ROW_NUMBERS.start  # for _fill_words
+_NUMBERS_START, _ROW_START = _NUMBERS.start, _ROW_NUMBERS.start  # for fill_words
 _ROW_SLICES = {'actuator_forces': results.ACTUATOR, 'spherical': results.SPHERICAL,
                'prismatic': results.PRISMATIC, 'revolute': results.REVOLUTE,
                'position': results.POSITION, 'orientation_xyzw': results.ORIENTATION}
@@ -236,11 +237,11 @@ class _Template:
 
 
 @kernel
-def _fill_words(source: npt.NDArray[np.float64], source_words: npt.NDArray[np.uint64],
-                buffer: npt.NDArray[np.uint64], sources: npt.NDArray[np.intp],
-                destinations: npt.NDArray[np.intp], row: npt.NDArray[np.float64], sec: int,
-                nanosec: int, positions: tuple[float, float, float],
-                velocities: tuple[float, float, float], measured: bool) -> None:
+def fill_words(source: npt.NDArray[np.float64], source_words: npt.NDArray[np.uint64],
+               buffer: npt.NDArray[np.uint64], sources: npt.NDArray[np.intp],
+               destinations: npt.NDArray[np.intp], row: npt.NDArray[np.float64], sec: int,
+               nanosec: int, positions: tuple[float, float, float],
+               velocities: tuple[float, float, float], measured: bool) -> None:
     """
     Write one cycle into the source vector, and its words into the templates' buffer.
 
@@ -261,11 +262,17 @@ def _fill_words(source: npt.NDArray[np.float64], source_words: npt.NDArray[np.ui
 
 
 @dataclasses.dataclass(frozen=True)
-class _Plan:
-    """What one cycle of one layout, for one set of wanted topics, writes and cuts out."""
+class FillPlan:
+    """
+    What one cycle of one layout, for one set of wanted topics, writes and cuts out.
 
-    sources: npt.NDArray[np.intp]
-    destinations: npt.NDArray[np.intp]
+    ``arguments`` are :func:`fill_words`' first five (the wire's source vector, its
+    words, the templates' buffer, and this plan's sources and destinations), for a
+    compiled caller that fills as :meth:`OutputWire.fill` does.
+    """
+
+    arguments: tuple[npt.NDArray[np.float64], npt.NDArray[np.uint64], npt.NDArray[np.uint64],
+                     npt.NDArray[np.intp], npt.NDArray[np.intp]]
     spans: tuple[tuple[int, int, int], ...]  # (index in OUTPUT_TOPICS, first byte, end)
 
 
@@ -392,7 +399,7 @@ class OutputWire:
         self._source_bytes = bytearray(_WORDS * 8)
         self._source = np.frombuffer(self._source_bytes, dtype='<f8')
         self._source_words = self._source.view('<u8')
-        self._plans: dict[tuple[bool, int], _Plan] = {}
+        self._plans: dict[tuple[bool, int], FillPlan] = {}
         self._batches: dict[tuple[bool, int], _Batch] = {}
         self._check(types, serialise, deserialise)
 
@@ -473,7 +480,7 @@ class OutputWire:
                     raise TemplateError(f'{topic}: the filled template deserialises with other '
                                         f'values in {", ".join(wrong)}')
 
-    def _plan(self, velocities: bool, wanted: int) -> _Plan:
+    def _plan(self, velocities: bool, wanted: int) -> FillPlan:
         sources, destinations, spans = [], [], []
         for topic in range(len(OUTPUT_TOPICS)):
             if not wanted >> topic & 1:
@@ -483,8 +490,9 @@ class OutputWire:
                 sources.append(source)
                 destinations.append(destination)
             spans.append((topic, template.start, template.start + template.size))
-        plan = _Plan(sources=np.array(sources, dtype=np.intp),
-                     destinations=np.array(destinations, dtype=np.intp), spans=tuple(spans))
+        plan = FillPlan((self._source, self._source_words, self._buffer,
+                         np.array(sources, dtype=np.intp),
+                         np.array(destinations, dtype=np.intp)), tuple(spans))
         self._plans[velocities, wanted] = plan
         return plan
 
@@ -511,8 +519,7 @@ class OutputWire:
         of tuples per cycle).
         """
         velocities = solved.velocities
-        key = bool(velocities), wanted & ALL_OUTPUTS
-        plan = self._plans.get(key) or self._plan(*key)
+        plan = self.plan(bool(velocities), wanted)
         if not plan.spans:
             return b'', ()
         sec, nanosec = divmod(solved.stamp_ns, _BILLION)
@@ -523,10 +530,18 @@ class OutputWire:
         if velocities:
             a, b, c = velocities
             moving = float(a), float(b), float(c)
-        _fill_words(self._source, self._source_words, self._buffer, plan.sources,
-                    plan.destinations, solved.solution.row, sec, nanosec, positions,
-                    moving if velocities else positions, bool(velocities))
-        return self._buffer.tobytes(), plan.spans
+        fill_words(*plan.arguments, solved.solution.row, sec, nanosec, positions,
+                   moving if velocities else positions, bool(velocities))
+        return self.octets(), plan.spans
+
+    def plan(self, velocities: bool, wanted: int = ALL_OUTPUTS) -> FillPlan:
+        """Return what :meth:`fill` writes for one layout (with ``velocities`` or not) and mask."""
+        key = velocities, wanted & ALL_OUTPUTS
+        return self._plans.get(key) or self._plan(*key)
+
+    def octets(self) -> bytes:
+        """Return the templates' bytes as the last fill left them (its spans cut them)."""
+        return self._buffer.tobytes()
 
     def _batch(self, velocities: bool, wanted: int) -> _Batch:
         """Lay out the row of a chunk's cycle for one layout and one set of wanted topics."""

@@ -21,7 +21,7 @@ import re
 import sys
 import tempfile
 import time
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -55,6 +55,7 @@ from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, tr
 from rps_force_monitor.monitoring.messages import (
     diagnostics_message, joint_state_input, LOAD_TOPICS, marker_array, marker_contents,
     MessageTypes, OUTPUT_TOPICS, pose_frame, TF_TOPIC, wrench_input)
+from rps_force_monitor.monitoring.node_cycle import run_node_cycle
 from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TemplateError, TfWire
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.tables import (
@@ -172,9 +173,9 @@ class _Outputs:
         self.wanted = sum(1 << k for k, publisher in enumerate(self.publishers)
                           if publisher.subscriptions)
 
-    def publish(self, solved: Solved) -> None:
+    def publish(self, octets: bytes, spans: Sequence[tuple[int, int, int]]) -> None:
+        """Publish each span of the filled templates (:meth:`OutputWire.fill`) on its topic."""
         publish = self._publish
-        octets, spans = self.wire.fill(solved, self.wanted)
         for topic, first, end in spans:
             publish[topic](octets[first:end])
 
@@ -760,38 +761,37 @@ class ForceMonitorNode(LifecycleNode):
 
     def joint_states_callback(self, msg: JointState) -> None:
         """Run one monitoring cycle and publish it when active, or report why not."""
-        cycle, diagnostics = self.cycle, self.diagnostics
-        if cycle is None or diagnostics is None:  # released while a message was in flight
+        cycle, diagnostics, outputs = self.cycle, self.diagnostics, self.outputs
+        if cycle is None or diagnostics is None or outputs is None:  # released meanwhile
             return
         held, self._held_wrenches = self._held_wrenches, []
+        active = self._active
         try:
-            problems, outcome = cycle.on_cycle([wrench_input(m) for m, _ in held],
-                                               joint_state_input(msg))
+            # The cycle, its outputs' bytes and its count in the diagnostics, in one call.
+            problems, outcome, octets, spans = run_node_cycle(
+                cycle, outputs.wire, diagnostics, [wrench_input(m) for m, _ in held],
+                joint_state_input(msg), outputs.wanted if active else 0, self._now_ns())
         except RpsForceMonitorError as err:  # never expected: the cycle returns refusals
             self.get_logger().error(f'joint_states: {err}', throttle_duration_sec=1.0)
             return
+        if spans:  # publish first: the bookkeeping can wait
+            outputs.publish(octets, spans)
         if held:
             self._record_wrenches(held, problems)
-        magnitudes = None
-        if isinstance(outcome, Solved):  # publish first: the bookkeeping can wait
-            # For the loads and diagnostics: the cycle measured them.
-            magnitudes = (outcome.loads if outcome.loads is not None
-                          else load_magnitudes(outcome.solution))
-            if self._active:
-                outputs, loads = self.outputs, self.loads
-                if outputs is not None and outputs.wanted:
-                    outputs.publish(outcome)
-                if loads is not None and loads.wanted:
-                    loads.publish(magnitudes, cycle.config, self._rated)
-                if self.tf is not None and self.config is not None and self.config.publish_tf:
-                    self.tf.publish(outcome, cycle.mechanism)
-                if self.marker_publisher is not None:
-                    self.marker_publisher.publish(self._markers(outcome))
-        else:
+        diagnostics.time_jumps = cycle.time_jumps
+        if not isinstance(outcome, Solved):
             self.get_logger().warning(f'cycle refused ({outcome.reason.value}): '
                                       f'{outcome.detail}', throttle_duration_sec=1.0)
-        diagnostics.time_jumps = cycle.time_jumps
-        diagnostics.record_cycle(outcome, self._now_ns(), magnitudes)
+        elif active:
+            loads = self.loads
+            if loads is not None and loads.wanted:
+                magnitudes = (outcome.loads if outcome.loads is not None
+                              else load_magnitudes(outcome.solution))
+                loads.publish(magnitudes, cycle.config, self._rated)
+            if self.tf is not None and self.config is not None and self.config.publish_tf:
+                self.tf.publish(outcome, cycle.mechanism)
+            if self.marker_publisher is not None:
+                self.marker_publisher.publish(self._markers(outcome))
 
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""

@@ -16,6 +16,12 @@ must give what :meth:`MonitorCycle.on_wrench` for each wrench, then
 :meth:`MonitorCycle.prepare` and :meth:`MonitorCycle.solve` give: every wrench's
 problem, every row and load bit for bit (the loads to :func:`load_magnitudes` of the
 row), every refusal the same reason and detail.
+
+The node's :func:`~rps_force_monitor.monitoring.node_cycle.run_node_cycle` runs that
+call, the outputs' bytes and the diagnostics' peaks in one compiled call: over the
+same stream it must give what :meth:`MonitorCycle.on_cycle`, then
+:meth:`OutputWire.fill` and :meth:`MonitorDiagnostics.record_cycle` give, byte for byte
+and peak for peak, and its reports the same numbers.
 """
 
 from __future__ import annotations
@@ -26,11 +32,14 @@ import math
 import numpy as np
 import pytest
 from rps_force_monitor import Mechanism, MechanismConfig
-from rps_force_monitor.monitoring import inputs
+from rps_force_monitor.bag.storage import deserialise, message_types, serialise
+from rps_force_monitor.core import compiled
+from rps_force_monitor.monitoring import inputs, node_cycle
 from rps_force_monitor.monitoring.cycle import (
     JointStateInput, MonitorCycle, Prepared, Refusal, Refused, Solved, WrenchInput,
     WrenchProblem)
-from rps_force_monitor.monitoring.diagnostics import load_magnitudes
+from rps_force_monitor.monitoring.diagnostics import load_magnitudes, MonitorDiagnostics
+from rps_force_monitor.monitoring.wire import ALL_OUTPUTS, OutputWire
 from rps_force_monitor.params.records import MonitorConfig, SensorFrame
 
 MS = 1_000_000
@@ -273,3 +282,72 @@ def test_a_solved_cycle_of_the_live_call_owns_its_numbers():
     assert isinstance(second, Solved)
     assert first.solution.row.tobytes() == row.tobytes() and first.loads.tolist() == loads
     assert second.solution.row.tobytes() != row.tobytes()
+
+
+def _node_parts(settings):
+    """Build a cycle, an output wire and diagnostics, as the node does."""
+    config = _config(**settings)
+    wire = OutputWire(message_types(), serialise, deserialise, JOINTS, 'robot1/')
+    return (MonitorCycle(Mechanism(STROKE), config), wire,
+            MonitorDiagnostics(config, name='/test', condition_number_limit=1e6, start_ns=0))
+
+
+@pytest.mark.parametrize('settings', SETTINGS)
+def test_the_node_cycle_equals_on_cycle_then_fill_then_record_cycle(settings):
+    messages = _with_far_lengths(_stream(seed=20 + len(settings)), seed=len(settings))
+    node, apart = _node_parts(settings), _node_parts(settings)
+    rng = np.random.default_rng(len(settings))
+    held, solved, filled = [], 0, 0
+    for k, message in enumerate(messages):
+        if isinstance(message, WrenchInput):
+            held.append(message)
+            continue
+        now = 5 * MS * k
+        wanted = int(rng.choice([0, 1, ALL_OUTPUTS, int(rng.integers(ALL_OUTPUTS))]))
+        problems, outcome, octets, spans = node_cycle.run_node_cycle(
+            *node, held, message, wanted, now)
+        cycle, wire, diagnostics = apart
+        expected_problems, expected = cycle.on_cycle(held, message)
+        diagnostics.record_cycle(expected, now, getattr(expected, 'loads', None))
+        held = []
+        assert problems == expected_problems and type(outcome) is type(expected)
+        if isinstance(expected, Refused):
+            assert (outcome.reason, outcome.detail) == (expected.reason, expected.detail)
+            assert (octets, spans) == (b'', ())
+            continue
+        solved += 1
+        assert outcome.solution.row.tobytes() == expected.solution.row.tobytes()
+        assert outcome.loads.tobytes() == expected.loads.tobytes()
+        expected_octets, expected_spans = wire.fill(expected, wanted)
+        assert spans == expected_spans
+        assert [octets[a:b] for _, a, b in spans] == [expected_octets[a:b] for _, a, b in spans]
+        filled += bool(spans)
+        for got, want in zip(node[2].peak_arrays, diagnostics.peak_arrays):
+            assert got.tobytes() == want.tobytes()
+        if k % 500 == 0:  # a report period ends: the same figures, and the peaks start again
+            assert node[2].report(now) == diagnostics.report(now)
+    assert solved > 500 and filled > 300
+    assert node[2].report(10**12) == apart[2].report(10**12)
+
+
+def test_the_node_cycle_refuses_a_stamp_as_fill_does():
+    """Seconds beyond int32 cannot be written in a message: fill raises, in one call or three."""
+    cycle, wire, diagnostics = _node_parts({'platform_wrench_required': False})
+    message = JointStateInput(2**31 * 10**9, JOINTS, (0.35, 0.36, 0.37))
+    with pytest.raises(ValueError, match='int32'):
+        node_cycle.run_node_cycle(cycle, wire, diagnostics, [], message, ALL_OUTPUTS, 0)
+
+
+@pytest.mark.skipif(not compiled.JIT_ENABLED, reason='counts compiled signatures')
+def test_the_node_cycle_compiles_once_before_any_message():
+    """warm_up compiles the types the node passes: no cycle compiles it afresh."""
+    cycle, wire, diagnostics = _node_parts({})
+    node_cycle.warm_up(cycle.mechanism.geometry.kernel)
+    before = len(node_cycle.node_cycle.signatures)
+    for k in range(3):
+        node_cycle.run_node_cycle(
+            cycle, wire, diagnostics, [WrenchInput(k * MS, 'base', (0.0, 0.0, -20.0),
+                                                   (0.0, 0.0, 0.0))],
+            JointStateInput(k * MS, JOINTS, (0.35, 0.36, 0.37), (0.0, 0.1, 0.0) * (k % 2)),
+            ALL_OUTPUTS, k)
+    assert before == len(node_cycle.node_cycle.signatures) == 1

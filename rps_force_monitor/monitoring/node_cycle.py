@@ -1,0 +1,121 @@
+"""
+The live node's whole cycle in one compiled call: the solve, its outputs' bytes, its peaks.
+
+After :meth:`MonitorCycle.on_cycle <rps_force_monitor.monitoring.cycle.MonitorCycle.on_cycle>`
+the node used to write the outputs' bytes (:meth:`OutputWire.fill
+<rps_force_monitor.monitoring.wire.OutputWire.fill>`) and count the cycle in its
+diagnostics (:meth:`MonitorDiagnostics.record_cycle
+<rps_force_monitor.monitoring.diagnostics.MonitorDiagnostics.record_cycle>`): two more
+compiled calls a cycle, and the Python around them, paid at 1 kHz with caches the DDS
+threads have cooled. :func:`node_cycle` is one kernel that calls the three kernels
+those make (:func:`~rps_force_monitor.monitoring.live.live_cycle`,
+:func:`~rps_force_monitor.monitoring.wire.fill_words`,
+:func:`~rps_force_monitor.monitoring.diagnostics.raise_peaks`) on the same arrays, so
+its numbers, bytes and peaks are theirs, to the bit; :func:`run_node_cycle` is the
+node's call of it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+import time
+
+import numpy as np
+
+from rps_force_monitor.core.compiled import kernel
+from rps_force_monitor.core.results import ROW, SampleStatus
+from rps_force_monitor.core.sample import INPUTS
+from rps_force_monitor.core.screws import FloatArray
+from rps_force_monitor.monitoring.cycle import (
+    JointStateInput, MonitorCycle, Outcome, Solved, WrenchInput, WrenchProblem)
+from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics, raise_peaks
+from rps_force_monitor.monitoring.inputs import (
+    EVENT_FLOATS, FRAME_COLUMNS, JOINTS, JOINTS_WITH_VELOCITIES, MISSING_JOINT, OUT_FLOATS,
+    SETTINGS, STATE_FLOATS, STATE_INTS)
+from rps_force_monitor.monitoring.live import live_cycle, LOADS
+from rps_force_monitor.monitoring.wire import fill_words, OutputWire
+
+__all__ = ['node_cycle', 'run_node_cycle', 'warm_up']
+
+_OK = int(SampleStatus.OK)
+_BILLION = 1_000_000_000
+_INT32 = 1 << 31
+
+
+@kernel
+def node_cycle(events: np.ndarray, values: FloatArray, held: int, kind: int, stamp: int,
+               code: int, q0: float, q1: float, q2: float, v0: float, v1: float, v2: float,
+               settings: FloatArray, frames: FloatArray, state: np.ndarray, memory: FloatArray,
+               verdicts: np.ndarray, prepared: FloatArray, g: FloatArray,
+               solve_inputs: FloatArray, warm: FloatArray, count: int,
+               solver_frames: np.ndarray, moving: bool, row: FloatArray, loads: FloatArray,
+               source: FloatArray, source_words: np.ndarray, buffer: np.ndarray,
+               sources: np.ndarray, destinations: np.ndarray, sec: int, nanosec: int,
+               period: FloatArray, peaks: FloatArray, peak_stamps: np.ndarray,
+               peak_times: np.ndarray, now: int) -> int:
+    """
+    Run :func:`~rps_force_monitor.monitoring.live.live_cycle`; when it solved, fill and raise.
+
+    Its first 26 arguments are live_cycle's, and it returns what live_cycle returns.
+    When the cycle solved (:attr:`SampleStatus.OK`, the only status that is not
+    refused), it writes the outputs into the wire's buffer as :meth:`OutputWire.fill`
+    does (``source`` to ``destinations``: a
+    :attr:`FillPlan.arguments <rps_force_monitor.monitoring.wire.FillPlan.arguments>`;
+    ``sec``, ``nanosec`` the stamp's) and raises the diagnostics' peaks to its loads
+    as :meth:`MonitorDiagnostics.record_cycle` does (``period`` to ``peak_times``:
+    :attr:`MonitorDiagnostics.peak_arrays`; ``now`` the node's clock).
+    """
+    status = live_cycle(events, values, held, kind, stamp, code, q0, q1, q2, v0, v1, v2,
+                        settings, frames, state, memory, verdicts, prepared, g, solve_inputs,
+                        warm, count, solver_frames, moving, row, loads)
+    if status == _OK:
+        fill_words(source, source_words, buffer, sources, destinations, row, sec, nanosec,
+                   (q0, q1, q2), (v0, v1, v2), kind == JOINTS_WITH_VELOCITIES)
+        raise_peaks(loads, period, peaks, peak_stamps, peak_times, stamp, now)
+    return status
+
+
+def run_node_cycle(cycle: MonitorCycle, wire: OutputWire, diagnostics: MonitorDiagnostics,
+                   wrenches: Sequence[WrenchInput], message: JointStateInput, wanted: int,
+                   now_ns: int) -> tuple[list[WrenchProblem | None], Outcome, bytes,
+                                         tuple[tuple[int, int, int], ...]]:
+    """
+    Run one joint_states cycle as the node does, in one compiled call; count it.
+
+    What ``cycle.on_cycle(wrenches, message)``, then ``wire.fill(outcome, wanted)``
+    when it solved, then ``diagnostics.record_cycle(outcome, now_ns, outcome.loads)``
+    give. Returns each wrench's problem, the outcome, and the filled templates' bytes
+    with the spans of the ``wanted`` topics in them (none when refused). A stamp whose
+    seconds do not fit a message's int32 takes those three calls, and ``fill`` raises
+    for it.
+    """
+    stamp = message.stamp_ns
+    sec, nanosec = divmod(stamp, _BILLION)
+    if not -_INT32 <= sec < _INT32:
+        problems, outcome = cycle.on_cycle(wrenches, message)
+        diagnostics.record_cycle(outcome, now_ns, getattr(outcome, 'loads', None))
+        octets, spans = wire.fill(outcome, wanted) if isinstance(outcome, Solved) else (b'', ())
+        return problems, outcome, octets, spans
+    plan = wire.plan(bool(len(message.velocities)), wanted)
+    problems, outcome = cycle.on_cycle(
+        wrenches, message, node_cycle,
+        (*plan.arguments, sec, nanosec, *diagnostics.peak_arrays, now_ns))
+    if diagnostics.count_cycle(outcome, now_ns) and plan.spans:
+        return problems, outcome, wire.octets(), plan.spans
+    return problems, outcome, b'', ()
+
+
+def warm_up(g: FloatArray) -> float:
+    """Compile :func:`node_cycle` for the geometry kernel ``g``, or load it; return the seconds."""
+    start = time.perf_counter()
+    words = np.zeros(2, dtype=np.int64).view(np.uint64)
+    node_cycle(np.zeros((1, 3), dtype=np.int64), np.zeros((1, EVENT_FLOATS)), 0, JOINTS, 0,
+               MISSING_JOINT, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(SETTINGS),
+               np.zeros((1, FRAME_COLUMNS)), np.zeros(STATE_INTS, dtype=np.int64),
+               np.zeros(STATE_FLOATS), np.zeros((1, 3), dtype=np.int64),
+               np.zeros((1, OUT_FLOATS)), g, np.zeros(INPUTS), np.zeros((2, 3)),
+               0, np.zeros(3, dtype=np.int64), False, np.zeros(ROW), np.zeros(LOADS),
+               np.zeros(2), words, words.copy(), np.zeros(0, dtype=np.intp),
+               np.zeros(0, dtype=np.intp), 0, 0, np.zeros(LOADS), np.zeros(LOADS),
+               np.zeros(LOADS, dtype=np.int64), np.zeros(LOADS, dtype=np.int64), 0)
+    return time.perf_counter() - start

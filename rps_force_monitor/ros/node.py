@@ -778,7 +778,6 @@ class ForceMonitorNode(LifecycleNode):
             outputs.publish(octets, spans)
         if held:
             self._record_wrenches(held, problems)
-        diagnostics.time_jumps = cycle.time_jumps
         if not isinstance(outcome, Solved):
             self.get_logger().warning(f'cycle refused ({outcome.reason.value}): '
                                       f'{outcome.detail}', throttle_duration_sec=1.0)
@@ -803,6 +802,8 @@ class ForceMonitorNode(LifecycleNode):
         for group in (self.outputs, self.loads, self.tf):
             for publisher in getattr(group, 'publishers', ()):
                 publisher.refresh()
+        if self.cycle is not None:  # read here, not every cycle: only the report shows it
+            self.diagnostics.time_jumps = self.cycle.time_jumps
         state = ('lifecycle_state', 'active' if self._active else 'inactive')
         reports = [dataclasses.replace(r, values=r.values + (state,))
                    if r.name.endswith(': inputs') else r for r in self.diagnostics.report(now)]

@@ -143,12 +143,19 @@ class Mechanism:
 
     def solved(self, status: int, out: FloatArray) -> Solution:
         """Remember a warm-started solve's pose; return its Solution, or raise for ``status``."""
-        if status == _OK or status == _SINGULAR:  # the pose is remembered, singular or not
-            if self._count < 2:
-                self._count += 1
-            if status == _OK:  # what _solution gives, without its call
-                return Solution(self._inputs[:3].copy(), out)
+        self.remember(status)
+        if status == _OK:  # what _solution gives, without its call
+            return Solution(self.last_lengths(), out)
         return self._solution(status, out)
+
+    def remember(self, status: int) -> None:
+        """Remember a warm-started solve's pose for the next one's start, singular or not."""
+        if (status == _OK or status == _SINGULAR) and self._count < 2:
+            self._count += 1
+
+    def last_lengths(self) -> FloatArray:
+        """Return a copy of the leg lengths of the last solve (what its Solution holds)."""
+        return self._inputs[:3].copy()
 
     def solve_pose(self, height: float, tilt_azimuth: float, tilt: float,
                    platform_wrench: ArrayLike | None = None,

@@ -31,7 +31,7 @@ from rps_force_monitor.monitoring.conditioning import WrenchConditioner
 from rps_force_monitor.params.records import MonitorConfig
 
 __all__ = ['INPUT_REFUSALS', 'JointStateInput', 'MonitorCycle', 'Prepared', 'Refusal', 'Refused',
-           'SAMPLE_REFUSALS', 'Solved', 'WrenchInput', 'WrenchProblem', 'warm_up']
+           'SAMPLE_REFUSALS', 'Solved', 'WrenchInput', 'WrenchProblem', 'stamp_ns', 'warm_up']
 
 
 class Refusal(enum.Enum):
@@ -55,8 +55,14 @@ class WrenchProblem(enum.Enum):
     UNKNOWN_FRAME = 'unknown_frame'
 
 
-# The input records and Solved are named tuples: the live node builds one of each per
-# message, at a third of the cost of a frozen dataclass.
+def stamp_ns(stamp: Any) -> int:
+    """Nanoseconds of a builtin_interfaces/Time."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+# The input records and Solved are named tuples, built per message (the live node
+# builds a Solved only for what needs more than bytes), at a third of the cost of a
+# frozen dataclass.
 class JointStateInput(NamedTuple):
     """The fields of a sensor_msgs/JointState the cycle reads."""
 
@@ -201,6 +207,9 @@ class MonitorCycle:
         # The joint names of the last joint_states that had them all, and where they were.
         self._names_seen: list[str] | None = None
         self._picked: list[int] = []
+        # The last cycle's stamp, joint positions and velocities, for solved_cycle.
+        self._last: tuple[int, tuple[float, float, float],
+                          tuple[float, float, float] | None] = (0, (0.0, 0.0, 0.0), None)
 
     @property
     def time_jumps(self) -> int:
@@ -419,25 +428,77 @@ class MonitorCycle:
         with its arguments and then does more with ``extra`` after them
         (:func:`~rps_force_monitor.monitoring.node_cycle.node_cycle`).
         """
-        n = len(wrenches) + 1
-        if n > len(self._held_events):
-            self._grow(n)
-        events, values = self._held_events, self._held_values
+        events, values = self._events_for(len(wrenches) + 1)
         problems: list[WrenchProblem | None] = []
         given: list[tuple[int, int, tuple[float, ...]]] = []  # (in problems, code, reading)
-        taken = 0
         for wrench in wrenches:
             checked = self._reading(wrench)
             if isinstance(checked, WrenchProblem):
                 problems.append(checked)
                 continue
-            events[taken] = inputs.WRENCH, wrench.stamp_ns, checked[0]
-            values[taken] = checked[1]
+            event = events[len(given)]
+            event[0], event[1], event[2] = inputs.WRENCH, wrench.stamp_ns, checked[0]
+            values[len(given)] = checked[1]
             given.append((len(problems), *checked))
             problems.append(None)
-            taken += 1
-        stamp = message.stamp_ns
-        names, positions, velocities = message.names, message.positions, message.velocities
+        refused = self._run(given, problems, message.stamp_ns, message.names,
+                            message.positions, message.velocities, kernel, extra)
+        return problems, refused or self.solved_cycle()
+
+    def on_messages(self, wrenches: Sequence[Any], message: Any,
+                    kernel: Callable[..., int] = live.live_cycle, extra: tuple[Any, ...] = ()
+                    ) -> tuple[list[WrenchProblem | None], Refused | None]:
+        """
+        Do what :meth:`on_cycle` does, from the messages themselves; build no Solved.
+
+        ``wrenches`` are geometry_msgs/WrenchStamped and ``message`` a
+        sensor_msgs/JointState, rclpy's or rosbags' (what :func:`wrench_input
+        <rps_force_monitor.monitoring.messages.wrench_input>` and :func:`joint_state_input
+        <rps_force_monitor.monitoring.messages.joint_state_input>` read, read here
+        without building those records): the live node's call, at 1 kHz. Returns each
+        wrench's problem and the cycle's refusal, or None when it solved: then
+        :meth:`solved_cycle` builds its Solved, until the next cycle.
+        """
+        events, values = self._events_for(len(wrenches) + 1)
+        problems: list[WrenchProblem | None] = []
+        given: list[tuple[int, int, tuple[float, ...]]] = []
+        codes = self._codes
+        for wrench in wrenches:
+            header = wrench.header
+            code = codes.get(header.frame_id.lstrip('/'), -1)
+            if code < 0:
+                problems.append(WrenchProblem.UNKNOWN_FRAME)
+                continue
+            force, torque = wrench.wrench.force, wrench.wrench.torque
+            reading = force.x, force.y, force.z, torque.x, torque.y, torque.z
+            event = events[len(given)]
+            event[0], event[1], event[2] = inputs.WRENCH, stamp_ns(header.stamp), code
+            values[len(given)] = reading
+            given.append((len(problems), code, reading))
+            problems.append(None)
+        refused = self._run(given, problems, stamp_ns(message.header.stamp), message.name,
+                            message.position, message.velocity, kernel, extra)
+        return problems, refused
+
+    def _events_for(self, rows: int) -> tuple[npt.NDArray[np.int64], FloatArray]:
+        """Return the event buffers of a cycle, grown to ``rows`` events if they are fewer."""
+        if rows > len(self._held_events):
+            self._grow(rows)
+        return self._held_events, self._held_values
+
+    def _run(self, given: list[tuple[int, int, tuple[float, ...]]],
+             problems: list[WrenchProblem | None], stamp: int, names: Sequence[str],
+             positions: Sequence[float], velocities: Sequence[float],
+             kernel: Callable[..., int], extra: tuple[Any, ...]) -> Refused | None:
+        """
+        Run the cycle of the wrench events laid out and the joint_states read; its refusal.
+
+        The wrenches ``given`` (their index in ``problems``, frame code and reading) are
+        the buffers' first events. Their problems and the conditioner's readings are
+        written; when the cycle solved, the row, the loads and the cycle's joint values
+        wait in the buffers for :meth:`solved_cycle`.
+        """
+        taken = len(given)
         measured = bool(len(velocities))
         code, picked, detail = self.pick(names, len(positions), len(velocities))
         joints: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -448,26 +509,47 @@ class MonitorCycle:
             joints = float(positions[a]), float(positions[b]), float(positions[c])
             if measured:
                 rates = float(velocities[a]), float(velocities[b]), float(velocities[c])
-        state, mechanism, row, loads = self._inputs, self.mechanism, self._row, self._loads
+        state, mechanism = self._inputs, self.mechanism
         g, solve_inputs, warm, count = mechanism.warm_start()
         verdicts = self._held_verdicts
         status = kernel(
-            events, values, taken, inputs.JOINTS_WITH_VELOCITIES if measured else inputs.JOINTS,
-            stamp, code, *joints, *rates, state.settings, state.frames, state.state,
-            state.memory, verdicts, self._held_outs, g, solve_inputs, warm, count,
-            _SOLVER_FRAME_INDEX, self.config.inertia_enabled, row, loads, *extra)
+            self._held_events, self._held_values, taken,
+            inputs.JOINTS_WITH_VELOCITIES if measured else inputs.JOINTS, stamp, code,
+            *joints, *rates, state.settings, state.frames, state.state, state.memory, verdicts,
+            self._held_outs, g, solve_inputs, warm, count, _SOLVER_FRAME_INDEX,
+            self.config.inertia_enabled, self._row, self._loads, *extra)
         for k, (index, wrench_code, reading) in enumerate(given):
             problems[index] = self._taken(wrench_code, reading, int(verdicts[k, 0]))
         if verdicts[taken, 2]:
             mechanism.reset()  # time went backwards: no warm start from the future
-        if status == live.NOT_PREPARED:
-            return problems, self._refused(int(verdicts[taken, 0]), stamp, detail, measured,
-                                           values[taken])
+        self._last = stamp, joints, rates if measured else None
         if status == _SOLVED:  # the usual case, without the error path's calls
-            return problems, Solved(stamp, joints, rates if measured else None,
-                                    mechanism.solved(status, row.copy()), loads.copy())
-        return problems, _outcome(stamp, joints, rates if measured else None,
-                                  lambda: mechanism.solved(status, row.copy()))
+            mechanism.remember(status)
+            return None
+        if status == live.NOT_PREPARED:
+            return self._refused(int(verdicts[taken, 0]), stamp, detail, measured,
+                                 self._held_values[taken])
+        outcome = _outcome(stamp, joints, rates if measured else None,
+                           lambda: mechanism.solved(status, self._row.copy()))
+        assert isinstance(outcome, Refused), 'only SampleStatus.OK solves'
+        return outcome
+
+    @property
+    def last_stamp_ns(self) -> int:
+        """Return the stamp of the last joint_states cycle run (0 before the first)."""
+        return self._last[0]
+
+    @property
+    def row(self) -> FloatArray:
+        """Return the last cycle's kernel row: the buffer the next cycle writes over."""
+        return self._row
+
+    def solved_cycle(self) -> Solved:
+        """Return the last cycle's Solved, with numbers of its own (valid until the next cycle)."""
+        stamp, joints, rates = self._last
+        return Solved(stamp, joints, rates,
+                      Solution(self.mechanism.last_lengths(), self._row.copy()),
+                      self._loads.copy())
 
     def _taken(self, code: int, reading: tuple[float, ...], verdict: int
                ) -> WrenchProblem | None:

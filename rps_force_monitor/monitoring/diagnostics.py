@@ -258,19 +258,28 @@ class MonitorDiagnostics:
         Returns whether it solved. For a caller that raises the peaks itself, in its own
         compiled call: with :func:`raise_peaks` on :attr:`peak_arrays`, at ``now_ns``.
         """
+        if isinstance(outcome, Refused):
+            self.count_refused(outcome.reason, now_ns)
+            return False
+        self.count_solved(outcome.solution.condition_number, now_ns)
+        return True
+
+    def count_refused(self, reason: Refusal, now_ns: int) -> None:
+        """Count a joint_states message whose cycle was refused for ``reason``."""
         self._joints += 1
         self._last_joint_ns = now_ns
-        if isinstance(outcome, Refused):
-            self._refused[outcome.reason] += 1
-            self.refused_total[outcome.reason] += 1
-            return False
+        self._refused[reason] += 1
+        self.refused_total[reason] += 1
+
+    def count_solved(self, condition: float, now_ns: int) -> None:
+        """Count a joint_states message whose cycle solved, with its condition number."""
+        self._joints += 1
+        self._last_joint_ns = now_ns
         self._solved += 1
         self.solved_total += 1
-        condition = outcome.solution.condition_number
         self._last_condition = condition
         self._max_condition = condition if math.isnan(self._max_condition) else max(
             self._max_condition, condition)
-        return True
 
     @property
     def peak_arrays(self) -> tuple[FloatArray, FloatArray, npt.NDArray[np.int64],

@@ -19,7 +19,7 @@ import numpy as np
 
 from rps_force_monitor.core.geometry import Geometry
 from rps_force_monitor.core.screws import rotation_from_quaternion
-from rps_force_monitor.monitoring.cycle import JointStateInput, Solved, WrenchInput
+from rps_force_monitor.monitoring.cycle import JointStateInput, Solved, stamp_ns, WrenchInput
 from rps_force_monitor.monitoring.diagnostics import StatusReport
 from rps_force_monitor.monitoring.frames import FrameTransform, mechanism_lines
 
@@ -71,11 +71,6 @@ class MessageTypes:
     Marker: Any = None  # called with header, ns, id, type, action, pose, scale, color, points
     MarkerArray: Any = None
     ColorRGBA: Any = None
-
-
-def stamp_ns(stamp: Any) -> int:
-    """Nanoseconds of a builtin_interfaces/Time."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def time_of(time_type: Any, stamp: int) -> Any:

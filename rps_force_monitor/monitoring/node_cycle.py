@@ -12,22 +12,23 @@ those make (:func:`~rps_force_monitor.monitoring.live.live_cycle`,
 :func:`~rps_force_monitor.monitoring.wire.fill_words`,
 :func:`~rps_force_monitor.monitoring.diagnostics.raise_peaks`) on the same arrays, so
 its numbers, bytes and peaks are theirs, to the bit; :func:`run_node_cycle` is the
-node's call of it.
+node's call of it, on the messages as rclpy gives them
+(:meth:`MonitorCycle.on_messages <rps_force_monitor.monitoring.cycle.MonitorCycle.on_messages>`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 import time
+from typing import Any
 
 import numpy as np
 
 from rps_force_monitor.core.compiled import kernel
-from rps_force_monitor.core.results import ROW, SampleStatus
+from rps_force_monitor.core.results import CONDITION, ROW, SampleStatus
 from rps_force_monitor.core.sample import INPUTS
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.monitoring.cycle import (
-    JointStateInput, MonitorCycle, Outcome, Solved, WrenchInput, WrenchProblem)
+from rps_force_monitor.monitoring.cycle import MonitorCycle, Refused, stamp_ns, WrenchProblem
 from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics, raise_peaks
 from rps_force_monitor.monitoring.inputs import (
     EVENT_FLOATS, FRAME_COLUMNS, JOINTS, JOINTS_WITH_VELOCITIES, MISSING_JOINT, OUT_FLOATS,
@@ -76,33 +77,36 @@ def node_cycle(events: np.ndarray, values: FloatArray, held: int, kind: int, sta
 
 
 def run_node_cycle(cycle: MonitorCycle, wire: OutputWire, diagnostics: MonitorDiagnostics,
-                   wrenches: Sequence[WrenchInput], message: JointStateInput, wanted: int,
-                   now_ns: int) -> tuple[list[WrenchProblem | None], Outcome, bytes,
-                                         tuple[tuple[int, int, int], ...]]:
+                   wrenches: Sequence[Any], message: Any, wanted: int, now_ns: int
+                   ) -> tuple[list[WrenchProblem | None], Refused | None, bytes,
+                              tuple[tuple[int, int, int], ...]]:
     """
-    Run one joint_states cycle as the node does, in one compiled call; count it.
+    Run one joint_states cycle as the node does, from its messages, in one compiled call.
 
-    What ``cycle.on_cycle(wrenches, message)``, then ``wire.fill(outcome, wanted)``
-    when it solved, then ``diagnostics.record_cycle(outcome, now_ns, outcome.loads)``
-    give. Returns each wrench's problem, the outcome, and the filled templates' bytes
-    with the spans of the ``wanted`` topics in them (none when refused). A stamp whose
-    seconds do not fit a message's int32 takes those three calls, and ``fill`` raises
-    for it.
+    What ``cycle.on_cycle`` of the messages' records, then ``wire.fill(outcome,
+    wanted)`` when it solved, then ``diagnostics.record_cycle(outcome, now_ns,
+    outcome.loads)`` give, without building the records or the Solved
+    (:meth:`MonitorCycle.solved_cycle` builds it, until the next cycle). Returns each
+    wrench's problem, the cycle's refusal (None when it solved), and the filled
+    templates' bytes with the spans of the ``wanted`` topics in them (none when refused).
+    A stamp whose seconds do not fit a message's int32 is not written: ``fill`` raises
+    for it, as in the three calls.
     """
-    stamp = message.stamp_ns
-    sec, nanosec = divmod(stamp, _BILLION)
-    if not -_INT32 <= sec < _INT32:
-        problems, outcome = cycle.on_cycle(wrenches, message)
-        diagnostics.record_cycle(outcome, now_ns, getattr(outcome, 'loads', None))
-        octets, spans = wire.fill(outcome, wanted) if isinstance(outcome, Solved) else (b'', ())
-        return problems, outcome, octets, spans
-    plan = wire.plan(bool(len(message.velocities)), wanted)
-    problems, outcome = cycle.on_cycle(
+    sec, nanosec = divmod(stamp_ns(message.header.stamp), _BILLION)
+    writable = -_INT32 <= sec < _INT32
+    plan = wire.plan(bool(len(message.velocity)), wanted if writable else 0)
+    problems, refused = cycle.on_messages(
         wrenches, message, node_cycle,
         (*plan.arguments, sec, nanosec, *diagnostics.peak_arrays, now_ns))
-    if diagnostics.count_cycle(outcome, now_ns) and plan.spans:
-        return problems, outcome, wire.octets(), plan.spans
-    return problems, outcome, b'', ()
+    if refused is not None:
+        diagnostics.count_refused(refused.reason, now_ns)
+        return problems, refused, b'', ()
+    diagnostics.count_solved(float(cycle.row[CONDITION]), now_ns)
+    if not writable:
+        wire.fill(cycle.solved_cycle(), wanted)  # raises for any output wanted
+    if plan.spans:
+        return problems, None, wire.octets(), plan.spans
+    return problems, None, b'', ()
 
 
 def warm_up(g: FloatArray) -> float:

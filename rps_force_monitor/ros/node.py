@@ -53,7 +53,7 @@ from rps_force_monitor.monitoring.diagnostics import (
     JOINT_LOADS, Level, load_magnitudes, MonitorDiagnostics, peak_load_fraction, StatusReport)
 from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
 from rps_force_monitor.monitoring.messages import (
-    diagnostics_message, joint_state_input, LOAD_TOPICS, marker_array, marker_contents,
+    diagnostics_message, LOAD_TOPICS, marker_array, marker_contents,
     MessageTypes, OUTPUT_TOPICS, pose_frame, TF_TOPIC, wrench_input)
 from rps_force_monitor.monitoring.node_cycle import run_node_cycle
 from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TemplateError, TfWire
@@ -229,13 +229,15 @@ class _TfOutput:
             node, TFMessage, TF_TOPIC, QoSProfile(depth=100,
                                                   reliability=ReliabilityPolicy.RELIABLE))]
 
-    def publish(self, solved: Solved, mechanism: Mechanism) -> None:
-        if self.wire is None or not self.schedule.due(solved.stamp_ns):
+    def publish(self, cycle: MonitorCycle, solved: Solved | None) -> None:
+        """Publish the transforms of the cycle just solved, if due (``solved``: its record)."""
+        if self.wire is None or not self.schedule.due(cycle.last_stamp_ns):
             return
         publisher = self.publishers[0]
         if publisher.subscriptions:
+            solved = solved or cycle.solved_cycle()
             publisher.publisher.publish(self.wire.encode(
-                solved.stamp_ns, transform_values(mechanism.geometry, solved.solution)))
+                solved.stamp_ns, transform_values(cycle.mechanism.geometry, solved.solution)))
 
 
 def _range_text(spec: ParameterSpec) -> str:
@@ -768,9 +770,9 @@ class ForceMonitorNode(LifecycleNode):
         active = self._active
         try:
             # The cycle, its outputs' bytes and its count in the diagnostics, in one call.
-            problems, outcome, octets, spans = run_node_cycle(
-                cycle, outputs.wire, diagnostics, [wrench_input(m) for m, _ in held],
-                joint_state_input(msg), outputs.wanted if active else 0, self._now_ns())
+            problems, refused, octets, spans = run_node_cycle(
+                cycle, outputs.wire, diagnostics, [m for m, _ in held], msg,
+                outputs.wanted if active else 0, self._now_ns())
         except RpsForceMonitorError as err:  # never expected: the cycle returns refusals
             self.get_logger().error(f'joint_states: {err}', throttle_duration_sec=1.0)
             return
@@ -778,19 +780,23 @@ class ForceMonitorNode(LifecycleNode):
             outputs.publish(octets, spans)
         if held:
             self._record_wrenches(held, problems)
-        if not isinstance(outcome, Solved):
-            self.get_logger().warning(f'cycle refused ({outcome.reason.value}): '
-                                      f'{outcome.detail}', throttle_duration_sec=1.0)
-        elif active:
-            loads = self.loads
-            if loads is not None and loads.wanted:
-                magnitudes = (outcome.loads if outcome.loads is not None
-                              else load_magnitudes(outcome.solution))
-                loads.publish(magnitudes, cycle.config, self._rated)
-            if self.tf is not None and self.config is not None and self.config.publish_tf:
-                self.tf.publish(outcome, cycle.mechanism)
-            if self.marker_publisher is not None:
-                self.marker_publisher.publish(self._markers(outcome))
+        if refused is not None:
+            self.get_logger().warning(f'cycle refused ({refused.reason.value}): '
+                                      f'{refused.detail}', throttle_duration_sec=1.0)
+            return
+        if not active:
+            return
+        solved: Solved | None = None  # the cycle's record, built only for what needs it
+        loads = self.loads
+        if loads is not None and loads.wanted:
+            solved = cycle.solved_cycle()
+            magnitudes = (solved.loads if solved.loads is not None
+                          else load_magnitudes(solved.solution))
+            loads.publish(magnitudes, cycle.config, self._rated)
+        if self.tf is not None and self.config is not None and self.config.publish_tf:
+            self.tf.publish(cycle, solved)
+        if self.marker_publisher is not None:
+            self.marker_publisher.publish(self._markers(solved or cycle.solved_cycle()))
 
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""

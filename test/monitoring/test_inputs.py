@@ -17,11 +17,12 @@ must give what :meth:`MonitorCycle.on_wrench` for each wrench, then
 problem, every row and load bit for bit (the loads to :func:`load_magnitudes` of the
 row), every refusal the same reason and detail.
 
-The node's :func:`~rps_force_monitor.monitoring.node_cycle.run_node_cycle` runs that
-call, the outputs' bytes and the diagnostics' peaks in one compiled call: over the
-same stream it must give what :meth:`MonitorCycle.on_cycle`, then
-:meth:`OutputWire.fill` and :meth:`MonitorDiagnostics.record_cycle` give, byte for byte
-and peak for peak, and its reports the same numbers.
+The node's :func:`~rps_force_monitor.monitoring.node_cycle.run_node_cycle` reads the
+messages themselves and runs that call, the outputs' bytes and the diagnostics' peaks
+in one compiled call: over the same stream, as message objects, it must give what
+:meth:`MonitorCycle.on_cycle` of their records, then :meth:`OutputWire.fill` and
+:meth:`MonitorDiagnostics.record_cycle` give: the same refusals, rows and loads, byte
+for byte and peak for peak, and its reports the same numbers.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from rps_force_monitor.monitoring.cycle import (
     JointStateInput, MonitorCycle, Prepared, Refusal, Refused, Solved, WrenchInput,
     WrenchProblem)
 from rps_force_monitor.monitoring.diagnostics import load_magnitudes, MonitorDiagnostics
+from rps_force_monitor.monitoring.messages import time_of
 from rps_force_monitor.monitoring.wire import ALL_OUTPUTS, OutputWire
 from rps_force_monitor.params.records import MonitorConfig, SensorFrame
 
@@ -292,48 +294,68 @@ def _node_parts(settings):
             MonitorDiagnostics(config, name='/test', condition_number_limit=1e6, start_ns=0))
 
 
+def _message(types, record):
+    """Return the message (rosbags') of an input record: what rclpy hands the node."""
+    header = types.Header(stamp=time_of(types.Time, record.stamp_ns),
+                          frame_id=getattr(record, 'frame_id', ''))
+    if isinstance(record, WrenchInput):
+        return types.WrenchStamped(header=header, wrench=types.Wrench(
+            force=types.Vector3(*record.force), torque=types.Vector3(*record.torque)))
+    return types.JointState(header=header, name=list(record.names),
+                            position=types.floats(record.positions),
+                            velocity=types.floats(record.velocities), effort=types.floats([]))
+
+
 @pytest.mark.parametrize('settings', SETTINGS)
 def test_the_node_cycle_equals_on_cycle_then_fill_then_record_cycle(settings):
     messages = _with_far_lengths(_stream(seed=20 + len(settings)), seed=len(settings))
     node, apart = _node_parts(settings), _node_parts(settings)
-    rng = np.random.default_rng(len(settings))
+    types, rng = message_types(), np.random.default_rng(len(settings))
     held, solved, filled = [], 0, 0
-    for k, message in enumerate(messages):
-        if isinstance(message, WrenchInput):
-            held.append(message)
+    for k, record in enumerate(messages):
+        if isinstance(record, WrenchInput):
+            held.append(record)
             continue
         now = 5 * MS * k
         wanted = int(rng.choice([0, 1, ALL_OUTPUTS, int(rng.integers(ALL_OUTPUTS))]))
-        problems, outcome, octets, spans = node_cycle.run_node_cycle(
-            *node, held, message, wanted, now)
+        problems, refused, octets, spans = node_cycle.run_node_cycle(
+            *node, [_message(types, w) for w in held], _message(types, record), wanted, now)
         cycle, wire, diagnostics = apart
-        expected_problems, expected = cycle.on_cycle(held, message)
+        expected_problems, expected = cycle.on_cycle(held, record)
         diagnostics.record_cycle(expected, now, getattr(expected, 'loads', None))
         held = []
-        assert problems == expected_problems and type(outcome) is type(expected)
+        assert problems == expected_problems
         if isinstance(expected, Refused):
-            assert (outcome.reason, outcome.detail) == (expected.reason, expected.detail)
-            assert (octets, spans) == (b'', ())
+            assert refused == expected and (octets, spans) == (b'', ())
             continue
         solved += 1
-        assert outcome.solution.row.tobytes() == expected.solution.row.tobytes()
-        assert outcome.loads.tobytes() == expected.loads.tobytes()
+        assert refused is None
+        got = node[0].solved_cycle()
+        assert (got.stamp_ns, got.positions, got.velocities) == (
+            expected.stamp_ns, expected.positions, expected.velocities)
+        np.testing.assert_array_equal(got.solution.lengths, expected.solution.lengths)
+        assert got.solution.row.tobytes() == expected.solution.row.tobytes()
+        assert got.loads.tobytes() == expected.loads.tobytes()
         expected_octets, expected_spans = wire.fill(expected, wanted)
         assert spans == expected_spans
         assert [octets[a:b] for _, a, b in spans] == [expected_octets[a:b] for _, a, b in spans]
         filled += bool(spans)
-        for got, want in zip(node[2].peak_arrays, diagnostics.peak_arrays):
-            assert got.tobytes() == want.tobytes()
+        for got_peaks, want in zip(node[2].peak_arrays, diagnostics.peak_arrays):
+            assert got_peaks.tobytes() == want.tobytes()
         if k % 500 == 0:  # a report period ends: the same figures, and the peaks start again
             assert node[2].report(now) == diagnostics.report(now)
     assert solved > 500 and filled > 300
     assert node[2].report(10**12) == apart[2].report(10**12)
+    assert node[0].wrench_conditioner._readings == apart[0].wrench_conditioner._readings
+    assert node[0].time_jumps == apart[0].time_jumps > 0
 
 
 def test_the_node_cycle_refuses_a_stamp_as_fill_does():
     """Seconds beyond int32 cannot be written in a message: fill raises, in one call or three."""
     cycle, wire, diagnostics = _node_parts({'platform_wrench_required': False})
-    message = JointStateInput(2**31 * 10**9, JOINTS, (0.35, 0.36, 0.37))
+    types = message_types()
+    message = _message(types, JointStateInput(0, JOINTS, (0.35, 0.36, 0.37)))
+    message.header.stamp.sec, message.header.stamp.nanosec = 2**31 - 1, 2 * 10**9
     with pytest.raises(ValueError, match='int32'):
         node_cycle.run_node_cycle(cycle, wire, diagnostics, [], message, ALL_OUTPUTS, 0)
 
@@ -342,12 +364,12 @@ def test_the_node_cycle_refuses_a_stamp_as_fill_does():
 def test_the_node_cycle_compiles_once_before_any_message():
     """warm_up compiles the types the node passes: no cycle compiles it afresh."""
     cycle, wire, diagnostics = _node_parts({})
+    types = message_types()
     node_cycle.warm_up(cycle.mechanism.geometry.kernel)
     before = len(node_cycle.node_cycle.signatures)
     for k in range(3):
-        node_cycle.run_node_cycle(
-            cycle, wire, diagnostics, [WrenchInput(k * MS, 'base', (0.0, 0.0, -20.0),
-                                                   (0.0, 0.0, 0.0))],
-            JointStateInput(k * MS, JOINTS, (0.35, 0.36, 0.37), (0.0, 0.1, 0.0) * (k % 2)),
-            ALL_OUTPUTS, k)
+        wrench = WrenchInput(k * MS, 'base', (0.0, 0.0, -20.0), (0.0, 0.0, 0.0))
+        joints = JointStateInput(k * MS, JOINTS, (0.35, 0.36, 0.37), (0.0, 0.1, 0.0) * (k % 2))
+        node_cycle.run_node_cycle(cycle, wire, diagnostics, [_message(types, wrench)],
+                                  _message(types, joints), ALL_OUTPUTS, k)
     assert before == len(node_cycle.node_cycle.signatures) == 1

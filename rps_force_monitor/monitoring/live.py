@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +31,8 @@ from rps_force_monitor.monitoring.inputs import (
     EVENT_FLOATS, FRAME_COLUMNS, JOINTS, MISSING_JOINT, OUT_FLOATS, PREPARED, run_events,
     SETTINGS, STATE_FLOATS, STATE_INTS)
 
-__all__ = ['LOADS', 'NOT_PREPARED', 'live_cycle', 'load_magnitudes_of', 'warm_up']
+__all__ = ['LOADS', 'NOT_PREPARED', 'live_cycle', 'load_magnitudes_of', 'warm_arguments',
+           'warm_up']
 
 LOADS = 18  # the actuator forces, then 15 force and moment norms (LOAD_KEYS' order)
 NOT_PREPARED = -1  # live_cycle's status when the input step refused the message
@@ -96,13 +98,18 @@ def live_cycle(events: np.ndarray, values: FloatArray, held: int, kind: int, sta
     return status
 
 
+def warm_arguments(g: FloatArray) -> tuple[Any, ...]:
+    """Return arguments of :func:`live_cycle`'s types, for the geometry kernel ``g``: a refusal."""
+    return (np.zeros((1, 3), dtype=np.int64), np.zeros((1, EVENT_FLOATS)), 0, JOINTS, 0,
+            MISSING_JOINT, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(SETTINGS),
+            np.zeros((1, FRAME_COLUMNS)), np.zeros(STATE_INTS, dtype=np.int64),
+            np.zeros(STATE_FLOATS), np.zeros((1, 3), dtype=np.int64),
+            np.zeros((1, OUT_FLOATS)), g, np.zeros(INPUTS), np.zeros((2, 3)), 0,
+            np.zeros(3, dtype=np.int64), False, np.zeros(ROW), np.zeros(LOADS))
+
+
 def warm_up(g: FloatArray) -> float:
     """Compile :func:`live_cycle` for the geometry kernel ``g``, or load it; return the seconds."""
     start = time.perf_counter()
-    live_cycle(np.zeros((1, 3), dtype=np.int64), np.zeros((1, EVENT_FLOATS)), 0, JOINTS, 0,
-               MISSING_JOINT, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(SETTINGS),
-               np.zeros((1, FRAME_COLUMNS)), np.zeros(STATE_INTS, dtype=np.int64),
-               np.zeros(STATE_FLOATS), np.zeros((1, 3), dtype=np.int64),
-               np.zeros((1, OUT_FLOATS)), g, np.zeros(INPUTS), np.zeros((2, 3)), 0,
-               np.zeros(3, dtype=np.int64), False, np.zeros(ROW), np.zeros(LOADS))
+    live_cycle(*warm_arguments(g))
     return time.perf_counter() - start

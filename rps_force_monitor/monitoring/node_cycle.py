@@ -1,19 +1,16 @@
 """
-The live node's whole cycle in one compiled call: the solve, its outputs' bytes, its peaks.
+The live node's cycle in one compiled call: from its messages to the outputs' bytes.
 
-After :meth:`MonitorCycle.on_cycle <rps_force_monitor.monitoring.cycle.MonitorCycle.on_cycle>`
-the node used to write the outputs' bytes (:meth:`OutputWire.fill
-<rps_force_monitor.monitoring.wire.OutputWire.fill>`) and count the cycle in its
-diagnostics (:meth:`MonitorDiagnostics.record_cycle
-<rps_force_monitor.monitoring.diagnostics.MonitorDiagnostics.record_cycle>`): two more
-compiled calls a cycle, and the Python around them, paid at 1 kHz with caches the DDS
-threads have cooled. :func:`node_cycle` is one kernel that calls the three kernels
-those make (:func:`~rps_force_monitor.monitoring.live.live_cycle`,
-:func:`~rps_force_monitor.monitoring.wire.fill_words`,
-:func:`~rps_force_monitor.monitoring.diagnostics.raise_peaks`) on the same arrays, so
-its numbers, bytes and peaks are theirs, to the bit; :func:`run_node_cycle` is the
-node's call of it, on the messages as rclpy gives them
-(:meth:`MonitorCycle.on_messages <rps_force_monitor.monitoring.cycle.MonitorCycle.on_messages>`).
+At 1 kHz, with caches the DDS threads have cooled, each Python call and record the
+node makes costs more than its arithmetic. :func:`run_node_cycle` reads the rclpy
+messages themselves (:meth:`MonitorCycle.on_messages
+<rps_force_monitor.monitoring.cycle.MonitorCycle.on_messages>`) and runs
+:func:`node_cycle`: one kernel that calls the kernels of ``MonitorCycle.on_cycle``
+(:func:`~rps_force_monitor.monitoring.live.live_cycle`), of ``OutputWire.fill``
+(:func:`~rps_force_monitor.monitoring.wire.fill_words`) and of
+``MonitorDiagnostics.record_cycle``
+(:func:`~rps_force_monitor.monitoring.diagnostics.raise_peaks`) on the same arrays, so
+that its numbers, bytes and peaks are those three calls', to the bit.
 """
 
 from __future__ import annotations
@@ -25,15 +22,12 @@ from typing import Any
 import numpy as np
 
 from rps_force_monitor.core.compiled import kernel
-from rps_force_monitor.core.results import CONDITION, ROW, SampleStatus
-from rps_force_monitor.core.sample import INPUTS
+from rps_force_monitor.core.results import CONDITION, SampleStatus
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Refused, stamp_ns, WrenchProblem
 from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics, raise_peaks
-from rps_force_monitor.monitoring.inputs import (
-    EVENT_FLOATS, FRAME_COLUMNS, JOINTS, JOINTS_WITH_VELOCITIES, MISSING_JOINT, OUT_FLOATS,
-    SETTINGS, STATE_FLOATS, STATE_INTS)
-from rps_force_monitor.monitoring.live import live_cycle, LOADS
+from rps_force_monitor.monitoring.inputs import JOINTS_WITH_VELOCITIES
+from rps_force_monitor.monitoring.live import live_cycle, LOADS, warm_arguments
 from rps_force_monitor.monitoring.wire import fill_words, OutputWire
 
 __all__ = ['node_cycle', 'run_node_cycle', 'warm_up']
@@ -112,14 +106,8 @@ def run_node_cycle(cycle: MonitorCycle, wire: OutputWire, diagnostics: MonitorDi
 def warm_up(g: FloatArray) -> float:
     """Compile :func:`node_cycle` for the geometry kernel ``g``, or load it; return the seconds."""
     start = time.perf_counter()
-    words = np.zeros(2, dtype=np.int64).view(np.uint64)
-    node_cycle(np.zeros((1, 3), dtype=np.int64), np.zeros((1, EVENT_FLOATS)), 0, JOINTS, 0,
-               MISSING_JOINT, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(SETTINGS),
-               np.zeros((1, FRAME_COLUMNS)), np.zeros(STATE_INTS, dtype=np.int64),
-               np.zeros(STATE_FLOATS), np.zeros((1, 3), dtype=np.int64),
-               np.zeros((1, OUT_FLOATS)), g, np.zeros(INPUTS), np.zeros((2, 3)),
-               0, np.zeros(3, dtype=np.int64), False, np.zeros(ROW), np.zeros(LOADS),
-               np.zeros(2), words, words.copy(), np.zeros(0, dtype=np.intp),
-               np.zeros(0, dtype=np.intp), 0, 0, np.zeros(LOADS), np.zeros(LOADS),
-               np.zeros(LOADS, dtype=np.int64), np.zeros(LOADS, dtype=np.int64), 0)
+    words, nothing = np.zeros(2, dtype=np.uint64), np.zeros(0, dtype=np.intp)
+    node_cycle(*(*warm_arguments(g), np.zeros(2), words, words.copy(), nothing, nothing, 0, 0,
+                 np.zeros(LOADS), np.zeros(LOADS), np.zeros(LOADS, dtype=np.int64),
+                 np.zeros(LOADS, dtype=np.int64), 0))
     return time.perf_counter() - start

@@ -322,7 +322,7 @@ class Mechanism:
 
     def _solution(self, status: int, out: FloatArray, pose: str | None = None) -> Solution:
         """Build the record of one solved sample, or raise what its status says."""
-        lengths = self._inputs[:3].copy()
+        lengths = self.last_lengths()
         if status == _OK:
             return Solution(lengths, out)
         if status == _NON_FINITE:

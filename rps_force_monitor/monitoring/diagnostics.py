@@ -19,7 +19,7 @@ import numpy.typing as npt
 from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, Solved, WrenchProblem
+from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, WrenchProblem
 from rps_force_monitor.monitoring.live import load_magnitudes_of, LOADS
 from rps_force_monitor.params.records import MonitorConfig
 
@@ -243,26 +243,14 @@ class MonitorDiagnostics:
     def record_cycle(self, outcome: Outcome, now_ns: int,
                      loads: FloatArray | list[float] | None = None) -> None:
         """Count one joint_states message and its outcome (``loads``: its load_magnitudes)."""
-        if not self.count_cycle(outcome, now_ns):
+        if isinstance(outcome, Refused):
+            self.count_refused(outcome.reason, now_ns)
             return
-        assert isinstance(outcome, Solved)
+        self.count_solved(outcome.solution.condition_number, now_ns)
         if loads is None:
             loads = load_magnitudes(outcome.solution)
         raise_peaks(loads if isinstance(loads, np.ndarray) else np.array(loads),
                     *self.peak_arrays, outcome.stamp_ns, now_ns)
-
-    def count_cycle(self, outcome: Outcome, now_ns: int) -> bool:
-        """
-        Count a joint_states message and its outcome as :meth:`record_cycle` does; not its loads.
-
-        Returns whether it solved. For a caller that raises the peaks itself, in its own
-        compiled call: with :func:`raise_peaks` on :attr:`peak_arrays`, at ``now_ns``.
-        """
-        if isinstance(outcome, Refused):
-            self.count_refused(outcome.reason, now_ns)
-            return False
-        self.count_solved(outcome.solution.condition_number, now_ns)
-        return True
 
     def count_refused(self, reason: Refusal, now_ns: int) -> None:
         """Count a joint_states message whose cycle was refused for ``reason``."""
@@ -272,7 +260,12 @@ class MonitorDiagnostics:
         self.refused_total[reason] += 1
 
     def count_solved(self, condition: float, now_ns: int) -> None:
-        """Count a joint_states message whose cycle solved, with its condition number."""
+        """
+        Count a joint_states message whose cycle solved, with its condition number.
+
+        Not its loads: :meth:`record_cycle` raises their peaks, or a caller that counts
+        this way raises them itself, with :func:`raise_peaks` on :attr:`peak_arrays`.
+        """
         self._joints += 1
         self._last_joint_ns = now_ns
         self._solved += 1

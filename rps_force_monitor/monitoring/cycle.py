@@ -544,6 +544,11 @@ class MonitorCycle:
         """Return the last cycle's kernel row: the buffer the next cycle writes over."""
         return self._row
 
+    @property
+    def loads(self) -> FloatArray:
+        """Return the last solved cycle's 18 load magnitudes: the buffer the next one writes."""
+        return self._loads
+
     def solved_cycle(self) -> Solved:
         """Return the last cycle's Solved, with numbers of its own (valid until the next cycle)."""
         stamp, joints, rates = self._last

@@ -24,17 +24,16 @@ import numpy as np
 from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.results import CONDITION, SampleStatus
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.monitoring.cycle import MonitorCycle, Refused, stamp_ns, WrenchProblem
+from rps_force_monitor.monitoring.cycle import MonitorCycle, Refused, WrenchProblem
 from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics, raise_peaks
 from rps_force_monitor.monitoring.inputs import JOINTS_WITH_VELOCITIES
 from rps_force_monitor.monitoring.live import live_cycle, LOADS, warm_arguments
-from rps_force_monitor.monitoring.wire import fill_words, OutputWire
+from rps_force_monitor.monitoring.wire import fill_words, OutputWire, writable
 
 __all__ = ['node_cycle', 'run_node_cycle', 'warm_up']
 
 _OK = int(SampleStatus.OK)
 _BILLION = 1_000_000_000
-_INT32 = 1 << 31
 
 
 @kernel
@@ -45,9 +44,9 @@ def node_cycle(events: np.ndarray, values: FloatArray, held: int, kind: int, sta
                solve_inputs: FloatArray, warm: FloatArray, count: int,
                solver_frames: np.ndarray, moving: bool, row: FloatArray, loads: FloatArray,
                source: FloatArray, source_words: np.ndarray, buffer: np.ndarray,
-               sources: np.ndarray, destinations: np.ndarray, sec: int, nanosec: int,
-               period: FloatArray, peaks: FloatArray, peak_stamps: np.ndarray,
-               peak_times: np.ndarray, now: int) -> int:
+               sources: np.ndarray, destinations: np.ndarray, period: FloatArray,
+               peaks: FloatArray, peak_stamps: np.ndarray, peak_times: np.ndarray,
+               now: int) -> int:
     """
     Run :func:`~rps_force_monitor.monitoring.live.live_cycle`; when it solved, fill and raise.
 
@@ -55,17 +54,20 @@ def node_cycle(events: np.ndarray, values: FloatArray, held: int, kind: int, sta
     When the cycle solved (:attr:`SampleStatus.OK`, the only status that is not
     refused), it writes the outputs into the wire's buffer as :meth:`OutputWire.fill`
     does (``source`` to ``destinations``: a
-    :attr:`FillPlan.arguments <rps_force_monitor.monitoring.wire.FillPlan.arguments>`;
-    ``sec``, ``nanosec`` the stamp's) and raises the diagnostics' peaks to its loads
-    as :meth:`MonitorDiagnostics.record_cycle` does (``period`` to ``peak_times``:
-    :attr:`MonitorDiagnostics.peak_arrays`; ``now`` the node's clock).
+    :attr:`FillPlan.arguments <rps_force_monitor.monitoring.wire.FillPlan.arguments>`,
+    and the stamp's seconds and nanoseconds as ``divmod`` gives them) and raises the
+    diagnostics' peaks to its loads as :meth:`MonitorDiagnostics.record_cycle` does
+    (``period`` to ``peak_times``: :attr:`MonitorDiagnostics.peak_arrays`; ``now`` the
+    node's clock).
     """
     status = live_cycle(events, values, held, kind, stamp, code, q0, q1, q2, v0, v1, v2,
                         settings, frames, state, memory, verdicts, prepared, g, solve_inputs,
                         warm, count, solver_frames, moving, row, loads)
     if status == _OK:
-        fill_words(source, source_words, buffer, sources, destinations, row, sec, nanosec,
-                   (q0, q1, q2), (v0, v1, v2), kind == JOINTS_WITH_VELOCITIES)
+        sec = stamp // _BILLION  # floor division, as divmod's
+        fill_words(source, source_words, buffer, sources, destinations, row, sec,
+                   stamp - sec * _BILLION, (q0, q1, q2), (v0, v1, v2),
+                   kind == JOINTS_WITH_VELOCITIES)
         raise_peaks(loads, period, peaks, peak_stamps, peak_times, stamp, now)
     return status
 
@@ -83,31 +85,28 @@ def run_node_cycle(cycle: MonitorCycle, wire: OutputWire, diagnostics: MonitorDi
     (:meth:`MonitorCycle.solved_cycle` builds it, until the next cycle). Returns each
     wrench's problem, the cycle's refusal (None when it solved), and the filled
     templates' bytes with the spans of the ``wanted`` topics in them (none when refused).
-    A stamp whose seconds do not fit a message's int32 is not written: ``fill`` raises
-    for it, as in the three calls.
+    A stamp whose seconds do not fit a message's int32 cannot be written: ``fill``
+    raises for it, as in the three calls.
     """
-    sec, nanosec = divmod(stamp_ns(message.header.stamp), _BILLION)
-    writable = -_INT32 <= sec < _INT32
-    plan = wire.plan(bool(len(message.velocity)), wanted if writable else 0)
+    plan = wire.plan(bool(len(message.velocity)), wanted)
     problems, refused = cycle.on_messages(
-        wrenches, message, node_cycle,
-        (*plan.arguments, sec, nanosec, *diagnostics.peak_arrays, now_ns))
+        wrenches, message, node_cycle, (*plan.arguments, *diagnostics.peak_arrays, now_ns))
     if refused is not None:
         diagnostics.count_refused(refused.reason, now_ns)
         return problems, refused, b'', ()
     diagnostics.count_solved(float(cycle.row[CONDITION]), now_ns)
-    if not writable:
-        wire.fill(cycle.solved_cycle(), wanted)  # raises for any output wanted
-    if plan.spans:
-        return problems, None, wire.octets(), plan.spans
-    return problems, None, b'', ()
+    if not plan.spans:
+        return problems, None, b'', ()
+    if not writable(cycle.last_stamp_ns):
+        wire.fill(cycle.solved_cycle(), wanted)  # raises, as for any stamp it cannot write
+    return problems, None, wire.octets(), plan.spans
 
 
 def warm_up(g: FloatArray) -> float:
     """Compile :func:`node_cycle` for the geometry kernel ``g``, or load it; return the seconds."""
     start = time.perf_counter()
     words, nothing = np.zeros(2, dtype=np.uint64), np.zeros(0, dtype=np.intp)
-    node_cycle(*(*warm_arguments(g), np.zeros(2), words, words.copy(), nothing, nothing, 0, 0,
+    node_cycle(*(*warm_arguments(g), np.zeros(2), words, words.copy(), nothing, nothing,
                  np.zeros(LOADS), np.zeros(LOADS), np.zeros(LOADS, dtype=np.int64),
                  np.zeros(LOADS, dtype=np.int64), 0))
     return time.perf_counter() - start

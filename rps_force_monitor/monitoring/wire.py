@@ -45,7 +45,7 @@ from rps_force_monitor.monitoring.messages import (
     cycle_outputs, load_messages, MessageTypes, output_messages, OUTPUT_TOPICS, tf_message)
 
 __all__ = ['ALL_OUTPUTS', 'FillPlan', 'LoadWire', 'OutputWire', 'TemplateError', 'TfWire',
-           'fill_words']
+           'fill_words', 'writable']
 
 ALL_OUTPUTS = (1 << len(OUTPUT_TOPICS)) - 1  # a ``wanted`` mask: bit i is OUTPUT_TOPICS[i]
 
@@ -303,6 +303,11 @@ def _blocks(pairs: Sequence[tuple[int, int]]) -> tuple[tuple[int, int, int], ...
     return tuple((s, d, k) for s, d, k in blocks)
 
 
+def writable(stamp_ns: int) -> bool:
+    """Return whether a stamp's seconds fit a message's int32 (its nanoseconds always fit)."""
+    return -_INT32 * _BILLION <= stamp_ns < _INT32 * _BILLION
+
+
 def _out_of_range(stamp_ns: int) -> ValueError:
     return ValueError(f'stamp {stamp_ns} ns: seconds out of the int32 range')
 
@@ -522,9 +527,9 @@ class OutputWire:
         plan = self.plan(bool(velocities), wanted)
         if not plan.spans:
             return b'', ()
-        sec, nanosec = divmod(solved.stamp_ns, _BILLION)
-        if not -_INT32 <= sec < _INT32:
+        if not writable(solved.stamp_ns):
             raise _out_of_range(solved.stamp_ns)
+        sec, nanosec = divmod(solved.stamp_ns, _BILLION)
         a, b, c = solved.positions
         positions = float(a), float(b), float(c)  # floats: one compiled signature
         if velocities:

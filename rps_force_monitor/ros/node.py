@@ -50,7 +50,7 @@ from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
 from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved, warm_up, WrenchProblem
 from rps_force_monitor.monitoring.diagnostics import (
-    JOINT_LOADS, Level, load_magnitudes, MonitorDiagnostics, peak_load_fraction, StatusReport)
+    JOINT_LOADS, Level, MonitorDiagnostics, peak_load_fraction, StatusReport)
 from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
 from rps_force_monitor.monitoring.messages import (
     diagnostics_message, LOAD_TOPICS, marker_array, marker_contents,
@@ -229,13 +229,13 @@ class _TfOutput:
             node, TFMessage, TF_TOPIC, QoSProfile(depth=100,
                                                   reliability=ReliabilityPolicy.RELIABLE))]
 
-    def publish(self, cycle: MonitorCycle, solved: Solved | None) -> None:
-        """Publish the transforms of the cycle just solved, if due (``solved``: its record)."""
+    def publish(self, cycle: MonitorCycle) -> None:
+        """Publish the transforms of the cycle just solved, if due."""
         if self.wire is None or not self.schedule.due(cycle.last_stamp_ns):
             return
         publisher = self.publishers[0]
         if publisher.subscriptions:
-            solved = solved or cycle.solved_cycle()
+            solved = cycle.solved_cycle()
             publisher.publisher.publish(self.wire.encode(
                 solved.stamp_ns, transform_values(cycle.mechanism.geometry, solved.solution)))
 
@@ -786,17 +786,14 @@ class ForceMonitorNode(LifecycleNode):
             return
         if not active:
             return
-        solved: Solved | None = None  # the cycle's record, built only for what needs it
         loads = self.loads
         if loads is not None and loads.wanted:
-            solved = cycle.solved_cycle()
-            magnitudes = (solved.loads if solved.loads is not None
-                          else load_magnitudes(solved.solution))
-            loads.publish(magnitudes, cycle.config, self._rated)
+            loads.publish(cycle.loads, cycle.config, self._rated)
+        # The cycle's record, built only for what needs more than its loads.
         if self.tf is not None and self.config is not None and self.config.publish_tf:
-            self.tf.publish(cycle, solved)
+            self.tf.publish(cycle)
         if self.marker_publisher is not None:
-            self.marker_publisher.publish(self._markers(solved or cycle.solved_cycle()))
+            self.marker_publisher.publish(self._markers(cycle.solved_cycle()))
 
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""

@@ -106,7 +106,9 @@ def warm_up(g: FloatArray) -> float:
     """Compile :func:`node_cycle` for the geometry kernel ``g``, or load it; return the seconds."""
     start = time.perf_counter()
     words, nothing = np.zeros(2, dtype=np.uint64), np.zeros(0, dtype=np.intp)
-    node_cycle(*(*warm_arguments(g), np.zeros(2), words, words.copy(), nothing, nothing,
-                 np.zeros(LOADS), np.zeros(LOADS), np.zeros(LOADS, dtype=np.int64),
-                 np.zeros(LOADS, dtype=np.int64), 0))
+    arguments: tuple[Any, ...] = (
+        *warm_arguments(g), np.zeros(2), words, words.copy(), nothing, nothing,
+        np.zeros(LOADS), np.zeros(LOADS), np.zeros(LOADS, dtype=np.int64),
+        np.zeros(LOADS, dtype=np.int64), 0)
+    node_cycle(*arguments)
     return time.perf_counter() - start

@@ -174,7 +174,8 @@ MONITOR_PARAMETERS: dict[str, ParameterSpec] = {
                       'rates that gives the leg accelerations (s); 0 for none.', minimum=0.0,
                       maximum=10.0, read_only=False),
         ParameterSpec('publish_markers', 'bool', False,
-                      'Publish reaction forces as arrows (visualization_msgs/MarkerArray).',
+                      "Publish the reaction forces as arrows, with the legs and the platform's "
+                      'outline (visualization_msgs/MarkerArray).',
                       read_only=False),
         ParameterSpec('marker_scale', 'double', 0.002,
                       'Arrow length per newton of the reaction markers (m/N).',

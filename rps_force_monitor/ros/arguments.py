@@ -71,7 +71,8 @@ TOPICS = (
           'every solved cycle: the largest fraction of its rating any rated load reaches (0 '
           'without ratings)'),
     Topic('out', 'reaction_markers', 'visualization_msgs/msg/MarkerArray',
-          'with publish_markers: arrows of the R, S and actuator forces'),
+          'with publish_markers: arrows of the R, S and actuator forces, the three legs and '
+          "the platform's outline"),
     Topic('out', '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
           'every diagnostics_period s: inputs, kinematics, loads'),
 )

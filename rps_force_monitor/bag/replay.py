@@ -217,29 +217,38 @@ class _CsvWriter:
             header += [f'limb{i}_prismatic_{a}' for a in self.AXES]
             header += [f'limb{i}_revolute_{a}' for a in self.AXES]
         header += ['condition_number', 'status']
-        self.columns = len(header)
+        # A refused row's empty cells between its lengths and its status.
+        self.empty = ',' * (len(header) - 4)
         self.writer.writerow(header)
 
     def rows(self, chunk: _Chunk) -> None:
-        """Write a row for every joint_states of a chunk, in the bag's order."""
-        stamps = chunk.events[:, 1].tolist()
-        columns = _CSV_COLUMNS
-        for k in np.flatnonzero(chunk.is_joint).tolist():
-            stamp_ns = stamps[k]
+        """
+        Write a row for every joint_states of a chunk, in the bag's order.
+
+        What ``csv.writer`` would write of the cells (none needs quoting), each
+        solved row formatted by one ``%`` of :data:`_SOLVED_CELLS` rather than a
+        format and a ``writerow`` per cell; the chunk's rows in one write.
+        """
+        joints = np.flatnonzero(chunk.is_joint)
+        solved = chunk.solved_index[joints]
+        ok = solved >= 0
+        rows = chunk.rows[solved[ok]]
+        numbers = np.concatenate((chunk.out[joints[ok], :3], rows[:, _CSV_COLUMNS],
+                                  rows[:, CONDITION, None]), axis=1)
+        cells = map(_SOLVED_CELLS.__mod__, map(tuple, numbers.tolist()))
+        lines = []
+        for k, stamp_ns, is_ok in zip(joints.tolist(), chunk.events[joints, 1].tolist(),
+                                      ok.tolist()):
             seconds, nanoseconds = divmod(abs(stamp_ns), 1_000_000_000)
-            stamp = f'{"-" if stamp_ns < 0 else ""}{seconds}.{nanoseconds:09d}'
-            solved = chunk.solved_index[k]
-            if solved < 0:  # refused: the lengths when they were readable, no numbers
-                lengths = ([f'{x:.12g}' for x in chunk.out[k, :3].tolist()]
-                           if chunk.prepared_mask[k] else [''] * 3)
-                cells = [stamp] + lengths
-                self.writer.writerow(cells + [''] * (self.columns - len(cells) - 1)
-                                     + [_REFUSALS[chunk.reason[k]].value])
+            stamp = f'{"-" if stamp_ns < 0 else ""}{seconds}.{nanoseconds:09d},'
+            if is_ok:
+                lines.append(stamp + next(cells))
                 continue
-            row = chunk.rows[solved]
-            values = chunk.out[k, :3].tolist() + row[columns].tolist()
-            self.writer.writerow([stamp] + [f'{v:.12g}' for v in values]
-                                 + [f'{row[CONDITION]:.6g}', 'ok'])
+            # Refused: the lengths when they were readable, no numbers.
+            lengths = (_LENGTH_CELLS % tuple(chunk.out[k, :3].tolist())
+                       if chunk.prepared_mask[k] else ',,')
+            lines.append(f'{stamp}{lengths}{self.empty}{_REFUSALS[chunk.reason[k]].value}\r\n')
+        self.stream.write(''.join(lines))
 
 
 # The kernel row's columns in the CSV's order: the actuator forces, then limb by limb
@@ -247,6 +256,10 @@ class _CsvWriter:
 _CSV_COLUMNS = np.array(list(range(3)) + [
     c for k in range(3) for c in (*range(3 + 3 * k, 6 + 3 * k), *range(12 + 6 * k, 18 + 6 * k),
                                   *range(30 + 6 * k, 36 + 6 * k))], dtype=np.intp)
+# A solved row after its stamp, as csv.writer ends a row: the lengths, the columns above
+# (%.12g, as format's .12g) and the condition number.
+_LENGTH_CELLS = ','.join(['%.12g'] * 3)
+_SOLVED_CELLS = ','.join(['%.12g'] * (3 + len(_CSV_COLUMNS))) + ',%.6g,ok\r\n'
 
 
 def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any],

@@ -8,6 +8,7 @@ from an earlier replay.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import subprocess
 
@@ -191,6 +192,55 @@ def test_command_csv_plot_and_summary(tmp_path, params_file, mechanism):
     assert float(rows[10]['condition_number']) == pytest.approx(want.condition_number, rel=1e-5)
     header = picture.read_bytes()[:8]
     assert header == b'\x89PNG\r\n\x1a\n' and picture.stat().st_size > 20_000
+
+
+def test_the_csv_is_what_csv_writer_writes_of_every_cycle(tmp_path, params_file, mechanism):
+    """
+    Every row, solved or refused, is what csv.writer writes of its cells.
+
+    The csv module reads the file and writes it back the same, byte for byte; each
+    number is its value formatted by format() (.12g, the condition number .6g); the
+    solved rows' numbers are the API's for their cycle.
+    """
+    messages, expected = _scenario(mechanism, n=300, seed=5)
+    source = write_bag(tmp_path / 'in', messages)
+    table = tmp_path / 'cycles.csv'
+    with table.open('w', newline='', encoding='utf-8') as stream:
+        replay(source, None, params=read_params_file(params_file), csv_stream=stream)
+    text = table.read_bytes().decode('utf-8')
+    with table.open(newline='', encoding='utf-8') as stream:
+        rows = list(csv.reader(stream))
+    again = io.StringIO(newline='')
+    csv.writer(again).writerows(rows)
+    assert again.getvalue() == text
+    header, rows = rows[0], rows[1:]
+    assert len(rows) == len(expected) and all(len(row) == len(header) for row in rows)
+    names = {name: j for j, name in enumerate(header)}
+    for row, want in zip(rows, expected):
+        if want is None:
+            assert row[-1] != 'ok' and set(row[4:-1]) == {''}
+            continue
+        stamp, lengths, load = want
+        assert row[0] == f'{stamp // 10**9}.{stamp % 10**9:09d}' and row[-1] == 'ok'
+        for cell in row[1:-2]:
+            assert cell == format(float(cell), '.12g')
+        assert row[-2] == format(float(row[-2]), '.6g')
+        solution = mechanism.solve(lengths, load, platform_wrench_frame='base')
+        scale = max(1.0, float(np.abs(solution.revolute).max()))
+        got = np.array(row[1:-2], dtype=float)
+        np.testing.assert_allclose(got[:3], lengths, atol=1e-11)
+        np.testing.assert_allclose(got[3:6], solution.actuator_forces, atol=1e-9 * scale)
+        for i in range(3):
+            for j, axis in enumerate(('force_u', 'force_v', 'force_w', 'torque_u', 'torque_v',
+                                      'torque_w')):
+                for joint, values in (('prismatic', solution.prismatic),
+                                      ('revolute', solution.revolute)):
+                    assert float(row[names[f'limb{i + 1}_{joint}_{axis}']]) == pytest.approx(
+                        values[i, j], abs=1e-9 * scale)
+                if j < 3:
+                    assert float(row[names[f'limb{i + 1}_spherical_{axis}']]) == pytest.approx(
+                        solution.spherical[i, j], abs=1e-9 * scale)
+        assert float(row[-2]) == pytest.approx(solution.condition_number, rel=1e-5)
 
 
 def _run_replay(source, output, *extra):

@@ -29,9 +29,7 @@ setup(
     # numba: the compiled kernels (binary wheels, no compiler needed; it brings llvmlite).
     install_requires=['setuptools', 'numpy>=1.24', 'numba>=0.60', 'PyYAML>=6',
                       'rosbags>=0.11,<0.12',
-                      'apsw',  # rosbags reads sqlite3 through apsw; its errors are caught
-                      # rainflow: ASTM E1049-85 cycle counting, pure Python, no dependencies.
-                      'rainflow>=3.2,<4'],
+                      'apsw'],  # rosbags reads sqlite3 through apsw; its errors are caught
     extras_require={
         # A ROS user has these from their distribution; on a bare machine, PyPI has them.
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
@@ -39,7 +37,9 @@ setup(
         # rps-force-fleet: Ray for a cluster, pyarrow for fleet.parquet, matplotlib for
         # fleet.png. Ray 2.x has cp311 wheels.
         'fleet': FLEET,
+        # rainflow: the fatigue counts' reference (monitoring/rainflow.py is compiled).
         'test': ['pytest>=7', 'scipy>=1.10', 'mypy>=1.8', 'colcon-common-extensions',
+                 'rainflow>=3.2,<4',
                  'matplotlib>=3.6', 'mcap>=1.1', 'mcap-ros2-support>=0.5',
                  'pin>=3'] + LINT + FLEET,  # pin: Pinocchio, the dynamics reference
     },

@@ -17,9 +17,11 @@ ensure_venv() {  # ensure_venv EXTRAS
     # a second with the cache warm), so that no command or test pays for it later.
     "$VENV/bin/python" -c 'import sys
 from rps_force_monitor import Mechanism
+from rps_force_monitor.monitoring import rainflow
 from rps_force_monitor.monitoring.cycle import warm_up
 from rps_force_monitor.params.share import share_directory
 seconds = warm_up(Mechanism.from_params_file(share_directory() / "config" / "paper_3rps.yaml"))
+seconds += rainflow.warm_up()  # the fatigue counts of rps-force-replay --fatigue
 print(f"compiled kernels ready in {seconds:.1f} s", file=sys.stderr)'
 }
 _pip() {  # quiet pip; drop the warnings about absent local index folders some hosts configure

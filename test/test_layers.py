@@ -37,7 +37,7 @@ def _loaded(*modules: str, blocked: tuple[str, ...] = ()) -> set[str]:
      'rps_force_monitor.monitoring.messages', 'rps_force_monitor.monitoring.inputs',
      'rps_force_monitor.monitoring.wire', 'rps_force_monitor.monitoring.decode',
      'rps_force_monitor.monitoring.fatigue', 'rps_force_monitor.monitoring.live',
-     'rps_force_monitor.monitoring.node_cycle'),
+     'rps_force_monitor.monitoring.node_cycle', 'rps_force_monitor.monitoring.rainflow'),
     ('rps_force_monitor.params.records', 'rps_force_monitor.params.validation'),
     ('rps_force_monitor.cli.solve',),
     ('rps_force_monitor.analysis.load_map', 'rps_force_monitor.analysis.picture',

@@ -12,8 +12,9 @@ of n ranges of 2F.
 Each signal's history is reduced, chunk by chunk, to its turning points
 (:class:`TurningPoints`: repeated values dropped, a point kept where the slope changes
 sign, the first and the last point kept, as ASTM E1049-85 and the ``rainflow``
-package's ``reversals`` define them). The turning points are counted by the
-``rainflow`` package's ``extract_cycles`` (ASTM E1049-85, 5.4.4), and the counting is
+package's ``reversals`` define them). The turning points are counted as the
+``rainflow`` package's ``extract_cycles`` counts them (ASTM E1049-85, 5.4.4; compiled,
+:func:`~rps_force_monitor.monitoring.rainflow.count_cycles`), and the counting is
 streamed too (:class:`RainflowStream`): the cycles the count closes are added to the
 sums at once, and only the residue (the turning points no closed cycle has used yet,
 whose ranges decrease strictly) is kept and counted again with the next turning points.
@@ -36,9 +37,9 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-import rainflow
 
 from rps_force_monitor.core.results import ACTUATOR, PRISMATIC, REVOLUTE, SPHERICAL
+from rps_force_monitor.monitoring.rainflow import count_cycles
 
 __all__ = ['DEFAULT_EXPONENTS', 'FatigueCounter', 'KINDS', 'N_REF', 'RainflowStream',
            'SIGNALS', 'Signal', 'SignalFatigue', 'SnCurve', 'TurningPoints',
@@ -140,7 +141,8 @@ class RainflowStream:
     """
     One signal's rainflow count over its turning points, given a chunk at a time.
 
-    ``rainflow.extract_cycles`` counts the residue and the new turning points; what it
+    :func:`~rps_force_monitor.monitoring.rainflow.count_cycles` (the ``rainflow``
+    package's ``extract_cycles``) counts the residue and the new turning points; what it
     counts before the history's end is kept (full cycles, and the half cycles it closes
     from the starting point), and the half cycles it gives at the end (the residue, a
     chain of points of strictly decreasing ranges ending at the last point) are not:
@@ -158,7 +160,7 @@ class RainflowStream:
         self.max_range = 0.0
         self.compact_at = max(2, compact_at)
         self.recorded: list[tuple[float, float]] | None = [] if record else None
-        self._residue: list[float] = []
+        self._residue: FloatArray = np.zeros(0)
         self._waiting: list[FloatArray] = []
         self._waiting_count = 0
 
@@ -176,30 +178,29 @@ class RainflowStream:
         self._count(final=True)
 
     def _count(self, final: bool) -> None:
-        series = self._residue + (np.concatenate(self._waiting).tolist() if self._waiting
-                                  else [])
+        series = np.concatenate([self._residue, *self._waiting])
         self._waiting, self._waiting_count = [], 0
         if len(series) < 2:
             self._residue = series
             return
-        cycles = list(rainflow.extract_cycles(series))
-        kept = len(cycles)
+        ranges, counts = np.empty(len(series)), np.empty(len(series))
+        starts, ends = np.empty(len(series), dtype=np.int64), np.empty(len(series), dtype=np.int64)
+        total = count_cycles(series, ranges, counts, starts, ends)
+        kept = total
         if not final:  # leave out the end's half cycles: the chain back from the last point
             kept -= 1
-            start = cycles[kept][3]
+            start = starts[kept]
             while kept > 0:
-                rng, _, count, first, end = cycles[kept - 1]
-                if count != 0.5 or end != start or not rng > cycles[kept][0]:
+                previous = kept - 1
+                if (counts[previous] != 0.5 or ends[previous] != start
+                        or not ranges[previous] > ranges[kept]):
                     break
-                kept -= 1
-                start = first
-            self._residue = [series[c[3]] for c in cycles[kept:]] + [series[-1]]
+                kept = previous
+                start = starts[kept]
+            self._residue = np.concatenate((series[starts[kept:total]], series[-1:]))
         else:
-            self._residue = []
-        if not kept:
-            return
-        ranges = np.array([c[0] for c in cycles[:kept]])
-        counts = np.array([c[2] for c in cycles[:kept]])
+            self._residue = np.zeros(0)
+        ranges, counts = ranges[:kept], counts[:kept]
         counted = ranges > 0
         ranges, counts = ranges[counted], counts[counted]
         if not len(ranges):

@@ -17,6 +17,7 @@ import rainflow
 from rps_force_monitor.monitoring.fatigue import (
     equivalent_load, FatigueCounter, KINDS, miner_sum, N_REF, RainflowStream, SIGNALS,
     SnCurve, sum_fatigue, TurningPoints)
+from rps_force_monitor.monitoring.rainflow import count_cycles, reversals
 
 # ASTM E1049-85, 5.4.4 and its figure: the load history and its rainflow counts.
 ASTM_HISTORY = [-2, 1, -3, 5, -1, 3, -4, 4, -2]
@@ -48,6 +49,39 @@ def _counted(stream) -> dict[float, float]:
 def _reference(history) -> dict[float, float]:
     """Return ``rainflow.count_cycles`` of the whole history, zero ranges left out."""
     return {rng: n for rng, n in rainflow.count_cycles(list(map(float, history))) if rng > 0}
+
+
+def _compiled_cycles(series):
+    series = np.asarray(series, dtype=float)
+    n = len(series)
+    ranges, counts = np.empty(n), np.empty(n)
+    starts, ends = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    found = count_cycles(series, ranges, counts, starts, ends)
+    return list(zip(ranges[:found].tolist(), counts[:found].tolist(), starts[:found].tolist(),
+                    ends[:found].tolist()))
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_the_compiled_count_is_the_packages_cycle_for_cycle(seed):
+    """Ranges, counts and the package's start and end indices, in order, to the bit."""
+    rng = np.random.default_rng(seed)
+    histories = [ASTM_HISTORY, [], [1.0], [1.0, 1.0], [2.0, -1.0], [1.0, 1.0, 1.0, 2.0],
+                 [0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 2.0, 2.0, -3.0], [1.0, math.nan, 2.0, 0.0]]
+    for n in (3, 10, 257, 5000):
+        histories += [rng.normal(size=n),                   # a turning point every other
+                      np.round(rng.normal(size=n), 1),      # with plateaus and repeats
+                      np.cumsum(rng.normal(size=n))]        # a random walk: long residues
+    for history in histories:
+        want = [(r, c, i, j) for r, _, c, i, j in rainflow.extract_cycles(list(history))]
+        got = _compiled_cycles(history)
+        assert len(got) == len(want)
+        np.testing.assert_array_equal(np.array(got, dtype=float).reshape(-1, 4),
+                                      np.array(want, dtype=float).reshape(-1, 4))
+        points = np.empty(max(len(history), 1)), np.empty(max(len(history), 1), dtype=np.int64)
+        found = reversals(np.asarray(history, dtype=float), points[1], points[0])
+        reference = list(rainflow.reversals(list(history)))
+        assert points[1][:found].tolist() == [i for i, _ in reference]
+        np.testing.assert_array_equal(points[0][:found], [x for _, x in reference])
 
 
 @pytest.mark.parametrize('chunks', [[len(ASTM_HISTORY)], [1], [2], [3, 1], [4, 5]])

@@ -13,16 +13,11 @@ ensure_venv() {  # ensure_venv EXTRAS
     _pip install --upgrade-strategy only-if-needed "$ROOT[$1]"
     # Rebuild from the working tree every time: pip would skip an unchanged version.
     _pip install --no-deps --force-reinstall "$ROOT"
-    # Compile the kernels into their cache once per change of the core (tens of seconds;
-    # a second with the cache warm), so that no command or test pays for it later.
-    "$VENV/bin/python" -c 'import sys
-from rps_force_monitor import Mechanism
-from rps_force_monitor.monitoring import rainflow
-from rps_force_monitor.monitoring.cycle import warm_up
-from rps_force_monitor.params.share import share_directory
-seconds = warm_up(Mechanism.from_params_file(share_directory() / "config" / "paper_3rps.yaml"))
-seconds += rainflow.warm_up()  # the fatigue counts of rps-force-replay --fatigue
-print(f"compiled kernels ready in {seconds:.1f} s", file=sys.stderr)'
+    # Compile every command's kernels into their cache once per change of the package
+    # (tens of seconds; a second with the cache warm), so that no command or test pays
+    # for it later. From /: python would import the source tree in the current folder
+    # instead of the installed package, and the cache is keyed by the source file.
+    (cd / && "$VENV/bin/python" -m rps_force_monitor.warm)
 }
 _pip() {  # quiet pip; drop the warnings about absent local index folders some hosts configure
     "$VENV/bin/python" -m pip --quiet --disable-pip-version-check "$@" 2>&1 \

@@ -28,15 +28,13 @@ def workspace(tmp_path_factory):
                          timeout=300, check=False)
     assert run.returncode == 0, run.stdout + run.stderr
     # The kernels' cache is per installed source file: a new install compiles them afresh,
-    # tens of seconds, as a ROS user's first start would. Once here, not within a test's
-    # wait for the node.
-    warm = subprocess.run(_in_workspace(ws, (
-        'python3 -c "from rps_force_monitor import Mechanism; '
-        'from rps_force_monitor.monitoring.cycle import warm_up; '
-        'from rps_force_monitor.params.share import share_directory as s; '
-        "warm_up(Mechanism.from_params_file(s() / 'config' / 'paper_3rps.yaml'))\"")),
-        capture_output=True, text=True, timeout=900, check=False, cwd=ws, env=_venv_path())
+    # tens of seconds, as a ROS user's first start would. Once here, as the README tells a
+    # colcon user to, not within a test's wait for the node.
+    warm = subprocess.run(_in_workspace(ws, 'python3 -m rps_force_monitor.warm'),
+                          capture_output=True, text=True, timeout=900, check=False, cwd=ws,
+                          env=_venv_path())
     assert warm.returncode == 0, warm.stderr
+    assert 'compiled kernels ready in' in warm.stderr, warm.stderr
     return ws
 
 

@@ -26,6 +26,7 @@ from collections.abc import Callable
 import dataclasses
 import enum
 import math
+import time
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -40,7 +41,7 @@ from rps_force_monitor.monitoring.diagnostics import JOINT_LOADS, LOAD_KEYS
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 
 __all__ = ['CHUNK', 'JOINT_NAMES', 'LoadMap', 'PoseStatus', 'load_map', 'pose_grid',
-           'ratings_of', 'worst_case_loads', 'worst_case_loads_by_load']
+           'ratings_of', 'warm_up', 'worst_case_loads', 'worst_case_loads_by_load']
 
 # Poses solved at once: 7 solves of 63 numbers each, about 60 MB, whatever the grid.
 CHUNK = 16384
@@ -233,6 +234,13 @@ def worst_case_loads_by_load(base: FloatArray, directions: FloatArray,
             _worst_actuators(base, directions, i, out)
             for v in range(15):
                 out[i, 3 + v] = _worst_norm(base, directions, i, 3 + 3 * v)
+
+
+def warm_up() -> float:
+    """Compile the worst-case kernel (the map's), or load it from the cache; return the seconds."""
+    start = time.perf_counter()
+    worst_case_loads(np.zeros((1, ROW)), np.zeros((1, 1, ROW)), np.empty((1, len(JOINT_NAMES))))
+    return time.perf_counter() - start
 
 
 def _six(name: str, value: ArrayLike) -> FloatArray:

@@ -43,7 +43,7 @@ from rps_force_monitor.cli.arguments import ArgumentParser, positive_number, Usa
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, raise_if_stopped, report_terminated, StagedOutput,
     stop_on_signals, Terminated)
-from rps_force_monitor.cli.progress import duration
+from rps_force_monitor.cli.progress import announce_compiling, duration
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.results import CONDITION, SampleStatus, Solution
 from rps_force_monitor.core.screws import FloatArray
@@ -692,6 +692,8 @@ def _main(argv: Sequence[str] | None) -> int:
         params_file = args.params_file or share_directory() / 'config' / 'paper_3rps.yaml'
         params = read_params_file(params_file)
         _check_outputs(args, params_file)
+        if not args.quiet:
+            announce_compiling(PROG)
         exponents = (args.wohler_exponents or (
             DEFAULT_EXPONENTS if args.fatigue is not None else None))
         with contextlib.ExitStack() as stack:

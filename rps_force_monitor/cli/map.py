@@ -18,7 +18,7 @@ from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, raise_if_stopped, report_terminated, StagedOutput,
     stop_on_signals, Terminated)
-from rps_force_monitor.cli.progress import duration
+from rps_force_monitor.cli.progress import announce_compiling, duration
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.share import share_directory
@@ -225,6 +225,8 @@ def _run(args: Any) -> int:
                              ) from None
     from rps_force_monitor.params.file import read_params_file  # YAML only here
     params = read_params_file(params_file)
+    if not args.quiet:
+        announce_compiling(PROG)
     params_text = params_file.read_text(encoding='utf-8')  # saved with the map
     mechanism = MechanismConfig.from_params(params)
     monitor = MonitorConfig.from_params(params)

@@ -10,6 +10,7 @@ import sys
 from typing import Any
 
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.core.loads import BODY_NAMES
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.results import Solution
@@ -141,6 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError(f'--digits {args.digits}: expected 0 to 12')
         mechanism = Mechanism.from_params_file(
             args.params_file or share_directory() / 'config' / 'paper_3rps.yaml')
+        announce_compiling('rps-force-solve')
         if args.pose is not None:
             z, azimuth, tilt = args.pose
             solution = mechanism.solve_pose(z, math.radians(azimuth), math.radians(tilt),

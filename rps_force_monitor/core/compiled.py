@@ -31,8 +31,8 @@ import warnings
 
 import numba
 
-__all__ = ['CACHE_ENVIRONMENT', 'JIT_ENABLED', 'CacheWarning', 'cache_directory', 'kernel',
-           'parallel_kernel', 'parallel_range']
+__all__ = ['CACHE_ENVIRONMENT', 'JIT_ENABLED', 'CacheWarning', 'cache_directory',
+           'cache_is_empty', 'kernel', 'parallel_kernel', 'parallel_range']
 
 F = TypeVar('F', bound=Callable[..., Any])
 
@@ -89,6 +89,11 @@ if JIT_ENABLED and _CACHE is None:
 def cache_directory() -> Path | None:
     """Return the folder the compiled kernels are cached in, or None when there is none."""
     return _CACHE
+
+
+def cache_is_empty() -> bool:
+    """Return whether the kernels will compile at this start: a cache folder with none in it."""
+    return _CACHE is not None and next(_CACHE.rglob('*.nbi'), None) is None
 
 
 def _compile(function: F, **options: Any) -> F:

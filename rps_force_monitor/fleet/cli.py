@@ -25,6 +25,7 @@ from typing import Any
 from rps_force_monitor.bag.storage import STORAGES
 from rps_force_monitor.cli.arguments import ArgumentParser, positive_number, UsageError
 from rps_force_monitor.cli.outputs import stop_on_signals, Terminated
+from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.fleet.bags import BagFile, find_bags
 from rps_force_monitor.fleet.curves import curve_exponents, read_sn_curves, signal_curves
@@ -211,6 +212,8 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
     if work.done and not args.quiet:
         print(f'{PROG}: {len(work.done)} of {len(work.bags)} bags already done with these '
               'parameters and options: skipped', file=sys.stderr)
+    if work.tasks and not args.quiet and not args.ray:  # a cluster's machines have their own
+        announce_compiling(PROG)
     progress = Progress(len(work.tasks), sum(t.size_bytes for t in work.tasks),
                         None if args.quiet else sys.stderr)
     warnings: list[str] = []

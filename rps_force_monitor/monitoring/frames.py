@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 
@@ -33,7 +34,7 @@ from rps_force_monitor.core.screws import FloatArray
 
 __all__ = ['FrameTransform', 'TfSchedule', 'cycle_transforms', 'leg_frame_ids', 'leg_rotations',
            'mechanism_lines', 'sphere_centres', 'transform_frames', 'transform_values',
-           'transform_values_many']
+           'transform_values_many', 'warm_up']
 
 LIMBS = (1, 2, 3)
 
@@ -127,6 +128,13 @@ def transform_values_many(geometry: Geometry, lengths: FloatArray, rows: FloatAr
                 np.ascontiguousarray(lengths, dtype=np.float64),
                 np.ascontiguousarray(rows, dtype=np.float64), values)
     return values
+
+
+def warm_up(geometry: Geometry) -> float:
+    """Compile the transforms' kernel (/tf), or load it from the cache; return the seconds."""
+    start = time.perf_counter()
+    transform_values_many(geometry, np.full((1, 3), 0.5), np.zeros((1, results.ROW)))
+    return time.perf_counter() - start
 
 
 @kernel

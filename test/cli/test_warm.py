@@ -1,0 +1,73 @@
+"""
+``python -m rps_force_monitor.warm`` compiles what every command runs, as a user runs them.
+
+In a cache folder of the test's own (``RPS_FORCE_MONITOR_CACHE``), empty: a command says
+that it compiles before it does; after the warm-up, the commands the README shows
+(``rps-force-solve`` by lengths and by pose, ``rps-force-replay`` with its CSV, /tf and
+fatigue counts, ``rps-force-map``) add no compiled kernel to the cache and say nothing
+of compiling. The kernels' files (``*.nbi``) are counted, not the commands' speed.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+from bag_helpers import joint_state, MS, T0, wrench, write_bag
+from helpers import installed_command
+import numpy as np
+from rps_force_monitor import Mechanism
+from rps_force_monitor.params.share import share_directory
+
+NOTICE = 'compiling the kernels into'
+
+
+def _kernels(cache: Path) -> set[Path]:
+    return set(cache.rglob('*.nbi'))
+
+
+def _run(command: list[str], cache: Path, cwd: Path) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, 'RPS_FORCE_MONITOR_CACHE': str(cache)}
+    return subprocess.run(command, env=env, cwd=cwd, capture_output=True, text=True,
+                          timeout=600, check=False)
+
+
+def test_after_the_warm_up_no_command_compiles(tmp_path):
+    cache = tmp_path / 'cache'
+    mechanism = Mechanism.from_params_file(share_directory() / 'config' / 'paper_3rps.yaml')
+    t = np.arange(200) * 1e-3
+    lengths = mechanism.inverse_kinematics(0.35 + 0.02 * np.sin(5 * t), t,
+                                           0.1 * np.abs(np.sin(3 * t))).lengths
+    messages = []
+    for k, row in enumerate(lengths):
+        stamp = T0 + k * MS
+        messages.append(('/platform_wrench', stamp, wrench(stamp, [1.0, 2.0, -50.0, 0, 0, 0])))
+        messages.append(('/joint_states', stamp + MS // 10, joint_state(stamp, row)))
+    bag = write_bag(tmp_path / 'in', messages)
+    solve = [installed_command('rps-force-solve'), '--lengths', '0.5', '0.5', '0.5',
+             '--platform-wrench', '0', '0', '-50', '0', '0', '0']
+
+    cold = _run(solve, cache, tmp_path)
+    assert cold.returncode == 0, cold.stderr
+    assert cold.stderr.count(NOTICE) == 1 and str(cache) in cold.stderr, cold.stderr
+    assert _kernels(cache)
+
+    warm = _run([sys.executable, '-m', 'rps_force_monitor.warm'], cache, Path('/'))
+    assert warm.returncode == 0 and 'compiled kernels ready in' in warm.stderr, warm.stderr
+    compiled = _kernels(cache)
+    commands = [
+        solve, solve[:1] + ['--pose', '0.35', '0', '5', '--json'],
+        [installed_command('rps-force-replay'), str(bag), '--output', str(tmp_path / 'out'),
+         '--csv', str(tmp_path / 'cycles.csv'), '--fatigue', str(tmp_path / 'fatigue.csv')],
+        [installed_command('rps-force-map'), '--height', '0.3', '0.4', '2', '--tilt', '10', '2',
+         '--azimuth', '3', '--wrench-box', '1', '1', '1', '0.1', '0.1', '0.1', '--output',
+         str(tmp_path / 'map.npz')],
+    ]
+    for command in commands:
+        run = _run(command, cache, tmp_path)
+        assert run.returncode == 0, (command, run.stderr)
+        assert NOTICE not in run.stderr, run.stderr
+        added = _kernels(cache) - compiled
+        assert not added, (Path(command[0]).name, sorted(p.name for p in added))

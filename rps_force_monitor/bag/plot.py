@@ -61,7 +61,7 @@ def check_available() -> None:
         import matplotlib  # noqa: F401
     except ImportError as err:
         raise RpsForceMonitorError(
-            "--plot needs matplotlib: pip install 'rps_force_monitor[plot]'") from err
+            '--plot needs matplotlib: pip install matplotlib (the plot extra has it)') from err
 
 
 def formats() -> tuple[str, ...]:

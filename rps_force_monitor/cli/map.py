@@ -221,8 +221,8 @@ def _run(args: Any) -> int:
         try:
             import matplotlib  # noqa: F401 (only to know it is there, before the work)
         except ImportError:
-            raise UsageError('--plot needs matplotlib: pip install "rps_force_monitor[plot]"'
-                             ) from None
+            raise UsageError('--plot needs matplotlib: pip install matplotlib (the plot extra '
+                             'has it)') from None
     from rps_force_monitor.params.file import read_params_file  # YAML only here
     params = read_params_file(params_file)
     if not args.quiet:

@@ -73,7 +73,9 @@ def _parser() -> ArgumentParser:
     parser.add_argument('--joint-states-topic', default='/joint_states', metavar='TOPIC',
                         help='default /joint_states; a bag without it whose one topic ending '
                              'in its name is NS/joint_states is read there, in namespace NS')
-    parser.add_argument('--platform-wrench-topic', default='/platform_wrench', metavar='TOPIC')
+    parser.add_argument('--platform-wrench-topic', default='/platform_wrench', metavar='TOPIC',
+                        help='default /platform_wrench; in namespace NS when the joint states '
+                             'are')
     parser.add_argument('--storage', choices=sorted(STORAGES),
                         help="output storage (default: each input's)")
     parser.add_argument('--namespace', default=None,
@@ -247,19 +249,22 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
     rebuild(now=True)
     for warning in warnings:
         print(f'WARNING: {warning}', file=sys.stderr)
+    written = ['fleet.csv', 'machines.csv'] + ([] if warnings else ['fleet.parquet',
+                                                                    'machines.parquet'])
     try:
         from rps_force_monitor.fleet.picture import draw_fleet
         draw_fleet(list(rows.values()), output / 'fleet.png',
                    warn_fraction=monitor.load_warn_fraction,
                    error_fraction=monitor.load_error_fraction)
+        written.append('fleet.png')
     except ImportError:
         print('WARNING: fleet.png not drawn: matplotlib is not installed (pip install '
-              '"rps_force_monitor[fleet]")', file=sys.stderr)
+              'matplotlib; the fleet extra has it)', file=sys.stderr)
     mine = [rows[str(b.path)] for b in work.bags]
     statuses = Counter(str(r.get('status')) for r in mine)
     if not args.quiet:
         _print_summary(mine, statuses, len(work.done), progress, time.monotonic() - started,
-                       output, machine_rows(mine, options.wohler_exponents, curves))
+                       output, machine_rows(mine, options.wohler_exponents, curves), written)
     if statuses[STATUS_ERROR]:
         print(f'ERROR: {statuses[STATUS_ERROR]} of {len(mine)} bags could not be replayed '
               "(fleet.csv's error column says why)", file=sys.stderr)
@@ -272,7 +277,8 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
 
 
 def _print_summary(rows: list[Row], statuses: Counter[str], skipped: int, progress: Progress,
-                   seconds: float, output: Path, machines: list[Row]) -> None:
+                   seconds: float, output: Path, machines: list[Row], written: list[str],
+                   ) -> None:
     cycles = sum(int(r.get('cycles') or 0) for r in rows)
     lines = [f'bags {len(rows)}: ok {statuses[STATUS_OK]}, refusals '
              f'{statuses[STATUS_REFUSALS]}, error {statuses[STATUS_ERROR]}, skipped {skipped} '
@@ -296,8 +302,7 @@ def _print_summary(rows: list[Row], statuses: Counter[str], skipped: int, progre
                      f'at a Miner sum of {float(worst["miner_max"]):.3g} (machines.csv)')
     for r in [r for r in rows if r.get('status') == STATUS_ERROR][:20]:
         lines.append(f'error: {r["bag"]}: {r.get("error")}')
-    lines.append(f'table {output / "fleet.csv"} (and .parquet), machines '
-                 f'{output / "machines.csv"}, picture {output / "fleet.png"}')
+    lines.append(f'written in {output}: {", ".join(written)}')
     try:
         print('\n'.join(lines), flush=True)
     except BrokenPipeError:

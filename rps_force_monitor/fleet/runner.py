@@ -113,7 +113,8 @@ def run_ray(tasks: Sequence[BagTask], address: str, on_row: OnRow,
     try:
         import ray
     except ImportError as err:
-        raise ImportError('--ray needs Ray: pip install "rps_force_monitor[fleet]"') from err
+        raise ImportError("--ray needs Ray: pip install 'ray[default]' (the fleet extra has it)"
+                          ) from err
     started = False
     if not ray.is_initialized():
         ray.init(address=None if address == 'auto' else address,

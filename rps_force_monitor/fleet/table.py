@@ -275,7 +275,7 @@ def write_tables(folder: Path, rows: Iterable[Row], *, parquet: bool = True,
         import pyarrow  # noqa: F401 (only to say so when it is missing)
     except ImportError:
         return ['fleet.parquet and machines.parquet not written: pyarrow is not installed '
-                "(pip install 'rps_force_monitor[fleet]')"]
+                '(pip install pyarrow; the fleet extra has it)']
     for name, names, content in tables:
         _replace(folder / f'{name}.parquet',
                  lambda path, n=names, c=content: _write_parquet(path, c, n))

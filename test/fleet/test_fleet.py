@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 import shutil
 import subprocess
+import sys
 
 from bag_helpers import damage, read_bag, storage_file, WRENCH, write_bag
 from fleet_helpers import assert_row, expected_row, scenario
@@ -68,7 +69,28 @@ def test_local_workers_give_the_table_of_replaying_each_bag(tmp_path, fleet, par
     assert len(topics['/robot7/actuator_forces']) == 200
     assert len(read_bag(outputs['robot1'])['/actuator_forces']) == 198
     assert (out / 'fleet.png').stat().st_size > 10_000
+    assert f'written in {out}: fleet.csv, machines.csv, fleet.parquet, machines.parquet, ' \
+           'fleet.png' in run.stdout
     assert not list(out.rglob('.*partial*'))  # no staging left
+
+
+def test_without_pyarrow_and_matplotlib_the_summary_names_only_what_it_wrote(
+        tmp_path, fleet, params_file):
+    # An install without the fleet extra, emulated (this environment has both): the two
+    # imports fail in the command's process, as they would where they are not installed.
+    out = tmp_path / 'out'
+    code = ("import sys; sys.modules['pyarrow'] = sys.modules['matplotlib'] = None; "
+            'from rps_force_monitor.fleet.cli import main; sys.exit(main(sys.argv[1:]))')
+    run = subprocess.run([sys.executable, '-c', code, str(tmp_path / 'archive'), '--output',
+                          str(out), '--params-file', str(params_file), '--jobs', '1',
+                          '--summaries-only'], capture_output=True, text=True, timeout=300,
+                         env=dict(os.environ, RAY_USAGE_STATS_ENABLED='0'), cwd='/',
+                         check=False)
+    assert run.returncode == 3, run.stderr
+    assert 'pyarrow is not installed' in run.stderr and 'matplotlib is not installed' in run.stderr
+    assert f'written in {out}: fleet.csv, machines.csv\n' in run.stdout, run.stdout
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith('.')) == [
+        'fleet-rows.jsonl', 'fleet.csv', 'machines.csv']
 
 
 def test_summaries_only_writes_no_bag_and_the_same_table(tmp_path, fleet, params_file):

@@ -9,6 +9,10 @@ class ConfigError(RpsForceMonitorError, ValueError):
     """A parameters file or parameter value that cannot describe a mechanism."""
 
 
+class MissingParameterError(ConfigError):
+    """A required parameter (a dimension of the mechanism) that no source gives."""
+
+
 class InputError(RpsForceMonitorError, ValueError):
     """An argument of the wrong shape, a non-finite value or an unknown body name."""
 

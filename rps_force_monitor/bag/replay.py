@@ -110,7 +110,8 @@ class ReplaySummary:
                f'{sum(self.wrenches_rejected.values())}'
                + (' (' + ', '.join(f'{n} {r}' for r, n in sorted(self.wrenches_rejected.items()))
                   + ')' if self.wrenches_rejected else ''),
-               f'time went backwards {self.time_jumps} times (each time the cycle reset)',
+               f'time went backwards {self.time_jumps} times'
+               + (' (each time the cycle reset)' if self.time_jumps else ''),
                f'largest condition number {self.condition_number_max:.4g}',
                f'messages written {sum(self.written.values())} in {self.seconds:.2f} s '
                f'({self.joint_states / max(self.seconds, 1e-9):,.0f} cycles/s)']
@@ -234,7 +235,7 @@ class _CsvWriter:
         ok = solved >= 0
         rows = chunk.rows[solved[ok]]
         numbers = np.concatenate((chunk.out[joints[ok], :3], rows[:, _CSV_COLUMNS],
-                                  rows[:, CONDITION, None]), axis=1)
+                                  rows[:, CONDITION, None]), axis=1) + 0.0  # no -0
         cells = map(_SOLVED_CELLS.__mod__, map(tuple, numbers.tolist()))
         lines = []
         for k, stamp_ns, is_ok in zip(joints.tolist(), chunk.events[joints, 1].tolist(),
@@ -245,7 +246,7 @@ class _CsvWriter:
                 lines.append(stamp + next(cells))
                 continue
             # Refused: the lengths when they were readable, no numbers.
-            lengths = (_LENGTH_CELLS % tuple(chunk.out[k, :3].tolist())
+            lengths = (_LENGTH_CELLS % tuple((chunk.out[k, :3] + 0.0).tolist())
                        if chunk.prepared_mask[k] else ',,')
             lines.append(f'{stamp}{lengths}{self.empty}{_REFUSALS[chunk.reason[k]].value}\r\n')
         self.stream.write(''.join(lines))
@@ -649,13 +650,17 @@ def _parser() -> ArgumentParser:
                'cycles were refused or time went backwards (see the summary); 2 bad arguments, '
                'parameters or bag (nothing written); 130 / 143 stopped by SIGINT / SIGTERM '
                '(nothing written).')
-    parser.add_argument('input', metavar='INPUT_BAG', type=Path)
+    parser.add_argument('input', metavar='INPUT_BAG', type=Path,
+                        help='the bag to replay: its folder (sqlite3 or mcap), or its one '
+                             'storage file')
     parser.add_argument('--output', required=True, metavar='OUTPUT_BAG', type=Path,
                         help='the new bag to write (must not exist, unless --force)')
     parser.add_argument('--params-file', metavar='FILE', type=Path,
                         help='ROS 2 parameters file (default: the installed paper_3rps.yaml)')
-    parser.add_argument('--joint-states-topic', default='/joint_states', metavar='TOPIC')
-    parser.add_argument('--platform-wrench-topic', default='/platform_wrench', metavar='TOPIC')
+    parser.add_argument('--joint-states-topic', default='/joint_states', metavar='TOPIC',
+                        help='the sensor_msgs/JointState topic (default /joint_states)')
+    parser.add_argument('--platform-wrench-topic', default='/platform_wrench', metavar='TOPIC',
+                        help='the geometry_msgs/WrenchStamped topic (default /platform_wrench)')
     parser.add_argument('--storage', choices=sorted(STORAGES),
                         help="output storage (default: the input's)")
     parser.add_argument('--namespace', default='', help='prefix of the output topics')

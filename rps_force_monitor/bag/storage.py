@@ -172,6 +172,9 @@ class InputBag:
     def __enter__(self) -> InputBag:
         if not self.path.exists():
             raise BagError(f'input bag {str(self.path)!r} does not exist')
+        if self.path.is_dir() and not (self.path / 'metadata.yaml').is_file():
+            raise BagError(f'input bag {str(self.path)!r} is a folder without the '
+                           'metadata.yaml of a ROS 2 bag')
         try:
             self._reader = Reader(self.path)
             self._reader.open()

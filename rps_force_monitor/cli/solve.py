@@ -144,6 +144,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.params_file or share_directory() / 'config' / 'paper_3rps.yaml')
         announce_compiling('rps-force-solve')
         if args.pose is not None:
+            if not all(math.isfinite(x) for x in args.pose):
+                raise UsageError(f'--pose {" ".join(f"{x:g}" for x in args.pose)}: Z, AZIMUTH '
+                                 'and TILT must be finite numbers')
             z, azimuth, tilt = args.pose
             solution = mechanism.solve_pose(z, math.radians(azimuth), math.radians(tilt),
                                             args.platform_wrench, bodies)

@@ -8,7 +8,7 @@ import math
 from typing import Any
 
 import numpy as np
-from rps_force_monitor.errors import ConfigError
+from rps_force_monitor.errors import ConfigError, MissingParameterError
 from rps_force_monitor.params.tables import (
     PARAMETERS, ParameterSpec, ROS_PARAMETERS, SENSOR_FRAME_KEYS, sensor_frame_parameters)
 
@@ -89,7 +89,7 @@ def known_values(params: Mapping[str, Any], table: Mapping[str, ParameterSpec]) 
             check_known(key, params)
     missing = [s.name for s in table.values() if s.default is None and s.name not in values]
     if missing:
-        raise ConfigError(f'missing required parameter(s): {", ".join(missing)}')
+        raise MissingParameterError(f'missing required parameter(s): {", ".join(missing)}')
     return values
 
 

@@ -70,6 +70,9 @@ TOPICS = (
     Topic('out', 'peak_load_fraction', 'std_msgs/msg/Float64',
           'every solved cycle: the largest fraction of its rating any rated load reaches (0 '
           'without ratings)'),
+    Topic('out', '/tf', 'tf2_msgs/msg/TFMessage',
+          'with publish_tf (default; needs tf2_msgs, which a ROS 2 installation has): base -> '
+          'platform and the six leg frames, every solved cycle or every tf_period s'),
     Topic('out', 'reaction_markers', 'visualization_msgs/msg/MarkerArray',
           'with publish_markers: arrows of the R, S and actuator forces, the three legs and '
           "the platform's outline"),

@@ -46,7 +46,7 @@ from rps_force_monitor.cli.arguments import UsageError
 from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.errors import ConfigError, RpsForceMonitorError
+from rps_force_monitor.errors import ConfigError, MissingParameterError, RpsForceMonitorError
 from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
 from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved, warm_up, WrenchProblem
 from rps_force_monitor.monitoring.diagnostics import (
@@ -58,6 +58,7 @@ from rps_force_monitor.monitoring.messages import (
 from rps_force_monitor.monitoring.node_cycle import run_node_cycle
 from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TemplateError, TfWire
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
+from rps_force_monitor.params.share import share_directory
 from rps_force_monitor.params.tables import (
     MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, ParameterSpec, sensor_frame_parameters)
 from rps_force_monitor.params.validation import coerce
@@ -866,7 +867,13 @@ def main(args: list[str] | None = None) -> int:
     try:
         node = ForceMonitorNode(arguments=arguments, files=files)
     except (ConfigError, InvalidParameterTypeException, InvalidParameterValueException) as err:
-        print(f'ERROR: {early or err}', file=sys.stderr)
+        refused = early or err
+        hint = ''
+        if isinstance(refused, MissingParameterError) and not arguments.params_files:
+            hint = (' (none from a parameters file: give one with --ros-args --params-file '
+                    f'FILE; {share_directory() / "config" / "paper_3rps.yaml"} is the '
+                    "paper's mechanism)")
+        print(f'ERROR: {refused}{hint}', file=sys.stderr)
         rclpy.try_shutdown()
         return 1
     except TemplateError as err:  # never expected: this rclpy serialises as no other did

@@ -214,7 +214,8 @@ def test_the_csv_is_what_csv_writer_writes_of_every_cycle(tmp_path, params_file,
     csv.writer(again).writerows(rows)
     assert again.getvalue() == text
     header, rows = rows[0], rows[1:]
-    assert len(rows) == len(expected) and all(len(row) == len(header) for row in rows)
+    assert len(rows) == len(expected) and all(len(row) == len(header) == 54 for row in rows)
+    assert not any(cell == '-0' for row in rows for cell in row)  # no negative zero
     names = {name: j for j, name in enumerate(header)}
     for row, want in zip(rows, expected):
         if want is None:
@@ -268,7 +269,8 @@ def test_time_going_backwards_resets_and_is_reported(tmp_path, params_file, mech
 
 
 @pytest.mark.parametrize('case', ['missing', 'corrupt', 'no_topics', 'wrong_type', 'empty',
-                                  'output_exists', 'truncated_mcap', 'bad_params'])
+                                  'output_exists', 'truncated_mcap', 'bad_params',
+                                  'not_a_bag'])
 def test_bad_input_gives_one_clear_error(tmp_path, params_file, mechanism, case):
     messages, _ = _scenario(mechanism, n=30)
     source = tmp_path / 'in'
@@ -278,7 +280,8 @@ def test_bad_input_gives_one_clear_error(tmp_path, params_file, mechanism, case)
         'no_topics': 'has no /joint_states topic', 'wrong_type':
         '/joint_states in', 'empty': 'has no /joint_states messages',
         'output_exists': 'exists already', 'truncated_mcap': 'input bag',
-        'bad_params': "parameter 'base_radius'"}[case]
+        'bad_params': "parameter 'base_radius'",
+        'not_a_bag': 'is a folder without the metadata.yaml of a ROS 2 bag'}[case]
     if case == 'corrupt':
         write_bag(source, messages)
         for db in source.glob('*.db3'):
@@ -298,6 +301,9 @@ def test_bad_input_gives_one_clear_error(tmp_path, params_file, mechanism, case)
         write_bag(source, messages, storage='mcap')
         (mcap,) = source.glob('*.mcap')
         mcap.write_bytes(mcap.read_bytes()[:len(mcap.read_bytes()) // 2])
+    elif case == 'not_a_bag':
+        source.mkdir()
+        (source / 'notes.txt').write_text('not a bag')
     elif case == 'bad_params':
         write_bag(source, messages)
         bad = tmp_path / 'bad.yaml'

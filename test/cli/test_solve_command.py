@@ -24,6 +24,8 @@ def _run(*args):
      'argument --lengths: expected 3 arguments'),
     (['--params-file', '{params}', '--lengths', 'nan', '0.36', '0.36'], 2,
      '`lengths` must be finite'),
+    (['--params-file', '{params}', '--pose', '0.35', 'nan', '0'], 2,
+     '--pose 0.35 nan 0: Z, AZIMUTH and TILT must be finite numbers'),
     (['--params-file', '{params}', '--lengths', '0.36', '0.36', '0.36', '--body-wrench',
       'limb7_t', '1', '2', '3', '4', '5', '6'], 2, "unknown body 'limb7_t'"),
     (['--params-file', '{params}', '--lengths', '0.36', '0.36', '0.36', '--body-wrench',

@@ -18,6 +18,7 @@ import pytest
 from ros_helpers import (
     ACTUATORS, latest_status, MonitorProcess, Probe, stamp_ns, status_values, unique_namespace)
 from rps_force_monitor import Mechanism
+from rps_force_monitor.params.share import share_directory
 from scipy.spatial.transform import Rotation
 from visualization_msgs.msg import Marker
 
@@ -379,3 +380,15 @@ def test_bad_parameters_file_exits_with_its_reason(tmp_path, text, code, message
                           str(path)], capture_output=True, text=True, timeout=30, check=False)
     assert run.returncode == code, run.stderr
     assert message in run.stderr
+
+
+def test_no_parameters_file_says_which_to_give():
+    run = subprocess.run([installed_command('rps-force-monitor')], capture_output=True,
+                         text=True, timeout=30, check=False)
+    assert run.returncode == 1, run.stderr
+    lines = [line for line in run.stderr.splitlines() if line.startswith('ERROR:')]
+    assert len(lines) == 1 and lines[0].startswith(
+        'ERROR: missing required parameter(s): base_radius, platform_radius'), run.stderr
+    example = share_directory() / 'config' / 'paper_3rps.yaml'
+    assert '--ros-args --params-file FILE' in lines[0] and str(example) in lines[0]
+    assert example.is_file()

@@ -8,6 +8,7 @@ must be one ``ERROR:`` line that names the key, the value or the file.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import textwrap
@@ -221,6 +222,7 @@ HELP_TOPICS = [
     ('platform_pose', 'geometry_msgs/msg/PoseStamped'),
     ('overload', 'std_msgs/msg/Bool'),
     ('peak_load_fraction', 'std_msgs/msg/Float64'),
+    ('/tf', 'tf2_msgs/msg/TFMessage'),
     ('reaction_markers', 'visualization_msgs/msg/MarkerArray'),
     ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
 ]
@@ -285,6 +287,9 @@ def test_help_names_the_topics_the_node_has(paper_params_file):
         probe.close()
         code, _, err = process.stop()
         assert code == 0, err
+    # /tf needs tf2_msgs, which a ROS 2 installation has and PyPI does not: the node
+    # publishes it where it can import it.
+    tf_here = importlib.util.find_spec('tf2_msgs') is not None
     absolute = {(topic if topic.startswith('/') else f'{namespace}/{topic}', msg_type)
-                for topic, msg_type in HELP_TOPICS}
+                for topic, msg_type in HELP_TOPICS if topic != '/tf' or tf_here}
     assert absolute <= graph, absolute - graph

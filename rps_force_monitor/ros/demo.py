@@ -6,7 +6,8 @@ then plays a simulated machine in this one: a scripted motion (heave and a
 precessing tilt) carrying a payload, published as ``joint_states`` and
 ``platform_wrench`` over DDS. It prints the actuator forces and the most loaded
 joints as they arrive, and a summary at the end. Everything stays on this host
-(docs/interfaces.md).
+(docs/interfaces.md). With ``--bag OUT`` it records the same simulated machine into a
+bag instead (no ROS needed), to try the replay on.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from rps_force_monitor.bag.demo_bag import motion, PAYLOAD_KG, process_force
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.cli.outputs import check_output, commit_all, StagedOutput
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.monitoring.cycle import warm_up
 from rps_force_monitor.monitoring.messages import REACTION_TOPICS, stamp_ns, time_of
@@ -31,7 +34,6 @@ from rps_force_monitor.params.share import share_directory
 
 __all__ = ['main']
 
-PAYLOAD_KG = 8.0
 # Cycles the simulated machine may send before their actuator forces are back: fewer than
 # the monitor's output history (10) holds, and many times the latency of a machine that
 # keeps up (one cycle).
@@ -51,17 +53,6 @@ def _monitor_command() -> list[str]:
     return [found] if found else [sys.executable, '-m', 'rps_force_monitor.ros.node']
 
 
-def _motion(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Height (m), tilt azimuth and tilt (rad) of the scripted motion at times t (s)."""
-    return (0.34 + 0.04 * np.sin(1.3 * t), 0.9 * t, math.radians(9.0) * (1 - np.cos(0.8 * t)))
-
-
-def _process_force(t: float) -> np.ndarray:
-    """Payload weight plus a tool force that comes and goes, base axes (N, N m at c)."""
-    push = 25.0 * max(0.0, math.sin(2.1 * t)) ** 2
-    return np.array([push, 0.4 * push, -9.81 * PAYLOAD_KG - 0.5 * push, 0.0, 0.3, 0.1 * push])
-
-
 def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
@@ -74,20 +65,55 @@ def _end_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
 
 
+def _record(args: Any) -> int:
+    """Write the simulated machine into the bag ``args.bag``, staged; say how to replay it."""
+    from rps_force_monitor.bag.demo_bag import write_demo_bag
+    from rps_force_monitor.bag.storage import BagError
+
+    mechanism = Mechanism.from_params_file(share_directory() / 'config' / 'paper_3rps.yaml')
+    try:
+        with StagedOutput(args.bag) as bag:
+            cycles = write_demo_bag(bag.temporary, mechanism, duration=args.duration,
+                                    rate=args.rate, storage=args.storage)
+            commit_all([bag])
+    except (BagError, OSError) as err:
+        print(f'ERROR: --bag {str(args.bag)!r}: {err}', file=sys.stderr)
+        return 1
+    print(f'rps-force-demo: wrote {args.bag} ({args.storage}): {cycles} cycles of the '
+          f"paper's 3-RPS carrying {PAYLOAD_KG:g} kg at {args.rate:g} Hz; replay it with\n"
+          f'  rps-force-replay {args.bag} --output {args.bag}-replayed --csv cycles.csv')
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; return its exit status."""
     parser = ArgumentParser(prog='rps-force-demo', description=__doc__.split('\n\n')[1])
     parser.add_argument('--duration', type=float, default=6.0, help='seconds (default 6)')
     parser.add_argument('--rate', type=float, default=200.0,
                         help='joint_states rate, Hz (default 200)')
+    parser.add_argument('--bag', type=Path, metavar='OUT',
+                        help='record the simulated machine into the bag OUT (it must not '
+                             'exist) instead of running it live: /joint_states and '
+                             '/platform_wrench, no ROS needed; replay it with rps-force-replay')
+    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+                        help="with --bag: the bag's storage (default mcap)")
+    parser.add_argument('--force', action='store_true',
+                        help='with --bag: replace the bag OUT if it exists')
     try:
         args = parser.parse_args(argv)
         for name in ('duration', 'rate'):
             if not 0 < getattr(args, name) < math.inf:
                 raise UsageError(f'--{name} {getattr(args, name)}: must be a positive number')
+        if args.bag is not None:
+            check_output(args.bag, option='--bag', force=args.force)
+            if args.bag.exists() and not (args.bag / 'metadata.yaml').is_file():
+                raise UsageError(f'--bag {str(args.bag)!r} exists and is not a bag (no '
+                                 'metadata.yaml): not replacing it')
     except UsageError as err:
         print(f'ERROR: {err}', file=sys.stderr)
         return 2
+    if args.bag is not None:
+        return _record(args)
     _keep_dds_on_this_host()
 
     import rclpy
@@ -179,8 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     period = 1.0 / args.rate
     # The whole script at once: one vectorised inverse kinematics rather than one per tick,
     # so that a loaded machine delays the ticks but never thins them out.
-    script = mechanism.inverse_kinematics(*_motion(np.arange(int(args.duration * args.rate))
-                                                   * period)).lengths.tolist()
+    script = mechanism.inverse_kinematics(*motion(np.arange(int(args.duration * args.rate))
+                                                  * period)).lengths.tolist()
     start = time.monotonic()
     next_print = start + 0.5
     header = (f'{"t (s)":>6} {"A1 (N)":>8} {"A2 (N)":>8} {"A3 (N)":>8}   most loaded joints '
@@ -196,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
                 spin_for(0.001)
             now = time.monotonic()
             stamp = time.time_ns()
-            wrench = _process_force(tick * period)
+            wrench = process_force(tick * period)
             w = WrenchStamped()
             w.header.stamp = time_of(Time, stamp)
             w.header.frame_id = 'base'

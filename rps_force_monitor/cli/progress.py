@@ -4,19 +4,18 @@ from __future__ import annotations
 
 import math
 import sys
-from typing import IO
 
 from rps_force_monitor.core.compiled import cache_directory, cache_is_empty
 
 __all__ = ['announce_compiling', 'duration']
 
 
-def announce_compiling(program: str, stream: IO[str] | None = None) -> None:
+def announce_compiling(program: str) -> None:
     """Say on stderr, before the wait, that the kernels compile now: the cache is empty."""
     if cache_is_empty():
         print(f'{program}: compiling the kernels into {cache_directory()} (once after an '
               'install or an upgrade, up to a minute; python -m rps_force_monitor.warm does '
-              'it ahead)', file=stream or sys.stderr, flush=True)
+              'it ahead)', file=sys.stderr, flush=True)
 
 
 def duration(seconds: float) -> str:

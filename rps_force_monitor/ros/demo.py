@@ -67,8 +67,9 @@ def _end_with_parent() -> None:
 
 def _record(args: Any) -> int:
     """Write the simulated machine into the bag ``args.bag``, staged; say how to replay it."""
+    from rosbags.rosbag2 import WriterError
+
     from rps_force_monitor.bag.demo_bag import write_demo_bag
-    from rps_force_monitor.bag.storage import BagError
 
     mechanism = Mechanism.from_params_file(share_directory() / 'config' / 'paper_3rps.yaml')
     try:
@@ -76,7 +77,7 @@ def _record(args: Any) -> int:
             cycles = write_demo_bag(bag.temporary, mechanism, duration=args.duration,
                                     rate=args.rate, storage=args.storage)
             commit_all([bag])
-    except (BagError, OSError) as err:
+    except (WriterError, OSError) as err:
         print(f'ERROR: --bag {str(args.bag)!r}: {err}', file=sys.stderr)
         return 1
     print(f'rps-force-demo: wrote {args.bag} ({args.storage}): {cycles} cycles of the '

@@ -108,6 +108,10 @@ def play_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--subscribers', type=int, default=1, metavar='N',
                         help='the subscribers to wait for on every topic (default 1; 2 for '
                         'the monitor and rps-bag-record --inputs)')
+    parser.add_argument('--namespace', default='/', metavar='NS',
+                        help='publish every topic of the bag inside NS (robot1: /joint_states '
+                             'goes out as /robot1/joint_states), as a monitor run with '
+                             '-r __ns:=/NS listens; /clock stays global (default /)')
     progress = _Progress()
     try:
         with stop_on_signals():
@@ -155,9 +159,13 @@ def _play(args: Any, progress: _Progress) -> int:
         stack.callback(node.destroy_node)
         # Reliable, so that a best-effort subscriber and a reliable one can both listen.
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        by_topic = {c.topic: node.create_publisher(classes[c.id], c.topic, qos)
+        # The bag's topics, made relative and put in the namespace (a valid one, checked).
+        prefix = absolute_namespace(args.namespace).rstrip('/')
+        _topic_names([], prefix or '/')
+        names = {c.topic: f'{prefix}/{c.topic.lstrip("/")}' for c in connections}
+        by_topic = {names[c.topic]: node.create_publisher(classes[c.id], names[c.topic], qos)
                     for c in connections}
-        publishers = {c.id: by_topic[c.topic] for c in connections}
+        publishers = {c.id: by_topic[names[c.topic]] for c in connections}
         clock = node.create_publisher(Clock, '/clock', 10) if args.clock > 0 else None
         _wait_for_subscribers(by_topic, args.wait_for_subscribers, args.subscribers)
 

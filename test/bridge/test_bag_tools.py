@@ -152,6 +152,39 @@ def test_record_takes_a_namespace_without_its_leading_slash(tmp_path):
         np.testing.assert_allclose(message.effort, expected.actuator_forces, rtol=0, atol=1e-9)
 
 
+def test_play_puts_a_root_bag_in_the_monitors_namespace(tmp_path):
+    """A bag of /joint_states and /platform_wrench, played with --namespace into /NS."""
+    params = _params(tmp_path, inertia=False)
+    mechanism = Mechanism.from_params_file(params)
+    namespace = unique_namespace('playns')
+    messages, sent = _session(mechanism, '', 40, seed=6)
+    source = _input_bag(tmp_path / 'in', messages, '')
+    monitor = MonitorProcess(params, namespace)
+    recorder = _start('rps-bag-record', str(tmp_path / 'live'), '--namespace', namespace)
+    try:
+        _wait_for_monitor(namespace)
+        _recording(recorder)
+        play = _run('rps-bag-play', str(source), '--namespace', namespace.lstrip('/'))
+        assert play.returncode == 0, play.stderr
+        assert 'every topic has' in play.stderr and 'playing anyway' not in play.stderr, \
+            play.stderr  # the monitor's subscriptions found in the namespace
+        time.sleep(1.0)
+    finally:
+        out, err = _stop(recorder)
+        code, _, monitor_err = monitor.stop()
+    assert recorder.returncode == 0, err
+    assert code == 0, monitor_err
+    forces = [m for _, m in read_bag(tmp_path / 'live')[f'{namespace}/actuator_forces']]
+    assert len(forces) >= len(sent) // 2
+    for message in forces:
+        lengths, values = sent[stamp_of(message)]
+        expected = mechanism.solve(lengths, values, platform_wrench_frame='base')
+        np.testing.assert_allclose(message.effort, expected.actuator_forces, rtol=0, atol=1e-9)
+    bad = _run('rps-bag-play', str(source), '--namespace', 'not a namespace',
+               '--wait-for-subscribers', '0')
+    assert bad.returncode == 2 and bad.stderr.startswith("ERROR: --namespace '/not a namespace'")
+
+
 @pytest.mark.parametrize('monitor_running', [False, True], ids=['no-monitor', 'unfed-monitor'])
 def test_record_fails_when_none_of_its_topics_had_a_message(tmp_path, monitor_running):
     namespace = unique_namespace('none')
@@ -435,7 +468,7 @@ def test_a_users_discovery_range_is_left_alone(tmp_path, side):
 
 @pytest.mark.parametrize('command, options', [
     ('rps-bag-play', ['--rate', '--topics', '--clock', '--wait-for-subscribers',
-                      '--subscribers']),
+                      '--subscribers', '--namespace']),
     ('rps-bag-record', ['--namespace', '--inputs', '--topics', '--storage', '--duration',
                         '--force'])])
 def test_help(command, options):

@@ -23,8 +23,10 @@ print(json.dumps(sorted({name.split('.')[0] for name in sys.modules
 
 
 def _loaded(*modules: str, blocked: tuple[str, ...] = ()) -> set[str]:
+    # From /: python -c puts the current folder first on sys.path, and from the checkout
+    # that would import the source tree instead of the installed package.
     run = subprocess.run([sys.executable, '-c', PROBE, ','.join(blocked), *modules],
-                         capture_output=True, text=True, timeout=120, check=False)
+                         capture_output=True, text=True, timeout=120, check=False, cwd='/')
     assert run.returncode == 0, run.stderr
     return set(json.loads(run.stdout))
 

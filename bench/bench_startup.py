@@ -255,8 +255,9 @@ def run_command(args: argparse.Namespace, cache: Path, command: list[str]) -> di
     """Time ``command`` from start to exit; note its status, stderr and what it compiled."""
     before = _cache_files(cache)
     start = time.monotonic()
+    # From /: python -c in a checkout would import its source tree, not the installed package.
     done = subprocess.run(command, env=_env(args, cache), stdout=subprocess.DEVNULL,
-                          stderr=subprocess.PIPE, text=True, timeout=args.timeout)
+                          stderr=subprocess.PIPE, text=True, timeout=args.timeout, cwd='/')
     wall = time.monotonic() - start
     return {'wall_s': wall, 'exit_status': done.returncode,
             'kernels_compiled': len(_cache_files(cache) - before),

@@ -92,6 +92,7 @@ def solution_to_json(solution: Solution) -> dict[str, Any]:
     return {
         'pose': {'position': _plain(solution.position),
                  'orientation_xyzw': _plain(solution.orientation_xyzw)},
+        'leg_lengths': _plain(solution.lengths),
         'actuator_forces': {f'limb{k + 1}_prismatic': float(solution.actuator_forces[k]) + 0.0
                             for k in range(3)},
         'reactions': reactions,

@@ -200,6 +200,10 @@ def test_pose_command_solves_the_pose_asked_or_names_why_not(paper, paper_params
         out = json.loads(run.stdout)
         _check_pose(paper.config, out['pose']['position'], out['pose']['orientation_xyzw'], z,
                     azimuth, tilt)
+        _, _, spheres, base, _ = _independent_pose(paper.config, z, math.radians(azimuth),
+                                                   math.radians(tilt))
+        np.testing.assert_allclose(out['leg_lengths'], np.linalg.norm(spheres - base, axis=1),
+                                   rtol=0, atol=1e-12)
         assert out['residual'] < 1e-9, case
         reactions = out['reactions']
         limbs = range(1, 4)

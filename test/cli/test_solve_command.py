@@ -71,6 +71,7 @@ def test_params_file_defaults_to_the_installed_configuration(paper):
         expected.tolist(), abs=1e-12)
     assert json.loads(run.stdout)['pose']['position'] == pytest.approx(
         paper.solve((0.364, 0.37, 0.36)).position.tolist(), abs=1e-12)
+    assert json.loads(run.stdout)['leg_lengths'] == [0.364, 0.37, 0.36]  # as given
 
 
 def test_help_names_the_options_and_the_default():

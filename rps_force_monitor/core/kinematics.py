@@ -420,6 +420,7 @@ def fk_error(geometry: Geometry, lengths: ArrayLike, status: FkStatus) -> Forwar
             f'leg lengths ({shown}) m: forward kinematics converged to an assembly mode other '
             'than the home one (platform above the base, facing up)')
     return UnreachableLengthsError(
-        f'leg lengths ({shown}) m are not reachable: the platform triangle does not close '
-        f'within {geometry.config.fk_tolerance:g} m after '
-        f'{geometry.config.fk_max_iterations} Newton iterations')
+        f'leg lengths ({shown}) m are not reachable: forward kinematics finds no pose of the '
+        "home assembly mode with them (Newton's method does not close the platform triangle "
+        f'to {geometry.config.fk_tolerance:g} m within {geometry.config.fk_max_iterations} '
+        'iterations from the last pose or the home guess)')

@@ -120,19 +120,24 @@ def _leftovers(folder: Path) -> list[str]:
 # --- rps-bag-record -------------------------------------------------------------------
 
 
-def test_record_takes_a_namespace_without_its_leading_slash(tmp_path):
+def _played_into_a_monitor(tmp_path, namespace: str, bag_namespace: str, record_as: str,
+                           *play_args: str, seed: int):
+    """
+    Play a session bag (its topics in ``bag_namespace``) into a monitor in ``namespace``.
+
+    ``rps-bag-record --namespace record_as`` records the monitor's outputs meanwhile.
+    Returns the mechanism, what was sent by stamp, the play's run and the recorded bag.
+    """
     params = _params(tmp_path, inertia=False)
     mechanism = Mechanism.from_params_file(params)
-    namespace = unique_namespace('relns')
-    messages, sent = _session(mechanism, namespace, 40, seed=4)
-    source = _input_bag(tmp_path / 'in', messages, namespace)
+    messages, sent = _session(mechanism, bag_namespace, 40, seed=seed)
+    source = _input_bag(tmp_path / 'in', messages, bag_namespace)
     monitor = MonitorProcess(params, namespace)
-    recorder = _start('rps-bag-record', str(tmp_path / 'live'),
-                      '--namespace', namespace.lstrip('/'))
+    recorder = _start('rps-bag-record', str(tmp_path / 'live'), '--namespace', record_as)
     try:
         _wait_for_monitor(namespace)
         _recording(recorder)
-        play = _run('rps-bag-play', str(source))
+        play = _run('rps-bag-play', str(source), *play_args)
         assert play.returncode == 0, play.stderr
         time.sleep(1.0)
     finally:
@@ -140,10 +145,11 @@ def test_record_takes_a_namespace_without_its_leading_slash(tmp_path):
         code, _, monitor_err = monitor.stop()
     assert recorder.returncode == 0, err
     assert code == 0, monitor_err
-    recorded = read_bag(tmp_path / 'live')
-    for topic in OUTPUTS:
-        assert recorded.get(f'{namespace}/{topic}'), (topic, sorted(recorded))
-    forces = [m for _, m in recorded[f'{namespace}/actuator_forces']]
+    return mechanism, sent, play, read_bag(tmp_path / 'live')
+
+
+def _check_forces(mechanism, sent, forces) -> None:
+    """Most cycles came back, each with the API's actuator forces for what was sent."""
     assert len(forces) >= len(sent) // 2
     for message in forces:
         lengths, values = sent[stamp_of(message)]
@@ -152,35 +158,24 @@ def test_record_takes_a_namespace_without_its_leading_slash(tmp_path):
         np.testing.assert_allclose(message.effort, expected.actuator_forces, rtol=0, atol=1e-9)
 
 
+def test_record_takes_a_namespace_without_its_leading_slash(tmp_path):
+    namespace = unique_namespace('relns')
+    mechanism, sent, _, recorded = _played_into_a_monitor(
+        tmp_path, namespace, namespace, namespace.lstrip('/'), seed=4)
+    for topic in OUTPUTS:
+        assert recorded.get(f'{namespace}/{topic}'), (topic, sorted(recorded))
+    _check_forces(mechanism, sent, [m for _, m in recorded[f'{namespace}/actuator_forces']])
+
+
 def test_play_puts_a_root_bag_in_the_monitors_namespace(tmp_path):
     """A bag of /joint_states and /platform_wrench, played with --namespace into /NS."""
-    params = _params(tmp_path, inertia=False)
-    mechanism = Mechanism.from_params_file(params)
     namespace = unique_namespace('playns')
-    messages, sent = _session(mechanism, '', 40, seed=6)
-    source = _input_bag(tmp_path / 'in', messages, '')
-    monitor = MonitorProcess(params, namespace)
-    recorder = _start('rps-bag-record', str(tmp_path / 'live'), '--namespace', namespace)
-    try:
-        _wait_for_monitor(namespace)
-        _recording(recorder)
-        play = _run('rps-bag-play', str(source), '--namespace', namespace.lstrip('/'))
-        assert play.returncode == 0, play.stderr
-        assert 'every topic has' in play.stderr and 'playing anyway' not in play.stderr, \
-            play.stderr  # the monitor's subscriptions found in the namespace
-        time.sleep(1.0)
-    finally:
-        out, err = _stop(recorder)
-        code, _, monitor_err = monitor.stop()
-    assert recorder.returncode == 0, err
-    assert code == 0, monitor_err
-    forces = [m for _, m in read_bag(tmp_path / 'live')[f'{namespace}/actuator_forces']]
-    assert len(forces) >= len(sent) // 2
-    for message in forces:
-        lengths, values = sent[stamp_of(message)]
-        expected = mechanism.solve(lengths, values, platform_wrench_frame='base')
-        np.testing.assert_allclose(message.effort, expected.actuator_forces, rtol=0, atol=1e-9)
-    bad = _run('rps-bag-play', str(source), '--namespace', 'not a namespace',
+    mechanism, sent, play, recorded = _played_into_a_monitor(
+        tmp_path, namespace, '', namespace, '--namespace', namespace.lstrip('/'), seed=6)
+    # The monitor's subscriptions were found in the namespace before the play began.
+    assert 'every topic has' in play.stderr and 'playing anyway' not in play.stderr, play.stderr
+    _check_forces(mechanism, sent, [m for _, m in recorded[f'{namespace}/actuator_forces']])
+    bad = _run('rps-bag-play', str(tmp_path / 'in'), '--namespace', 'not a namespace',
                '--wait-for-subscribers', '0')
     assert bad.returncode == 2 and bad.stderr.startswith("ERROR: --namespace '/not a namespace'")
 

@@ -16,14 +16,14 @@ from rps_force_monitor.analysis import load_map
 from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.monitoring import cycle, frames, rainflow
-from rps_force_monitor.params.share import share_directory
+from rps_force_monitor.params.share import paper_params_file
 
 __all__ = ['main', 'warm_up']
 
 
 def warm_up() -> float:
     """Compile (or load) every kernel of every command; return the seconds it took."""
-    mechanism = Mechanism.from_params_file(share_directory() / 'config' / 'paper_3rps.yaml')
+    mechanism = Mechanism.from_params_file(paper_params_file())
     return (cycle.warm_up(mechanism) + frames.warm_up(mechanism.geometry)
             + rainflow.warm_up() + load_map.warm_up())
 

@@ -48,6 +48,7 @@ def write_demo_bag(path: Path, mechanism: Mechanism, *, duration: float, rate: f
     types = store.types
     joint_type, wrench_type = 'sensor_msgs/msg/JointState', 'geometry_msgs/msg/WrenchStamped'
     header, vector = types['std_msgs/msg/Header'], types['geometry_msgs/msg/Vector3']
+    time_type, wrench_of = types['builtin_interfaces/msg/Time'], types['geometry_msgs/msg/Wrench']
     period_ns = round(1e9 / rate)
     times = np.arange(int(duration * rate)) * (period_ns * 1e-9)
     lengths = mechanism.inverse_kinematics(*motion(times)).lengths
@@ -57,16 +58,15 @@ def write_demo_bag(path: Path, mechanism: Mechanism, *, duration: float, rate: f
         wrenches = writer.add_connection('/platform_wrench', wrench_type, typestore=store)
         for tick, (t, row) in enumerate(zip(times.tolist(), lengths)):
             stamp = START_NS + tick * period_ns
+            ahead = stamp - 100_000  # the wrench's stamp and log time
             f = process_force(t).tolist()
             wrench = types[wrench_type](
-                header=header(stamp=time_of(types['builtin_interfaces/msg/Time'], stamp - 100_000),
-                              frame_id='base'),
-                wrench=types['geometry_msgs/msg/Wrench'](force=vector(x=f[0], y=f[1], z=f[2]),
-                                                         torque=vector(x=f[3], y=f[4], z=f[5])))
-            writer.write(wrenches, stamp - 100_000, store.serialize_cdr(wrench, wrench_type))
+                header=header(stamp=time_of(time_type, ahead), frame_id='base'),
+                wrench=wrench_of(force=vector(x=f[0], y=f[1], z=f[2]),
+                                 torque=vector(x=f[3], y=f[4], z=f[5])))
+            writer.write(wrenches, ahead, store.serialize_cdr(wrench, wrench_type))
             state = types[joint_type](
-                header=header(stamp=time_of(types['builtin_interfaces/msg/Time'], stamp),
-                              frame_id=''),
+                header=header(stamp=time_of(time_type, stamp), frame_id=''),
                 name=ACTUATED, position=np.array(row, dtype=np.float64),
                 velocity=np.zeros(0), effort=np.zeros(0))
             writer.write(joints, stamp, store.serialize_cdr(state, joint_type))

@@ -63,7 +63,7 @@ from rps_force_monitor.monitoring.messages import (
 from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TfWire
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
-from rps_force_monitor.params.share import share_directory
+from rps_force_monitor.params.share import paper_params_file
 from rps_force_monitor.params.tables import NODE_NAME
 
 __all__ = ['ReplaySummary', 'fatigue_lines', 'main', 'replay', 'write_fatigue_csv']
@@ -694,7 +694,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main(argv: Sequence[str] | None) -> int:
     try:
         args = _parser().parse_args(argv)
-        params_file = args.params_file or share_directory() / 'config' / 'paper_3rps.yaml'
+        params_file = args.params_file or paper_params_file()
         params = read_params_file(params_file)
         _check_outputs(args, params_file)
         if not args.quiet:

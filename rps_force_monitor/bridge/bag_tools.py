@@ -160,8 +160,9 @@ def _play(args: Any, progress: _Progress) -> int:
         # Reliable, so that a best-effort subscriber and a reliable one can both listen.
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         # The bag's topics, made relative and put in the namespace (a valid one, checked).
-        prefix = absolute_namespace(args.namespace).rstrip('/')
-        _topic_names([], prefix or '/')
+        namespace = absolute_namespace(args.namespace)
+        _check_namespace(namespace)
+        prefix = namespace.rstrip('/')
         names = {c.topic: f'{prefix}/{c.topic.lstrip("/")}' for c in connections}
         by_topic = {names[c.topic]: node.create_publisher(classes[c.id], names[c.topic], qos)
                     for c in connections}
@@ -385,17 +386,24 @@ def _record(args: Any, stop: _StopRequest) -> int:
     return 0
 
 
-def _topic_names(topics: Sequence[str], namespace: str) -> list[str]:
-    """Return topic names made full in the namespace; UsageError on an invalid one."""
-    from rclpy.exceptions import InvalidNamespaceException, InvalidTopicNameException
-    from rclpy.expand_topic_name import expand_topic_name
-    from rclpy.validate_full_topic_name import validate_full_topic_name
+def _check_namespace(namespace: str) -> None:
+    """Raise UsageError, naming --namespace, unless ``namespace`` is a valid absolute one."""
+    from rclpy.exceptions import InvalidNamespaceException
     from rclpy.validate_namespace import validate_namespace
 
     try:
         validate_namespace(namespace)
     except InvalidNamespaceException as err:
         raise UsageError(f'--namespace {namespace!r}: {_reason(err)}') from err
+
+
+def _topic_names(topics: Sequence[str], namespace: str) -> list[str]:
+    """Return topic names made full in the namespace; UsageError on an invalid one."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+
+    _check_namespace(namespace)
     names = []
     for topic in topics:
         try:

@@ -21,7 +21,7 @@ from rps_force_monitor.cli.outputs import (
 from rps_force_monitor.cli.progress import announce_compiling, duration
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
-from rps_force_monitor.params.share import share_directory
+from rps_force_monitor.params.share import paper_params_file
 
 __all__ = ['MAX_POSES', 'main']
 
@@ -210,7 +210,7 @@ def _run(args: Any) -> int:
         raise UsageError(f'--wrench-box {" ".join(args.wrench_box)}: half-widths must not be '
                          'negative')
     centre = np.array([_number('--wrench-centre', x) for x in args.wrench_centre])
-    params_file: Path = args.params_file or share_directory() / 'config' / 'paper_3rps.yaml'
+    params_file: Path = args.params_file or paper_params_file()
     for option, path, suffix in (('--output', args.output, '.npz'),
                                  ('--plot', args.plot, '.png')):
         if path is not None:

@@ -15,7 +15,7 @@ from rps_force_monitor.core.loads import BODY_NAMES
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.errors import ConfigError, InputError, RpsForceMonitorError
-from rps_force_monitor.params.share import share_directory
+from rps_force_monitor.params.share import paper_params_file
 
 __all__ = ['main', 'solution_to_json']
 
@@ -141,8 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         bodies = _body_wrenches(args.body_wrench)
         if args.digits < 0 or args.digits > 12:
             raise UsageError(f'--digits {args.digits}: expected 0 to 12')
-        mechanism = Mechanism.from_params_file(
-            args.params_file or share_directory() / 'config' / 'paper_3rps.yaml')
+        mechanism = Mechanism.from_params_file(args.params_file or paper_params_file())
         announce_compiling('rps-force-solve')
         if args.pose is not None:
             if not all(math.isfinite(x) for x in args.pose):

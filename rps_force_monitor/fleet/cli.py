@@ -37,7 +37,7 @@ from rps_force_monitor.fleet.task import BagTask, FleetOptions
 from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS, SnCurve
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
-from rps_force_monitor.params.share import share_directory
+from rps_force_monitor.params.share import paper_params_file
 
 __all__ = ['main', 'plan']
 
@@ -191,7 +191,7 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def _options(args: Any, curves: dict[str, SnCurve]) -> tuple[FleetOptions, MonitorConfig]:
-    params_file = args.params_file or share_directory() / 'config' / 'paper_3rps.yaml'
+    params_file = args.params_file or paper_params_file()
     params = read_params_file(params_file)
     MechanismConfig.from_params(params)  # bad parameters: one error now, not one per bag
     monitor = MonitorConfig.from_params(params)

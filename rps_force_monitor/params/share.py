@@ -20,3 +20,8 @@ def share_directory() -> Path:
         return Path(get_package_share_directory(NODE_NAME))
     except (ImportError, LookupError, OSError, ValueError):
         return Path(sys.prefix) / 'share' / NODE_NAME
+
+
+def paper_params_file() -> Path:
+    """Return the installed ``config/paper_3rps.yaml``, the paper's mechanism: the default."""
+    return share_directory() / 'config' / 'paper_3rps.yaml'

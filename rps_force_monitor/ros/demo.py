@@ -30,7 +30,7 @@ from rps_force_monitor.cli.outputs import check_output, commit_all, StagedOutput
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.monitoring.cycle import warm_up
 from rps_force_monitor.monitoring.messages import REACTION_TOPICS, stamp_ns, time_of
-from rps_force_monitor.params.share import share_directory
+from rps_force_monitor.params.share import paper_params_file
 
 __all__ = ['main']
 
@@ -71,7 +71,7 @@ def _record(args: Any) -> int:
 
     from rps_force_monitor.bag.demo_bag import write_demo_bag
 
-    mechanism = Mechanism.from_params_file(share_directory() / 'config' / 'paper_3rps.yaml')
+    mechanism = Mechanism.from_params_file(paper_params_file())
     try:
         with StagedOutput(args.bag) as bag:
             cycles = write_demo_bag(bag.temporary, mechanism, duration=args.duration,
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
 
-    config = share_directory() / 'config' / 'paper_3rps.yaml'
+    config = paper_params_file()
     mechanism = Mechanism.from_params_file(config)
     # Compile the kernels into their cache now (the first run after an install takes tens
     # of seconds), so that the monitor starts from the cache within the wait below.

@@ -58,7 +58,7 @@ from rps_force_monitor.monitoring.messages import (
 from rps_force_monitor.monitoring.node_cycle import run_node_cycle
 from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TemplateError, TfWire
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
-from rps_force_monitor.params.share import share_directory
+from rps_force_monitor.params.share import paper_params_file
 from rps_force_monitor.params.tables import (
     MECHANISM_PARAMETERS, MONITOR_PARAMETERS, NODE_NAME, ParameterSpec, sensor_frame_parameters)
 from rps_force_monitor.params.validation import coerce
@@ -871,8 +871,7 @@ def main(args: list[str] | None = None) -> int:
         hint = ''
         if isinstance(refused, MissingParameterError) and not arguments.params_files:
             hint = (' (none from a parameters file: give one with --ros-args --params-file '
-                    f'FILE; {share_directory() / "config" / "paper_3rps.yaml"} is the '
-                    "paper's mechanism)")
+                    f"FILE; {paper_params_file()} is the paper's mechanism)")
         print(f'ERROR: {refused}{hint}', file=sys.stderr)
         rclpy.try_shutdown()
         return 1

@@ -46,6 +46,8 @@ class Refusal(enum.Enum):
     OTHER_ASSEMBLY_MODE = 'other_assembly_mode'
     SINGULAR = 'singular'
     BEYOND_STROKE = 'beyond_stroke'
+    NO_EFFORT = 'no_effort'
+    UNOBSERVABLE = 'unobservable'
 
 
 class WrenchProblem(enum.Enum):
@@ -70,6 +72,7 @@ class JointStateInput(NamedTuple):
     names: Sequence[str]
     positions: Sequence[float]
     velocities: Sequence[float] = ()
+    efforts: Sequence[float] = ()
 
 
 class WrenchInput(NamedTuple):
@@ -91,7 +94,7 @@ class Prepared:
     velocities: tuple[float, float, float] | None
     platform_wrench: tuple[float, ...] | None
     platform_wrench_frame: str
-    leg_rates: tuple[float, float, float] | None = None  # with inertia_enabled
+    leg_rates: tuple[float, float, float] | None = None  # with rates_estimated
     leg_accelerations: tuple[float, float, float] | None = None
 
 
@@ -197,6 +200,7 @@ class MonitorCycle:
         self._verdict = np.zeros((1, 3), dtype=np.int64)
         self._out = np.zeros((1, inputs.OUT_FLOATS))
         self._row, self._loads = np.zeros(ROW), np.zeros(live.LOADS)
+        self._last_out = self._out[0]
         # The events of on_cycle: the wrenches held since the last joint_states, then it.
         self._held_events = np.zeros((0, 3), dtype=np.int64)
         self._grow(8)
@@ -240,7 +244,35 @@ class MonitorCycle:
             if bias_frame in self._frame_names else -1,
             # At most 2**62 ns (146 years): stamp - timeout stays within int64.
             timeout_ns=min(int(round(config.wrench_timeout * 1e9)), 2**62),
-            wrench_required=config.platform_wrench_required, inertia=config.inertia_enabled)
+            wrench_required=config.platform_wrench_required and not self.efforts_source,
+            inertia=self.rates_estimated)
+
+    @property
+    def efforts_source(self) -> bool:
+        """Return whether the cycle's wrench comes from the efforts (``wrench_source``)."""
+        return self.config.wrench_source == 'efforts'
+
+    @property
+    def rates_estimated(self) -> bool:
+        """
+        Return whether the input step gives leg rates and accelerations.
+
+        For the inertia terms, and for the efforts' friction and residual (the estimate,
+        or the cross-check of the sensor).
+        """
+        c = self.config
+        return c.inertia_enabled or self.efforts_source or c.consistency_threshold > 0.0
+
+    @property
+    def picked(self) -> list[int]:
+        """Return where the actuator joints were in the last joint_states that had them."""
+        return self._picked
+
+    @property
+    def last_leg_rates(self) -> tuple[float, float, float]:
+        """Return the leg rates the input step gave the last prepared cycle (m/s)."""
+        rates = self._last_out[9:12].tolist()
+        return rates[0], rates[1], rates[2]
 
     def reset(self) -> None:
         """Forget the held wrench, the last stamp, the filter, the warm start and the rates."""
@@ -371,6 +403,7 @@ class MonitorCycle:
             self.mechanism.reset()  # time went backwards: no warm start from the future
         result = int(verdict[0, 0])
         if result == inputs.PREPARED:
+            self._last_out = out[0]
             o = out[0].tolist()
             v = values[0].tolist()
             frame = int(verdict[0, 1])
@@ -379,7 +412,7 @@ class MonitorCycle:
                             None if frame == inputs.FRAME_NONE else tuple(o[3:9]),
                             _SOLVER_FRAMES[frame],
                             *(((o[9], o[10], o[11]), (o[12], o[13], o[14]))
-                              if self.config.inertia_enabled else (None, None)))
+                              if self.rates_estimated else (None, None)))
         return self._refused(result, stamp, detail, measured, values[0])
 
     def _refused(self, result: int, stamp: int, detail: str, measured: bool,
@@ -398,12 +431,13 @@ class MonitorCycle:
 
     def solve(self, prepared: Prepared) -> Outcome:
         """Solve one prepared cycle with the warm-started single-sample path."""
+        moving = self.config.inertia_enabled  # rates estimated for the efforts alone stay out
         return _outcome(prepared.stamp_ns, prepared.positions, prepared.velocities,
                         lambda: self.mechanism.solve(
                             prepared.lengths, prepared.platform_wrench,
                             platform_wrench_frame=prepared.platform_wrench_frame,
-                            leg_rates=prepared.leg_rates,
-                            leg_accelerations=prepared.leg_accelerations))
+                            leg_rates=prepared.leg_rates if moving else None,
+                            leg_accelerations=prepared.leg_accelerations if moving else None))
 
     def on_joint_state(self, message: JointStateInput) -> Outcome:
         """
@@ -518,6 +552,7 @@ class MonitorCycle:
             *joints, *rates, state.settings, state.frames, state.state, state.memory, verdicts,
             self._held_outs, g, solve_inputs, warm, count, _SOLVER_FRAME_INDEX,
             self.config.inertia_enabled, self._row, self._loads, *extra)
+        self._last_out = self._held_outs[taken]
         for k, (index, wrench_code, reading) in enumerate(given):
             problems[index] = self._taken(wrench_code, reading, int(verdicts[k, 0]))
         if verdicts[taken, 2]:

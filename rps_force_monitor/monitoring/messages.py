@@ -83,7 +83,8 @@ def joint_state_input(msg: Any) -> JointStateInput:
     """Read a sensor_msgs/JointState."""
     # The message's own sequences, not copies: the cycle only reads them, before the
     # message goes.
-    return JointStateInput(stamp_ns(msg.header.stamp), msg.name, msg.position, msg.velocity)
+    return JointStateInput(stamp_ns(msg.header.stamp), msg.name, msg.position, msg.velocity,
+                           msg.effort)
 
 
 def wrench_input(msg: Any) -> WrenchInput:

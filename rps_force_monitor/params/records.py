@@ -21,6 +21,14 @@ LIMB_ANGLE_TOLERANCE = 1e-9
 # A sensor frame's rotation must be a unit quaternion: six digits of a typed quaternion
 # (a value read off a CAD tool, say) are enough, a sloppier one is a mistake to report.
 QUATERNION_NORM_TOLERANCE = 1e-6
+# The choices of the effort-based estimate's string parameters.
+WRENCH_SOURCES = ('sensor', 'efforts')
+EFFORT_MODELS = ('tool_force', 'heave_tilt')
+
+
+def per_actuator(values: tuple[float, ...]) -> tuple[float, float, float]:
+    """Return a one-or-three-values parameter as three values, actuator by actuator."""
+    return (values[0],) * 3 if len(values) == 1 else (values[0], values[1], values[2])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,6 +178,19 @@ class MonitorConfig:
     publish_tf: bool = True
     tf_period: float = 0.0
     autostart: bool = True
+    wrench_source: str = 'sensor'
+    effort_model: str = 'tool_force'
+    tool_point: tuple[float, float, float] = (0.0, 0.0, 0.1)
+    actuator_friction_coulomb: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    actuator_friction_viscous: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction_velocity_deadband: float = 0.001
+    actuator_effort_offsets: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    observer_gain: float = 50.0
+    estimate_condition_limit: float = 100.0
+    contact_threshold: tuple[float, ...] = (20.0,)
+    contact_release: tuple[float, ...] = (10.0,)
+    consistency_threshold: float = 0.0
+    consistency_duration: float = 0.5
     sensor_frames: Mapping[str, SensorFrame] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -190,6 +211,16 @@ class MonitorConfig:
             raise ConfigError(f"parameter 'wrench_bias' = {list(self.wrench_bias)}: "
                               "'wrench_bias_frame' must name the frame of the readings it "
                               'applies to')
+        for key, choices in (('wrench_source', WRENCH_SOURCES), ('effort_model', EFFORT_MODELS)):
+            if getattr(self, key) not in choices:
+                raise ConfigError(f'parameter {key!r} = {getattr(self, key)!r}: expected one of '
+                                  f'{", ".join(choices)}')
+        threshold, release = per_actuator(self.contact_threshold), per_actuator(
+            self.contact_release)
+        if any(r > t for r, t in zip(release, threshold)):
+            raise ConfigError(f"parameter 'contact_release' = {list(self.contact_release)}: "
+                              f"must not exceed 'contact_threshold' = "
+                              f'{list(self.contact_threshold)}')
         for name in self.sensor_frame_names:
             if name in (self.platform_frame, self.base_frame, ''):
                 raise ConfigError(f"parameter 'sensor_frame_names': {name!r} is built in and "

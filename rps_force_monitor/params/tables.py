@@ -206,6 +206,54 @@ MONITOR_PARAMETERS: dict[str, ParameterSpec] = {
         ParameterSpec('tf_period', 'double', 0.0,
                       'Seconds between two /tf messages, by the cycle stamps; 0: every cycle.',
                       minimum=0.0, maximum=3600.0, read_only=False),
+        ParameterSpec('wrench_source', 'string', 'sensor',
+                      "The cycle's platform wrench: 'sensor' (platform_wrench) or 'efforts' "
+                      "(estimated from the actuators' joint_states efforts, effort_model)."),
+        ParameterSpec('effort_model', 'string', 'tool_force',
+                      "Contact model of the estimate from the efforts: 'tool_force' (a force at "
+                      "tool_point) or 'heave_tilt' (a force along the platform normal and the "
+                      'two tilting moments, at c).', read_only=False),
+        ParameterSpec('tool_point', 'double_array', [0.0, 0.0, 0.1],
+                      'Point of the tool_force model, platform frame (m); a point in the '
+                      "platform's plane cannot show horizontal forces at the home pose.",
+                      lengths=(3,), read_only=False),
+        ParameterSpec('actuator_friction_coulomb', 'double_array', [0.0, 0.0, 0.0],
+                      'Coulomb friction of each drive (N), subtracted from its effort with '
+                      'the sign of its rate (smooth through friction_velocity_deadband).',
+                      minimum=0.0, lengths=(3,), read_only=False),
+        ParameterSpec('actuator_friction_viscous', 'double_array', [0.0, 0.0, 0.0],
+                      'Viscous friction of each drive (N s/m).', minimum=0.0, lengths=(3,),
+                      read_only=False),
+        ParameterSpec('friction_velocity_deadband', 'double', 0.001,
+                      'Leg rate below which the Coulomb friction grows linearly from 0 (m/s); '
+                      '0: the sign itself.', minimum=0.0, maximum=1.0, read_only=False),
+        ParameterSpec('actuator_effort_offsets', 'double_array', [0.0, 0.0, 0.0],
+                      'Offset of each effort reading (N), subtracted first.', lengths=(3,),
+                      read_only=False),
+        ParameterSpec('observer_gain', 'double', 50.0,
+                      'Gain K of the momentum observer of the effort residual (1/s): it follows '
+                      'with time constant 1/K; 0: the direct form with the estimated '
+                      'accelerations.', minimum=0.0, maximum=1e5, read_only=False),
+        ParameterSpec('estimate_condition_limit', 'double', 100.0,
+                      'The effort estimate is refused as unobservable above this condition '
+                      'number of its 3 x 3 system.', minimum=1.0, exclusive_minimum=True,
+                      read_only=False),
+        ParameterSpec('contact_threshold', 'double_array', [20.0],
+                      'contact turns true when an effort residual exceeds this (N): one value '
+                      'or one per actuator.', minimum=0.0, exclusive_minimum=True,
+                      lengths=(1, 3), read_only=False),
+        ParameterSpec('contact_release', 'double_array', [10.0],
+                      'contact turns false again when every residual is below this (N), at most '
+                      'contact_threshold: one value or one per actuator.', minimum=0.0,
+                      lengths=(1, 3), read_only=False),
+        ParameterSpec('consistency_threshold', 'double', 0.0,
+                      'With wrench_source sensor and efforts in joint_states: /diagnostics '
+                      'warns when an effort differs from the forces the sensor wrench needs by '
+                      'more than this (N) for consistency_duration; 0: no check.',
+                      minimum=0.0, read_only=False),
+        ParameterSpec('consistency_duration', 'double', 0.5,
+                      'Seconds the sensor and the efforts must disagree before the warning.',
+                      minimum=0.0, read_only=False),
         ParameterSpec('autostart', 'bool', True,
                       'Configure and activate the (lifecycle) node at start-up; false: wait '
                       'in the unconfigured state for lifecycle transitions.'),

@@ -8,6 +8,7 @@ differences, and Pinocchio's inverse dynamics of the same closed chain.
 
 from __future__ import annotations
 
+from closed_chain import ClosedChain
 import numpy as np
 import pytest
 from rps_force_monitor.core.kinematics import forward_kinematics_single
@@ -164,90 +165,10 @@ def test_single_and_batch_agree_with_motion(dynamic):
 
 def test_inverse_dynamics_agrees_with_pinocchio(dynamic):
     """Pinocchio: limb 1 carries the platform, limbs 2 and 3 close the loops at their S joints."""
-    pin = pytest.importorskip('pinocchio')
-    cfg, geometry = dynamic.config, dynamic.geometry
-    model = pin.Model()
-    model.gravity.linear = np.asarray(cfg.gravity)
-    theta = np.radians(cfg.limb_angles_deg)
-    z = np.array([0.0, 0.0, 1.0])
-    p_joints, top_frames = [], []
-    for k in range(3):
-        n = np.array([np.cos(theta[k]), np.sin(theta[k]), 0.0])
-        u = np.array([np.sin(theta[k]), -np.cos(theta[k]), 0.0])
-        # R about u at A_i; at q = psi the frame's axes are the leg frame (u, v, w).
-        placement = pin.SE3(np.stack((u, -z, n), axis=1), cfg.base_radius * n)
-        r_joint = model.addJoint(0, pin.JointModelRX(), placement, f'limb{k + 1}_revolute')
-        model.appendBodyToJoint(r_joint, pin.Inertia(
-            cfg.link_s_mass[k], np.asarray(cfg.link_s_mass_centre[k]),
-            np.array(inertia_matrix(cfg.link_s_inertia[k]))), pin.SE3.Identity())
-        p_joint = model.addJoint(r_joint, pin.JointModelPZ(), pin.SE3.Identity(),
-                                 f'limb{k + 1}_prismatic')
-        model.appendBodyToJoint(p_joint, pin.Inertia(
-            cfg.link_t_mass[k], np.asarray(cfg.link_t_mass_centre[k]),
-            np.array(inertia_matrix(cfg.link_t_inertia[k]))), pin.SE3.Identity())
-        p_joints.append(p_joint)
-        top_frames.append(model.addFrame(pin.Frame(f'limb{k + 1}_top', p_joint, 0,
-                                                   pin.SE3.Identity(), pin.FrameType.OP_FRAME)))
-    s_joint = model.addJoint(p_joints[0], pin.JointModelSpherical(), pin.SE3.Identity(),
-                             'limb1_spherical')
-    # The spherical joint's frame turns with the platform; c is at -p_1 from a_1.
-    p1 = geometry.platform_points[0]
-    model.appendBodyToJoint(s_joint, pin.Inertia(
-        cfg.platform_mass, -p1 + np.asarray(cfg.platform_mass_centre),
-        np.array(inertia_matrix(cfg.platform_inertia))), pin.SE3.Identity())
-    corners = [model.addFrame(pin.Frame(f'platform_p{k + 1}', s_joint, 0,
-                                        pin.SE3(np.eye(3), geometry.platform_points[k] - p1),
-                                        pin.FrameType.OP_FRAME)) for k in (1, 2)]
-    data = model.createData()
-
+    chain = ClosedChain(dynamic)
     for t in np.linspace(0.2, 2.2, 6):
         lengths, rates, accels = _trajectory(t)
-        state = forward_kinematics_single(geometry, lengths)
-        motion = motion_of(geometry, state, rates.tolist(), accels.tolist())
-        platform = Rotation.from_quat(state.orientation_xyzw()).as_matrix()
-        leg1 = _leg_frame(geometry, state, 0)
-        relative = leg1.T @ platform
-        omega_rel = np.array(motion.platform_angular_velocity) - motion.leg_angle_rates[0] * \
-            geometry.revolute_axis[0]
-        alpha_rel = np.array(motion.platform_angular_acceleration) - \
-            motion.leg_angle_accelerations[0] * geometry.revolute_axis[0]
-        omega_p = np.array(motion.platform_angular_velocity)
-        q = np.zeros(model.nq)
-        v = np.zeros(model.nv)
-        a = np.zeros(model.nv)
-        for k in range(3):
-            iq, iv = model.idx_qs[p_joints[k] - 1], model.idx_vs[p_joints[k] - 1]
-            q[iq], v[iv], a[iv] = state.leg_angles[k], motion.leg_angle_rates[k], \
-                motion.leg_angle_accelerations[k]
-            iq, iv = model.idx_qs[p_joints[k]], model.idx_vs[p_joints[k]]
-            q[iq], v[iv], a[iv] = lengths[k], rates[k], accels[k]
-        iq, iv = model.idx_qs[s_joint], model.idx_vs[s_joint]
-        q[iq:iq + 4] = Rotation.from_matrix(relative).as_quat()
-        # Spherical joint: velocity and acceleration in the child (platform) axes.
-        v[iv:iv + 3] = platform.T @ omega_rel
-        a[iv:iv + 3] = platform.T @ (alpha_rel - np.cross(omega_p, omega_rel))
-        tau = pin.rnea(model, data, q, v, a)
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        rows = []
-        for corner, top in zip(corners, top_frames[1:]):
-            rows.append(pin.getFrameJacobian(model, data, corner, pin.LOCAL_WORLD_ALIGNED)[:3]
-                        - pin.getFrameJacobian(model, data, top, pin.LOCAL_WORLD_ALIGNED)[:3])
-            np.testing.assert_allclose(data.oMf[corner].translation,
-                                       data.oMf[top].translation, atol=1e-10)  # closed
-        constraint = np.vstack(rows)
-        np.testing.assert_allclose(constraint @ v, 0.0, atol=1e-10)
-        actuated = np.zeros((model.nv, 3))
-        for k in range(3):
-            actuated[model.idx_vs[p_joints[k]], k] = 1.0
-        # tau = S f_actuators + J_c^T lambda: nine equations, nine unknowns.
-        unknowns = np.linalg.solve(np.hstack((actuated, constraint.T)), tau)
-        expected = unknowns[:3]
+        expected = chain.actuator_forces(lengths, rates, accels)
         solution = dynamic.solve(lengths, leg_rates=rates, leg_accelerations=accels)
         np.testing.assert_allclose(solution.actuator_forces, expected, rtol=1e-6,
                                    atol=1e-6 * np.abs(expected).max())
-
-
-def _leg_frame(geometry, state, k):
-    u = geometry.revolute_axis[k]
-    return np.stack((u, np.array(state.leg_normal[k]), np.array(state.leg_axis[k])), axis=1)

@@ -1,0 +1,274 @@
+"""
+Force monitoring from the actuators' efforts: the residual, the estimate, contact, cross-check.
+
+ROS-free, the state the core's pure functions leave to their caller (docs/method.md,
+section 9; docs/interfaces.md for the parameters and outputs):
+
+- :class:`EffortMonitor` turns a prepared cycle (lengths, leg rates and accelerations
+  from the input step) and the actuators' efforts into the residual r = G W of the
+  drives (direct or observed), the estimated platform wrench of ``effort_model`` and a
+  solved cycle under it (``wrench_source: efforts``), or into the residual against the
+  sensor's own solve (``wrench_source: sensor``, the cross-check).
+- :class:`ContactDetector`: ``contact`` with hysteresis, each contact's onset, peak and
+  end.
+- :class:`ConsistencyCheck`: the sensor and the drives disagreeing for long enough.
+
+The live node and the replay hold one of each per monitor and feed them the same
+messages in the same order, so that live and offline give the same numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from rps_force_monitor.core.kinematics import WARM
+from rps_force_monitor.core.leg_dynamics import (
+    friction_force, leg_terms, PLATFORM_FRAME, solve_at, TERM_COLUMNS, terms_record)
+from rps_force_monitor.core.mechanism import Mechanism
+from rps_force_monitor.core.observer import (
+    direct_residual, observe, ObserverState, start_observer)
+from rps_force_monitor.core.results import LEG_ANGLES, ROW, SampleStatus, Solution
+from rps_force_monitor.core.sample import new_scratch
+from rps_force_monitor.core.screws import FloatArray
+from rps_force_monitor.core.wrench_estimate import (
+    contact_basis, ContactModel, estimate_wrench, WrenchEstimate)
+from rps_force_monitor.params.records import MonitorConfig, per_actuator
+
+__all__ = ['ConsistencyCheck', 'Contact', 'ContactDetector', 'EffortMonitor', 'EffortStep',
+           'efforts_of', 'warm_up']
+
+_OK, _SINGULAR = int(SampleStatus.OK), int(SampleStatus.SINGULAR)
+
+
+def efforts_of(names: Sequence[str], efforts: Sequence[float], picked: Sequence[int]
+               ) -> tuple[float, float, float] | str:
+    """
+    Return the actuator joints' efforts of a joint_states, or why there are none to take.
+
+    ``picked``: where the actuator joints are among ``names`` (the cycle found them).
+    The reason is a sentence for the refusal ``no_effort`` (missing or short) or the
+    string ``'non_finite'``.
+    """
+    if not len(efforts):
+        return 'joint_states has no efforts'
+    if len(efforts) != len(names):
+        return f'{len(names)} names, {len(efforts)} efforts'
+    a, b, c = (float(efforts[k]) for k in picked)
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        return 'non_finite'
+    return a, b, c
+
+
+class EffortStep(NamedTuple):
+    """One cycle of the effort monitor: the residual, and the estimate when asked for."""
+
+    status: int  # SampleStatus of the pose (OK: the terms hold)
+    residual: FloatArray | None  # r (3,), N
+    estimate: WrenchEstimate | None  # wrench_source efforts
+    solution: Solution | None  # the cycle solved under the estimate (efforts, observable)
+
+
+class EffortMonitor:
+    """
+    The residual of the drives and the estimate from it, cycle after cycle (Eqs. E1-E6).
+
+    ``step`` for ``wrench_source: efforts``: the terms at the pose (a warm-started
+    forward kinematics, as the sensor's cycle does), f = e - offset - friction, r by the
+    observer (``observer_gain`` > 0) or directly, the estimate, and the pose solved
+    under it. ``cross_check`` for ``wrench_source: sensor``: r = f - A with A the
+    actuator forces the cycle solved from the sensor's wrench.
+    """
+
+    def __init__(self, mechanism: Mechanism, config: MonitorConfig) -> None:
+        self.mechanism = mechanism
+        self._terms = np.zeros((3, TERM_COLUMNS))
+        self._row = np.zeros(ROW)
+        self._scratch = new_scratch()
+        self._observer: ObserverState | None = None
+        self.retune(config)
+
+    def retune(self, config: MonitorConfig) -> None:
+        """Take changed settings; a change of model or point rebuilds the basis only."""
+        self.config = config
+        self._basis = contact_basis(ContactModel(config.effort_model), config.tool_point,
+                                    self.mechanism.config.platform_radius)
+        self._offsets = np.array(config.actuator_effort_offsets)
+
+    def restart(self) -> None:
+        """Forget the observer: the next cycle starts it afresh (a time jump, a reset)."""
+        self._observer = None
+
+    def forces(self, efforts: Sequence[float], rates: Sequence[float]) -> FloatArray:
+        """Return f = e - offset - friction(L') (Eq. E2), the drives' force on the legs."""
+        c = self.config
+        friction = friction_force(rates, c.actuator_friction_coulomb,
+                                  c.actuator_friction_viscous, c.friction_velocity_deadband)
+        forces: FloatArray = np.array(efforts, dtype=float) - self._offsets - friction
+        return forces
+
+    def step(self, stamp_ns: int, lengths: Sequence[float], rates: Sequence[float],
+             accelerations: Sequence[float], efforts: Sequence[float]) -> EffortStep:
+        """Run one cycle of ``wrench_source: efforts``."""
+        mechanism = self.mechanism
+        g, _, memory, count = mechanism.warm_start()
+        length_array = np.array(lengths, dtype=float)
+        status = int(leg_terms(g, length_array, WARM, memory, count, np.array(rates, float),
+                               self._terms, self._row, self._scratch))
+        mechanism.remember(status)
+        if status != _OK:
+            self._observer = None
+            return EffortStep(status, None, None, None)
+        dynamics = terms_record(self._terms, self._row)
+        f = self.forces(efforts, rates)
+        rate_array, acceleration_array = np.array(rates, float), np.array(accelerations, float)
+        gain = self.config.observer_gain
+        if gain > 0.0:
+            self._observer = (start_observer(stamp_ns, dynamics, f, rate_array)
+                              if self._observer is None else
+                              observe(self._observer, stamp_ns, dynamics, f, rate_array, gain))
+            residual = self._observer.residual.copy()
+        else:
+            residual = direct_residual(dynamics, f, acceleration_array)
+        estimate = estimate_wrench(dynamics.wrench_map, residual, self._basis,
+                                   self.config.estimate_condition_limit)
+        if not estimate.observable:
+            return EffortStep(status, residual, estimate, None)
+        out = np.empty(ROW)
+        moving = self.config.inertia_enabled
+        solved = int(solve_at(g, length_array, self._row[LEG_ANGLES].copy(), estimate.wrench,
+                              PLATFORM_FRAME, rate_array, acceleration_array, moving, out,
+                              self._scratch))
+        # The pose solved above under gravity alone: its status is the pose's.
+        return EffortStep(solved, residual, estimate, Solution(length_array, out))
+
+    def cross_check(self, efforts: Sequence[float], rates: Sequence[float],
+                    actuator_forces: FloatArray) -> FloatArray:
+        """Return r = f - A (Eq. E7): the efforts less what the sensor's wrench needs."""
+        residual: FloatArray = self.forces(efforts, rates) - actuator_forces
+        return residual
+
+
+@dataclasses.dataclass
+class Contact:
+    """One contact: from the cycle the residual crossed the threshold to its release."""
+
+    start_ns: int
+    actuator: int  # the first over its threshold (0-based)
+    peak_force: float = 0.0  # N, the largest |estimated force| (or residual) seen
+    peak_direction: tuple[float, float, float] = (0.0, 0.0, 0.0)  # unit, platform frame
+    peak_ns: int = 0
+    end_ns: int | None = None
+
+    @property
+    def duration(self) -> float | None:
+        """Seconds from onset to release (None while it lasts)."""
+        return None if self.end_ns is None else (self.end_ns - self.start_ns) * 1e-9
+
+
+class ContactDetector:
+    """
+    ``contact``: true once a residual exceeds its threshold, false when all are under release.
+
+    The hysteresis keeps noise about one level from chattering the flag. Each contact's
+    onset stamp, peak estimated force (its magnitude and direction) and end are kept in
+    :attr:`contacts` (the replay's summary lists them) and :attr:`current`.
+    """
+
+    def __init__(self, config: MonitorConfig) -> None:
+        self.contacts: list[Contact] = []
+        self.current: Contact | None = None
+        self.retune(config)
+
+    def retune(self, config: MonitorConfig) -> None:
+        """Take changed thresholds."""
+        self._threshold = np.array(per_actuator(config.contact_threshold))
+        self._release = np.array(per_actuator(config.contact_release))
+
+    @property
+    def active(self) -> bool:
+        """Return whether a contact is on."""
+        return self.current is not None
+
+    def update(self, stamp_ns: int, residual: FloatArray,
+               force: FloatArray | None = None) -> Contact | None:
+        """
+        Take one cycle's residual (and the estimated force, when there is one).
+
+        Returns the contact that began at this cycle, else None.
+        """
+        size = np.abs(residual)
+        began = None
+        if self.current is None:
+            over = np.flatnonzero(size > self._threshold)
+            if not len(over):
+                return None
+            self.current = began = Contact(stamp_ns, int(over[0]))
+            self.contacts.append(began)
+        elif bool(np.all(size < self._release)):
+            self.current.end_ns = stamp_ns
+            self.current = None
+            return None
+        contact = self.current
+        vector = np.asarray(force if force is not None else residual, dtype=float)[:3]
+        magnitude = float(np.linalg.norm(vector))
+        if magnitude > contact.peak_force:
+            contact.peak_force, contact.peak_ns = magnitude, stamp_ns
+            direction = vector / magnitude
+            contact.peak_direction = (float(direction[0]), float(direction[1]),
+                                      float(direction[2]))
+        return began
+
+
+class ConsistencyCheck:
+    """
+    The sensor against the drives: which actuators disagree, held for how long (Eq. E7).
+
+    An actuator whose residual |r_i| stays above ``consistency_threshold`` for
+    ``consistency_duration`` (by the cycles' stamps) is :attr:`flagged` until it comes
+    back under; 0 as the threshold turns the check off.
+    """
+
+    def __init__(self, config: MonitorConfig) -> None:
+        self._since: list[int | None] = [None, None, None]
+        self.flagged: tuple[int, ...] = ()
+        self.largest = np.zeros(3)
+        self.retune(config)
+
+    def retune(self, config: MonitorConfig) -> None:
+        """Take changed settings."""
+        self._threshold = config.consistency_threshold
+        self._duration_ns = int(round(config.consistency_duration * 1e9))
+
+    @property
+    def enabled(self) -> bool:
+        """Return whether the check runs (a threshold above 0)."""
+        return self._threshold > 0.0
+
+    def update(self, stamp_ns: int, residual: FloatArray) -> tuple[int, ...]:
+        """Take one cycle's residual; return the actuators (0-based) flagged now."""
+        flagged = []
+        for k in range(3):
+            if abs(residual[k]) > self._threshold:
+                since = self._since[k]
+                if since is None or stamp_ns < since:
+                    self._since[k] = since = stamp_ns
+                if stamp_ns - since >= self._duration_ns:
+                    flagged.append(k)
+            else:
+                self._since[k] = None
+        self.largest = np.maximum(self.largest, np.abs(residual))
+        self.flagged = tuple(flagged)
+        return self.flagged
+
+
+def warm_up(mechanism: Mechanism) -> None:
+    """Compile the effort kernels (or load them from the cache) before the first cycle."""
+    from rps_force_monitor.core.leg_dynamics import leg_dynamics
+
+    leg_dynamics(mechanism.geometry.kernel, np.full(3, mechanism.config.link_s_length))
+    solve_at(mechanism.geometry.kernel, np.ones(3), np.zeros(3), np.zeros(6), PLATFORM_FRAME,
+             np.zeros(3), np.zeros(3), False, np.empty(ROW), new_scratch())

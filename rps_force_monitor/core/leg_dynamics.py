@@ -10,9 +10,9 @@ leg rates. So the actuator forces of one pose split as (docs/method.md, section 
 in leg coordinates q = (L_1, L_2, L_3): g the gravity share, c = C(q, q') q' the
 velocity (Coriolis and centripetal) share, M the leg-space mass matrix and G (3, 6) the
 actuator forces per unit platform wrench W in the platform frame (platform axes,
-torque about c). Each term is the solver's own answer for a unit load at the pose, the
-difference of two solves at the same leg angles, so the model is exactly the solver's:
-what it would answer for those loads, whatever the masses or the geometry.
+torque about c). Each term is the solver's own answer for a unit load at the pose: the
+difference of two solves at the same leg angles, or (G) the solve's own main-pair
+inverse, so the model is exactly the solver's, whatever the masses or the geometry.
 
 Compiled kernels (:mod:`rps_force_monitor.core.compiled`) over the one-sample path of
 :mod:`rps_force_monitor.core.sample`; the records and the friction model are Python.
@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rps_force_monitor.core.compiled import kernel
+from rps_force_monitor.core.geometry import PLATFORM_RADIUS
 from rps_force_monitor.core.kinematics import COLD, FIXED
 from rps_force_monitor.core.loads import PLATFORM_WRENCH_FRAMES
 from rps_force_monitor.core.results import LEG_ANGLES, ROW, SampleStatus
@@ -61,7 +62,8 @@ def leg_terms(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArray,
     gravity alone, whose actuator forces are g. The other columns are solves at the same
     leg angles (no second forward kinematics) less g: c with the legs moving at
     ``rates`` (3,) and at rest in acceleration; M's column j with the unit acceleration
-    of leg j from rest; G's column k with the unit platform wrench e_k. Returns the
+    of leg j from rest. G is read off the static solve's main-pair inverse: what the
+    solve under the unit platform wrench e_k would give, without it. Returns the
     static solve's SampleStatus code; ``terms`` is written for OK and SINGULAR only.
     """
     zero3, zero6, bodies = np.zeros(3), np.zeros(6), np.zeros((7, 6))
@@ -86,14 +88,20 @@ def leg_terms(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArray,
                      scratch)
         for i in range(3):
             terms[i, MASS_COLUMNS.start + j] = out[i] - row[i]
-    wrench = np.zeros(6)
-    for k in range(6):
-        wrench[:] = 0.0
-        wrench[k] = 1.0
-        solve_sample(g, lengths, FIXED, fixed, 0, wrench, PLATFORM_FRAME, bodies, zero3, zero3,
-                     False, out, scratch)
-        for i in range(3):
-            terms[i, WRENCH_COLUMNS.start + k] = out[i] - row[i]
+    # G without a solve: under a platform wrench alone, A_i = -(S_i . w_i), and Eq. (8)
+    # gives those magnitudes as rows 2i + 1 of the main-pair matrix's inverse (moments
+    # scaled by 1/r), which the static solve left in its scratch; the platform frame's
+    # wrench is (R f; R m) in base axes.
+    rotation, inverse = scratch[2], scratch[7]
+    inv_r = 1.0 / g[PLATFORM_RADIUS]
+    for i in range(3):
+        for k in range(3):
+            force, moment = 0.0, 0.0
+            for j in range(3):
+                force -= inverse[2 * i + 1, j] * rotation[j, k]
+                moment -= inverse[2 * i + 1, 3 + j] * rotation[j, k]
+            terms[i, WRENCH_COLUMNS.start + k] = force
+            terms[i, WRENCH_COLUMNS.start + 3 + k] = moment * inv_r
     return status
 
 

@@ -4,7 +4,7 @@ The external-force residual of the drives: direct, or by a generalised-momentum 
 With the drives' forces ``f = e - F(q')`` (efforts less friction) and the terms of
 :mod:`~rps_force_monitor.core.leg_dynamics`, the equation of motion in leg coordinates
 reads ``f = g + c + M q'' + r``: ``r = G W`` is what the drives spend on the platform
-wrench (docs/method.md, section 9). Two ways to get r:
+wrench (docs/method.md, section 22). Two ways to get r:
 
 - **direct** (gain 0): ``r = f - g - c - M q''`` (Eq. E3), with the rate estimator's
   accelerations: as good as they are, and as noisy.
@@ -20,8 +20,9 @@ wrench (docs/method.md, section 9). Two ways to get r:
   legs taken as not accelerating), not from zero, so that a monitor started under a
   load does not take 5/K to see it.
 
-Pure functions over a small record: the caller (the monitoring cycle) holds the state,
-as :func:`scipy.signal.lfilter` carries ``zi``.
+The state is a small array the caller holds (as :func:`scipy.signal.lfilter` carries
+``zi``), advanced in place by the compiled :func:`observer_update`; :func:`observe`
+is the same on a record, for notebooks and tests.
 """
 
 from __future__ import annotations
@@ -30,11 +31,21 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
-from rps_force_monitor.core.leg_dynamics import LegDynamics
+from rps_force_monitor.core.compiled import kernel
+from rps_force_monitor.core.leg_dynamics import (
+    GRAVITY_COLUMN, LegDynamics, MASS_COLUMNS, VELOCITY_COLUMN)
 from rps_force_monitor.core.screws import FloatArray
 
-__all__ = ['ObserverState', 'direct_residual', 'observe', 'start_observer']
+__all__ = ['OBSERVER_FLOATS', 'OBSERVER_RESIDUAL', 'ObserverState', 'direct_residual', 'observe',
+           'observer_update', 'residual_of', 'start_observer']
+
+# The observer's state array: last rates, M (row-major), f - g - c, the residual r and
+# whether it has started; its last stamp (ns) is an int64 array of one of its own.
+_RATES, _MASS, _LEFT, _RESIDUAL, _STARTED = 0, 3, 12, 15, 18
+OBSERVER_FLOATS = 19
+OBSERVER_RESIDUAL = _RESIDUAL
 
 
 class ObserverState(NamedTuple):
@@ -47,40 +58,92 @@ class ObserverState(NamedTuple):
     residual: FloatArray  # r (3,)
 
 
-def _left(dynamics: LegDynamics, forces: FloatArray) -> FloatArray:
-    return np.asarray(forces, dtype=float) - dynamics.gravity - dynamics.velocity
+@kernel
+def residual_of(terms: FloatArray, forces: FloatArray, accelerations: FloatArray,
+                residual: FloatArray) -> None:
+    """Write r = f - g - c - M q'' (Eq. E3) of a terms array (3, TERM_COLUMNS)."""
+    for i in range(3):
+        value = forces[i] - terms[i, GRAVITY_COLUMN] - terms[i, VELOCITY_COLUMN]
+        for j in range(3):
+            value -= terms[i, MASS_COLUMNS.start + j] * accelerations[j]
+        residual[i] = value
+
+
+@kernel
+def observer_update(state: FloatArray, last_stamp: npt.NDArray[np.int64], stamp_ns: int,
+                    terms: FloatArray, forces: FloatArray, rates: FloatArray,
+                    gain: float) -> None:
+    """
+    Advance the observer's state array to the cycle at ``stamp_ns`` (Eq. E5), in place.
+
+    An unstarted state, or a stamp not after the last one (a repeated or reordered
+    message: no step of zero or negative length can be balanced), starts it afresh at
+    r = f - g - c. ``last_stamp`` (1,) holds the last cycle's stamp. ``terms`` as
+    :func:`~rps_force_monitor.core.leg_dynamics.leg_terms` writes them; the residual is
+    ``state[OBSERVER_RESIDUAL:OBSERVER_RESIDUAL + 3]``.
+    """
+    started = state[_STARTED] != 0.0
+    dt = (stamp_ns - last_stamp[0]) * 1e-9 if started else 0.0
+    blend = -math.expm1(-gain * dt)
+    for i in range(3):
+        left = forces[i] - terms[i, GRAVITY_COLUMN] - terms[i, VELOCITY_COLUMN]
+        if dt > 0.0:
+            inertia = 0.0
+            for j in range(3):
+                mean_mass = 0.5 * (terms[i, MASS_COLUMNS.start + j] + state[_MASS + 3 * i + j])
+                inertia += mean_mass * (rates[j] - state[_RATES + j])
+            step = 0.5 * (left + state[_LEFT + i]) - inertia / dt
+            state[_RESIDUAL + i] += blend * (step - state[_RESIDUAL + i])
+        else:
+            state[_RESIDUAL + i] = left
+        state[_LEFT + i] = left
+    for i in range(3):
+        state[_RATES + i] = rates[i]
+        for j in range(3):
+            state[_MASS + 3 * i + j] = terms[i, MASS_COLUMNS.start + j]
+    state[_STARTED] = 1.0
+    last_stamp[0] = stamp_ns
+
+
+def _terms(dynamics: LegDynamics) -> FloatArray:
+    terms = np.zeros((3, MASS_COLUMNS.stop))
+    terms[:, GRAVITY_COLUMN], terms[:, VELOCITY_COLUMN] = dynamics.gravity, dynamics.velocity
+    terms[:, MASS_COLUMNS] = dynamics.mass_matrix
+    return terms
 
 
 def direct_residual(dynamics: LegDynamics, forces: FloatArray,
                     accelerations: FloatArray) -> FloatArray:
     """Return r = f - g - c - M q'' (Eq. E3): ``forces`` f, ``accelerations`` q'' (3,)."""
-    return _left(dynamics, forces) - dynamics.mass_matrix @ np.asarray(accelerations, float)
+    residual = np.empty(3)
+    residual_of(_terms(dynamics), np.asarray(forces, dtype=float),
+                np.asarray(accelerations, dtype=float), residual)
+    return residual
+
+
+def _record(state: FloatArray, stamp_ns: int) -> ObserverState:
+    return ObserverState(stamp_ns, state[_RATES:_MASS].copy(),
+                         state[_MASS:_LEFT].reshape(3, 3).copy(),
+                         state[_LEFT:_RESIDUAL].copy(), state[_RESIDUAL:_STARTED].copy())
 
 
 def start_observer(stamp_ns: int, dynamics: LegDynamics, forces: FloatArray,
                    rates: FloatArray) -> ObserverState:
     """Start the observer at a cycle, at r = f - g - c (no acceleration assumed)."""
-    left = _left(dynamics, forces)
-    return ObserverState(stamp_ns, np.array(rates, dtype=float),
-                         np.array(dynamics.mass_matrix), left, left.copy())
+    state = np.zeros(OBSERVER_FLOATS)
+    observer_update(state, np.zeros(1, dtype=np.int64), stamp_ns, _terms(dynamics),
+                    np.asarray(forces, dtype=float), np.asarray(rates, dtype=float), 0.0)
+    return _record(state, stamp_ns)
 
 
 def observe(state: ObserverState, stamp_ns: int, dynamics: LegDynamics, forces: FloatArray,
             rates: FloatArray, gain: float) -> ObserverState:
-    """
-    Advance the observer to the cycle at ``stamp_ns``; its residual is the new r (Eq. E5).
-
-    A stamp not after the last one (a repeated or reordered message) restarts it: no
-    step of zero or negative length can be balanced.
-    """
-    dt = (stamp_ns - state.stamp_ns) * 1e-9
-    if not dt > 0.0:
-        return start_observer(stamp_ns, dynamics, forces, rates)
-    rates = np.array(rates, dtype=float)
-    mass = np.array(dynamics.mass_matrix)
-    left = _left(dynamics, forces)
-    step = 0.5 * (left + state.forces) - 0.5 * (mass + state.mass_matrix) @ (
-        rates - state.rates) / dt
-    blend = -math.expm1(-gain * dt)
-    residual = state.residual + blend * (step - state.residual)
-    return ObserverState(stamp_ns, rates, mass, left, residual)
+    """Advance the observer to the cycle at ``stamp_ns``; its residual is the new r (Eq. E5)."""
+    array = np.zeros(OBSERVER_FLOATS)
+    array[_RATES:_MASS], array[_MASS:_LEFT] = state.rates, np.ravel(state.mass_matrix)
+    array[_LEFT:_RESIDUAL], array[_RESIDUAL:_STARTED] = state.forces, state.residual
+    array[_STARTED] = 1.0
+    observer_update(array, np.array([state.stamp_ns], dtype=np.int64), stamp_ns,
+                    _terms(dynamics), np.asarray(forces, dtype=float),
+                    np.asarray(rates, dtype=float), gain)
+    return _record(array, stamp_ns)

@@ -87,9 +87,13 @@ class EffortCycle:
                         f'leg lengths {list(prepared.lengths)}: {status.name.lower()}'),
                 None, None, self.contact.active)
         estimate = step.estimate
-        assert estimate is not None
-        force = estimate.wrench[:3] if estimate.observable else None
+        force = estimate.wrench[:3] if estimate is not None and estimate.observable else None
         began = self.contact.update(stamp, step.residual, force)
+        if estimate is None:  # singular: the residual holds, no estimate
+            return EffortOutcome(
+                Refused(stamp, Refusal.SINGULAR, f'leg lengths {list(prepared.lengths)}: the '
+                        'main-pair system is above condition_number_limit'),
+                step.residual, None, self.contact.active, began)
         if step.solution is None:
             model = self.monitor.config.effort_model
             return EffortOutcome(
@@ -99,11 +103,6 @@ class EffortCycle:
                         f'{self.monitor.config.estimate_condition_limit:g}'),
                 step.residual, None, self.contact.active, began)
         solution = step.solution
-        if step.status != int(SampleStatus.OK):
-            return EffortOutcome(
-                Refused(stamp, SAMPLE_REFUSALS[SampleStatus(step.status)],
-                        f'condition number {solution.condition_number:.4g} under the '
-                        'estimated wrench'), step.residual, None, self.contact.active, began)
         loads = np.array(load_magnitudes(solution))
         solved = Solved(stamp, prepared.positions, prepared.velocities, solution, loads)
         return EffortOutcome(solved, step.residual, estimate.wrench, self.contact.active, began)

@@ -25,17 +25,18 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from rps_force_monitor.core.effort_step import (
+    effort_step, RESULT_CONDITION, RESULT_FLOATS, RESULT_RESIDUAL, RESULT_UNKNOWNS,
+    RESULT_WRENCH, SETTING_COULOMB, SETTING_DEADBAND, SETTING_GAIN, SETTING_LIMIT,
+    SETTING_MOVING, SETTING_OFFSETS, SETTING_VISCOUS, SETTINGS, UNOBSERVABLE)
 from rps_force_monitor.core.kinematics import WARM
-from rps_force_monitor.core.leg_dynamics import (
-    friction_force, leg_terms, PLATFORM_FRAME, solve_at, TERM_COLUMNS, terms_record)
+from rps_force_monitor.core.leg_dynamics import friction_force, TERM_COLUMNS
 from rps_force_monitor.core.mechanism import Mechanism
-from rps_force_monitor.core.observer import (
-    direct_residual, observe, ObserverState, start_observer)
-from rps_force_monitor.core.results import LEG_ANGLES, ROW, SampleStatus, Solution
+from rps_force_monitor.core.observer import OBSERVER_FLOATS
+from rps_force_monitor.core.results import ROW, SampleStatus, Solution
 from rps_force_monitor.core.sample import new_scratch
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.core.wrench_estimate import (
-    contact_basis, ContactModel, estimate_wrench, WrenchEstimate)
+from rps_force_monitor.core.wrench_estimate import contact_basis, ContactModel, WrenchEstimate
 from rps_force_monitor.params.records import MonitorConfig, per_actuator
 
 __all__ = ['ConsistencyCheck', 'Contact', 'ContactDetector', 'EffortMonitor', 'EffortStep',
@@ -66,9 +67,9 @@ def efforts_of(names: Sequence[str], efforts: Sequence[float], picked: Sequence[
 class EffortStep(NamedTuple):
     """One cycle of the effort monitor: the residual, and the estimate when asked for."""
 
-    status: int  # SampleStatus of the pose (OK: the terms hold)
+    status: int  # effort_step's: a SampleStatus code of the pose, or UNOBSERVABLE
     residual: FloatArray | None  # r (3,), N
-    estimate: WrenchEstimate | None  # wrench_source efforts
+    estimate: WrenchEstimate | None  # None at a singular pose
     solution: Solution | None  # the cycle solved under the estimate (efforts, observable)
 
 
@@ -76,19 +77,26 @@ class EffortMonitor:
     """
     The residual of the drives and the estimate from it, cycle after cycle (Eqs. E1-E6).
 
-    ``step`` for ``wrench_source: efforts``: the terms at the pose (a warm-started
-    forward kinematics, as the sensor's cycle does), f = e - offset - friction, r by the
-    observer (``observer_gain`` > 0) or directly, the estimate, and the pose solved
-    under it. ``cross_check`` for ``wrench_source: sensor``: r = f - A with A the
-    actuator forces the cycle solved from the sensor's wrench.
+    ``step`` for ``wrench_source: efforts``: the compiled
+    :func:`~rps_force_monitor.core.effort_step.effort_step` (the terms at the pose from a
+    warm-started forward kinematics, as the sensor's cycle does; f = e - offset -
+    friction; r by the observer, ``observer_gain`` > 0, or directly; the estimate; the
+    pose solved under it), with the observer's state held here. ``cross_check`` for
+    ``wrench_source: sensor``: r = f - A with A the actuator forces the cycle solved from
+    the sensor's wrench.
     """
 
     def __init__(self, mechanism: Mechanism, config: MonitorConfig) -> None:
         self.mechanism = mechanism
         self._terms = np.zeros((3, TERM_COLUMNS))
         self._row = np.zeros(ROW)
+        self._results = np.zeros(RESULT_FLOATS)
         self._scratch = new_scratch()
-        self._observer: ObserverState | None = None
+        self._observer = np.zeros(OBSERVER_FLOATS)
+        self._observer_stamp = np.zeros(1, dtype=np.int64)
+        self._settings = np.zeros(SETTINGS)
+        self._lengths, self._rates, self._accelerations, self._efforts = (
+            np.zeros(3) for _ in range(4))
         self.retune(config)
 
     def retune(self, config: MonitorConfig) -> None:
@@ -96,54 +104,57 @@ class EffortMonitor:
         self.config = config
         self._basis = contact_basis(ContactModel(config.effort_model), config.tool_point,
                                     self.mechanism.config.platform_radius)
-        self._offsets = np.array(config.actuator_effort_offsets)
+        s = self._settings
+        s[SETTING_OFFSETS:SETTING_OFFSETS + 3] = config.actuator_effort_offsets
+        s[SETTING_COULOMB:SETTING_COULOMB + 3] = config.actuator_friction_coulomb
+        s[SETTING_VISCOUS:SETTING_VISCOUS + 3] = config.actuator_friction_viscous
+        s[SETTING_DEADBAND] = config.friction_velocity_deadband
+        s[SETTING_GAIN] = config.observer_gain
+        s[SETTING_LIMIT] = config.estimate_condition_limit
+        s[SETTING_MOVING] = float(config.inertia_enabled)
 
     def restart(self) -> None:
         """Forget the observer: the next cycle starts it afresh (a time jump, a reset)."""
-        self._observer = None
+        self._observer[:] = 0.0
 
     def forces(self, efforts: Sequence[float], rates: Sequence[float]) -> FloatArray:
         """Return f = e - offset - friction(L') (Eq. E2), the drives' force on the legs."""
         c = self.config
         friction = friction_force(rates, c.actuator_friction_coulomb,
                                   c.actuator_friction_viscous, c.friction_velocity_deadband)
-        forces: FloatArray = np.array(efforts, dtype=float) - self._offsets - friction
+        forces: FloatArray = np.array(efforts, dtype=float) - self._offsets() - friction
         return forces
+
+    def _offsets(self) -> FloatArray:
+        return self._settings[SETTING_OFFSETS:SETTING_OFFSETS + 3]
 
     def step(self, stamp_ns: int, lengths: Sequence[float], rates: Sequence[float],
              accelerations: Sequence[float], efforts: Sequence[float]) -> EffortStep:
         """Run one cycle of ``wrench_source: efforts``."""
         mechanism = self.mechanism
         g, _, memory, count = mechanism.warm_start()
-        length_array = np.array(lengths, dtype=float)
-        status = int(leg_terms(g, length_array, WARM, memory, count, np.array(rates, float),
-                               self._terms, self._row, self._scratch))
-        mechanism.remember(status)
-        if status != _OK:
-            self._observer = None
-            return EffortStep(status, None, None, None)
-        dynamics = terms_record(self._terms, self._row)
-        f = self.forces(efforts, rates)
-        rate_array, acceleration_array = np.array(rates, float), np.array(accelerations, float)
-        gain = self.config.observer_gain
-        if gain > 0.0:
-            self._observer = (start_observer(stamp_ns, dynamics, f, rate_array)
-                              if self._observer is None else
-                              observe(self._observer, stamp_ns, dynamics, f, rate_array, gain))
-            residual = self._observer.residual.copy()
-        else:
-            residual = direct_residual(dynamics, f, acceleration_array)
-        estimate = estimate_wrench(dynamics.wrench_map, residual, self._basis,
-                                   self.config.estimate_condition_limit)
-        if not estimate.observable:
-            return EffortStep(status, residual, estimate, None)
+        self._lengths[:], self._rates[:] = lengths, rates
+        self._accelerations[:], self._efforts[:] = accelerations, efforts
         out = np.empty(ROW)
-        moving = self.config.inertia_enabled
-        solved = int(solve_at(g, length_array, self._row[LEG_ANGLES].copy(), estimate.wrench,
-                              PLATFORM_FRAME, rate_array, acceleration_array, moving, out,
-                              self._scratch))
-        # The pose solved above under gravity alone: its status is the pose's.
-        return EffortStep(solved, residual, estimate, Solution(length_array, out))
+        status = int(effort_step(
+            g, self._lengths, WARM, memory, count, self._rates, self._accelerations,
+            self._efforts, self._settings, self._basis, self._observer, self._observer_stamp,
+            stamp_ns, self._terms, self._row, out, self._results, self._scratch))
+        # The pose's own status decides the warm start: a refused estimate is no bad pose.
+        mechanism.remember(_OK if status == UNOBSERVABLE else status)
+        if status != _OK and status != _SINGULAR and status != UNOBSERVABLE:
+            self.restart()
+            return EffortStep(status, None, None, None)
+        results = self._results
+        residual = results[RESULT_RESIDUAL:RESULT_RESIDUAL + 3].copy()
+        if status == _SINGULAR:
+            return EffortStep(status, residual, None, None)
+        estimate = WrenchEstimate(results[RESULT_WRENCH:RESULT_WRENCH + 6].copy(),
+                                  results[RESULT_UNKNOWNS:RESULT_UNKNOWNS + 3].copy(),
+                                  float(results[RESULT_CONDITION]), status != UNOBSERVABLE)
+        if status == UNOBSERVABLE:
+            return EffortStep(status, residual, estimate, None)
+        return EffortStep(status, residual, estimate, Solution(self._lengths.copy(), out))
 
     def cross_check(self, efforts: Sequence[float], rates: Sequence[float],
                     actuator_forces: FloatArray) -> FloatArray:
@@ -267,8 +278,6 @@ class ConsistencyCheck:
 
 def warm_up(mechanism: Mechanism) -> None:
     """Compile the effort kernels (or load them from the cache) before the first cycle."""
-    from rps_force_monitor.core.leg_dynamics import leg_dynamics
-
-    leg_dynamics(mechanism.geometry.kernel, np.full(3, mechanism.config.link_s_length))
-    solve_at(mechanism.geometry.kernel, np.ones(3), np.zeros(3), np.zeros(6), PLATFORM_FRAME,
-             np.zeros(3), np.zeros(3), False, np.empty(ROW), new_scratch())
+    monitor = EffortMonitor(Mechanism(mechanism.config), MonitorConfig())
+    length = mechanism.config.link_s_length
+    monitor.step(1, (length,) * 3, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)

@@ -2,10 +2,11 @@
 ``python -m rps_force_monitor.warm`` compiles what every command runs, as a user runs them.
 
 In a cache folder of the test's own (``RPS_FORCE_MONITOR_CACHE``), empty: a command says
-that it compiles before it does; after the warm-up, the commands the README shows
+that it compiles before it does; after the warm-up, the commands docs/interfaces.md shows
 (``rps-force-solve`` by lengths and by pose, ``rps-force-replay`` with its CSV, /tf and
 fatigue counts, ``rps-force-map``) add no compiled kernel to the cache and say nothing
 of compiling. The kernels' files (``*.nbi``) are counted, not the commands' speed.
+test/test_readme.py runs the README's own blocks after the warm-up in the same way.
 """
 
 from __future__ import annotations

@@ -30,9 +30,11 @@ __all__ = ['JOINT_LOADS', 'LOAD_KEYS', 'Level', 'MonitorDiagnostics', 'StatusRep
 IntArray = npt.NDArray[np.int64]
 
 _INPUT_REFUSALS = (Refusal.NON_FINITE_INPUT, Refusal.MISSING_JOINT, Refusal.MISMATCHED_ARRAYS,
-                   Refusal.NO_WRENCH, Refusal.STALE_WRENCH)
-# Every other refusal is the pose's: unreachable, other assembly mode, singular, beyond stroke.
-_KINEMATIC_REFUSALS = tuple(r for r in Refusal if r not in _INPUT_REFUSALS)
+                   Refusal.NO_WRENCH, Refusal.STALE_WRENCH, Refusal.NO_EFFORT)
+# Every other refusal but the estimate's (the efforts' status reports it) is the pose's:
+# unreachable, other assembly mode, singular, beyond stroke.
+_KINEMATIC_REFUSALS = tuple(r for r in Refusal
+                            if r not in _INPUT_REFUSALS and r is not Refusal.UNOBSERVABLE)
 
 # (load name, rating parameter): the magnitudes the loads status watches, limb by limb.
 JOINT_LOADS = (

@@ -21,7 +21,7 @@ from rps_force_monitor.core.results import SampleStatus
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.monitoring.cycle import (
     JointStateInput, MonitorCycle, Outcome, Refusal, Refused, SAMPLE_REFUSALS, Solved)
-from rps_force_monitor.monitoring.diagnostics import load_magnitudes
+from rps_force_monitor.monitoring.diagnostics import Level, load_magnitudes, StatusReport
 from rps_force_monitor.monitoring.efforts import (
     ConsistencyCheck, Contact, ContactDetector, EffortMonitor, efforts_of)
 from rps_force_monitor.params.records import MonitorConfig
@@ -50,6 +50,9 @@ class EffortCycle:
         self.contact = ContactDetector(config)
         self.consistency = ConsistencyCheck(config)
         self._time_jumps = cycle.time_jumps
+        self.last: EffortOutcome | None = None  # the last cycle's, for the report
+        self.unobservable = 0  # cycles refused as unobservable, in all
+        self._unobservable_period = 0  # and since the last report
 
     def retune(self, config: MonitorConfig) -> None:
         """Take settings changed while running."""
@@ -63,6 +66,14 @@ class EffortCycle:
 
     def on_joint_state(self, message: JointStateInput) -> EffortOutcome:
         """Run one cycle of ``wrench_source: efforts`` on a joint_states."""
+        result = self._cycle(message)
+        self.last = result
+        if isinstance(result.outcome, Refused) and result.outcome.reason is Refusal.UNOBSERVABLE:
+            self.unobservable += 1
+            self._unobservable_period += 1
+        return result
+
+    def _cycle(self, message: JointStateInput) -> EffortOutcome:
         cycle = self.cycle
         prepared = cycle.prepare(message)
         if cycle.time_jumps != self._time_jumps:  # time went backwards: a new observer
@@ -122,4 +133,51 @@ class EffortCycle:
         residual = self.monitor.cross_check(efforts, self.cycle.last_leg_rates,
                                             solved.solution.actuator_forces)
         flagged = self.consistency.update(solved.stamp_ns, residual)
-        return EffortOutcome(solved, residual, None, False, None, flagged)
+        self.last = EffortOutcome(solved, residual, None, False, None, flagged)
+        return self.last
+
+    def report(self, name: str, hardware_id: str) -> StatusReport:
+        """
+        Return the efforts' diagnostic status: contact, the estimate, the cross-check.
+
+        WARN while the cross-check flags an actuator (naming it), or when cycles were
+        refused as unobservable; a contact is reported with its onset stamp, peak force
+        and direction, at OK: a contact is what the monitor is there to see.
+        """
+        config = self.monitor.config
+        last = self.last
+        values = [('wrench_source', config.wrench_source), ('effort_model', config.effort_model),
+                  ('contact', str(self.contact.active).lower()),
+                  ('contacts', str(len(self.contact.contacts))),
+                  ('cycles_unobservable', str(self.unobservable))]
+        if last is not None and last.residual is not None:
+            values += [(f'limb{i + 1}_effort_residual', f'{last.residual[i]:.6g}')
+                       for i in range(3)]
+        contact = self.contact.current or (
+            self.contact.contacts[-1] if self.contact.contacts else None)
+        if contact is not None:
+            values += [('contact_onset_stamp_ns', str(contact.start_ns)),
+                       ('contact_actuator', f'limb{contact.actuator + 1}'),
+                       ('contact_peak_force', f'{contact.peak_force:.6g}'),
+                       ('contact_peak_direction',
+                        ' '.join(f'{x:.6g}' for x in contact.peak_direction))]
+        level, message = Level.OK, ('no contact' if self.contact.current is None else
+                                    f'contact since stamp {self.contact.current.start_ns} ns, '
+                                    f'peak {self.contact.current.peak_force:.1f} N')
+        if self.consistency.enabled:
+            values.append(('consistency_largest_residual',
+                           ' '.join(f'{x:.6g}' for x in self.consistency.largest)))
+            self.consistency.largest[:] = 0.0
+            if self.consistency.flagged:
+                names = ', '.join(config.actuator_joints[k] for k in self.consistency.flagged)
+                level, message = Level.WARN, (
+                    f'the sensor and the efforts disagree on {names}: more than '
+                    f'{config.consistency_threshold:g} N for {config.consistency_duration:g} s '
+                    '(a drifting or mis-mounted sensor, an unmodelled payload or a jammed '
+                    'drive)')
+        if level is Level.OK and self._unobservable_period:
+            level, message = Level.WARN, (f'{self._unobservable_period} cycles unobservable for '
+                                          f'the {config.effort_model} model at tool_point '
+                                          f'{list(config.tool_point)}')
+        self._unobservable_period = 0
+        return StatusReport(level, f'{name}: efforts', message, hardware_id, tuple(values))

@@ -19,6 +19,11 @@ ensure_venv() {  # ensure_venv EXTRAS
     # instead of the installed package, and the cache is keyed by the source file.
     (cd / && "$VENV/bin/python" -m rps_force_monitor.warm)
 }
+ensure_tf2_msgs() {  # build tf2_msgs into the environment unless it imports (/tf)
+    # PyPI has no tf2_msgs; without it the node publishes no /tf and the /tf tests skip,
+    # with the one line the script prints as their reason. Never a failure of the rest.
+    "$ROOT/scripts/build_tf2_msgs.sh" "$VENV" || true
+}
 _pip() {  # quiet pip; drop the warnings about absent local index folders some hosts configure
     "$VENV/bin/python" -m pip --quiet --disable-pip-version-check "$@" 2>&1 \
         | { grep -v "^WARNING: Location 'file:" || true; } >&2

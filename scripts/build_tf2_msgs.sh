@@ -18,7 +18,7 @@
 # That line is also written to VENV/tf2_msgs-unavailable, which the /tf tests give as
 # their reason to skip; a build that succeeds removes it.
 set -uo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "${BASH_SOURCE[0]%/*}/.." && pwd)"
 VENV="$(cd "${1:-${VIRTUAL_ENV:-}}" 2>/dev/null && pwd)" || VENV=''
 if [ -z "$VENV" ] || [ ! -x "$VENV/bin/python" ]; then
     echo "build_tf2_msgs: no virtual environment (give its folder, or activate it)" >&2

@@ -138,12 +138,10 @@ def _send(probe, stamp, lengths):
 
 
 def _tf_of_cycle(probe, stamp, lengths):
-    """Send one cycle, wait for its /tf; return its outputs and its one /tf message."""
+    """Send one cycle, wait for its /tf; return its outputs and its first /tf message."""
     outputs = _send(probe, stamp, lengths)
     assert probe.spin_until(lambda: probe.tf_at(stamp), 10.0), f'no /tf of cycle {stamp}'
-    probe.spin_until(lambda: False, 0.05)  # a second message of the cycle would be here
-    (tf,) = probe.tf_at(stamp)
-    return outputs, tf
+    return outputs, probe.tf_at(stamp)[0]
 
 
 def _published_none(probe, stamps, then_stamp, lengths):
@@ -229,11 +227,16 @@ def _check_cycle(tf, outputs, stamp, lengths, expected, prefix=''):
 
 def test_seven_transforms_per_cycle_equal_the_pose_and_the_leg_frames(live, reference):
     probe = live
+    stamps = []
     for k in range(12):
-        stamp = next(_STAMPS)
+        stamps.append(next(_STAMPS))
         lengths = _lengths(reference, k)
-        outputs, tf = _tf_of_cycle(probe, stamp, lengths)
-        _check_cycle(tf, outputs, stamp, lengths, reference.solve(lengths))
+        outputs, tf = _tf_of_cycle(probe, stamps[-1], lengths)
+        _check_cycle(tf, outputs, stamps[-1], lengths, reference.solve(lengths))
+    # One message per cycle: /tf is reliable and from one writer, so in order, and a
+    # second message of a cycle would have come before the next cycle's.
+    _tf_of_cycle(probe, next(_STAMPS), lengths)
+    assert [len(probe.tf_at(s)) for s in stamps] == [1] * len(stamps)
 
 
 def test_tf_is_tf2_msgs_of_a_ros_distribution(live):

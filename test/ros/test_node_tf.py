@@ -95,24 +95,26 @@ def reference(params_file):
 
 
 def _start(params_file, *extra_args):
+    """Start a monitor and a probe; return them once the probe has had a /tf from it."""
     namespace = unique_namespace('tf')
     process = MonitorProcess(params_file, namespace, *extra_args)
     probe = TfProbe(namespace)
-    probe.wait_for_monitor()
-    # /tf is published only to matched subscribers, counted by the node from its matched
-    # events: a cycle whose /tf arrives says the node has heard of ours.
-    assert probe.spin_until(lambda: probe.tf_subscription.get_publisher_count() > 0, 20.0), (
-        'no /tf publisher')
-    lengths = (0.5, 0.5, 0.5)
-    for _ in range(20):
-        stamp = next(_STAMPS)
-        probe.send_joints(stamp, np.asarray(lengths) - 0.3)
-        probe.wait_cycle(stamp)
-        if probe.spin_until(lambda: probe.tf_at(stamp), 2.0):
-            return process, probe
-    probe.close()
-    process.stop()
-    raise AssertionError('the node never published /tf to the probe')
+    try:
+        probe.wait_for_monitor()
+        # /tf is published only to matched subscribers, counted by the node from its
+        # matched events: a cycle whose /tf arrives says the node has heard of ours.
+        assert probe.spin_until(lambda: probe.tf_subscription.get_publisher_count() > 0,
+                                20.0), 'no /tf publisher'
+        for _ in range(20):
+            stamp = next(_STAMPS)
+            _send(probe, stamp, (0.5, 0.5, 0.5))
+            if probe.spin_until(lambda: probe.tf_at(stamp), 2.0):
+                return process, probe
+        raise AssertionError('the node never published /tf to the probe')
+    except BaseException:
+        probe.close()
+        process.stop()
+        raise
 
 
 @pytest.fixture(scope='module')

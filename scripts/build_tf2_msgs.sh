@@ -54,10 +54,11 @@ step() {  # step NAME COMMAND...: run it into the log; on failure keep the log, 
     fi
 }
 start=$SECONDS
-echo "building tf2_msgs into $VENV (PyPI has none; about 20 s, once)" >&2
+echo "building tf2_msgs into $VENV (PyPI has none; once: the build wheels, then about 20 s)" >&2
 step 'installing the build wheels (pip)' "$PYTHON" -m pip install --quiet \
     --disable-pip-version-check --upgrade-strategy only-if-needed \
     -r "$ROOT/tools/tf2_msgs/requirements.txt"
+wheels=$((SECONDS - start))
 export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 step 'cmake configure' cmake -S "$ROOT/tools/tf2_msgs" -B "$WORK/build" \
     -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
@@ -67,4 +68,4 @@ step 'cmake build' cmake --build "$WORK/build" --parallel 2
 step 'cmake install' cmake --install "$WORK/build"
 imports || unavailable "built and installed, but tf2_msgs.msg does not import in $VENV"
 rm -f "$MARK" "$VENV/tf2_msgs-build.log"
-echo "tf2_msgs built into $VENV in $((SECONDS - start)) s" >&2
+echo "tf2_msgs built into $VENV in $((SECONDS - start)) s (the wheels $wheels s)" >&2

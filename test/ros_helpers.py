@@ -5,6 +5,12 @@ Every process stays on this host (docs/interfaces.md): conftest.py exports
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of this run before
 anything starts rclpy, and child processes inherit both. Each test runs its monitor
 in a namespace of its own, so tests never hear each other's topics.
+
+No test waits a fixed time for discovery, or for anything else it can see: it waits for
+the condition itself, with a deadline (:data:`DEADLINE`) long enough that only a fault
+reaches it, however loaded the machine. DDS discovers each endpoint on each side on its
+own, so what one side sees matched says nothing of the other: :meth:`Probe.sync` makes a
+service round trip that proves the monitor has discovered every endpoint of the probe.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ OUTPUTS = ['actuator_forces'] + [f'reactions/limb{i}_{j}' for i in (1, 2, 3)
 OUTPUTS.append('platform_pose')
 LOAD_OUTPUTS = ['overload', 'peak_load_fraction']  # std_msgs/Bool, std_msgs/Float64
 _COUNTER = itertools.count()
+# Seconds a test waits for a condition before it fails: a bound for a fault, not a margin.
+DEADLINE = 60.0
 
 
 def unique_namespace(prefix: str = 'test') -> str:
@@ -67,10 +75,10 @@ class MonitorProcess:
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGINT)
             try:
-                self.process.wait(timeout=10)
+                self.process.wait(timeout=DEADLINE)
             except subprocess.TimeoutExpired:
                 self.process.kill()
-        out, err = self.process.communicate(timeout=10)
+        out, err = self.process.communicate(timeout=DEADLINE)
         return self.process.returncode, out, err
 
 
@@ -117,7 +125,7 @@ class Probe:
             self.received[topic].append(msg)
         return record
 
-    def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
+    def spin_until(self, predicate: Callable[[], bool], timeout: float = DEADLINE) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if predicate():
@@ -125,7 +133,7 @@ class Probe:
             self.executor.spin_once(timeout_sec=0.01)
         return predicate()
 
-    def wait_for_monitor(self, timeout: float = 20.0) -> None:
+    def wait_for_monitor(self, timeout: float = DEADLINE) -> None:
         """Wait until the monitor's subscriptions and publishers are matched with ours."""
         def connected() -> bool:
             return (self.joint_states.get_subscription_count() > 0
@@ -137,8 +145,25 @@ class Probe:
         topics = list(self.received)
         assert self.spin_until(connected, timeout), 'the monitor never connected'
         # Matched on our side does not mean matched on the monitor's: best-effort samples
-        # sent in between are lost. Let discovery settle on both sides.
-        self.spin_until(lambda: False, 1.0)
+        # sent in between are lost, and the monitor skips outputs it sees nobody take.
+        self.sync(timeout)
+
+    def sync(self, timeout: float = DEADLINE) -> None:
+        """
+        Return once the monitor has discovered every endpoint this probe has made (or left).
+
+        Fast DDS announces a participant's endpoints in order, on one reliable stream for
+        its writers and one for its readers, and the monitor takes them in that order. A
+        client made now has the newest writer and reader: the monitor's reply reaches it
+        only once the monitor has matched that reader, hence every reader before it, and
+        its request only once the monitor has matched that writer, hence every writer
+        before it. Each matched event the monitor gets is queued ahead of any input sent
+        after the reply. The monitor's endpoints made before its last reply were matched
+        here (our side) when we saw them; a caller waits for those it needs.
+        """
+        from rcl_interfaces.srv import GetParameters
+        self.call(GetParameters, 'get_parameters', GetParameters.Request(names=[]), timeout,
+                  idempotent=True)
 
     def send_wrench(self, stamp: int, wrench: Any, frame_id: str = 'base') -> None:
         msg = WrenchStamped()
@@ -166,39 +191,36 @@ class Probe:
                     found[topic] = msg
         return found
 
-    def wait_cycle(self, stamp: int, timeout: float = 10.0) -> dict[str, Any]:
+    def wait_cycle(self, stamp: int, timeout: float = DEADLINE) -> dict[str, Any]:
         assert self.spin_until(lambda: len(self.outputs_at(stamp)) == len(OUTPUTS), timeout), (
             f'cycle {stamp} incomplete: {sorted(self.outputs_at(stamp))}')
         return self.outputs_at(stamp)
 
-    def monitor_parameters(self, names: list[str], timeout: float = 10.0) -> dict[str, Any]:
+    def monitor_parameters(self, names: list[str], timeout: float = DEADLINE
+                           ) -> dict[str, Any]:
         """Read parameters of the monitor in our namespace through its get_parameters service."""
         from rcl_interfaces.srv import GetParameters
         from rclpy.parameter import parameter_value_to_python
-        client = self.node.create_client(
-            GetParameters, f'{self.node.get_namespace()}/rps_force_monitor/get_parameters')
-        try:
-            assert self.spin_until(client.service_is_ready, timeout), 'no get_parameters service'
-            future = client.call_async(GetParameters.Request(names=names))
-            assert self.spin_until(future.done, timeout), 'get_parameters never answered'
-            values = future.result().values
-            return {name: parameter_value_to_python(value) for name, value in zip(names, values)}
-        finally:
-            self.node.destroy_client(client)
+        values = self.call(GetParameters, 'get_parameters', GetParameters.Request(names=names),
+                           timeout, idempotent=True).values
+        return {name: parameter_value_to_python(value) for name, value in zip(names, values)}
 
-    def call(self, srv_type: Any, name: str, request: Any = None, timeout: float = 10.0,
+    def call(self, srv_type: Any, name: str, request: Any = None, timeout: float = DEADLINE,
              *, idempotent: bool = False) -> Any:
         """
         Call a service of the monitor (``name`` relative to its node: 'reset') and wait.
 
         A service can be ready before its server hears the client's replies (DDS matches
         the two directions separately), and a request sent then is lost: an idempotent
-        one is sent again every 2 s until ``timeout``.
+        one is sent again every 2 s until ``timeout``; any other is sent once, after
+        :meth:`sync` has made sure the monitor knows the client.
         """
         client = self.node.create_client(
             srv_type, f'{self.node.get_namespace()}/rps_force_monitor/{name}')
         try:
             assert self.spin_until(client.service_is_ready, timeout), f'no {name} service'
+            if not idempotent:
+                self.sync(timeout)  # a client made after this one answered: this one is known
             deadline = time.monotonic() + timeout
             while True:
                 future = client.call_async(srv_type.Request() if request is None else request)
@@ -221,7 +243,7 @@ class Probe:
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState
         request = ChangeState.Request(transition=Transition(label=label))
-        return self.call(ChangeState, 'change_state', request, timeout=30.0).success
+        return self.call(ChangeState, 'change_state', request).success
 
     def set_monitor_parameters(self, values: dict[str, Any], atomically: bool = False
                                ) -> list[Any]:
@@ -236,15 +258,33 @@ class Probe:
         return list(self.call(SetParameters, 'set_parameters',
                               SetParameters.Request(parameters=parameters)).results)
 
-    def monitor_topics(self) -> set[tuple[str, str]]:
-        """Return (topic, type) of every publisher and subscription of the monitor here."""
+    def monitor_topics(self, timeout: float = DEADLINE) -> set[tuple[str, str]]:
+        """
+        Return (topic, type) of every publisher and subscription of the monitor here.
+
+        The monitor's node name reaches this participant apart from its endpoints (on
+        ros_discovery_info), and a query by node raises NodeNameNonExistentError until it
+        has: this waits for the name, and for the monitor's /diagnostics publisher, which
+        it makes with the node, before what configuring makes; so that a topic missing
+        from the answer is one the monitor does not have, not one not yet discovered.
+        """
+        from rclpy.node import NodeNameNonExistentError
         namespace = self.node.get_namespace()
-        found = set()
-        for query in (self.node.get_publisher_names_and_types_by_node,
-                      self.node.get_subscriber_names_and_types_by_node):
-            for topic, types in query('rps_force_monitor', namespace):
-                found.update((topic, msg_type) for msg_type in types)
-        return found
+        diagnostics = ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
+        found: set[tuple[str, str]] = set()
+
+        def discovered() -> bool:
+            found.clear()
+            try:
+                for query in (self.node.get_publisher_names_and_types_by_node,
+                              self.node.get_subscriber_names_and_types_by_node):
+                    for topic, types in query('rps_force_monitor', namespace):
+                        found.update((topic, msg_type) for msg_type in types)
+            except NodeNameNonExistentError:
+                return False
+            return diagnostics in found
+        assert self.spin_until(discovered, timeout), f'the monitor never in the graph: {found}'
+        return set(found)
 
     def close(self) -> None:
         self.executor.shutdown()

@@ -61,12 +61,32 @@ def _solved_total(probe):
     return None if status is None else int(status_values(status)['cycles_solved'])
 
 
+def _now_ns(probe):
+    """Return the system clock's time, which the monitor on this host stamps its reports with."""
+    return probe.node.get_clock().now().nanoseconds
+
+
+def _inputs_after(probe, after_ns):
+    """Wait for an inputs report the monitor made after ``after_ns``; return (stamp, values)."""
+    namespace = probe.node.get_namespace()
+
+    def found():
+        for msg in reversed(probe.received['/diagnostics']):
+            stamp = msg.header.stamp.sec * SECOND + msg.header.stamp.nanosec
+            for status in msg.status:
+                if status.name == f'{namespace}/rps_force_monitor: inputs' and stamp > after_ns:
+                    return stamp, status_values(status)
+        return None
+    assert probe.spin_until(lambda: found() is not None), f'no inputs report after {after_ns}'
+    return found()
+
+
 def test_without_autostart_the_node_waits_unconfigured_with_no_outputs(waiting, reference):
     process, probe = waiting
     assert probe.lifecycle_state() == 'unconfigured'
     assert process.process.poll() is None
-    # Nothing built: no output publishers, no subscriptions, no diagnostics of its own.
-    probe.spin_until(lambda: False, 0.5)  # discovery of whatever the monitor has
+    # Nothing built: no output publishers, no subscriptions, no diagnostics of its own
+    # (monitor_topics waits until the graph holds the monitor's /diagnostics publisher).
     assert _output_publishers(probe) == set()
     assert probe.joint_states.get_subscription_count() == 0
     _send_cycle(probe, 100 * SECOND, _lengths(reference, 0))
@@ -85,7 +105,7 @@ def test_configure_builds_the_monitor_and_activate_starts_the_outputs(waiting, r
     probe.wait_for_monitor()
     stamp = 200 * SECOND
     _send_cycle(probe, stamp, _lengths(reference, 1))
-    assert probe.spin_until(lambda: (_solved_total(probe) or 0) >= 1, 5.0)
+    assert probe.spin_until(lambda: (_solved_total(probe) or 0) >= 1)
     assert probe.outputs_at(stamp) == {}
     assert probe.change_state('activate')
     assert probe.lifecycle_state() == 'active'
@@ -96,31 +116,34 @@ def test_configure_builds_the_monitor_and_activate_starts_the_outputs(waiting, r
     expected = reference.solve(lengths, WRENCH, platform_wrench_frame='base')
     np.testing.assert_allclose(outputs['actuator_forces'].effort, expected.actuator_forces,
                                rtol=0, atol=1e-9)
-    assert probe.spin_until(lambda: probe.received['peak_load_fraction'], 5.0)
+    assert probe.spin_until(lambda: probe.received['peak_load_fraction'])
     assert probe.received['peak_load_fraction'][-1].data == 0.0  # no ratings configured
     assert probe.received['overload'][-1].data is False
     inputs = status_values(latest_status(probe, ': inputs'))
     assert probe.spin_until(lambda: status_values(latest_status(probe, ': inputs'))[
-        'lifecycle_state'] == 'active', 5.0), inputs
+        'lifecycle_state'] == 'active'), inputs
 
 
 def test_deactivate_stops_the_outputs_while_the_inputs_are_still_counted(waiting, reference):
     process, probe = waiting
     assert probe.change_state('deactivate')
     assert probe.lifecycle_state() == 'inactive'
-    assert probe.spin_until(lambda: _solved_total(probe) is not None, 5.0)
-    probe.spin_until(lambda: False, 0.3)  # the last report before these cycles
-    before = _solved_total(probe)
+    # A report made after the transition counts every cycle sent before it (the last one's
+    # outputs were received): the total before these cycles.
+    _, inputs = _inputs_after(probe, _now_ns(probe))
+    before = int(inputs['cycles_solved'])
     stamps = [300 * SECOND + k * 10 * MS for k in range(5)]
     for k, stamp in enumerate(stamps):
+        sent = _now_ns(probe)
         _send_cycle(probe, stamp, _lengths(reference, 3 + k))
         probe.spin_until(lambda: False, 0.02)
-    assert probe.spin_until(lambda: _solved_total(probe) == before + 5, 5.0), (
+    assert probe.spin_until(lambda: _solved_total(probe) == before + 5), (
         before, _solved_total(probe))
     assert all(probe.outputs_at(stamp) == {} for stamp in stamps)
-    inputs = status_values(latest_status(probe, ': inputs'))
-    assert inputs['lifecycle_state'] == 'inactive'
-    assert float(inputs['joint_states_age_s']) < 5.0
+    reported, inputs = _inputs_after(probe, sent)
+    assert inputs['lifecycle_state'] == 'inactive' and inputs['cycles_solved'] == str(before + 5)
+    # The last joint_states arrived after it was sent: its age is at most the report's.
+    assert float(inputs['joint_states_age_s']) <= (reported - sent) * 1e-9 * (1 + 1e-5)
     # Active again: the outputs come back, as the API computes them.
     assert probe.change_state('activate')
     stamp = 310 * SECOND
@@ -136,8 +159,8 @@ def test_cleanup_releases_the_monitor_and_configure_builds_it_again(waiting, ref
     assert probe.change_state('deactivate')
     assert probe.change_state('cleanup')
     assert probe.lifecycle_state() == 'unconfigured'
-    assert probe.spin_until(lambda: not _output_publishers(probe), 5.0), _output_publishers(probe)
-    assert probe.spin_until(lambda: probe.joint_states.get_subscription_count() == 0, 5.0)
+    assert probe.spin_until(lambda: not _output_publishers(probe)), _output_publishers(probe)
+    assert probe.spin_until(lambda: probe.joint_states.get_subscription_count() == 0)
     assert probe.change_state('configure')
     assert probe.change_state('activate')
     probe.wait_for_monitor()
@@ -168,9 +191,11 @@ def test_a_failed_configure_answers_failure_and_leaves_the_node_unconfigured(tmp
         def reported():
             status = latest_status(probe, ': lifecycle')
             return status is not None and status.level == b'\x02' and reason in status.message
-        assert probe.spin_until(reported, 5.0), latest_status(probe, ': lifecycle')
+        assert probe.spin_until(reported), latest_status(probe, ': lifecycle')
         values = status_values(latest_status(probe, ': lifecycle'))
         assert values['lifecycle_state'] == 'unconfigured' and reason in values['error']
+        # The graph query waits for the monitor's name and /diagnostics publisher to be
+        # discovered: raced, it raised NodeNameNonExistentError.
         assert _output_publishers(probe) == set()
         # Alive and still answering; a second attempt fails the same way.
         assert process.process.poll() is None

@@ -111,6 +111,10 @@ class Probe:
             types.get(topic, WrenchStamped), topic, self._recorder(topic),
             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
 
+    def subscription(self, topic: str) -> Any:
+        """Return the probe's subscription to ``topic`` (a key of ``received``)."""
+        return self._subscriptions[list(self.received).index(topic)]
+
     def unsubscribe_outputs(self) -> None:
         """Leave the eleven output topics (the monitor's first eleven publishers)."""
         for subscription in self._subscriptions[:len(OUTPUTS)]:

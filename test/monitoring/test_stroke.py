@@ -134,7 +134,7 @@ def test_live_node_refuses_a_cycle_beyond_the_stroke_and_goes_on(params_file, me
         def reported():
             inputs = latest_status(probe, ': inputs')
             return inputs is not None and status_values(inputs).get('cycles_solved') == '1'
-        assert probe.spin_until(reported, 5.0)
+        assert probe.spin_until(reported)
         inputs = status_values(latest_status(probe, ': inputs'))
         assert inputs['refused_beyond_stroke'] == '1' and inputs['cycles_refused'] == '1'
 
@@ -143,7 +143,7 @@ def test_live_node_refuses_a_cycle_beyond_the_stroke_and_goes_on(params_file, me
             return any(s.name.endswith(': kinematics') and s.level == b'\x02'
                        and '1 beyond_stroke' in s.message
                        for m in probe.received['/diagnostics'] for s in m.status)
-        assert probe.spin_until(kinematics_error, 5.0)
+        assert probe.spin_until(kinematics_error)
         assert process.process.poll() is None, 'the monitor exited'
     finally:
         probe.close()

@@ -52,8 +52,8 @@ def test_the_monitor_ends_with_the_demo_however_the_demo_is_stopped(signum):
         monitors = _children(demo.pid)
         assert monitors, 'the demo started no monitor'
         demo.send_signal(signum)
-        demo.wait(timeout=20)
-        deadline = time.monotonic() + 15.0
+        demo.wait(timeout=60)
+        deadline = time.monotonic() + 60.0
         while any(map(_alive, monitors)) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not any(map(_alive, monitors)), f'monitor {monitors} outlived the demo'

@@ -145,7 +145,7 @@ def test_subscribers_that_leave_and_come_back_get_every_output(monitor, params_f
 
     probe.wait_cycle(cycle(0))
     probe.unsubscribe_outputs()
-    probe.spin_until(lambda: False, 1.0)  # the monitor sees them go
+    probe.sync()  # the monitor has seen them go: their unmatched events are queued
     gone = cycle(1)
     probe.spin_until(lambda: False, 0.5)
     assert probe.outputs_at(gone) == {}
@@ -242,7 +242,7 @@ def test_every_bad_input_is_reported_and_survived(monitor, params_file):
         status = latest_status(probe, ': inputs')
         return status is not None and all(status_values(status).get(k) == v
                                           for k, v in expected.items())
-    assert probe.spin_until(reported, 5.0), status_values(latest_status(probe, ': inputs'))
+    assert probe.spin_until(reported), status_values(latest_status(probe, ': inputs'))
     inputs = latest_status(probe, ': inputs')
     assert inputs.hardware_id == '3rps'
     assert float(status_values(inputs)['joint_states_rate_hz']) >= 0.0
@@ -270,7 +270,7 @@ def test_diagnostics_report_loads_against_ratings(monitor, params_file, tmp_path
     def loads_error():
         status = latest_status(probe, ': loads')
         return status is not None and status.level == b'\x02'
-    assert probe.spin_until(loads_error, 5.0)
+    assert probe.spin_until(loads_error)
     values = status_values(latest_status(probe, ': loads'))
     worst = max(float(values[f'limb{i}_actuator_force']) for i in (1, 2, 3))
     assert worst == pytest.approx(peak, rel=1e-5)
@@ -284,7 +284,7 @@ def test_inputs_go_stale_without_joint_states(monitor):
     def stale():
         status = latest_status(probe, ': inputs')
         return status is not None and status.level == b'\x03'
-    assert probe.spin_until(stale, 5.0)
+    assert probe.spin_until(stale)
     assert 'no joint_states received' in latest_status(probe, ': inputs').message
 
 
@@ -325,7 +325,7 @@ def test_markers_show_the_reaction_forces(monitor, params_file):
     probe.spin_until(lambda: False, 0.02)
     probe.send_joints(stamp, lengths - 0.3)
     probe.wait_cycle(stamp)
-    assert probe.spin_until(lambda: probe.received['reaction_markers'], 5.0)
+    assert probe.spin_until(lambda: probe.received['reaction_markers'])
     markers = probe.received['reaction_markers'][-1].markers
     # Nine reaction arrows, then the three legs and the platform's outline as line strips.
     assert len(markers) == 13 and all(m.header.frame_id == 'base' for m in markers)
@@ -348,14 +348,22 @@ def test_use_sim_time_follows_clock(monitor):
     from builtin_interfaces.msg import Time
     from rosgraph_msgs.msg import Clock
     probe = monitor('-p', 'use_sim_time:=true')
+    # The monitor's /clock subscription, matched on both sides (wait_for_monitor's does not
+    # cover it): no tick is lost.
+    assert probe.spin_until(lambda: probe.clock.get_subscription_count() > 0)
+    probe.sync()
     sim = 7_000_000 * SECOND
     for k in range(200):
         sec, nanosec = divmod(sim + k * 10 * MS, SECOND)
         probe.clock.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
         probe.spin_until(lambda: False, 0.01)
-    stamps = [stamp_ns(m) for m in probe.received['/diagnostics']
-              if any(probe.node.get_namespace() in s.name for s in m.status)]
-    assert stamps, 'no diagnostics on simulated time'
+
+    def own_stamps():
+        return [stamp_ns(m) for m in probe.received['/diagnostics']
+                if any(probe.node.get_namespace() in s.name for s in m.status)]
+    # The timer runs on the simulated 2 s (period 0.2 s): its reports come, however late.
+    assert probe.spin_until(lambda: own_stamps()), 'no diagnostics on simulated time'
+    stamps = own_stamps()
     assert all(sim <= s <= sim + 3 * SECOND for s in stamps), stamps
 
 

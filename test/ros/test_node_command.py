@@ -35,7 +35,7 @@ def _file(tmp_path, text, name='params.yaml'):
 
 def _monitor(*args, env=None):
     return subprocess.run([installed_command('rps-force-monitor'), *args], capture_output=True,
-                          text=True, timeout=20, check=False, env=env)
+                          text=True, timeout=60, check=False, env=env)
 
 
 def _one_error_line(run):

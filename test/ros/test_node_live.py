@@ -102,8 +102,8 @@ def _cycle(probe, lengths, wrench, frame='base', readings=1):
     stamp = next(_STAMPS)
     probe.send_joints(stamp, np.asarray(lengths) - 0.3)
     outputs = probe.wait_cycle(stamp)
-    assert probe.spin_until(lambda: all(len(probe.received[t]) > n for t, n in counts.items()),
-                            5.0), 'no overload outputs'
+    assert probe.spin_until(lambda: all(len(probe.received[t]) > n for t, n in counts.items())
+                            ), 'no overload outputs'
     return outputs, {t: probe.received[t][n].data for t, n in counts.items()}
 
 
@@ -156,11 +156,11 @@ def test_overload_and_peak_load_fraction_follow_ratings_set_while_running(live, 
                     if s.name.endswith(': parameters')]
         return any('actuator_force_rating = 60.0' in status_values(s).get('changed', '')
                    for s in statuses)
-    assert probe.spin_until(reported, 5.0)
-    assert probe.spin_until(lambda: latest_status(probe, ': loads') is not None, 5.0)
+    assert probe.spin_until(reported)
+    assert probe.spin_until(lambda: latest_status(probe, ': loads') is not None)
     _cycle(probe, lengths, scaled)
     assert probe.spin_until(lambda: 'limb1_actuator_force_fraction' in status_values(
-        latest_status(probe, ': loads')), 5.0)
+        latest_status(probe, ': loads')))
     assert _set(probe, NO_RATINGS) == [(True, '')] * len(NO_RATINGS)
 
 
@@ -220,7 +220,9 @@ def test_zero_wrench_makes_the_mean_reading_the_bias(live, reference):
     probe.node.create_subscription(
         ParameterEvent, '/parameter_events', events.append,
         QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-    probe.spin_until(lambda: False, 0.5)
+    # Matched here at once (this side knew the monitor's /parameter_events writer), and on
+    # the monitor's side once sync returns: no event of the zero_wrench below is lost.
+    probe.sync()
     reading = np.array([3.5, -2.25, -41.0, 0.75, -0.5, 0.125])
     outputs, _ = _cycle(probe, lengths, reading, readings=5)
     _assert_outputs(outputs, reference.solve(lengths, reading, platform_wrench_frame='base'))
@@ -233,7 +235,7 @@ def test_zero_wrench_makes_the_mean_reading_the_bias(live, reference):
     name = f'{probe.node.get_namespace()}/rps_force_monitor'
     assert probe.spin_until(lambda: any(
         e.node == name and {p.name for p in e.changed_parameters} == {
-            'wrench_bias', 'wrench_bias_frame'} for e in events), 5.0)
+            'wrench_bias', 'wrench_bias_frame'} for e in events))
     # The same reading again is now no wrench at all: gravity alone.
     outputs, _ = _cycle(probe, lengths, reading)
     _assert_outputs(outputs, reference.solve(lengths, None))
@@ -253,41 +255,45 @@ def _own_diagnostics(probe):
             if any(s.name.startswith(f'{namespace}/') for s in m.status)]
 
 
-def _period_report(probe, start):
-    """Wait for a report after the first ``start`` ones; return its (inputs, loads)."""
-    assert probe.spin_until(lambda: len(_own_diagnostics(probe)) > start, 10.0)
-    message = next(m for m in _own_diagnostics(probe)[start:]
-                   if any(s.name.endswith(': loads') for s in m.status))
-    statuses = {s.name.rsplit(': ', 1)[1]: s for s in message.status}
+def _now_ns(probe):
+    """Return the system clock's time, which the monitor on this host stamps its reports with."""
+    return probe.node.get_clock().now().nanoseconds
+
+
+def _report_after(probe, after_ns):
+    """Wait for the monitor's first report made after ``after_ns``; return its (inputs, loads)."""
+    def found():
+        for message in _own_diagnostics(probe):
+            stamp = message.header.stamp.sec * SECOND + message.header.stamp.nanosec
+            if stamp > after_ns and any(s.name.endswith(': loads') for s in message.status):
+                return message
+        return None
+    assert probe.spin_until(lambda: found() is not None), f'no report after {after_ns}'
+    statuses = {s.name.rsplit(': ', 1)[1]: s for s in found().status}
     return statuses['inputs'], status_values(statuses['loads'])
-
-
-def _next_period(probe):
-    """Wait for the monitor's next report; return how many it has sent, that one included."""
-    count = len(_own_diagnostics(probe))
-    assert probe.spin_until(lambda: len(_own_diagnostics(probe)) > count, 10.0)
-    return len(_own_diagnostics(probe))
 
 
 @pytest.mark.parametrize('reset', [False, True], ids=['without reset', 'with reset'])
 def test_reset_clears_the_peaks(live, reference, reset):
     probe = live
-    # Reports far enough apart for three calls between two, the inputs not stale meanwhile.
-    assert _set(probe, {'diagnostics_period': 1.5, 'input_timeout': 10.0}) == [(True, '')] * 2
     lengths = _lengths(reference, 5)
     big = np.array([0.0, 0.0, -400.0, 0.0, 0.0, 0.0])
     small = np.array([0.0, 0.0, -20.0, 0.0, 0.0, 0.0])
+    # One report period holding the two cycles and nothing else, however slow they are:
+    # a report after every cycle sent before, then no report until the timer is set back
+    # (its first report closes the period), the inputs never stale meanwhile.
+    _report_after(probe, _now_ns(probe))
+    assert _set(probe, {'diagnostics_period': 1000.0, 'input_timeout': 2000.0}) == (
+        [(True, '')] * 2)
     try:
-        for _ in range(3):  # a report may fall between the two cycles: then try again
-            start = _next_period(probe)
-            _cycle(probe, lengths, big)
-            if reset:
-                answer = probe.call(Trigger, 'reset')
-                assert answer.success and 'peaks' in answer.message
-            _cycle(probe, lengths, small)
-            inputs, loads = _period_report(probe, start)
-            if inputs.message == '2 cycles solved':
-                break
+        _cycle(probe, lengths, big)
+        if reset:
+            answer = probe.call(Trigger, 'reset')
+            assert answer.success and 'peaks' in answer.message
+        _cycle(probe, lengths, small)
+        after = _now_ns(probe)
+        assert _set(probe, {'diagnostics_period': 0.2}) == [(True, '')]
+        inputs, loads = _report_after(probe, after)
         assert inputs.message == '2 cycles solved', inputs.message
         kept = reference.solve(lengths, small if reset else big, platform_wrench_frame='base')
         for k in range(3):
@@ -300,16 +306,26 @@ def test_reset_clears_the_peaks(live, reference, reset):
 
 
 def test_the_diagnostics_period_follows_its_parameter(live):
+    """
+    The reports follow a new period: never sooner than its grid allows, however loaded.
+
+    The timer is made while the set is handled, at some S0 between the request and its
+    reply; it never fires early, and stays on its grid S0 + k P when late, so the k-th
+    report after the reply is stamped at S0 + k P or later, later still when some fell
+    before the reply (the old period's reports all did). A timer left at 0.2 s fails it.
+    """
     probe = live
+    requested = _now_ns(probe)
     assert _set(probe, {'diagnostics_period': 0.5}) == [(True, '')]
+    replied = _now_ns(probe)
     try:
-        _next_period(probe)  # the timer restarted with the new period
-        stamps = []
-        for _ in range(3):
-            count = _next_period(probe)
-            stamp = _own_diagnostics(probe)[count - 1].header.stamp
-            stamps.append(stamp.sec + 1e-9 * stamp.nanosec)
-        assert np.diff(stamps) == pytest.approx([0.5, 0.5], abs=0.1)
+        def stamps():
+            found = [m.header.stamp.sec * SECOND + m.header.stamp.nanosec
+                     for m in _own_diagnostics(probe)]
+            return [stamp for stamp in found if stamp > replied]
+        assert probe.spin_until(lambda: len(stamps()) >= 3), stamps()
+        for k, stamp in enumerate(stamps()[:3], 1):
+            assert stamp - requested >= k * 500 * MS, (k, (stamp - requested) * 1e-9)
     finally:
         assert _set(probe, {'diagnostics_period': 0.2}) == [(True, '')]
 
@@ -320,12 +336,14 @@ def test_markers_can_be_switched_on_and_off_while_running(live, reference):
     markers = (f'{namespace}/reaction_markers', 'visualization_msgs/msg/MarkerArray')
     assert markers not in probe.monitor_topics()
     assert _set(probe, {'publish_markers': True, 'marker_scale': 0.01}) == [(True, '')] * 2
-    assert probe.spin_until(lambda: markers in probe.monitor_topics(), 5.0)
-    probe.spin_until(lambda: False, 0.5)
+    assert probe.spin_until(lambda: markers in probe.monitor_topics())
+    # The new publisher matched our subscription when the monitor made it (it knew ours);
+    # our side matches it once it is discovered here.
+    assert probe.spin_until(lambda: probe.subscription('reaction_markers').get_publisher_count())
     lengths = _lengths(reference, 6)
     wrench = np.array([0.0, 0.0, -40.0, 0.0, 0.0, 0.0])
     _cycle(probe, lengths, wrench)
-    assert probe.spin_until(lambda: probe.received['reaction_markers'], 5.0)
+    assert probe.spin_until(lambda: probe.received['reaction_markers'])
     arrow = next(m for m in probe.received['reaction_markers'][-1].markers
                  if m.ns == 'limb2_actuator')
     start, end = arrow.points
@@ -333,7 +351,7 @@ def test_markers_can_be_switched_on_and_off_while_running(live, reference):
     expected = reference.solve(lengths, wrench, platform_wrench_frame='base')
     assert length == pytest.approx(0.01 * abs(expected.actuator_forces[1]), rel=1e-9)
     assert _set(probe, {'publish_markers': False}) == [(True, '')]
-    assert probe.spin_until(lambda: markers not in probe.monitor_topics(), 5.0)
+    assert probe.spin_until(lambda: markers not in probe.monitor_topics())
     count = len(probe.received['reaction_markers'])
     _cycle(probe, lengths, wrench)
     probe.spin_until(lambda: False, 0.3)

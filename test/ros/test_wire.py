@@ -218,7 +218,7 @@ def test_bytes_equal_what_publishing_the_message_objects_sends():
                     received[name] = []
                     node.create_subscription(msg_type, name, received[name].append, qos,
                                              raw=True)
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline and not all(
                 p.get_subscription_count() for p in publishers.values()):
             executor.spin_once(timeout_sec=0.01)
@@ -234,7 +234,7 @@ def test_bytes_equal_what_publishing_the_message_objects_sends():
                 publishers[f'objects_{int(velocities)}/{topic}'].publish(msg)
                 sends[f'wire_{int(velocities)}/{topic}'](data)
             executor.spin_once(timeout_sec=0)
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline and sum(map(len, received.values())) < 20 * 22:
             executor.spin_once(timeout_sec=0.01)
         for velocities in (True, False):

@@ -15,7 +15,7 @@ import sys
 from rps_force_monitor.analysis import load_map
 from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
-from rps_force_monitor.monitoring import cycle, frames, rainflow
+from rps_force_monitor.monitoring import frames, node_cycle, rainflow
 from rps_force_monitor.params.share import paper_params_file
 
 __all__ = ['main', 'warm_up']
@@ -24,7 +24,7 @@ __all__ = ['main', 'warm_up']
 def warm_up() -> float:
     """Compile (or load) every kernel of every command; return the seconds it took."""
     mechanism = Mechanism.from_params_file(paper_params_file())
-    return (cycle.warm_up(mechanism) + frames.warm_up(mechanism.geometry)
+    return (node_cycle.warm_up_monitor(mechanism) + frames.warm_up(mechanism.geometry)
             + rainflow.warm_up() + load_map.warm_up())
 
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ast
 import json
+from pathlib import Path
 import subprocess
 import sys
 
@@ -83,6 +85,74 @@ def test_package_xml_declares_every_ros_package_the_code_imports():
     ros = {name for name in imported if name in _ROS_PACKAGES}
     assert {'rclpy', 'sensor_msgs'} <= ros  # the scan found the ROS imports
     assert ros <= declared, sorted(ros - declared)
+
+
+
+def _import_graph(root: Path) -> dict[str, set[str]]:
+    """Each module of the package and the package's modules it imports, at any level."""
+    paths = {}
+    for path in (root / 'rps_force_monitor').rglob('*.py'):
+        parts = list(path.relative_to(root).with_suffix('').parts)
+        package = parts[:-1]  # where a relative import starts, for a module or an __init__
+        if parts[-1] == '__init__':
+            parts = parts[:-1]
+        paths['.'.join(parts)] = (path, package)
+    graph = {}
+    for name, (path, package) in paths.items():
+        imported = set()
+        # ast.walk: the imports inside functions count too (a lazy import is still a loop).
+        for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+            if isinstance(node, ast.ImportFrom):
+                base = package[:len(package) - node.level + 1] if node.level else []
+                module = '.'.join(base + ([node.module] if node.module else []))
+                named = [module] + [f'{module}.{alias.name}' for alias in node.names]
+            elif isinstance(node, ast.Import):
+                named = [alias.name for alias in node.names]
+            else:
+                continue
+            imported |= {other for other in named if other in paths and other != name}
+        graph[name] = imported
+    return graph
+
+
+def _a_loop(graph: dict[str, set[str]]) -> list[str]:
+    """A loop of imports in the graph (its modules in order, the first again last), or []."""
+    done: set[str] = set()
+    path: list[str] = []
+
+    def visit(module: str) -> list[str]:
+        if module in path:
+            return path[path.index(module):] + [module]
+        if module in done:
+            return []
+        path.append(module)
+        for other in sorted(graph[module]):
+            loop = visit(other)
+            if loop:
+                return loop
+        path.pop()
+        done.add(module)
+        return []
+
+    for module in sorted(graph):
+        loop = visit(module)
+        if loop:
+            return loop
+    return []
+
+
+def test_no_modules_of_the_package_import_each_other_in_a_loop():
+    """The import graph, read statically with function-level imports, has no cycle."""
+    graph = _import_graph(Path(__file__).resolve().parents[1])
+    assert 'rps_force_monitor.monitoring.records' in graph['rps_force_monitor.monitoring.cycle']
+    assert sum(map(len, graph.values())) > 100  # the scan found the package's imports
+    assert _a_loop(graph) == [], ' -> '.join(_a_loop(graph))
+    # The check would see one: the circle the monitoring layer once had.
+    looped = {**graph, 'rps_force_monitor.monitoring.records':
+              graph['rps_force_monitor.monitoring.records'] | {
+                  'rps_force_monitor.monitoring.cycle'}}
+    assert set(_a_loop(looped)) == {'rps_force_monitor.monitoring.records',
+                                    'rps_force_monitor.monitoring.cycle'}
 
 
 # The ROS 2 packages this code could import (rosdep keys of the same name).

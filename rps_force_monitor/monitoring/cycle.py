@@ -11,10 +11,8 @@ compute the same thing.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-import dataclasses
-import enum
 import math
-from typing import Any, NamedTuple, Union
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -28,132 +26,24 @@ from rps_force_monitor.errors import (
     UnreachableLengthsError)
 from rps_force_monitor.monitoring import inputs, live
 from rps_force_monitor.monitoring.conditioning import WrenchConditioner
+from rps_force_monitor.monitoring.records import (
+    INPUT_REFUSALS, JointStateInput, Outcome, Prepared, Refusal, Refused, SAMPLE_REFUSALS,
+    Solved, stamp_ns, WrenchInput, WrenchProblem)
 from rps_force_monitor.params.records import MonitorConfig
 
-__all__ = ['INPUT_REFUSALS', 'JointStateInput', 'MonitorCycle', 'Prepared', 'Refusal', 'Refused',
-           'SAMPLE_REFUSALS', 'Solved', 'WrenchInput', 'WrenchProblem', 'stamp_ns', 'warm_up']
+# The records and refusals are monitoring.records' (the layer's ground); re-exported here,
+# where the cycle's users have always found them.
+__all__ = ['INPUT_REFUSALS', 'JointStateInput', 'MonitorCycle', 'Outcome', 'Prepared', 'Refusal',
+           'Refused', 'SAMPLE_REFUSALS', 'Solved', 'WrenchInput', 'WrenchProblem', 'stamp_ns']
 
 
-class Refusal(enum.Enum):
-    """Why a cycle published no numbers (the value names it in diagnostics)."""
-
-    NON_FINITE_INPUT = 'non_finite_input'
-    MISSING_JOINT = 'missing_joint'
-    MISMATCHED_ARRAYS = 'mismatched_arrays'
-    NO_WRENCH = 'no_wrench'
-    STALE_WRENCH = 'stale_wrench'
-    UNREACHABLE = 'unreachable'
-    OTHER_ASSEMBLY_MODE = 'other_assembly_mode'
-    SINGULAR = 'singular'
-    BEYOND_STROKE = 'beyond_stroke'
-
-
-class WrenchProblem(enum.Enum):
-    """Why a platform wrench message was not taken."""
-
-    NON_FINITE = 'non_finite'
-    UNKNOWN_FRAME = 'unknown_frame'
-
-
-def stamp_ns(stamp: Any) -> int:
-    """Nanoseconds of a builtin_interfaces/Time."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-# The input records and Solved are named tuples, built per message (the live node
-# builds a Solved only for what needs more than bytes), at a third of the cost of a
-# frozen dataclass.
-class JointStateInput(NamedTuple):
-    """The fields of a sensor_msgs/JointState the cycle reads."""
-
-    stamp_ns: int
-    names: Sequence[str]
-    positions: Sequence[float]
-    velocities: Sequence[float] = ()
-
-
-class WrenchInput(NamedTuple):
-    """The fields of a geometry_msgs/WrenchStamped the cycle reads."""
-
-    stamp_ns: int
-    frame_id: str
-    force: Sequence[float]
-    torque: Sequence[float]
-
-
-@dataclasses.dataclass(frozen=True)
-class Prepared:
-    """A cycle that passed every input check, ready to solve."""
-
-    stamp_ns: int
-    lengths: tuple[float, float, float]
-    positions: tuple[float, float, float]  # the actuator joints' positions as received
-    velocities: tuple[float, float, float] | None
-    platform_wrench: tuple[float, ...] | None
-    platform_wrench_frame: str
-    leg_rates: tuple[float, float, float] | None = None  # with inertia_enabled
-    leg_accelerations: tuple[float, float, float] | None = None
-
-
-class Solved(NamedTuple):
-    """A cycle that produced numbers (``loads``: its load magnitudes, when it measured them)."""
-
-    stamp_ns: int
-    positions: tuple[float, float, float]
-    velocities: tuple[float, float, float] | None
-    solution: Solution
-    loads: FloatArray | None = None
-
-
-@dataclasses.dataclass(frozen=True)
-class Refused:
-    """A cycle that produced no numbers, and why."""
-
-    stamp_ns: int
-    reason: Refusal
-    detail: str
-
-
-Outcome = Union[Solved, Refused]
-
-# The input step's refusals by code, and its wrench frames by code as the solver names them.
-INPUT_REFUSALS = {
-    inputs.NON_FINITE_INPUT: Refusal.NON_FINITE_INPUT,
-    inputs.MISSING_JOINT: Refusal.MISSING_JOINT,
-    inputs.MISMATCHED_ARRAYS: Refusal.MISMATCHED_ARRAYS,
-    inputs.NO_WRENCH: Refusal.NO_WRENCH,
-    inputs.STALE_WRENCH: Refusal.STALE_WRENCH,
-}
+# The input step's wrench frames by code as the solver names them.
 _SOLVER_FRAMES = {inputs.FRAME_BASE: 'base', inputs.FRAME_PLATFORM: 'platform',
                   inputs.FRAME_NONE: 'base_axes_at_c'}
 # The solver's index of each (live_cycle); FRAME_NONE's wrench is zero in any frame.
 _SOLVER_FRAME_INDEX = np.array([PLATFORM_WRENCH_FRAMES.index(_SOLVER_FRAMES[code])
                                 for code in range(len(_SOLVER_FRAMES))], dtype=np.int64)
 _SOLVED = int(SampleStatus.OK)
-
-SAMPLE_REFUSALS = {
-    SampleStatus.NON_FINITE_INPUT: Refusal.NON_FINITE_INPUT,
-    SampleStatus.UNREACHABLE: Refusal.UNREACHABLE,
-    SampleStatus.OTHER_ASSEMBLY_MODE: Refusal.OTHER_ASSEMBLY_MODE,
-    SampleStatus.SINGULAR: Refusal.SINGULAR,
-    SampleStatus.BEYOND_STROKE: Refusal.BEYOND_STROKE,
-}
-
-
-def warm_up(mechanism: Mechanism, *, batch: bool = True) -> float:
-    """
-    Compile every kernel a monitor runs, or load them from the cache; return the seconds.
-
-    The mechanism's (:meth:`Mechanism.warm_up`; ``batch`` as there), the input
-    step's (:func:`~rps_force_monitor.monitoring.inputs.warm_up`), the live cycle's
-    (:func:`~rps_force_monitor.monitoring.live.warm_up`) and the node's
-    (:func:`~rps_force_monitor.monitoring.node_cycle.warm_up`).
-    """
-    from rps_force_monitor.monitoring import node_cycle  # it imports this module
-
-    return (mechanism.warm_up(batch=batch) + inputs.warm_up()
-            + live.warm_up(mechanism.geometry.kernel)
-            + node_cycle.warm_up(mechanism.geometry.kernel))
 
 
 class MonitorCycle:

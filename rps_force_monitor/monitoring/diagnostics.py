@@ -19,8 +19,8 @@ import numpy.typing as npt
 from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.monitoring.cycle import Outcome, Refusal, Refused, WrenchProblem
 from rps_force_monitor.monitoring.live import load_magnitudes_of, LOADS
+from rps_force_monitor.monitoring.records import Outcome, Refusal, Refused, WrenchProblem
 from rps_force_monitor.params.records import MonitorConfig
 
 __all__ = ['JOINT_LOADS', 'LOAD_KEYS', 'Level', 'MonitorDiagnostics', 'StatusReport',

@@ -19,9 +19,9 @@ import numpy as np
 
 from rps_force_monitor.core.geometry import Geometry
 from rps_force_monitor.core.screws import rotation_from_quaternion
-from rps_force_monitor.monitoring.cycle import JointStateInput, Solved, stamp_ns, WrenchInput
 from rps_force_monitor.monitoring.diagnostics import StatusReport
 from rps_force_monitor.monitoring.frames import FrameTransform, mechanism_lines
+from rps_force_monitor.monitoring.records import JointStateInput, Solved, stamp_ns, WrenchInput
 
 __all__ = ['CycleOutputs', 'LOAD_TOPICS', 'MarkerContent', 'MessageTypes', 'OUTPUT_TOPICS',
            'REACTION_TOPICS', 'TF_TOPIC', 'WrenchOutput', 'cycle_outputs',

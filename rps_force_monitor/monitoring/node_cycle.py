@@ -24,13 +24,16 @@ import numpy as np
 from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.results import CONDITION, SampleStatus
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.monitoring.cycle import MonitorCycle, Refused, WrenchProblem
+from rps_force_monitor.core.mechanism import Mechanism
+from rps_force_monitor.monitoring import inputs, live
+from rps_force_monitor.monitoring.cycle import MonitorCycle
 from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics, raise_peaks
 from rps_force_monitor.monitoring.inputs import JOINTS_WITH_VELOCITIES
 from rps_force_monitor.monitoring.live import live_cycle, LOADS, warm_arguments
+from rps_force_monitor.monitoring.records import Refused, WrenchProblem
 from rps_force_monitor.monitoring.wire import fill_words, OutputWire, writable
 
-__all__ = ['node_cycle', 'run_node_cycle', 'warm_up']
+__all__ = ['node_cycle', 'run_node_cycle', 'warm_up', 'warm_up_monitor']
 
 _OK = int(SampleStatus.OK)
 _BILLION = 1_000_000_000
@@ -112,3 +115,15 @@ def warm_up(g: FloatArray) -> float:
         np.zeros(LOADS, dtype=np.int64), 0)
     node_cycle(*arguments)
     return time.perf_counter() - start
+
+
+def warm_up_monitor(mechanism: Mechanism, *, batch: bool = True) -> float:
+    """
+    Compile every kernel a monitor runs, or load them from the cache; return the seconds.
+
+    The mechanism's (:meth:`Mechanism.warm_up`; ``batch`` as there), the input
+    step's (:func:`~rps_force_monitor.monitoring.inputs.warm_up`), the live cycle's
+    (:func:`~rps_force_monitor.monitoring.live.warm_up`) and the node's (:func:`warm_up`).
+    """
+    return (mechanism.warm_up(batch=batch) + inputs.warm_up()
+            + live.warm_up(mechanism.geometry.kernel) + warm_up(mechanism.geometry.kernel))

@@ -39,10 +39,10 @@ from rps_force_monitor.core import results
 from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.errors import RpsForceMonitorError
-from rps_force_monitor.monitoring.cycle import Solved
 from rps_force_monitor.monitoring.frames import FrameTransform
 from rps_force_monitor.monitoring.messages import (
     cycle_outputs, load_messages, MessageTypes, output_messages, OUTPUT_TOPICS, tf_message)
+from rps_force_monitor.monitoring.records import Solved
 
 __all__ = ['ALL_OUTPUTS', 'FillPlan', 'LoadWire', 'OutputWire', 'TemplateError', 'TfWire',
            'fill_words', 'writable']

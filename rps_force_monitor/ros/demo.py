@@ -28,8 +28,8 @@ from rps_force_monitor.bag.demo_bag import motion, PAYLOAD_KG, process_force
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import check_output, commit_all, StagedOutput
 from rps_force_monitor.core.mechanism import Mechanism
-from rps_force_monitor.monitoring.cycle import warm_up
 from rps_force_monitor.monitoring.messages import REACTION_TOPICS, stamp_ns, time_of
+from rps_force_monitor.monitoring.node_cycle import warm_up_monitor
 from rps_force_monitor.params.share import paper_params_file
 
 __all__ = ['main']
@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     # Compile the kernels into their cache now (the first run after an install takes tens
     # of seconds), so that the monitor starts from the cache within the wait below.
     print('rps-force-demo: preparing the compiled kernels', flush=True)
-    seconds = warm_up(mechanism, batch=False)
+    seconds = warm_up_monitor(mechanism, batch=False)
     if seconds > 2.0:
         print(f'rps-force-demo: compiled them in {seconds:.0f} s, once for this install',
               flush=True)

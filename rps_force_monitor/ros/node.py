@@ -48,14 +48,14 @@ from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.errors import ConfigError, MissingParameterError, RpsForceMonitorError
 from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
-from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved, warm_up, WrenchProblem
+from rps_force_monitor.monitoring.cycle import MonitorCycle, Solved, WrenchProblem
 from rps_force_monitor.monitoring.diagnostics import (
     JOINT_LOADS, Level, MonitorDiagnostics, peak_load_fraction, StatusReport)
 from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
 from rps_force_monitor.monitoring.messages import (
     diagnostics_message, LOAD_TOPICS, marker_array, marker_contents,
     MessageTypes, OUTPUT_TOPICS, pose_frame, TF_TOPIC, wrench_input)
-from rps_force_monitor.monitoring.node_cycle import run_node_cycle
+from rps_force_monitor.monitoring.node_cycle import run_node_cycle, warm_up_monitor
 from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TemplateError, TfWire
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.share import paper_params_file
@@ -556,7 +556,7 @@ class ForceMonitorNode(LifecycleNode):
         mechanism = Mechanism(mechanism_config)
         # Compile (or load from the cache) before subscribing: no cycle pays for it, and no
         # input queues up behind it.
-        ready = warm_up(mechanism, batch=False)
+        ready = warm_up_monitor(mechanism, batch=False)
         cache = cache_directory()
         self.get_logger().info(f'compiled kernels ready in {ready:.2f} s ' + (
             f'(cache {cache})' if cache else '(no cache: compiled in memory)'))

@@ -87,7 +87,6 @@ def test_package_xml_declares_every_ros_package_the_code_imports():
     assert ros <= declared, sorted(ros - declared)
 
 
-
 def _import_graph(root: Path) -> dict[str, set[str]]:
     """Each module of the package and the package's modules it imports, at any level."""
     paths = {}
@@ -116,7 +115,7 @@ def _import_graph(root: Path) -> dict[str, set[str]]:
 
 
 def _a_loop(graph: dict[str, set[str]]) -> list[str]:
-    """A loop of imports in the graph (its modules in order, the first again last), or []."""
+    """Return a loop of imports in the graph (its modules in order, the first last too), or []."""
     done: set[str] = set()
     path: list[str] = []
 

@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from rps_force_monitor.core.compiled import kernel
+from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.results import CONDITION, SampleStatus
 from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.monitoring import inputs, live
 from rps_force_monitor.monitoring.cycle import MonitorCycle
 from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics, raise_peaks

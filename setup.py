@@ -57,7 +57,7 @@ setup(
             'rps-force-fleet = rps_force_monitor.fleet.cli:main',
             'rps-force-map = rps_force_monitor.cli.map:main',
             'rps-force-monitor = rps_force_monitor.ros.node:main',
-            'rps-force-replay = rps_force_monitor.bag.replay:main',
+            'rps-force-replay = rps_force_monitor.cli.replay:main',
             'rps-force-solve = rps_force_monitor.cli.solve:main',
         ],
     },

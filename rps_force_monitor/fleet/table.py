@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from rps_force_monitor.bag.replay import ReplaySummary
+from rps_force_monitor.bag.reports import ReplaySummary
 from rps_force_monitor.monitoring.diagnostics import LOAD_KEYS
 from rps_force_monitor.monitoring.fatigue import (
     DEFAULT_EXPONENTS, equivalent_load, exponent_label, miner_sum, SignalFatigue, SIGNALS,

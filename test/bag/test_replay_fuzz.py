@@ -22,7 +22,7 @@ from bag_helpers import damage, joint_state, MS, storage_file, T0, wrench, write
 from helpers import installed_command
 import numpy as np
 import pytest
-from rps_force_monitor.bag.replay import main
+from rps_force_monitor.cli.replay import main
 
 PARAMS = """\
 /**:

@@ -51,8 +51,8 @@ setup(
     entry_points={
         'console_scripts': [
             'force_monitor = rps_force_monitor.ros.node:main',
-            'rps-bag-play = rps_force_monitor.bridge.bag_tools:play_main',
-            'rps-bag-record = rps_force_monitor.bridge.bag_tools:record_main',
+            'rps-bag-play = rps_force_monitor.bridge.player:play_main',
+            'rps-bag-record = rps_force_monitor.bridge.recorder:record_main',
             'rps-force-demo = rps_force_monitor.ros.demo:main',
             'rps-force-fleet = rps_force_monitor.fleet.cli:main',
             'rps-force-map = rps_force_monitor.cli.map:main',

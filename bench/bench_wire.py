@@ -87,7 +87,7 @@ def main() -> None:
         cycle_outputs, output_messages, OUTPUT_TOPICS, time_of)
     from rps_force_monitor.monitoring.wire import OutputWire
     from rps_force_monitor.params.share import share_directory
-    from rps_force_monitor.ros.node import RCLPY_TYPES
+    from rps_force_monitor.ros.outputs import RCLPY_TYPES
 
     mechanism = Mechanism.from_params_file(share_directory() / 'config' / 'paper_3rps.yaml')
     solution = mechanism.solve([0.36, 0.37, 0.38], [1.0, 2.0, -30.0, 0.1, 0.2, 0.3])

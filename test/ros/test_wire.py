@@ -21,7 +21,7 @@ from rps_force_monitor.core.results import ROW, Solution
 from rps_force_monitor.monitoring.cycle import Solved
 from rps_force_monitor.monitoring.messages import cycle_outputs, output_messages, OUTPUT_TOPICS
 from rps_force_monitor.monitoring.wire import ALL_OUTPUTS, OutputWire, TemplateError
-from rps_force_monitor.ros.node import raw_publish, RCLPY_TYPES
+from rps_force_monitor.ros.outputs import raw_publish, RCLPY_TYPES
 
 JOINTS = ('leg_a', 'leg_b', 'leg_c')
 SECOND = 1_000_000_000

@@ -22,7 +22,8 @@ from rps_force_monitor.core.results import CONDITION, SampleStatus, Solution
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.monitoring import inputs
 from rps_force_monitor.monitoring.cycle import MonitorCycle
-from rps_force_monitor.monitoring.diagnostics import load_magnitudes_many, peak_load_fractions
+from rps_force_monitor.monitoring.diagnostics import (
+    load_magnitudes_many, peak_fractions_of, rating_inverses)
 from rps_force_monitor.monitoring.frames import TfSchedule, transform_values_many
 from rps_force_monitor.monitoring.messages import (
     marker_array, marker_contents, OUTPUT_TOPICS, pose_frame)
@@ -97,6 +98,7 @@ class ChunkWriter:
         self.wire, self.loads, self.tf_wire = wire, loads, tf_wire
         self.tf = TfSchedule(config.tf_period) if tf_wire is not None else None
         self.types = message_types() if config.publish_markers else None
+        self.inverses = rating_inverses(config)  # a replay's configuration does not change
 
     def write(self, chunk: Chunk, first: int, end: int) -> None:
         """Write the outputs of the solved cycles among events ``first`` to ``end``."""
@@ -114,7 +116,7 @@ class ChunkWriter:
         except ValueError as err:  # a stamp whose seconds do not fit the int32 field
             raise BagError(f'output bag {str(self.output.path)!r} cannot be written: {err}') \
                 from err
-        fractions = peak_load_fractions(chunk.loads[lo:hi], self.config)
+        fractions = peak_fractions_of(chunk.loads[lo:hi], self.inverses)
         overloads, peaks = self.loads.encode_batch(fractions, self.config.load_error_fraction)
         topics += [('overload', overloads), ('peak_load_fraction', peaks)]
         if self.tf is not None and self.tf_wire is not None:

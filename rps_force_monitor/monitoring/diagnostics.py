@@ -25,7 +25,8 @@ from rps_force_monitor.params.records import MonitorConfig
 
 __all__ = ['JOINT_LOADS', 'LOAD_KEYS', 'Level', 'MonitorDiagnostics', 'StatusReport',
            'joint_loads', 'load_magnitudes', 'load_magnitudes_many', 'peak_load_fraction',
-           'peak_load_fractions', 'raise_peaks', 'rating_inverses']
+           'peak_load_fractions', 'peak_fraction_of', 'peak_fractions_of', 'raise_peaks',
+           'rating_inverses']
 
 IntArray = npt.NDArray[np.int64]
 
@@ -120,10 +121,14 @@ def load_magnitudes_many(rows: FloatArray) -> FloatArray:
 
 def peak_load_fractions(loads: FloatArray, config: MonitorConfig) -> FloatArray:
     """Return :func:`peak_load_fraction` of N cycles' :func:`load_magnitudes_many` at once."""
+    return peak_fractions_of(loads, rating_inverses(config))
+
+
+def peak_fractions_of(loads: FloatArray, inverses: list[float]) -> FloatArray:
+    """Return :func:`peak_load_fractions` with the configuration's :func:`rating_inverses`."""
     if not len(loads):
         return np.zeros(0)
-    fractions: FloatArray = np.maximum(
-        0.0, np.max(loads * np.asarray(rating_inverses(config)), axis=1))
+    fractions: FloatArray = np.maximum(0.0, np.max(loads * np.asarray(inverses), axis=1))
     return fractions
 
 
@@ -133,19 +138,14 @@ def joint_loads(solution: Solution) -> dict[str, float]:
 
 
 def rating_inverses(config: MonitorConfig) -> list[float]:
-    """Return 1 / rating for each of :data:`LOAD_KEYS`, 0 where no rating is set."""
-    cached = _INVERSES.get(id(config))
-    if cached is not None and cached[0] is config:  # the same record as the last cycle's
-        return cached[1]
+    """
+    Return 1 / rating for each of :data:`LOAD_KEYS`, 0 where no rating is set.
+
+    Computed when a configuration is taken (the node's configure and retune, a replay's
+    start), not every cycle: :func:`peak_fraction_of` takes them.
+    """
     ratings = [getattr(config, _RATING_OF[key]) for key in LOAD_KEYS]
-    inverses = [1.0 / rating if rating > 0.0 else 0.0 for rating in ratings]
-    _INVERSES.clear()
-    _INVERSES[id(config)] = (config, inverses)
-    return inverses
-
-
-# The last configuration's inverses: configurations are frozen, but not hashable.
-_INVERSES: dict[int, tuple[MonitorConfig, list[float]]] = {}
+    return [1.0 / rating if rating > 0.0 else 0.0 for rating in ratings]
 
 
 def peak_load_fraction(loads: dict[str, float] | list[float] | FloatArray,
@@ -157,8 +157,13 @@ def peak_load_fraction(loads: dict[str, float] | list[float] | FloatArray,
     rating is configured. A cycle is overloaded when this exceeds
     ``load_error_fraction``: what the ``overload`` output says, cycle by cycle.
     """
+    return peak_fraction_of(loads, rating_inverses(config))
+
+
+def peak_fraction_of(loads: dict[str, float] | list[float] | FloatArray,
+                     inverses: list[float]) -> float:
+    """Return :func:`peak_load_fraction` with the configuration's :func:`rating_inverses`."""
     values = [loads[key] for key in LOAD_KEYS] if isinstance(loads, dict) else loads
-    inverses = rating_inverses(config)
     return float(max(0.0, max(v * inverse for v, inverse in zip(values, inverses))))
 
 

@@ -24,7 +24,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.monitoring.cycle import MonitorCycle
-from rps_force_monitor.monitoring.diagnostics import peak_load_fraction
+from rps_force_monitor.monitoring.diagnostics import peak_fraction_of, rating_inverses
 from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
 from rps_force_monitor.monitoring.messages import (
     LOAD_TOPICS, marker_array, marker_contents, MessageTypes, OUTPUT_TOPICS, pose_frame,
@@ -149,13 +149,18 @@ class LoadOutputs:
         self._count()
         self._publish_overload = raw_publish(self.overload.publisher)
         self._publish_peak = raw_publish(self.peak.publisher)
+        self.inverses: list[float] = []
+
+    def retune(self, config: MonitorConfig) -> None:
+        """Take a configuration's ratings, as their inverses (at configure and retune)."""
+        self.inverses = rating_inverses(config)
 
     def _count(self) -> None:
         self.wanted = bool(self.overload.subscriptions or self.peak.subscriptions)
 
     def publish(self, loads: list[float] | FloatArray, config: MonitorConfig,
                 rated: bool) -> None:
-        fraction = peak_load_fraction(loads, config) if rated else 0.0
+        fraction = peak_fraction_of(loads, self.inverses) if rated else 0.0
         overload, peak = self.wire.encode(fraction, config.load_error_fraction)
         if self.overload.subscriptions:
             self._publish_overload(overload)
@@ -251,6 +256,7 @@ class NodeOutputs:
                  qos: QoSProfile) -> None:
         self.topics = TopicOutputs(node, wires.topics, qos)
         self.loads = LoadOutputs(node, wires.loads, qos)
+        self.loads.retune(config)
         self.tf = TfOutput(node, wires.tf, config.tf_period)
         if TFMessage is None and config.publish_tf:
             node.get_logger().info(
@@ -271,10 +277,11 @@ class NodeOutputs:
             self.markers.publish(cycle.solved_cycle(), config, cycle)
 
     def retune(self, old: MonitorConfig, config: MonitorConfig) -> None:
-        """Take settings changed while running: markers on or off, the /tf period."""
+        """Take settings changed while running: markers on or off, the /tf period, ratings."""
         if config.publish_markers != old.publish_markers:
             self.markers.switch(config.publish_markers)
         self.tf.schedule.period = config.tf_period
+        self.loads.retune(config)
 
     def refresh(self) -> None:
         """Count each publisher's subscriptions afresh (at the diagnostics rate)."""

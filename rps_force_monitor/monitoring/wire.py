@@ -425,11 +425,7 @@ class OutputWire:
         located: list[tuple[str, Any, bytes, list[tuple[int, int]]]] = []
         found: dict[int, list[tuple[str, int]]] = {k: [] for k in wanted}
         for topic, msg in messages:
-            data = bytes(serialise(msg))
-            if data[:_HEADER] != _CDR_LE:
-                raise TemplateError(f'{topic}: the serialiser wrote encapsulation '
-                                    f'{data[:_HEADER].hex()}, not little-endian CDR '
-                                    f'({_CDR_LE.hex()})')
+            data = _serialised_cdr(serialise, msg, topic)
             at = _occurrences(data, stamp)
             if len(at) != 1:
                 raise TemplateError(f'{topic} ({layout} velocities): the stamp sentinel occurs '
@@ -611,12 +607,22 @@ class OutputWire:
         return out
 
 
-def _template(data: bytes, msg: Any, topic: str, stamps: Sequence[int],
-              deserialise: Callable[[bytes, Any], Any]) -> tuple[bytes, list[int]]:
-    """Return a serialiser's bytes for ``msg`` cut after its last field, padding zeroed; where."""
+def _serialised_cdr(serialise: Callable[[Any], bytes], msg: Any, topic: str) -> bytes:
+    """Return a serialiser's bytes for ``msg``; TemplateError unless little-endian plain CDR."""
+    data = bytes(serialise(msg))
     if data[:_HEADER] != _CDR_LE:
         raise TemplateError(f'{topic}: the serialiser wrote encapsulation '
                             f'{data[:_HEADER].hex()}, not little-endian CDR ({_CDR_LE.hex()})')
+    return data
+
+
+def _template(data: bytes, msg: Any, topic: str, stamps: Sequence[int],
+              deserialise: Callable[[bytes, Any], Any]) -> tuple[bytes, list[int]]:
+    """
+    Return a serialiser's bytes for ``msg`` cut after its last field, padding zeroed; where.
+
+    ``data`` as :func:`_serialised_cdr` returns it: its encapsulation is checked there.
+    """
     walk = _Walk(data, topic, stamps)
     walk.field(msg, topic)
     template = bytearray(data[:walk.pos])
@@ -666,7 +672,7 @@ class TfWire:
         sentinels = _sentinels(count + 1)[1:]
         stamp = _STAMP_SEC * _BILLION + _STAMP_NANOSEC
         msg = tf_message(types, stamp, self._transforms(sentinels.reshape(-1, 7)))
-        data = bytes(serialise(msg))
+        data = _serialised_cdr(serialise, msg, '/tf')
         stamp_bytes = _TIME.pack(_STAMP_SEC, _STAMP_NANOSEC)
         # A stamp is two 32-bit integers, 4-aligned; a float64 8-aligned in the body, so
         # that with the template at byte 4 of the buffer each number is one of its words.
@@ -754,10 +760,11 @@ class LoadWire:
         flags: dict[bool, bytes] = {}
         for flag in (False, True):
             (topic, msg), _ = load_messages(types, sentinel, 0.5 if flag else 2 * sentinel)
-            flags[flag] = _template(bytes(serialise(msg)), msg, topic, (), deserialise)[0]
+            flags[flag] = _template(_serialised_cdr(serialise, msg, topic), msg, topic, (),
+                                    deserialise)[0]
         self._flags = flags
         (_, _), (topic, msg) = load_messages(types, sentinel, 0.0)
-        data = bytes(serialise(msg))
+        data = _serialised_cdr(serialise, msg, topic)
         (self._at,) = _offsets_of(data, struct.pack('<d', sentinel), topic, 'the fraction', 1,
                                   8)
         self._fraction = _template(data, msg, topic, (), deserialise)[0]

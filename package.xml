@@ -15,10 +15,11 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- From pip, as setup.py declares them (README, "Installing it elsewhere"): rosbags
-       (>=0.11,<0.12) and apsw, with which rps-force-replay reads and writes bags, have
-       no rosdep key that pins what the package needs; numba must be >=0.60, newer than
-       some distributions' python3-numba. -->
+  <!-- From pip only, as setup.py declares them (README, "Installing it elsewhere"):
+       rosbags (>=0.11,<0.12) and apsw, with which rps-force-replay reads and writes bags,
+       have no rosdep key that pins what the package needs; numba must be >=0.60, newer
+       than some distributions' python3-numba; rainflow (>=3.2,<4, the tests' reference
+       for the fatigue counts) is in setup.py's test extra and has no rosdep key. -->
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Iterable
 
+from helpers import params_yaml
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
@@ -17,19 +18,8 @@ WRENCH = 'geometry_msgs/msg/WrenchStamped'
 MS = 1_000_000
 T0 = 5_000 * 1_000_000_000
 # The replay tests' parameters (test/bag/conftest.py writes them for each test).
-REPLAY_PARAMS = """\
-/**:
-  ros__parameters:
-    base_radius: 0.4
-    platform_radius: 0.3
-    link_s_length: 0.25
-    link_t_length: 0.3
-    platform_mass: 2.5
-    link_t_mass: [0.5]
-    length_offsets: [0.3, 0.3, 0.3]
-    wrench_timeout: 0.005
-    diagnostics_period: 0.1
-"""
+REPLAY_PARAMS = params_yaml(platform_mass=2.5, link_t_mass=[0.5], length_offsets=[0.3, 0.3, 0.3],
+                            wrench_timeout=0.005, diagnostics_period=0.1)
 ACTUATORS = ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
 
 

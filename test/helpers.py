@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 import shutil
 import sys
+from typing import Any
 
 import numpy as np
 from rps_force_monitor.core.decoupled import main_pair_matrix
@@ -16,6 +17,39 @@ from scipy.optimize import brentq
 TABLE1_HEIGHT = 0.35
 TABLE1_PLATFORM_WRENCH = np.array([10.0, 5.0, -78.2, 3.0, 4.0, 2.0])
 TABLE1_LINK_T1_WRENCH = np.array([5.0, 5.0, 6.0, 2.0, 3.0, 2.0])
+
+
+# The tests' mechanism: the geometry every parameters file of params_yaml starts with.
+GEOMETRY = {'base_radius': 0.4, 'platform_radius': 0.3, 'link_s_length': 0.25,
+            'link_t_length': 0.3}
+
+
+def params_yaml(**values: Any) -> str:
+    """
+    Return a parameters file for every node (``/**:``): the tests' geometry, then ``values``.
+
+    A value given for a geometry key takes its place; each is written as YAML flow text
+    (``true``, ``[0.3, 0.3, 0.3]``), a mapping as a nested block.
+    """
+    return '/**:\n  ros__parameters:\n' + _yaml_lines({**GEOMETRY, **values}, '    ')
+
+
+def _yaml_lines(values: dict[str, Any], indent: str) -> str:
+    lines = []
+    for key, value in values.items():
+        if isinstance(value, dict):
+            lines.append(f'{indent}{key}:\n' + _yaml_lines(value, indent + '  '))
+        else:
+            lines.append(f'{indent}{key}: {_yaml_value(value)}\n')
+    return ''.join(lines)
+
+
+def _yaml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(_yaml_value(v) for v in value) + ']'
+    return str(value) if isinstance(value, str) else repr(value)
 
 
 def random_dofs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:

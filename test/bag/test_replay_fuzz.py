@@ -19,22 +19,12 @@ import subprocess
 import zlib
 
 from bag_helpers import damage, joint_state, MS, storage_file, T0, wrench, write_bag
-from helpers import installed_command
+from helpers import installed_command, params_yaml
 import numpy as np
 import pytest
 from rps_force_monitor.cli.replay import main
 
-PARAMS = """\
-/**:
-  ros__parameters:
-    base_radius: 0.4
-    platform_radius: 0.3
-    link_s_length: 0.25
-    link_t_length: 0.3
-    length_offsets: [0.3, 0.3, 0.3]
-    wrench_timeout: 0.005
-    diagnostics_period: 0.01
-"""
+PARAMS = params_yaml(length_offsets=[0.3, 0.3, 0.3], wrench_timeout=0.005, diagnostics_period=0.01)
 STORAGES = ('sqlite3', 'mcap')
 
 

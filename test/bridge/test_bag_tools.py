@@ -18,7 +18,7 @@ import zlib
 
 from bag_helpers import (
     joint_state, output_values, read_bag, stamp_of, STORE, T, wrench, write_bag)
-from helpers import installed_command
+from helpers import installed_command, params_yaml
 import numpy as np
 import pytest
 from ros_helpers import MonitorProcess, OUTPUTS, Probe, unique_namespace
@@ -30,25 +30,14 @@ T0 = 9 * 10**12
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 WRENCH = 'geometry_msgs/msg/WrenchStamped'
 STRING = 'std_msgs/msg/String'
-PARAMS = """\
-/**:
-  ros__parameters:
-    base_radius: 0.4
-    platform_radius: 0.3
-    link_s_length: 0.25
-    link_t_length: 0.3
-    platform_mass: 1.5
-    link_t_mass: [0.4]
-    platform_inertia: [0.04, 0.0, 0.0, 0.04, 0.0, 0.07]
-    inertia_enabled: {inertia}
-    wrench_timeout: 0.02
-    diagnostics_period: 0.2
-"""
 
 
 def _params(tmp_path: Path, inertia: bool) -> Path:
     path = tmp_path / 'params.yaml'
-    path.write_text(PARAMS.format(inertia=str(inertia).lower()))
+    path.write_text(params_yaml(platform_mass=1.5, link_t_mass=[0.4],
+                                platform_inertia=[0.04, 0.0, 0.0, 0.04, 0.0, 0.07],
+                                inertia_enabled=inertia, wrench_timeout=0.02,
+                                diagnostics_period=0.2))
     return path
 
 

@@ -17,31 +17,18 @@ import subprocess
 import time
 
 from bag_helpers import joint_state, output_values, read_bag, stamp_of, wrench, write_bag
-from helpers import installed_command
+from helpers import installed_command, params_yaml
 import numpy as np
 from ros_helpers import MonitorProcess, unique_namespace
 from rps_force_monitor import Mechanism
 
 MS = 1_000_000
-PARAMS = """\
-/**:
-  ros__parameters:
-    base_radius: 0.4
-    platform_radius: 0.3
-    link_s_length: 0.25
-    link_t_length: 0.3
-    platform_mass: 1.5
-    link_t_mass: [0.4]
-    platform_inertia: [0.04, 0.0, 0.0, 0.04, 0.0, 0.07]
-    inertia_enabled: true
-    wrench_timeout: 0.02
-    diagnostics_period: 0.5
-    wrench_bias: [1.0, -2.0, 3.0, 0.1, 0.0, -0.1]
-    wrench_bias_frame: base
-    wrench_filter_time_constant: 0.01
-    actuator_force_rating: 40.0
-    revolute_moment_rating: 6.0
-"""
+PARAMS = params_yaml(platform_mass=1.5, link_t_mass=[0.4],
+                     platform_inertia=[0.04, 0.0, 0.0, 0.04, 0.0, 0.07], inertia_enabled=True,
+                     wrench_timeout=0.02, diagnostics_period=0.5,
+                     wrench_bias=[1.0, -2.0, 3.0, 0.1, 0.0, -0.1], wrench_bias_frame='base',
+                     wrench_filter_time_constant=0.01, actuator_force_rating=40.0,
+                     revolute_moment_rating=6.0)
 
 
 def test_live_node_and_offline_replay_agree(tmp_path):

@@ -7,7 +7,7 @@ import math
 import signal
 import subprocess
 
-from helpers import installed_command
+from helpers import installed_command, params_yaml
 import numpy as np
 import pytest
 from rps_force_monitor import Mechanism
@@ -15,27 +15,12 @@ from rps_force_monitor.monitoring.diagnostics import LOAD_KEYS, load_magnitudes
 
 # The paper's geometry with masses, a narrower stroke, every load rated and a low limit of
 # the condition number, so that the grid has singular poses.
-PARAMS = """\
-/**:
-  ros__parameters:
-    base_radius: 0.4
-    platform_radius: 0.3
-    link_s_length: 0.3
-    link_t_length: 0.3
-    leg_length_range: [0.2, 0.55]
-    platform_mass: 2.0
-    link_s_mass: [0.4]
-    link_t_mass: [0.3]
-    platform_mass_centre: [0.0, 0.01, 0.02]
-    actuator_force_rating: 120.0
-    spherical_force_rating: 150.0
-    prismatic_force_rating: 150.0
-    prismatic_moment_rating: 30.0
-    revolute_force_rating: 150.0
-    revolute_moment_rating: 30.0
-    condition_number_warn: 10.0
-    condition_number_limit: 30.0
-"""
+PARAMS = params_yaml(link_s_length=0.3, leg_length_range=[0.2, 0.55], platform_mass=2.0,
+                     link_s_mass=[0.4], link_t_mass=[0.3], platform_mass_centre=[0.0, 0.01, 0.02],
+                     actuator_force_rating=120.0, spherical_force_rating=150.0,
+                     prismatic_force_rating=150.0, prismatic_moment_rating=30.0,
+                     revolute_force_rating=150.0, revolute_moment_rating=30.0,
+                     condition_number_warn=10.0, condition_number_limit=30.0)
 GRID = ['--height', '0.3', '0.4', '3', '--tilt', '40', '9', '--azimuth', '24']
 BOX = ['--payload', '2', '--wrench-box', '10', '10', '20', '1', '1', '1',
        '--wrench-centre', '0', '0', '-10', '0', '0', '0']

@@ -13,7 +13,7 @@ import dataclasses
 import subprocess
 
 from bag_helpers import joint_state, read_bag, stamp_of, wrench, write_bag
-from helpers import installed_command
+from helpers import installed_command, params_yaml
 import numpy as np
 import pytest
 from ros_helpers import latest_status, MonitorProcess, Probe, status_values, unique_namespace
@@ -23,16 +23,7 @@ from rps_force_monitor.errors import BeyondStrokeError, KinematicsError
 
 SECOND = 1_000_000_000
 MS = 1_000_000
-PARAMS = """\
-/**:
-  ros__parameters:
-    base_radius: 0.4
-    platform_radius: 0.3
-    link_s_length: 0.25
-    link_t_length: 0.3
-    platform_mass: 2.0
-    diagnostics_period: 0.2
-"""
+PARAMS = params_yaml(platform_mass=2.0, diagnostics_period=0.2)
 LOAD = [1.0, -2.0, -40.0, 0.1, 0.0, 0.2]
 
 

@@ -12,7 +12,7 @@ import math
 import subprocess
 import textwrap
 
-from helpers import installed_command, singular_tilt
+from helpers import installed_command, params_yaml, singular_tilt
 import numpy as np
 import pytest
 from ros_helpers import (
@@ -22,26 +22,12 @@ from rps_force_monitor.params.share import share_directory
 from scipy.spatial.transform import Rotation
 from visualization_msgs.msg import Marker
 
-PARAMS = """\
-/**:
-  ros__parameters:
-    base_radius: 0.4
-    platform_radius: 0.3
-    link_s_length: 0.25
-    link_t_length: 0.3
-    platform_mass: 3.0
-    link_s_mass: [1.0, 1.2, 0.8]
-    link_t_mass: [0.6]
-    platform_mass_centre: [0.01, 0.0, 0.02]
-    length_offsets: [0.3, 0.3, 0.3]
-    wrench_timeout: 0.05
-    diagnostics_period: 0.2
-    sensor_frame_names: [ft_sensor]
-    sensor_frames:
-      ft_sensor:
-        translation: [0.0, 0.02, -0.05]
-        rotation_xyzw: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]
-"""
+PARAMS = params_yaml(platform_mass=3.0, link_s_mass=[1.0, 1.2, 0.8], link_t_mass=[0.6],
+                     platform_mass_centre=[0.01, 0.0, 0.02], length_offsets=[0.3, 0.3, 0.3],
+                     wrench_timeout=0.05, diagnostics_period=0.2, sensor_frame_names=['ft_sensor'],
+                     sensor_frames={'ft_sensor': {
+                         'translation': [0.0, 0.02, -0.05],
+                         'rotation_xyzw': [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]}})
 SECOND = 1_000_000_000
 MS = 1_000_000
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+from helpers import params_yaml
 import numpy as np
 import pytest
 from rcl_interfaces.msg import ParameterEvent
@@ -18,21 +19,9 @@ from ros_helpers import latest_status, MonitorProcess, Probe, status_values, uni
 from rps_force_monitor import Mechanism
 from std_srvs.srv import Trigger
 
-PARAMS = """\
-/**:
-  ros__parameters:
-    base_radius: 0.4
-    platform_radius: 0.3
-    link_s_length: 0.25
-    link_t_length: 0.3
-    platform_mass: 3.0
-    link_s_mass: [1.0, 1.2, 0.8]
-    link_t_mass: [0.6]
-    platform_mass_centre: [0.01, 0.0, 0.02]
-    length_offsets: [0.3, 0.3, 0.3]
-    diagnostics_period: 0.2
-    zero_wrench_samples: 5
-"""
+PARAMS = params_yaml(platform_mass=3.0, link_s_mass=[1.0, 1.2, 0.8], link_t_mass=[0.6],
+                     platform_mass_centre=[0.01, 0.0, 0.02], length_offsets=[0.3, 0.3, 0.3],
+                     diagnostics_period=0.2, zero_wrench_samples=5)
 SECOND = 1_000_000_000
 MS = 1_000_000
 RATINGS = ('actuator_force_rating', 'spherical_force_rating', 'prismatic_force_rating',

@@ -14,6 +14,7 @@ readings are made here from the tool's mass by hand, the references are the API'
 
 from __future__ import annotations
 
+from helpers import params_yaml
 import numpy as np
 import pytest
 from ros_helpers import MonitorProcess, Probe, unique_namespace
@@ -21,22 +22,11 @@ from rps_force_monitor import Mechanism
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
 
-GEOMETRY = """\
-/**:
-  ros__parameters:
-    base_radius: 0.4
-    platform_radius: 0.3
-    link_s_length: 0.25
-    link_t_length: 0.3
-    link_s_mass: [1.0]
-    link_t_mass: [0.6]
-    zero_wrench_samples: 5
-    sensor_frame_names: [ft]
-    sensor_frames:
-      ft:
-        translation: [0.0, 0.02, -0.05]
-        rotation_xyzw: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]
-"""
+GEOMETRY = params_yaml(link_s_mass=[1.0], link_t_mass=[0.6], zero_wrench_samples=5,
+                       sensor_frame_names=['ft'],
+                       sensor_frames={'ft': {
+                           'translation': [0.0, 0.02, -0.05],
+                           'rotation_xyzw': [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]}})
 PLATFORM_MASS = 3.0
 PLATFORM_CENTRE = np.array([0.01, 0.0, 0.02])
 TOOL_MASS = 1.7

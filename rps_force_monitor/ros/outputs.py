@@ -264,6 +264,10 @@ class NodeOutputs:
                 'no package of it), so /tf is not published; the replay writes it')
         self.markers = MarkerOutput(node, qos)
         self.markers.switch(config.publish_markers)
+        # The outputs whose publishers live as long as the configuration (the markers' come
+        # and go with publish_markers): refresh and destroy go through them all.
+        self._lasting: tuple[TopicOutputs | LoadOutputs | TfOutput, ...] = (
+            self.topics, self.loads, self.tf)
 
     def publish_solved(self, cycle: MonitorCycle, config: MonitorConfig, rated: bool) -> None:
         """Publish what follows a solved cycle: its loads, its transforms, its markers."""
@@ -285,13 +289,13 @@ class NodeOutputs:
 
     def refresh(self) -> None:
         """Count each publisher's subscriptions afresh (at the diagnostics rate)."""
-        for group in (self.topics, self.loads, self.tf):
+        for group in self._lasting:
             for publisher in group.publishers:
                 publisher.refresh()
 
     def destroy(self, node: Node) -> None:
         """Destroy every publisher."""
-        for group in (self.topics, self.loads, self.tf):
+        for group in self._lasting:
             for publisher in group.publishers:
                 node.destroy_publisher(publisher.publisher)
         if self.markers.publisher is not None:

@@ -78,9 +78,9 @@ def test_a_publish_on_the_context_a_signal_shut_down_ends_main_normally(
     assert 'Traceback' not in err, err
 
 
-@pytest.mark.xfail(strict=True, reason='rclpy\'s EventsExecutor logs a callback\'s exception '
+@pytest.mark.xfail(strict=True, reason="rclpy's EventsExecutor logs a callback's exception "
                    '(FATAL, then "Error occurred at:" and its stack) before it re-raises it to '
-                   'main; the node would have to catch the publish\'s RCLError in its callbacks')
+                   "main; the node would have to catch the publish's RCLError in its callbacks")
 def test_the_shutdown_race_writes_no_stack_on_stderr(monkeypatch, tmp_path, capfd):
     code, _ = _raced(monkeypatch, tmp_path)
     assert code == 0

@@ -62,7 +62,8 @@ class JointStateRun:
     header stamp (sec * 10**9 + nanosec); ``positions`` (m, P) and ``velocities``
     (m, V) its numbers, bit for bit. ``names`` and ``frame_id`` are every one's. P and
     V are whatever the messages carried (V is 0 without velocities, and either may
-    differ from the count of names). Efforts are not kept: nothing reads them.
+    differ from the count of names); ``efforts`` (m, E) likewise (``wrench_source:
+    efforts`` reads them; read always, so that their bytes never split a layout).
     """
 
     index: npt.NDArray[np.intp]
@@ -71,6 +72,7 @@ class JointStateRun:
     names: tuple[str, ...]
     positions: npt.NDArray[np.float64]
     velocities: npt.NDArray[np.float64]
+    efforts: npt.NDArray[np.float64]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -154,13 +156,14 @@ def _wrench_shape(msg: Any) -> _Shape:
 
 
 def _joint_state_key(msg: Any) -> _Key:
-    return (msg.header.frame_id, tuple(msg.name), len(msg.position), len(msg.velocity))
+    return (msg.header.frame_id, tuple(msg.name), len(msg.position), len(msg.velocity),
+            len(msg.effort))
 
 
 _JOINT_STATE = _Kind(
     JOINT_STATE, _joint_state_shape, _joint_state_key,
     lambda msg: [msg.position, msg.velocity, msg.effort],
-    (0, 1), lambda msg: (_joint_state_key(msg), len(msg.effort)))
+    (0, 1, 2), _joint_state_key)
 _WRENCH = _Kind(
     WRENCH_STAMPED, _wrench_shape, lambda msg: (msg.header.frame_id,),
     lambda msg: [[msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
@@ -330,9 +333,10 @@ def decode_joint_states(raws: Sequence[bytes],
     raises for a corrupt message propagates.
     """
     runs = []
-    for (frame_id, names, _, _), (index, stamps, (positions, velocities)) in _runs(
+    for (frame_id, names, *_), (index, stamps, (positions, velocities, efforts)) in _runs(
             _decode(_JOINT_STATE, raws, deserialise)):
-        runs.append(JointStateRun(index, stamps, frame_id, names, positions, velocities))
+        runs.append(JointStateRun(index, stamps, frame_id, names, positions, velocities,
+                                  efforts))
     return runs
 
 

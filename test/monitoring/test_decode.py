@@ -108,6 +108,7 @@ def _check_joint_states(raws, runs):
             assert run.frame_id == msg.header.frame_id and run.names == tuple(msg.name), k
             assert _same(run.positions[row], msg.position), k
             assert _same(run.velocities[row], msg.velocity), k
+            assert _same(run.efforts[row], msg.effort), k
 
 
 def _check_wrenches(raws, runs):
@@ -149,8 +150,8 @@ def test_interleaved_layouts_decode_as_rosbags_deserialises(seed):
     assert any(raw[1] == 0 for raw in raws)  # big-endian ones are among them
     runs = decode_joint_states(raws, _deserialise)
     _check_joint_states(raws, runs)
-    keys = {(run.frame_id, run.names, run.positions.shape[1], run.velocities.shape[1])
-            for run in runs}
+    keys = {(run.frame_id, run.names, run.positions.shape[1], run.velocities.shape[1],
+             run.efforts.shape[1]) for run in runs}
     assert len(keys) == len(runs)  # one run per layout
 
 
@@ -162,6 +163,19 @@ def test_one_layout_is_decoded_from_its_first_message_alone():
     (run,) = decode_joint_states(raws, counting)
     assert counting.calls == 2  # the first message and its probe: the rest from the matrix
     assert run.names == tuple(JOINTS) and run.positions.shape == run.velocities.shape == (2000, 3)
+    _check_joint_states(raws, [run])
+
+
+def test_efforts_are_read_with_the_layout_not_learned_per_message():
+    # A drive publishes different efforts every cycle: they are numbers of the layout, not
+    # bytes that split it (wrench_source: efforts reads them).
+    rng = np.random.default_rng(3)
+    raws = [_cdr(_joint_state(*_stamp(rng), JOINTS, _numbers(rng, 3), _numbers(rng, 3),
+                              _numbers(rng, 3))) for _ in range(500)]
+    counting = _Counting()
+    (run,) = decode_joint_states(raws, counting)
+    assert counting.calls == 2
+    assert run.efforts.shape == (500, 3)
     _check_joint_states(raws, [run])
 
 

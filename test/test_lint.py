@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 from pathlib import Path
+import re
+import subprocess
+import sys
 
 import pytest
 
@@ -13,9 +16,14 @@ SOURCES = [str(ROOT / p) for p in ('rps_force_monitor', 'test', 'bench', 'launch
 
 @pytest.mark.linter
 def test_flake8():
-    from ament_flake8.main import main_with_errors
-    rc, errors = main_with_errors(argv=SOURCES)
-    assert rc == 0, f'Found {len(errors)} code style errors / warnings:\n' + '\n'.join(errors)
+    # In a process of its own: flake8 forks its workers, and a fork of this process,
+    # whose earlier tests left DDS and executor threads in it, can deadlock on a lock
+    # one of them held (it did, once in a run).
+    run = subprocess.run([sys.executable, '-m', 'ament_flake8.main', *SOURCES],
+                         capture_output=True, text=True, timeout=600, check=False)
+    found = [line for line in run.stdout.splitlines() if re.match(r'\S+:\d+:\d+: ', line)]
+    assert run.returncode == 0, '\n'.join(['code style errors / warnings:', *found,
+                                           run.stdout if not found else '', run.stderr])
 
 
 @pytest.mark.linter

@@ -47,6 +47,7 @@ Run with the project's environment, e.g.::
     .venv/bin/python bench/bench_node.py --pin-cores
     .venv/bin/python bench/bench_node.py --pin-cores --outputs actuator_forces
     .venv/bin/python bench/bench_node.py --pin-cores --duration 600   # RSS over 10 min
+    .venv/bin/python bench/bench_node.py --pin-cores --efforts   # wrench_source efforts
 """
 
 from __future__ import annotations
@@ -77,6 +78,7 @@ INERTIA_ARGS = ['-p', 'inertia_enabled:=true', '-p', 'platform_mass:=4.0',
                 '-p', 'platform_inertia:=[0.06, 0.0, 0.0, 0.06, 0.0, 0.11]',
                 '-p', 'link_s_inertia:=[0.01, 0.0, 0.0, 0.01, 0.0, 0.002]',
                 '-p', 'link_t_inertia:=[0.008, 0.0, 0.0, 0.008, 0.0, 0.001]']
+EFFORTS_ARGS = ['-p', 'wrench_source:=efforts', '-p', 'tool_point:=[0.03, -0.02, 0.12]']
 # Not the node's outputs: rcl's own topics, and the 1 Hz domain-wide /diagnostics
 # (the reference node has none); and a lifecycle node's <node>/transition_event.
 EXCLUDED_TOPICS = ('/diagnostics', '/parameter_events', '/rosout')
@@ -161,6 +163,9 @@ def driver(args: argparse.Namespace) -> None:
     wrench.header.frame_id = 'base'
     wrench.wrench.force.z = -78.2
     joint_state = JointState(name=ACTUATORS)
+    # With --efforts, the drives' forces: about the platform's weight shared, and a
+    # wobble, so that no two cycles are the same.
+    efforts = 30.0 + 2.0 * np.sin(np.outer(t, [3.0, 3.1, 3.2]))
     gc.collect()
     gc.freeze()
     print('ready', flush=True)
@@ -179,6 +184,8 @@ def driver(args: argparse.Namespace) -> None:
             wrenches.publish(wrench)
         joint_state.header.stamp.sec, joint_state.header.stamp.nanosec = sec, nanosec
         joint_state.position = lengths[k].tolist()
+        if args.efforts:
+            joint_state.effort = efforts[k].tolist()
         joints.publish(joint_state)
     elapsed = (time.monotonic_ns() - start) * 1e-9
     np.savez(args.out, stamps=stamps, lateness_ns=lateness, period_ns=period)
@@ -344,13 +351,14 @@ def nodes_under_test(args: argparse.Namespace) -> list[NodeUnderTest]:
         raise SystemExit(f'ERROR: {entry_point} is not installed: pip install the package first')
     config = share_directory() / 'config' / 'paper_3rps.yaml'
     extra = ['-p', f'platform_wrench_required:={str(args.wrench).lower()}'] + (
-        INERTIA_ARGS if args.inertia else [])
+        INERTIA_ARGS if args.inertia else []) + (EFFORTS_ARGS if args.efforts else [])
     return [
         NodeUnderTest('real', NODE_NAME, lambda ns: [
             str(entry_point), '--ros-args', '--params-file', str(config), '-r', f'__ns:={ns}']
             + extra),
         NodeUnderTest('reference', NULL_NODE_NAME, lambda ns: [
-            sys.executable, str(BENCH_DIR / 'null_node.py'), '--ros-args', '-r', f'__ns:={ns}'])]
+            sys.executable, str(BENCH_DIR / 'null_node.py')]
+            + (['--efforts'] if args.efforts else []) + ['--ros-args', '-r', f'__ns:={ns}'])]
 
 
 class _Child:
@@ -476,7 +484,8 @@ def measure(args: argparse.Namespace, target: NodeUnderTest, namespace: str,
         ready = json.loads(sink_child.expect_line(60))
         driver_child = _Child('driver', me + [
             '--role', 'driver', '--rate', str(args.rate), '--duration', str(args.duration),
-            '--out', str(folder / 'driver.npz')] + ([] if args.wrench else ['--no-wrench']),
+            '--out', str(folder / 'driver.npz')] + ([] if args.wrench else ['--no-wrench'])
+            + (['--efforts'] if args.efforts else []),
             folder, others)
         children.append(driver_child)
         if driver_child.expect_line(120) != 'ready':
@@ -619,7 +628,9 @@ def print_report(args: argparse.Namespace, summary: dict[str, dict[str, Any]],
     print(f'machine: {os.cpu_count()} cores; other work on it is not controlled (see the rows '
           '"everything else" and "steal")')
     print(f'driver: {inputs} at {args.rate:g} Hz for {args.duration:g} s; '
-          + ('real node with the inertia terms; ' if args.inertia else '') + f'cores: {pinned}')
+          + ('real node with the inertia terms; ' if args.inertia else '')
+          + ('with efforts, wrench_source efforts; ' if args.efforts else '')
+          + f'cores: {pinned}')
     print(f'sink: {len(real["topics"])} output(s) as bytes: {", ".join(real["topics"])} '
           f'(not taken: {", ".join(EXCLUDED_TOPICS)}, <node>{EXCLUDED_SUFFIX})')
     print('reference node: ' + ('the same topics, types and QoS as the real node'
@@ -668,6 +679,11 @@ def main() -> None:
                              f'{FOCUS_TOPIC} (e.g. --outputs {FOCUS_TOPIC})')
     parser.add_argument('--inertia', action='store_true',
                         help='masses, inertia tensors and inertia_enabled on the real node')
+    parser.add_argument('--efforts', action='store_true',
+                        help='joint_states carry efforts and the real node estimates the '
+                             'platform wrench from them (wrench_source efforts, no '
+                             'platform_wrench sent): every output plus estimated_wrench, '
+                             'effort_residual and contact')
     parser.add_argument('--pin-cores', action='store_true',
                         help='start the node on the last core alone and the driver and sink on '
                              'the others, as a 1 kHz deployment would (taskset -c 1 ...)')
@@ -684,6 +700,8 @@ def main() -> None:
     parser.add_argument('--node-name', help=argparse.SUPPRESS)
     parser.add_argument('--out', help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.efforts:
+        args.wrench = False
     if args.role == 'driver':
         return driver(args)
     if args.role == 'sink':

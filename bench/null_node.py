@@ -20,6 +20,9 @@ which bench_node.py leaves out, and nothing per cycle).
 bench_node.py starts it as a process of its own, as it starts the live node::
 
     .venv/bin/python bench/null_node.py --ros-args -r __ns:=/NAMESPACE
+
+and, against a live node with ``wrench_source: efforts``, with ``--efforts`` before
+``--ros-args``: then ``estimated_wrench``, ``effort_residual`` and ``contact`` too.
 """
 
 from __future__ import annotations
@@ -55,8 +58,12 @@ STAMP = struct.Struct('<iI')
 STAMP_AT = 4
 
 
-def output_templates() -> list[tuple[str, Any, bytes]]:
-    """Return (topic, type, serialised message) of the thirteen outputs, in the node's order."""
+def output_templates(efforts: bool = False) -> list[tuple[str, Any, bytes]]:
+    """
+    Return (topic, type, serialised message) of the thirteen outputs, in the node's order.
+
+    ``efforts``: and the three of ``wrench_source: efforts`` after them.
+    """
     joints = list(MONITOR_PARAMETERS['actuator_joints'].default)
     templates: list[tuple[str, Any, Any]] = [(
         'actuator_forces', JointState,
@@ -73,6 +80,14 @@ def output_templates() -> list[tuple[str, Any, bytes]]:
     templates.append(('platform_pose', PoseStamped, pose))
     templates.append(('overload', Bool, Bool(data=False)))
     templates.append(('peak_load_fraction', Float64, Float64(data=0.0)))
+    if efforts:
+        estimate = WrenchStamped()
+        estimate.header.frame_id = 'platform'
+        estimate.wrench.force.z, estimate.wrench.torque.x = -25.0, 0.5
+        templates += [('estimated_wrench', WrenchStamped, estimate),
+                      ('effort_residual', JointState,
+                       JointState(name=joints, effort=[-8.3] * len(joints))),
+                      ('contact', Bool, Bool(data=False))]
     serialised = []
     for topic, msg_type, msg in templates:
         data = serialize_message(msg)
@@ -102,11 +117,11 @@ class _Output:
 class NullForceMonitor(Node):
     """For each joint_states, publish the outputs' fixed bytes with its stamp; nothing else."""
 
-    def __init__(self) -> None:
+    def __init__(self, efforts: bool = False) -> None:
         super().__init__(NODE_NAME)
         self.wrench: WrenchStamped | None = None
         self.outputs = [_Output(self, topic, msg_type, data)
-                        for topic, msg_type, data in output_templates()]
+                        for topic, msg_type, data in output_templates(efforts)]
         self.create_subscription(JointState, 'joint_states', self.joint_states_callback,
                                  INPUT_QOS)
         self.create_subscription(WrenchStamped, 'platform_wrench', self.platform_wrench_callback,
@@ -130,7 +145,7 @@ def main() -> int:
     from rclpy.experimental import EventsExecutor
 
     rclpy.init(args=sys.argv)
-    node = NullForceMonitor()
+    node = NullForceMonitor(efforts='--efforts' in sys.argv)
     gc.collect()
     gc.freeze()
     executor = EventsExecutor()

@@ -3,9 +3,9 @@ Compile every kernel the package's commands run into the cache, or load them fro
 
 ``python -m rps_force_monitor.warm`` after an install or an upgrade (``scripts/test``
 and ``scripts/demo`` do it), so that no command pays for compilation on its first
-run: the monitor's kernels (the node's, the replay's, ``rps-force-solve``'s), the
-/tf transforms', the fatigue counts' and the load map's. Tens of seconds when they
-compile, about a second when they are cached.
+run: the monitor's kernels (the node's, the replay's, ``rps-force-solve``'s, the
+efforts' estimate), the /tf transforms', the fatigue counts' and the load map's. Tens of
+seconds when they compile, about a second when they are cached.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sys
 from rps_force_monitor.analysis import load_map
 from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
-from rps_force_monitor.monitoring import frames, node_cycle, rainflow
+from rps_force_monitor.monitoring import efforts, frames, node_cycle, rainflow
 from rps_force_monitor.params.share import paper_params_file
 
 __all__ = ['main', 'warm_up']
@@ -24,8 +24,8 @@ __all__ = ['main', 'warm_up']
 def warm_up() -> float:
     """Compile (or load) every kernel of every command; return the seconds it took."""
     mechanism = Mechanism.from_params_file(paper_params_file())
-    return (node_cycle.warm_up_monitor(mechanism) + frames.warm_up(mechanism.geometry)
-            + rainflow.warm_up() + load_map.warm_up())
+    return (node_cycle.warm_up_monitor(mechanism) + efforts.warm_up(mechanism)
+            + frames.warm_up(mechanism.geometry) + rainflow.warm_up() + load_map.warm_up())
 
 
 def main() -> int:

@@ -28,11 +28,11 @@ def header(stamp: int, frame_id: str = ''):
                                     frame_id=frame_id)
 
 
-def joint_state(stamp: int, positions, names=None, velocities=()):
+def joint_state(stamp: int, positions, names=None, velocities=(), efforts=()):
     return T[JOINT_STATE](header=header(stamp), name=list(ACTUATORS if names is None else names),
                           position=np.asarray(positions, dtype=float),
                           velocity=np.asarray(velocities, dtype=float),
-                          effort=np.zeros(0))
+                          effort=np.asarray(efforts, dtype=float))
 
 
 def wrench(stamp: int, values, frame_id: str = 'base'):

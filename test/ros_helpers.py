@@ -42,6 +42,8 @@ OUTPUTS = ['actuator_forces'] + [f'reactions/limb{i}_{j}' for i in (1, 2, 3)
                                  for j in ('revolute', 'prismatic', 'spherical')]
 OUTPUTS.append('platform_pose')
 LOAD_OUTPUTS = ['overload', 'peak_load_fraction']  # std_msgs/Bool, std_msgs/Float64
+# With wrench_source efforts (WrenchStamped, JointState, Bool): Probe(efforts=True).
+EFFORT_OUTPUTS = ['estimated_wrench', 'effort_residual', 'contact']
 _COUNTER = itertools.count()
 # Seconds a test waits for a condition before it fails: a bound for a fault, not a margin.
 DEADLINE = 60.0
@@ -85,7 +87,7 @@ class MonitorProcess:
 class Probe:
     """A node in the test process that feeds the monitor and records everything it says."""
 
-    def __init__(self, namespace: str) -> None:
+    def __init__(self, namespace: str, *, efforts: bool = False) -> None:
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node('probe', namespace=namespace, context=self.context)
@@ -94,7 +96,7 @@ class Probe:
         self.received: dict[str, list[Any]] = {topic: [] for topic in OUTPUTS}
         self.received['/diagnostics'] = []
         self.received['reaction_markers'] = []
-        for topic in LOAD_OUTPUTS:
+        for topic in LOAD_OUTPUTS + (EFFORT_OUTPUTS if efforts else []):
             self.received[topic] = []
         self._subscriptions = [self._subscribe(topic) for topic in self.received]
         self.joint_states = self.node.create_publisher(JointState, 'joint_states',
@@ -106,7 +108,8 @@ class Probe:
     def _subscribe(self, topic: str) -> Any:
         types = {'actuator_forces': JointState, 'platform_pose': PoseStamped,
                  '/diagnostics': DiagnosticArray, 'reaction_markers': MarkerArray,
-                 'overload': Bool, 'peak_load_fraction': Float64}
+                 'overload': Bool, 'peak_load_fraction': Float64, 'effort_residual': JointState,
+                 'contact': Bool}
         return self.node.create_subscription(
             types.get(topic, WrenchStamped), topic, self._recorder(topic),
             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
@@ -178,12 +181,13 @@ class Probe:
         self.platform_wrench.publish(msg)
 
     def send_joints(self, stamp: int, positions: Any, names: list[str] | None = None,
-                    velocities: Any = ()) -> None:
+                    velocities: Any = (), efforts: Any = ()) -> None:
         msg = JointState()
         set_stamp(msg, stamp)
         msg.name = list(ACTUATORS if names is None else names)
         msg.position = [float(x) for x in positions]
         msg.velocity = [float(x) for x in velocities]
+        msg.effort = [float(x) for x in efforts]
         self.joint_states.publish(msg)
 
     def outputs_at(self, stamp: int) -> dict[str, Any]:

@@ -28,7 +28,7 @@ from rps_force_monitor.monitoring.frames import TfSchedule, transform_values_man
 from rps_force_monitor.monitoring.messages import (
     marker_array, marker_contents, OUTPUT_TOPICS, pose_frame)
 from rps_force_monitor.monitoring.records import (
-    INPUT_REFUSALS, Refusal, SAMPLE_REFUSALS, Solved)
+    EFFORT_REFUSALS, INPUT_REFUSALS, Refusal, SAMPLE_REFUSALS, Solved)
 from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TfWire
 from rps_force_monitor.params.records import MonitorConfig
 
@@ -52,7 +52,7 @@ class Chunk:
         reason = np.full(len(events), -1, dtype=np.intp)
         for code, refusal in INPUT_REFUSALS.items():
             reason[self.is_joint & (verdicts[:, 0] == code)] = REFUSALS.index(refusal)
-        for sample, refusal in SAMPLE_REFUSALS.items():
+        for sample, refusal in (*SAMPLE_REFUSALS.items(), *EFFORT_REFUSALS.items()):
             reason[prepared[status == sample]] = REFUSALS.index(refusal)
         self.reason = reason
         ok = status == SampleStatus.OK
@@ -68,6 +68,9 @@ class Chunk:
         self.solved_index[self.solved] = np.arange(len(self.solved))
         self.prepared_mask = np.zeros(len(events), dtype=bool)
         self.prepared_mask[prepared] = True
+        # The efforts' outputs a chunk has (wrench_source efforts: all three; the sensor's
+        # cross-check: effort_residual), each event's bytes, in EFFORT_TOPICS order.
+        self.efforts: dict[str, list[bytes | None]] | None = None
 
 
 class NoOutput:
@@ -90,7 +93,7 @@ class NoOutput:
 
 
 class ChunkWriter:
-    """Write the outputs of a chunk's solved cycles, each topic's bytes made in bulk."""
+    """Write the outputs of a chunk's cycles, each topic's bytes made in bulk."""
 
     def __init__(self, output: OutputBag | NoOutput, cycle: MonitorCycle, config: MonitorConfig,
                  wire: OutputWire, loads: LoadWire, tf_wire: TfWire | None) -> None:
@@ -101,14 +104,34 @@ class ChunkWriter:
         self.inverses = rating_inverses(config)  # a replay's configuration does not change
 
     def write(self, chunk: Chunk, first: int, end: int) -> None:
-        """Write the outputs of the solved cycles among events ``first`` to ``end``."""
+        """Write the outputs of the cycles among events ``first`` to ``end``."""
         lo, hi = (int(k) for k in np.searchsorted(chunk.solved, (first, end)))
-        if hi <= lo:
+        solved = chunk.solved[lo:hi]
+        efforts = chunk.efforts
+        if efforts is None:  # the solved cycles' outputs alone
+            if hi > lo:
+                self.output.write_cycles(chunk.log_times[solved].tolist(),
+                                         self._solved(chunk, lo, hi))
             return
+        # With the efforts, every joint_states has its contact: each solved cycle's
+        # outputs, then the efforts', at the log time of each joint_states.
+        joints = first + np.flatnonzero(chunk.is_joint[first:end])
+        at = np.searchsorted(joints, solved).tolist()
+        columns = []
+        for topic, data in (self._solved(chunk, lo, hi) if hi > lo else []):
+            column: list[bytes | None] = [None] * len(joints)
+            for j, message in zip(at, data):
+                column[j] = message
+            columns.append((topic, column))
+        picks = joints.tolist()
+        columns += [(topic, [column[k] for k in picks]) for topic, column in efforts.items()]
+        self.output.write_cycles(chunk.log_times[joints].tolist(), columns)
+
+    def _solved(self, chunk: Chunk, lo: int, hi: int) -> list[tuple[str, list[Any]]]:
+        """Return each topic's messages of the chunk's solved cycles ``lo`` to ``hi``."""
         solved = chunk.solved[lo:hi]
         rows = chunk.rows[lo:hi]
         stamps = chunk.events[solved, 1]
-        times = chunk.log_times[solved].tolist()
         measured = chunk.events[solved, 0] == inputs.JOINTS_WITH_VELOCITIES
         try:
             topics: list[tuple[str, list[Any]]] = self._outputs(  # messages, or None: none
@@ -127,7 +150,7 @@ class ChunkWriter:
             topics.append(('tf', [next(encoded) if d else None for d in due.tolist()]))
         if self.types is not None:  # as the node draws them; serialised one by one
             topics.append(('reaction_markers', self._markers(chunk, solved, rows)))
-        self.output.write_cycles(times, topics)
+        return topics
 
     def _outputs(self, stamps: IntArray, values: FloatArray, measured: npt.NDArray[np.bool_],
                  rows: FloatArray) -> list[tuple[str, list[bytes]]]:

@@ -9,7 +9,12 @@ and logged at that message's log time, and with it the cycle's ``overload`` and
 ``peak_load_fraction`` and (with ``publish_tf``, every ``tf_period`` of stamps) its
 seven transforms on ``/tf`` (:mod:`rps_force_monitor.monitoring.frames`).
 ``/diagnostics`` goes into the output bag every ``diagnostics_period`` seconds of bag
-time, as a live node on the bag's ``/clock`` would publish it.
+time, as a live node on the bag's ``/clock`` would publish it. With ``wrench_source:
+efforts`` the platform wrench of every cycle is the one estimated from the
+``joint_states`` efforts, each message through the live node's own calls
+(:mod:`rps_force_monitor.bag.effort_chunk`), and ``estimated_wrench``,
+``effort_residual`` and ``contact`` are written beside the rest; the summary lists the
+contacts.
 
 Its command line is :mod:`rps_force_monitor.cli.replay`.
 """
@@ -25,22 +30,26 @@ from typing import Any, IO
 import numpy as np
 
 from rps_force_monitor.bag.chunk_writer import Chunk, ChunkWriter, CsvWriter, IntArray, NoOutput
+from rps_force_monitor.bag.effort_chunk import cross_check_chunk, effort_chunk
 from rps_force_monitor.bag.reports import (
     account, DiagnosticsReports, fatigue_lines, ReplaySummary, write_fatigue_csv)
 from rps_force_monitor.bag.series import ReplaySeries
 from rps_force_monitor.bag.storage import (
-    absolute_namespace, BagError, deserialise, InputBag, message_types, output_topic, OutputBag,
-    RawChunk, REPLAY_TYPES, serialise, typestore, UNREADABLE)
+    absolute_namespace, BagError, deserialise, EFFORT_TYPES, InputBag, message_types,
+    output_topic, OutputBag, RawChunk, REPLAY_TYPES, serialise, typestore, UNREADABLE)
 from rps_force_monitor.cli.outputs import raise_if_stopped
 from rps_force_monitor.cli.progress import duration
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.monitoring import inputs
 from rps_force_monitor.monitoring.cycle import MonitorCycle
-from rps_force_monitor.monitoring.decode import decode_joint_states, decode_wrenches
+from rps_force_monitor.monitoring.decode import (
+    decode_joint_states, decode_wrenches, JointStateRun, WrenchRun)
+from rps_force_monitor.monitoring.effort_cycle import EffortCycle
+from rps_force_monitor.monitoring.efforts import EffortMonitor
 from rps_force_monitor.monitoring.fatigue import FatigueCounter, N_REF
 from rps_force_monitor.monitoring.frames import transform_frames
-from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TfWire
+from rps_force_monitor.monitoring.wire import EffortWire, LoadWire, OutputWire, TfWire
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.tables import NODE_NAME
 
@@ -103,14 +112,18 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
     """
     mechanism_config = MechanismConfig.from_params(params)
     monitor_config = MonitorConfig.from_params(params)
-    cycle = MonitorCycle(Mechanism(mechanism_config), monitor_config)
+    mechanism = Mechanism(mechanism_config)
+    cycle = MonitorCycle(mechanism, monitor_config)
+    efforts = (EffortCycle(cycle, mechanism, monitor_config) if cycle.efforts_source
+               else None)
     summary = ReplaySummary()
     fatigue = (None if wohler_exponents is None
                else FatigueCounter(wohler_exponents, n_ref=N_REF))
     started = time.monotonic()
     with InputBag(input_path, joint_topic, wrench_topic,
-                  wrench_required=monitor_config.platform_wrench_required) as source:
-        if source.wrench_missing:
+                  wrench_required=monitor_config.platform_wrench_required and efforts is None
+                  ) as source:
+        if source.wrench_missing and efforts is None:
             summary.wrench_missing = (f'no {wrench_topic} {source.wrench_missing} in the bag: '
                                       'solved with gravity alone')
         topics = dict(REPLAY_TYPES)
@@ -118,6 +131,10 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
             del topics['tf']
         if not monitor_config.publish_markers:
             del topics['reaction_markers']
+        if efforts is not None:
+            topics.update(EFFORT_TYPES)
+        elif monitor_config.consistency_threshold > 0.0:  # the sensor's cross-check
+            topics['effort_residual'] = EFFORT_TYPES['effort_residual']
         output: OutputBag | NoOutput = (
             NoOutput() if output_path is None
             else OutputBag(output_path, storage or source.storage, namespace, topics))
@@ -125,7 +142,7 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
         try:
             _run(source, output, cycle, mechanism_config, monitor_config, summary,
                  csv_stream, meter, f'{absolute_namespace(namespace).rstrip("/")}/{NODE_NAME}',
-                 fatigue)
+                 fatigue, efforts)
             output.close()
         except BaseException:
             output.abort()
@@ -136,6 +153,8 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
         summary.written = {output_topic(topic, namespace): n
                            for topic, n in output.counts.items()}
     summary.time_jumps = cycle.time_jumps
+    if efforts is not None:
+        summary.contacts = list(efforts.contact.contacts)
     if fatigue is not None:
         summary.fatigue = fatigue.results()
     summary.seconds = time.monotonic() - started
@@ -145,8 +164,14 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
 def _run(source: InputBag, output: OutputBag | NoOutput, cycle: MonitorCycle,
          mechanism_config: MechanismConfig, monitor_config: MonitorConfig,
          summary: ReplaySummary, csv_stream: IO[str] | None, progress: _Progress | None,
-         node_name: str, fatigue: FatigueCounter | None = None) -> None:
-    """Stream the bag through the cycle a chunk at a time, and write what each chunk gives."""
+         node_name: str, fatigue: FatigueCounter | None = None,
+         efforts: EffortCycle | None = None) -> None:
+    """
+    Stream the bag through the cycle a chunk at a time, and write what each chunk gives.
+
+    With ``efforts`` (``wrench_source: efforts``) each chunk goes through it message by
+    message (:mod:`rps_force_monitor.bag.effort_chunk`), else in vectorised batches.
+    """
     types = message_types()
     # The node's templates, built from rosbags' serialiser: the bytes of the messages
     # output_messages, load_messages and tf_message build, written without building them.
@@ -173,13 +198,25 @@ def _run(source: InputBag, output: OutputBag | NoOutput, cycle: MonitorCycle,
                            f'{" ".join(str(err).split()) or type(err).__name__}') from err
 
     cycles = 0
+    # The sensor's cross-check against the efforts, as the live node's (effort_residual).
+    cross_check = (EffortMonitor(cycle.mechanism, monitor_config)
+                   if efforts is None and monitor_config.consistency_threshold > 0.0 else None)
+    effort_wire = None if efforts is None and cross_check is None else EffortWire(
+        types, serialise, deserialise, monitor_config.actuator_joints,
+        f'{monitor_config.frame_prefix}{monitor_config.platform_frame}')
     for chunk in source.chunks(min(CHUNK, max(CHUNK_MIN, source.message_count // 32))):
-        events, values = _events(cycle, chunk, decoded)
-        jumps_before = cycle.time_jumps
-        verdicts, out = cycle.prepare_events(events, values)
-        prepared, rows, status = cycle.solve_events(events, verdicts, out)
-        result = Chunk(chunk.log_times, events, values, verdicts, out, prepared, rows, status,
-                       jumps_before)
+        events, values, wrench_runs, joint_runs, efforts_read = _events(cycle, chunk, decoded)
+        if efforts is not None and effort_wire is not None:  # message by message, as live
+            result = effort_chunk(efforts, chunk, events, values, wrench_runs, joint_runs,
+                                  effort_wire)
+        else:
+            jumps_before = cycle.time_jumps
+            verdicts, out = cycle.prepare_events(events, values)
+            prepared, rows, status = cycle.solve_events(events, verdicts, out)
+            result = Chunk(chunk.log_times, events, values, verdicts, out, prepared, rows,
+                           status, jumps_before)
+            if cross_check is not None and effort_wire is not None:
+                cross_check_chunk(cross_check, result, efforts_read, effort_wire)
         account(summary, result)
         summary.series.add_solved(result.log_times[result.solved], result.loads,
                                   result.rows[:, :3])
@@ -204,20 +241,28 @@ def _run(source: InputBag, output: OutputBag | NoOutput, cycle: MonitorCycle,
         progress.update(cycles)
 
 
-def _events(cycle: MonitorCycle, chunk: RawChunk,
-            deserialise: Callable[[bytes, str], Any]) -> tuple[IntArray, FloatArray]:
-    """Decode a chunk in bulk and lay it out as the input step's events (monitoring.inputs)."""
+def _events(cycle: MonitorCycle, chunk: RawChunk, deserialise: Callable[[bytes, str], Any]
+            ) -> tuple[IntArray, FloatArray, list[WrenchRun], list[JointStateRun], FloatArray]:
+    """
+    Decode a chunk in bulk and lay it out as the input step's events (monitoring.inputs).
+
+    Returns the events, their values, the runs they were decoded from and each event's
+    actuator efforts (NaN where it has none to take: a wrench, none or not one per name).
+    """
     n = len(chunk.log_times)
     events = np.zeros((n, 3), dtype=np.int64)
     values = np.zeros((n, inputs.EVENT_FLOATS))
+    efforts = np.full((n, 3), np.nan)
     joint_rows, wrench_rows = np.flatnonzero(chunk.is_joint), np.flatnonzero(~chunk.is_joint)
-    for wrench_run in decode_wrenches(chunk.wrenches, deserialise):
+    wrench_runs = decode_wrenches(chunk.wrenches, deserialise)
+    joint_runs = decode_joint_states(chunk.joint_states, deserialise)
+    for wrench_run in wrench_runs:
         at = wrench_rows[wrench_run.index]
         events[at, 0] = inputs.WRENCH
         events[at, 1] = wrench_run.stamp_ns
         events[at, 2] = cycle.frame_code(wrench_run.frame_id)
         values[at] = wrench_run.values
-    for run in decode_joint_states(chunk.joint_states, deserialise):
+    for run in joint_runs:
         at = joint_rows[run.index]
         velocities = run.velocities.shape[1]
         code, picked, _ = cycle.pick(run.names, run.positions.shape[1], velocities)
@@ -228,4 +273,6 @@ def _events(cycle: MonitorCycle, chunk: RawChunk,
             values[at, :3] = run.positions[:, picked]
             if velocities:
                 values[at, 3:] = run.velocities[:, picked]
-    return events, values
+            if run.efforts.shape[1] == len(run.names):
+                efforts[at] = run.efforts[:, picked]
+    return events, values, wrench_runs, joint_runs, efforts

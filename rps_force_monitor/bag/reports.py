@@ -24,14 +24,15 @@ from rps_force_monitor.bag.storage import OutputBag
 from rps_force_monitor.core.results import CONDITION
 from rps_force_monitor.monitoring import inputs
 from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics
+from rps_force_monitor.monitoring.efforts import Contact
 from rps_force_monitor.monitoring.fatigue import (
     DEFAULT_EXPONENTS, exponent_label, KINDS, SignalFatigue)
 from rps_force_monitor.monitoring.messages import diagnostics_message
 from rps_force_monitor.monitoring.records import WrenchProblem
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 
-__all__ = ['DiagnosticsReports', 'PROBLEMS', 'ReplaySummary', 'account', 'fatigue_lines',
-           'write_fatigue_csv']
+__all__ = ['DiagnosticsReports', 'PROBLEMS', 'ReplaySummary', 'account', 'contact_lines',
+           'fatigue_lines', 'write_fatigue_csv']
 
 PROBLEMS = {inputs.NON_FINITE: WrenchProblem.NON_FINITE,
             inputs.UNKNOWN_FRAME: WrenchProblem.UNKNOWN_FRAME}
@@ -58,6 +59,8 @@ class ReplaySummary:
     wrench_missing: str = ''
     # With wohler_exponents: every signal's rainflow count and damage sums (fatigue).
     fatigue: list[SignalFatigue] = dataclasses.field(default_factory=list)
+    # With wrench_source efforts: every contact detected, in bag order (None: not looked for).
+    contacts: list[Contact] | None = None
 
     def lines(self) -> list[str]:
         out = [f'cycles read {self.joint_states}, solved {self.solved}, refused '
@@ -84,7 +87,7 @@ class ReplaySummary:
                 value, stamp, since = self.peaks[key]
                 out.append(f'  {key:24s} {value:10.3f}  at {stamp * 1e-9:.6f}  '
                            f'(+{since:.3f} s)')
-        out += fatigue_lines(self.fatigue)
+        out += fatigue_lines(self.fatigue) + contact_lines(self.contacts)
         return out
 
     def _by_topic(self) -> list[tuple[str, int]]:
@@ -95,6 +98,21 @@ class ReplaySummary:
             key = f'{head}/reactions/* (9 topics)' if found else topic
             grouped[key] = grouped.get(key, 0) + count
         return list(grouped.items())
+
+
+def contact_lines(contacts: Sequence[Contact] | None) -> list[str]:
+    """Return the summary's contact lines: each contact's start, duration and peak."""
+    if contacts is None:
+        return []
+    out = [f'contacts {len(contacts)} (from the efforts)' + (':' if contacts else '')]
+    for contact in contacts:
+        lasted = ('until the end' if contact.duration is None
+                  else f'for {contact.duration:.3f} s')
+        direction = ' '.join(f'{x:.3f}' for x in contact.peak_direction)
+        out.append(f'  at {contact.start_ns * 1e-9:.6f} {lasted}, limb{contact.actuator + 1} '
+                   f'first, peak {contact.peak_force:.1f} N along ({direction}) at '
+                   f'{contact.peak_ns * 1e-9:.6f}')
+    return out
 
 
 def fatigue_lines(signals: Sequence[SignalFatigue]) -> list[str]:

@@ -36,10 +36,10 @@ except ImportError:
 
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.messages import (
-    LOAD_TOPICS, MessageTypes, OUTPUT_TOPICS, TF_TOPIC)
+    EFFORT_TOPICS, LOAD_TOPICS, MessageTypes, OUTPUT_TOPICS, TF_TOPIC)
 
-__all__ = ['absolute_namespace', 'add_mcap_crcs', 'BagError', 'InputBag', 'OutputBag',
-           'OUTPUT_TYPES', 'REPLAY_TYPES', 'STORAGES', 'UNREADABLE', 'deserialise',
+__all__ = ['absolute_namespace', 'add_mcap_crcs', 'BagError', 'EFFORT_TYPES', 'InputBag',
+           'OutputBag', 'OUTPUT_TYPES', 'REPLAY_TYPES', 'STORAGES', 'UNREADABLE', 'deserialise',
            'message_types', 'output_topic', 'serialise', 'typestore']
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -54,6 +54,9 @@ OUTPUT_TYPES.update({LOAD_TOPICS[0]: 'std_msgs/msg/Bool', LOAD_TOPICS[1]: 'std_m
 # publish_markers, the markers.
 REPLAY_TYPES = {**OUTPUT_TYPES, 'tf': 'tf2_msgs/msg/TFMessage',
                 'reaction_markers': 'visualization_msgs/msg/MarkerArray'}
+# The estimate from the efforts (wrench_source: efforts; effort_residual alone with the
+# sensor's cross-check): the node publishes them, the replay and the recorder add them.
+EFFORT_TYPES = dict(zip(EFFORT_TOPICS, (WRENCH_STAMPED, JOINT_STATE, 'std_msgs/msg/Bool')))
 STORAGES = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
 

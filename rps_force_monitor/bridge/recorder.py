@@ -21,8 +21,8 @@ from types import FrameType
 from typing import Any
 
 from rps_force_monitor.bag.storage import (
-    absolute_namespace, add_mcap_crcs, BagError, JOINT_STATE, output_topic, OUTPUT_TYPES,
-    STORAGES, typestore, WRENCH_STAMPED)
+    absolute_namespace, add_mcap_crcs, BagError, EFFORT_TYPES, JOINT_STATE, output_topic,
+    OUTPUT_TYPES, STORAGES, typestore, WRENCH_STAMPED)
 from rps_force_monitor.bridge.shared import (
     check_namespace, import_message_class, keep_dds_on_this_host, name_reason)
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
@@ -35,7 +35,8 @@ INPUT_TYPES = {'joint_states': JOINT_STATE, 'platform_wrench': WRENCH_STAMPED}
 
 RECORD_EPILOG = """\
 Records the monitor's outputs in its namespace (actuator_forces, reactions/...,
-platform_pose, and /diagnostics); --inputs adds its inputs joint_states and
+platform_pose, and /diagnostics; estimated_wrench, effort_residual and contact
+when it publishes them); --inputs adds its inputs joint_states and
 platform_wrench, so that the recording replays with rps-force-replay; --topics
 adds any other topics, with the types their publishers have in the graph (a
 relative name is in the namespace). SIGINT (Ctrl-C) or SIGTERM is the normal
@@ -128,6 +129,8 @@ def _record(args: Any, stop: _StopRequest) -> int:
         stack.callback(recorder.close)
         for topic, msgtype in OUTPUT_TYPES.items():
             recorder.subscribe(output_topic(topic, namespace), msgtype)
+        for topic, msgtype in EFFORT_TYPES.items():  # the node's with efforts alone
+            recorder.subscribe(output_topic(topic, namespace), msgtype, optional=True)
         for topic, msgtype in inputs.items() if args.inputs else ():
             # The monitor hears its inputs best effort (sensor data), and a best-effort
             # subscription matches a reliable publisher as well as a best-effort one.
@@ -192,6 +195,7 @@ class _Recorder:
 
         self.node = node
         self.asked: list[str] = []
+        self.optional: set[str] = set()  # asked, but silent without a warning
         self.expected: list[str] = []  # named topics not yet found in the graph
         self.counts: dict[str, int] = {}
         self.error: BagError | None = None
@@ -214,13 +218,15 @@ class _Recorder:
         return sum(self.counts.values())
 
     def subscribe(self, topic: str, msgtype: str, *, reliable: bool = True,
-                  transient_local: bool = False) -> None:
-        """Record ``topic`` from now on."""
+                  transient_local: bool = False, optional: bool = False) -> None:
+        """Record ``topic`` from now on (``optional``: no warning if it stays silent)."""
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         message_class = import_message_class(topic, msgtype)
         if topic not in self.asked:
             self.asked.append(topic)
+        if optional:
+            self.optional.add(topic)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE if reliable
                          else ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local
@@ -306,5 +312,5 @@ class _Recorder:
 
     def warnings(self) -> list[str]:
         """Return the WARNING lines: topics not recorded, topics that had no message."""
-        silent = [t for t in self.asked if not self.counts.get(t)]
+        silent = [t for t in self.asked if not self.counts.get(t) and t not in self.optional]
         return self._notes + ([f'WARNING: no message on {", ".join(silent)}'] if silent else [])

@@ -63,6 +63,12 @@ def _parser() -> ArgumentParser:
                         help='the sensor_msgs/JointState topic (default /joint_states)')
     parser.add_argument('--platform-wrench-topic', default='/platform_wrench', metavar='TOPIC',
                         help='the geometry_msgs/WrenchStamped topic (default /platform_wrench)')
+    parser.add_argument('--wrench-source', choices=('sensor', 'efforts'),
+                        help="the platform wrench of each cycle: the sensor's (platform_wrench) "
+                             'or estimated from the joint_states efforts, with '
+                             'estimated_wrench, effort_residual and contact written and the '
+                             "contacts in the summary (default: the parameters file's "
+                             'wrench_source, else sensor)')
     parser.add_argument('--storage', choices=sorted(STORAGES),
                         help="output storage (default: the input's)")
     parser.add_argument('--namespace', default='', help='prefix of the output topics')
@@ -98,6 +104,8 @@ def _main(argv: Sequence[str] | None) -> int:
         args = _parser().parse_args(argv)
         params_file = args.params_file or paper_params_file()
         params = read_params_file(params_file)
+        if args.wrench_source is not None:
+            params['wrench_source'] = args.wrench_source
         _check_outputs(args, params_file)
         if not args.quiet:
             announce_compiling(PROG)

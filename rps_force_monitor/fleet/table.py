@@ -46,7 +46,8 @@ _HEAD: list[tuple[str, type]] = [
     ('bag', str), ('machine', str), ('status', str), ('error', str),
     ('start_s', float), ('end_s', float), ('cycles', int), ('solved', int), ('refused', int),
     ('refusals', str), ('time_jumps', int), ('wrenches', int), ('wrenches_rejected', int),
-    ('condition_number_max', float), ('peak_fraction', float), ('peak_load', str)]
+    ('condition_number_max', float), ('contacts', int), ('peak_fraction', float),
+    ('peak_load', str)]
 # Per load of LOAD_KEYS, in its order.
 LOAD_COLUMNS: list[tuple[str, type]] = [
     ('peak', float), ('peak_stamp_ns', int), ('peak_fraction', float),
@@ -130,7 +131,8 @@ def summary_columns(summary: ReplaySummary) -> Row:
         'refusals': ';'.join(f'{reason}:{n}' for reason, n in sorted(summary.refused.items())),
         'time_jumps': summary.time_jumps, 'wrenches': summary.wrenches,
         'wrenches_rejected': sum(summary.wrenches_rejected.values()),
-        'condition_number_max': _finite(summary.condition_number_max)}
+        'condition_number_max': _finite(summary.condition_number_max),
+        'contacts': None if summary.contacts is None else len(summary.contacts)}
     ratings = [series.ratings.get(key, 0.0) for key in LOAD_KEYS]
     above: dict[str, list[float | None]] = {
         name: time_above(series.solved_t, series.refused_t, series.loads,

@@ -20,7 +20,7 @@ from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.results import SampleStatus
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.monitoring.cycle import (
-    JointStateInput, MonitorCycle, Outcome, Refusal, Refused, SAMPLE_REFUSALS, Solved)
+    JointStateInput, MonitorCycle, Outcome, Prepared, Refusal, Refused, SAMPLE_REFUSALS, Solved)
 from rps_force_monitor.monitoring.diagnostics import Level, load_magnitudes, StatusReport
 from rps_force_monitor.monitoring.efforts import (
     ConsistencyCheck, Contact, ContactDetector, EffortMonitor, efforts_of)
@@ -51,6 +51,7 @@ class EffortCycle:
         self.consistency = ConsistencyCheck(config)
         self._time_jumps = cycle.time_jumps
         self.last: EffortOutcome | None = None  # the last cycle's, for the report
+        self.prepared: Prepared | None = None  # the last joint_states' input step
         self.unobservable = 0  # cycles refused as unobservable, in all
         self._unobservable_period = 0  # and since the last report
 
@@ -65,24 +66,33 @@ class EffortCycle:
         self.monitor.restart()
 
     def on_joint_state(self, message: JointStateInput) -> EffortOutcome:
-        """Run one cycle of ``wrench_source: efforts`` on a joint_states."""
-        result = self._cycle(message)
-        self.last = result
-        if isinstance(result.outcome, Refused) and result.outcome.reason is Refusal.UNOBSERVABLE:
-            self.unobservable += 1
-            self._unobservable_period += 1
-        return result
+        """
+        Run one cycle of ``wrench_source: efforts`` on a joint_states.
 
-    def _cycle(self, message: JointStateInput) -> EffortOutcome:
+        :attr:`prepared` is then its input step's cycle, or None when it refused it.
+        """
         cycle = self.cycle
         prepared = cycle.prepare(message)
         if cycle.time_jumps != self._time_jumps:  # time went backwards: a new observer
             self._time_jumps = cycle.time_jumps
             self.monitor.restart()
         if isinstance(prepared, Refused):
-            return EffortOutcome(prepared, None, None, self.contact.active)
+            self.prepared = None
+            result = EffortOutcome(prepared, None, None, self.contact.active)
+        else:
+            self.prepared = prepared
+            result = self._estimate(prepared, efforts_of(message.names, message.efforts,
+                                                         cycle.picked))
+        self.last = result
+        if isinstance(result.outcome, Refused) and result.outcome.reason is Refusal.UNOBSERVABLE:
+            self.unobservable += 1
+            self._unobservable_period += 1
+        return result
+
+    def _estimate(self, prepared: Prepared, efforts: tuple[float, float, float] | str
+                  ) -> EffortOutcome:
+        """Return the residual, the estimate and the pose under it, of a prepared cycle."""
         stamp = prepared.stamp_ns
-        efforts = efforts_of(message.names, message.efforts, cycle.picked)
         if isinstance(efforts, str):
             reason = Refusal.NON_FINITE_INPUT if efforts == 'non_finite' else Refusal.NO_EFFORT
             detail = ('efforts of the actuator joints not finite' if efforts == 'non_finite'

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -117,8 +118,13 @@ class EffortMonitor:
         """Forget the observer: the next cycle starts it afresh (a time jump, a reset)."""
         self._observer[:] = 0.0
 
-    def forces(self, efforts: Sequence[float], rates: Sequence[float]) -> FloatArray:
-        """Return f = e - offset - friction(L') (Eq. E2), the drives' force on the legs."""
+    def forces(self, efforts: Sequence[float] | FloatArray, rates: Sequence[float] | FloatArray
+               ) -> FloatArray:
+        """
+        Return f = e - offset - friction(L') (Eq. E2), the drives' force on the legs.
+
+        One cycle's (3,), or a chunk's (n, 3) row by row.
+        """
         c = self.config
         friction = friction_force(rates, c.actuator_friction_coulomb,
                                   c.actuator_friction_viscous, c.friction_velocity_deadband)
@@ -156,8 +162,9 @@ class EffortMonitor:
             return EffortStep(status, residual, estimate, None)
         return EffortStep(status, residual, estimate, Solution(self._lengths.copy(), out))
 
-    def cross_check(self, efforts: Sequence[float], rates: Sequence[float],
-                    actuator_forces: FloatArray) -> FloatArray:
+    def cross_check(self, efforts: Sequence[float] | FloatArray,
+                    rates: Sequence[float] | FloatArray, actuator_forces: FloatArray
+                    ) -> FloatArray:
         """Return r = f - A (Eq. E7): the efforts less what the sensor's wrench needs."""
         residual: FloatArray = self.forces(efforts, rates) - actuator_forces
         return residual
@@ -276,8 +283,10 @@ class ConsistencyCheck:
         return self.flagged
 
 
-def warm_up(mechanism: Mechanism) -> None:
-    """Compile the effort kernels (or load them from the cache) before the first cycle."""
+def warm_up(mechanism: Mechanism) -> float:
+    """Compile the effort kernels (or load them from the cache); return the seconds."""
+    start = time.perf_counter()
     monitor = EffortMonitor(Mechanism(mechanism.config), MonitorConfig())
     length = mechanism.config.link_s_length
     monitor.step(1, (length,) * 3, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
+    return time.perf_counter() - start

@@ -18,15 +18,15 @@ from typing import Any
 import numpy as np
 
 from rps_force_monitor.core.geometry import Geometry
-from rps_force_monitor.core.screws import rotation_from_quaternion
+from rps_force_monitor.core.screws import FloatArray, rotation_from_quaternion
 from rps_force_monitor.monitoring.diagnostics import StatusReport
 from rps_force_monitor.monitoring.frames import FrameTransform, mechanism_lines
 from rps_force_monitor.monitoring.records import JointStateInput, Solved, stamp_ns, WrenchInput
 
-__all__ = ['CycleOutputs', 'LOAD_TOPICS', 'MarkerContent', 'MessageTypes', 'OUTPUT_TOPICS',
-           'REACTION_TOPICS', 'TF_TOPIC', 'WrenchOutput', 'cycle_outputs',
-           'diagnostics_message', 'joint_state_input', 'load_messages', 'marker_array',
-           'marker_contents', 'output_messages', 'pose_frame', 'reaction_arrows',
+__all__ = ['CycleOutputs', 'EFFORT_TOPICS', 'LOAD_TOPICS', 'MarkerContent', 'MessageTypes',
+           'OUTPUT_TOPICS', 'REACTION_TOPICS', 'TF_TOPIC', 'WrenchOutput', 'cycle_outputs',
+           'diagnostics_message', 'effort_messages', 'joint_state_input', 'load_messages',
+           'marker_array', 'marker_contents', 'output_messages', 'pose_frame', 'reaction_arrows',
            'reaction_frames', 'stamp_ns', 'tf_message', 'wrench_input']
 
 REACTION_TOPICS = tuple(f'reactions/limb{i}_{joint}' for i in (1, 2, 3)
@@ -35,6 +35,9 @@ OUTPUT_TOPICS = ('actuator_forces',) + REACTION_TOPICS + ('platform_pose',)
 # Every solved cycle's load summary (std_msgs/Bool, std_msgs/Float64), relative names
 # as OUTPUT_TOPICS'; and the transforms, on the absolute /tf (tf2_msgs/TFMessage).
 LOAD_TOPICS = ('overload', 'peak_load_fraction')
+# The estimate from the efforts (geometry_msgs/WrenchStamped, sensor_msgs/JointState,
+# std_msgs/Bool), with wrench_source efforts; effort_residual alone with the cross-check.
+EFFORT_TOPICS = ('estimated_wrench', 'effort_residual', 'contact')
 TF_TOPIC = '/tf'
 
 
@@ -224,6 +227,34 @@ def load_messages(types: MessageTypes, fraction: float,
     """
     return [('overload', types.Bool(data=bool(fraction > error_fraction))),
             ('peak_load_fraction', types.Float64(data=float(fraction)))]
+
+
+def effort_messages(types: MessageTypes, stamp: int, actuator_joints: Sequence[str],
+                    wrench_frame: str, residual: Sequence[float] | FloatArray | None,
+                    wrench: Sequence[float] | FloatArray | None, contact: bool | None
+                    ) -> list[tuple[str, Any]]:
+    """
+    Build the efforts' outputs of one cycle that has them, in :data:`EFFORT_TOPICS` order.
+
+    ``estimated_wrench`` (the estimate, ``wrench`` (6,): force then torque about c in
+    ``wrench_frame``, the platform frame, as an input ``platform_wrench`` in that frame),
+    ``effort_residual`` (r, N, as the effort of each actuator joint) and ``contact``;
+    each is left out when its value is None.
+    """
+    out: list[tuple[str, Any]] = []
+    if wrench is not None:
+        out.append(('estimated_wrench', types.WrenchStamped(
+            header=_header(types, stamp, wrench_frame),
+            wrench=types.Wrench(force=_vector(types, [float(x) for x in wrench[:3]]),
+                                torque=_vector(types, [float(x) for x in wrench[3:6]])))))
+    if residual is not None:
+        out.append(('effort_residual', types.JointState(
+            header=_header(types, stamp, ''), name=list(actuator_joints),
+            position=types.floats(()), velocity=types.floats(()),
+            effort=types.floats([float(x) for x in residual]))))
+    if contact is not None:
+        out.append(('contact', types.Bool(data=bool(contact))))
+    return out
 
 
 def diagnostics_message(types: MessageTypes, stamp: int, reports: Sequence[StatusReport]) -> Any:

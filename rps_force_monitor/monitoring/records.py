@@ -15,12 +15,14 @@ import dataclasses
 import enum
 from typing import Any, NamedTuple, Union
 
+from rps_force_monitor.core.effort_step import UNOBSERVABLE
 from rps_force_monitor.core.results import SampleStatus, Solution
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.monitoring import inputs
 
-__all__ = ['INPUT_REFUSALS', 'JointStateInput', 'Outcome', 'Prepared', 'Refusal', 'Refused',
-           'SAMPLE_REFUSALS', 'Solved', 'WrenchInput', 'WrenchProblem', 'stamp_ns']
+__all__ = ['EFFORT_REFUSALS', 'INPUT_REFUSALS', 'NO_EFFORT_STATUS', 'JointStateInput', 'Outcome',
+           'Prepared', 'Refusal', 'Refused', 'SAMPLE_REFUSALS', 'Solved', 'WrenchInput',
+           'WrenchProblem', 'stamp_ns']
 
 
 class Refusal(enum.Enum):
@@ -123,4 +125,12 @@ SAMPLE_REFUSALS = {
     SampleStatus.OTHER_ASSEMBLY_MODE: Refusal.OTHER_ASSEMBLY_MODE,
     SampleStatus.SINGULAR: Refusal.SINGULAR,
     SampleStatus.BEYOND_STROKE: Refusal.BEYOND_STROKE,
+}
+
+# The efforts' refusals of a prepared cycle, by the status codes a replay's chunk gives
+# them beside SampleStatus's (effort_step's UNOBSERVABLE, and one for efforts absent).
+NO_EFFORT_STATUS = UNOBSERVABLE + 1
+EFFORT_REFUSALS = {
+    UNOBSERVABLE: Refusal.UNOBSERVABLE,
+    NO_EFFORT_STATUS: Refusal.NO_EFFORT,
 }

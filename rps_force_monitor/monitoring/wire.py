@@ -41,11 +41,12 @@ from rps_force_monitor.core.results import Solution
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.frames import FrameTransform
 from rps_force_monitor.monitoring.messages import (
-    cycle_outputs, load_messages, MessageTypes, output_messages, OUTPUT_TOPICS, tf_message)
+    cycle_outputs, effort_messages, load_messages, MessageTypes, output_messages, OUTPUT_TOPICS,
+    tf_message)
 from rps_force_monitor.monitoring.records import Solved
 
-__all__ = ['ALL_OUTPUTS', 'FillPlan', 'LoadWire', 'OutputWire', 'TemplateError', 'TfWire',
-           'fill_words', 'writable']
+__all__ = ['ALL_OUTPUTS', 'EffortWire', 'FillPlan', 'LoadWire', 'OutputWire', 'TemplateError',
+           'TfWire', 'fill_words', 'writable']
 
 ALL_OUTPUTS = (1 << len(OUTPUT_TOPICS)) - 1  # a ``wanted`` mask: bit i is OUTPUT_TOPICS[i]
 
@@ -793,3 +794,94 @@ class LoadWire:
                           len(values), axis=0)
         chunk[:, self._at:self._at + 8] = values.view(np.uint8).reshape(-1, 8)
         return overload, _cut(chunk, 0, len(self._fraction))
+
+
+class _NumbersTemplate:
+    """
+    One message of a fixed layout whose stamp and ``count`` float64 numbers change.
+
+    ``build(stamp_ns, values)`` makes the message; built and checked as :class:`TfWire`
+    is: sentinels found once each, the padding zeroed, the bytes cut after the last
+    field, then a check cycle that must give the serialiser's bytes and read back.
+    """
+
+    def __init__(self, topic: str, build: Callable[[int, npt.NDArray[np.float64]], Any],
+                 count: int, serialise: Callable[[Any], bytes],
+                 deserialise: Callable[[bytes, Any], Any]) -> None:
+        sentinels = _sentinels(count + 1)[1:]
+        msg = build(_STAMP_SEC * _BILLION + _STAMP_NANOSEC, sentinels)
+        data = _serialised_cdr(serialise, msg, topic)
+        (self._stamp,) = _offsets_of(data, _TIME.pack(_STAMP_SEC, _STAMP_NANOSEC), topic,
+                                     'the stamp', 1, 4)
+        numbers = [_offsets_of(data, sentinels[k:k + 1].tobytes(), topic, f'number {k}', 1,
+                               8)[0] for k in range(count)]
+        if numbers != list(range(numbers[0], numbers[0] + 8 * count, 8)):
+            raise TemplateError(f'{topic}: its numbers are not one run of float64')
+        self._first, self._numbers = numbers[0], struct.Struct(f'<{count}d')
+        template, padding = _template(data, msg, topic, [self._stamp], deserialise)
+        self._template = template
+        values = np.random.default_rng(_CHECK_SEED).normal(0.0, 20.0, count)
+        msg = build(_CHECK_STAMP_NS, values)
+        encoded = self.encode(_CHECK_STAMP_NS, values)
+        expected = bytearray(serialise(msg))[:len(template)]
+        for k in padding:
+            expected[k] = 0
+        if encoded != bytes(expected) or _differences(msg, deserialise(encoded, type(msg)),
+                                                      topic):
+            raise TemplateError(f'{topic}: the template filled with a check cycle differs from '
+                                "the serialiser's bytes")
+
+    def encode(self, stamp_ns: int, values: Sequence[float] | npt.NDArray[np.float64]) -> bytes:
+        """Return the message's bytes with this stamp and these numbers."""
+        out = bytearray(self._template)
+        sec, nanosec = divmod(stamp_ns, _BILLION)
+        try:
+            out[self._stamp:self._stamp + 8] = _TIME.pack(sec, nanosec)
+        except struct.error:
+            raise _out_of_range(stamp_ns) from None
+        self._numbers.pack_into(out, self._first, *(float(x) for x in values))
+        return bytes(out)
+
+
+class EffortWire:
+    """
+    The bytes of ``estimated_wrench``, ``effort_residual`` and ``contact``.
+
+    Templates of what :func:`~rps_force_monitor.monitoring.messages.effort_messages`
+    builds, checked against the serialiser as the other wires are; the node publishes
+    them and the replay writes them, so both give the same bytes.
+    """
+
+    def __init__(self, types: MessageTypes, serialise: Callable[[Any], bytes],
+                 deserialise: Callable[[bytes, Any], Any], actuator_joints: Sequence[str],
+                 wrench_frame: str) -> None:
+        joints = tuple(actuator_joints)
+
+        def message(stamp: int, residual: Any, wrench: Any, contact: bool | None) -> Any:
+            return effort_messages(types, stamp, joints, wrench_frame, residual, wrench,
+                                   contact)[0][1]
+
+        self._wrench = _NumbersTemplate(
+            'estimated_wrench', lambda stamp, v: message(stamp, None, v, None), 6, serialise,
+            deserialise)
+        self._residual = _NumbersTemplate(
+            'effort_residual', lambda stamp, v: message(stamp, v, None, None), 3, serialise,
+            deserialise)
+        self._contact = {}
+        for flag in (False, True):
+            msg = message(0, None, None, flag)
+            self._contact[flag] = _template(_serialised_cdr(serialise, msg, 'contact'), msg,
+                                            'contact', (), deserialise)[0]
+
+    def encode(self, stamp_ns: int, residual: Sequence[float] | npt.NDArray[np.float64] | None,
+               wrench: Sequence[float] | npt.NDArray[np.float64] | None,
+               contact: bool | None) -> list[tuple[str, bytes]]:
+        """Return (topic, bytes) of what a cycle has, in EFFORT_TOPICS order (None: left out)."""
+        out = []
+        if wrench is not None:
+            out.append(('estimated_wrench', self._wrench.encode(stamp_ns, wrench)))
+        if residual is not None:
+            out.append(('effort_residual', self._residual.encode(stamp_ns, residual)))
+        if contact is not None:
+            out.append(('contact', self._contact[bool(contact)]))
+        return out

@@ -41,12 +41,14 @@ from rps_force_monitor.cli.arguments import UsageError
 from rps_force_monitor.core.compiled import cache_directory
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import ConfigError, MissingParameterError, RpsForceMonitorError
+from rps_force_monitor.monitoring import efforts as effort_kernels
 from rps_force_monitor.monitoring.cycle import MonitorCycle
 from rps_force_monitor.monitoring.diagnostics import (
     JOINT_LOADS, Level, MonitorDiagnostics, StatusReport)
+from rps_force_monitor.monitoring.effort_cycle import EffortCycle
 from rps_force_monitor.monitoring.messages import diagnostics_message, wrench_input
 from rps_force_monitor.monitoring.node_cycle import run_node_cycle, warm_up_monitor
-from rps_force_monitor.monitoring.records import WrenchProblem
+from rps_force_monitor.monitoring.records import Refused, WrenchProblem
 from rps_force_monitor.monitoring.wire import TemplateError
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.share import paper_params_file
@@ -56,6 +58,7 @@ from rps_force_monitor.ros import services
 from rps_force_monitor.ros.arguments import (
     check_parameters, explain_rcl_failure, help_text, NodeArguments, read_arguments,
     read_params_files, yaml_text)
+from rps_force_monitor.ros.efforts import run_cross_check, run_effort_cycle
 from rps_force_monitor.ros.outputs import NodeOutputs, OutputWires, RCLPY_TYPES
 from rps_force_monitor.ros.parameters import NodeParameters
 from rps_force_monitor.ros.spinning import spin_until
@@ -95,6 +98,7 @@ class ForceMonitorNode(LifecycleNode):
     config: MonitorConfig | None
     mechanism: Mechanism | None
     cycle: MonitorCycle | None
+    efforts: EffortCycle | None  # the efforts' side of the cycle (estimate, cross-check)
     diagnostics: MonitorDiagnostics | None
     outputs: NodeOutputs | None
     diagnostics_timer: Any
@@ -164,6 +168,8 @@ class ForceMonitorNode(LifecycleNode):
         self._rated = any(getattr(config, rating) > 0.0 for rating in _RATINGS)
         assert self.cycle is not None and self.diagnostics is not None
         self.cycle.retune(config)
+        if self.efforts is not None:
+            self.efforts.retune(config)
         self.diagnostics.retune(config, changed)
         if config.diagnostics_period != old.diagnostics_period:
             self._start_diagnostics_timer()
@@ -248,12 +254,15 @@ class ForceMonitorNode(LifecycleNode):
         # Compile (or load from the cache) before subscribing: no cycle pays for it, and no
         # input queues up behind it.
         ready = warm_up_monitor(mechanism, batch=False)
+        if config.wrench_source == 'efforts':
+            ready += effort_kernels.warm_up(mechanism)
         cache = cache_directory()
         self.get_logger().info(f'compiled kernels ready in {ready:.2f} s ' + (
             f'(cache {cache})' if cache else '(no cache: compiled in memory)'))
         self.config, self.mechanism = config, mechanism
         self._rated = any(getattr(config, rating) > 0.0 for rating in _RATINGS)
         self.cycle = MonitorCycle(mechanism, config)
+        self.efforts = EffortCycle(self.cycle, mechanism, config)
         self.diagnostics = MonitorDiagnostics(
             config, name=self.get_fully_qualified_name(),
             condition_number_limit=mechanism_config.condition_number_limit,
@@ -293,6 +302,7 @@ class ForceMonitorNode(LifecycleNode):
         self.config = None
         self.mechanism = None
         self.cycle = None
+        self.efforts = None
         self.diagnostics = None
         self.outputs = None
         self.diagnostics_timer = None
@@ -341,7 +351,7 @@ class ForceMonitorNode(LifecycleNode):
                        ) -> Trigger.Response:
         """``~/reset``: forget the warm start, the leg rates and the load peaks."""
         return services.reset(response, self.cycle, self.diagnostics, self._take_held_wrenches,
-                              self.get_logger())
+                              self.get_logger(), self.efforts)
 
     def zero_wrench_callback(self, request: Trigger.Request, response: Trigger.Response
                              ) -> Trigger.Response:
@@ -405,8 +415,16 @@ class ForceMonitorNode(LifecycleNode):
         cycle, diagnostics, outputs = self.cycle, self.diagnostics, self.outputs
         if cycle is None or diagnostics is None or outputs is None:  # released meanwhile
             return
-        held, self._held_wrenches = self._held_wrenches, []
         active = self._active
+        efforts, config = self.efforts, self.config
+        if efforts is not None and config is not None and cycle.efforts_source:
+            self._take_held_wrenches()
+            refused = run_effort_cycle(efforts, outputs, diagnostics, msg, active, config,
+                                       self._rated, self._now_ns())
+            if refused is not None:
+                self._log_refused(refused)
+            return
+        held, self._held_wrenches = self._held_wrenches, []
         try:
             # The cycle, its outputs' bytes and its count in the diagnostics, in one call.
             problems, refused, octets, spans = run_node_cycle(
@@ -420,11 +438,16 @@ class ForceMonitorNode(LifecycleNode):
         if held:
             self._record_wrenches(held, problems)
         if refused is not None:
-            self.get_logger().warning(f'cycle refused ({refused.reason.value}): '
-                                      f'{refused.detail}', throttle_duration_sec=1.0)
+            self._log_refused(refused)
             return
-        if active and self.config is not None:
-            outputs.publish_solved(cycle, self.config, self._rated)
+        if active and config is not None:
+            outputs.publish_solved(cycle, config, self._rated)
+        if efforts is not None and efforts.consistency.enabled:
+            run_cross_check(efforts, outputs, msg, active)
+
+    def _log_refused(self, refused: Refused) -> None:
+        self.get_logger().warning(f'cycle refused ({refused.reason.value}): {refused.detail}',
+                                  throttle_duration_sec=1.0)
 
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""
@@ -440,6 +463,10 @@ class ForceMonitorNode(LifecycleNode):
         state = ('lifecycle_state', 'active' if self._active else 'inactive')
         reports = [dataclasses.replace(r, values=r.values + (state,))
                    if r.name.endswith(': inputs') else r for r in self.diagnostics.report(now)]
+        config, efforts = self.config, self.efforts
+        if efforts is not None and config is not None and (
+                config.wrench_source == 'efforts' or efforts.consistency.enabled):
+            reports.append(efforts.report(self.get_fully_qualified_name(), config.hardware_id))
         self.diagnostics_publisher.publish(diagnostics_message(RCLPY_TYPES, now, reports))
 
 

@@ -4,7 +4,8 @@ The live node's outputs: the rclpy message types, the publishers and what each p
 Everything the node publishes per cycle lives here, built at *configure* by
 :class:`NodeOutputs` and destroyed at *cleanup*: the eleven cycle topics
 (:class:`TopicOutputs`), ``overload`` and ``peak_load_fraction`` (:class:`LoadOutputs`),
-``/tf`` (:class:`TfOutput`) and ``reaction_markers`` (:class:`MarkerOutput`). A new
+``/tf`` (:class:`TfOutput`), ``reaction_markers`` (:class:`MarkerOutput`) and the
+estimate from the efforts (:class:`EffortOutputs`). A new
 output is a class here and a line in :class:`NodeOutputs`, not a change of the node.
 """
 
@@ -27,10 +28,10 @@ from rps_force_monitor.monitoring.cycle import MonitorCycle
 from rps_force_monitor.monitoring.diagnostics import peak_fraction_of, rating_inverses
 from rps_force_monitor.monitoring.frames import TfSchedule, transform_frames, transform_values
 from rps_force_monitor.monitoring.messages import (
-    LOAD_TOPICS, marker_array, marker_contents, MessageTypes, OUTPUT_TOPICS, pose_frame,
-    TF_TOPIC)
+    LOAD_TOPICS, marker_array, marker_contents, MessageTypes, OUTPUT_TOPICS, pose_frame, TF_TOPIC)
 from rps_force_monitor.monitoring.records import Solved
-from rps_force_monitor.monitoring.wire import LoadWire, OutputWire, TemplateError, TfWire
+from rps_force_monitor.monitoring.wire import (
+    EffortWire, LoadWire, OutputWire, TemplateError, TfWire)
 from rps_force_monitor.params.records import MonitorConfig
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, ColorRGBA, Float64, Header
@@ -41,8 +42,9 @@ try:  # a ROS 2 installation has tf2_msgs; PyPI has no package of it
 except ImportError:  # pragma: no cover - depends on the installation
     TFMessage = None
 
-__all__ = ['LOAD_TOPICS', 'LoadOutputs', 'MarkerOutput', 'NodeOutputs', 'OutputWires',
-           'Publisher', 'RCLPY_TYPES', 'TFMessage', 'TfOutput', 'TopicOutputs', 'raw_publish']
+__all__ = ['EffortOutputs', 'LOAD_TOPICS', 'LoadOutputs', 'MarkerOutput', 'NodeOutputs',
+           'OutputWires', 'Publisher', 'RCLPY_TYPES', 'TFMessage', 'TfOutput', 'TopicOutputs',
+           'raw_publish']
 
 RCLPY_TYPES = MessageTypes(
     Time=Time, Header=Header, Vector3=Vector3, Wrench=Wrench, WrenchStamped=WrenchStamped,
@@ -184,13 +186,14 @@ class TfOutput:
             node, TFMessage, TF_TOPIC, QoSProfile(depth=100,
                                                   reliability=ReliabilityPolicy.RELIABLE))]
 
-    def publish(self, cycle: MonitorCycle) -> None:
-        """Publish the transforms of the cycle just solved, if due."""
-        if self.wire is None or not self.schedule.due(cycle.last_stamp_ns):
+    def publish(self, cycle: MonitorCycle, solved: Solved | None = None) -> None:
+        """Publish the transforms of the cycle just solved (``cycle``'s last, or ``solved``)."""
+        stamp = cycle.last_stamp_ns if solved is None else solved.stamp_ns
+        if self.wire is None or not self.schedule.due(stamp):
             return
         publisher = self.publishers[0]
         if publisher.subscriptions:
-            solved = cycle.solved_cycle()
+            solved = solved or cycle.solved_cycle()
             publisher.publisher.publish(self.wire.encode(
                 solved.stamp_ns, transform_values(cycle.mechanism.geometry, solved.solution)))
 
@@ -218,6 +221,60 @@ class MarkerOutput:
             marker_contents(cycle.mechanism.geometry, solved, config.marker_scale)))
 
 
+class EffortOutputs:
+    """
+    ``estimated_wrench``, ``effort_residual`` and ``contact``: the efforts' outputs.
+
+    All three with ``wrench_source: efforts``; ``effort_residual`` alone while the
+    sensor's cross-check runs (``consistency_threshold`` > 0), its publisher made and
+    destroyed as the threshold turns it on and off. Their bytes come from
+    :class:`~rps_force_monitor.monitoring.wire.EffortWire`, as the replay's do; a
+    topic nobody subscribes to is not even encoded.
+    """
+
+    _TYPES = {'estimated_wrench': WrenchStamped, 'effort_residual': JointState, 'contact': Bool}
+
+    def __init__(self, node: Node, wire: EffortWire, config: MonitorConfig,
+                 qos: QoSProfile) -> None:
+        self.node, self.qos, self.wire = node, qos, wire
+        self.by_topic: dict[str, Publisher] = {}
+        self._publish: dict[str, Callable[[bytes], None]] = {}
+        self.publishers: list[Publisher] = []
+        self.retune(config)
+
+    def _topics(self, config: MonitorConfig) -> tuple[str, ...]:
+        if config.wrench_source == 'efforts':
+            return tuple(self._TYPES)
+        return ('effort_residual',) if config.consistency_threshold > 0.0 else ()
+
+    def retune(self, config: MonitorConfig) -> None:
+        """Make the publishers the configuration needs, destroy those it no longer does."""
+        topics = self._topics(config)
+        for topic in [t for t in self.by_topic if t not in topics]:
+            self.node.destroy_publisher(self.by_topic.pop(topic).publisher)
+            del self._publish[topic]
+        for topic in topics:
+            if topic not in self.by_topic:
+                publisher = Publisher(self.node, self._TYPES[topic], topic, self.qos)
+                self.by_topic[topic] = publisher
+                self._publish[topic] = raw_publish(publisher.publisher)
+        self.publishers = list(self.by_topic.values())
+
+    def _wanted(self, topic: str) -> bool:
+        publisher = self.by_topic.get(topic)
+        return publisher is not None and publisher.subscriptions > 0
+
+    def publish(self, stamp_ns: int, residual: FloatArray | None, wrench: FloatArray | None,
+                contact: bool | None) -> None:
+        """Publish what a cycle has of the three (None: it has none) to their subscribers."""
+        encoded = self.wire.encode(
+            stamp_ns, residual if self._wanted('effort_residual') else None,
+            wrench if self._wanted('estimated_wrench') else None,
+            contact if self._wanted('contact') else None)
+        for topic, data in encoded:
+            self._publish[topic](data)
+
+
 class OutputWires:
     """
     The byte templates of the outputs, built from rclpy's serialiser and checked.
@@ -232,6 +289,9 @@ class OutputWires:
                                  config.actuator_joints, config.frame_prefix,
                                  base_frame=config.base_frame)
         self.loads = LoadWire(RCLPY_TYPES, serialize_message, deserialize_message)
+        self.efforts = EffortWire(RCLPY_TYPES, serialize_message, deserialize_message,
+                                  config.actuator_joints,
+                                  f'{config.frame_prefix}{config.platform_frame}')
         parent, children = transform_frames(config.frame_prefix, config.base_frame,
                                             config.platform_frame)
         self.tf: TfWire | None = None
@@ -264,21 +324,29 @@ class NodeOutputs:
                 'no package of it), so /tf is not published; the replay writes it')
         self.markers = MarkerOutput(node, qos)
         self.markers.switch(config.publish_markers)
+        self.efforts = EffortOutputs(node, wires.efforts, config, qos)
         # The outputs whose publishers live as long as the configuration (the markers' come
         # and go with publish_markers): refresh and destroy go through them all.
-        self._lasting: tuple[TopicOutputs | LoadOutputs | TfOutput, ...] = (
-            self.topics, self.loads, self.tf)
+        self._lasting: tuple[TopicOutputs | LoadOutputs | TfOutput | EffortOutputs, ...] = (
+            self.topics, self.loads, self.tf, self.efforts)
 
-    def publish_solved(self, cycle: MonitorCycle, config: MonitorConfig, rated: bool) -> None:
-        """Publish what follows a solved cycle: its loads, its transforms, its markers."""
+    def publish_solved(self, cycle: MonitorCycle, config: MonitorConfig, rated: bool,
+                       solved: Solved | None = None) -> None:
+        """
+        Publish what follows a solved cycle: its loads, its transforms, its markers.
+
+        The cycle is ``cycle``'s last, or ``solved`` (with its loads) when given: the
+        efforts' cycle solves outside the sensor's fast path.
+        """
         loads = self.loads
         if loads.wanted:
-            loads.publish(cycle.loads, cycle.config, rated)
+            magnitudes = cycle.loads if solved is None or solved.loads is None else solved.loads
+            loads.publish(magnitudes, config, rated)
         # The cycle's record, built only for what needs more than its loads.
         if config.publish_tf:
-            self.tf.publish(cycle)
+            self.tf.publish(cycle, solved)
         if self.markers.publisher is not None:
-            self.markers.publish(cycle.solved_cycle(), config, cycle)
+            self.markers.publish(solved or cycle.solved_cycle(), config, cycle)
 
     def retune(self, old: MonitorConfig, config: MonitorConfig) -> None:
         """Take settings changed while running: markers on or off, the /tf period, ratings."""
@@ -286,6 +354,7 @@ class NodeOutputs:
             self.markers.switch(config.publish_markers)
         self.tf.schedule.period = config.tf_period
         self.loads.retune(config)
+        self.efforts.retune(config)
 
     def refresh(self) -> None:
         """Count each publisher's subscriptions afresh (at the diagnostics rate)."""

@@ -14,6 +14,7 @@ from rclpy.parameter import Parameter
 from rps_force_monitor.monitoring.conditioning import ZeroWrenchError
 from rps_force_monitor.monitoring.cycle import MonitorCycle
 from rps_force_monitor.monitoring.diagnostics import MonitorDiagnostics
+from rps_force_monitor.monitoring.effort_cycle import EffortCycle
 from rps_force_monitor.params.records import MonitorConfig
 from rps_force_monitor.ros.arguments import yaml_text
 from std_srvs.srv import Trigger
@@ -23,16 +24,19 @@ __all__ = ['reset', 'zero_wrench']
 
 def reset(response: Trigger.Response, cycle: MonitorCycle | None,
           diagnostics: MonitorDiagnostics | None, take_held_wrenches: Callable[[], None],
-          logger: Any) -> Trigger.Response:
-    """``~/reset``: forget the warm start, the leg rates and the load peaks."""
+          logger: Any, efforts: EffortCycle | None = None) -> Trigger.Response:
+    """``~/reset``: forget the warm start, the leg rates, the observer and the load peaks."""
     if cycle is None or diagnostics is None:
         response.success, response.message = False, 'not configured: nothing to reset'
         return response
     take_held_wrenches()
     cycle.restart()
+    if efforts is not None:
+        efforts.restart()
     diagnostics.reset_peaks()
     response.success = True
-    response.message = 'forgot the warm start, the leg rates and the load peaks'
+    response.message = ('forgot the warm start, the leg rates, the effort observer and the load '
+                        'peaks')
     logger.info(f'reset: {response.message}')
     return response
 

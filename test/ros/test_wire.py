@@ -16,11 +16,12 @@ import time
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from rps_force_monitor.bag.storage import message_types, typestore
+from rps_force_monitor.bag.storage import deserialise, message_types, serialise, typestore
 from rps_force_monitor.core.results import ROW, Solution
 from rps_force_monitor.monitoring.cycle import Solved
-from rps_force_monitor.monitoring.messages import cycle_outputs, output_messages, OUTPUT_TOPICS
-from rps_force_monitor.monitoring.wire import ALL_OUTPUTS, OutputWire, TemplateError
+from rps_force_monitor.monitoring.messages import (
+    cycle_outputs, effort_messages, EFFORT_TOPICS, output_messages, OUTPUT_TOPICS)
+from rps_force_monitor.monitoring.wire import ALL_OUTPUTS, EffortWire, OutputWire, TemplateError
 from rps_force_monitor.ros.outputs import raw_publish, RCLPY_TYPES
 
 JOINTS = ('leg_a', 'leg_b', 'leg_c')
@@ -88,6 +89,31 @@ def test_rosbags_serialiser_builds_the_same_templates_for_the_replay():
     for k in range(20):
         solved = _random_cycle(rng, velocities=k % 2 == 0)
         assert bags.encode(solved) == wire.encode(solved)
+
+
+def test_the_efforts_bytes_equal_the_serialisers_of_the_message_objects():
+    """estimated_wrench, effort_residual and contact, from rclpy's and rosbags' templates."""
+    store, bag_types = typestore(), message_types()
+    live = EffortWire(RCLPY_TYPES, serialize_message, deserialize_message, JOINTS,
+                      'robot1/platform')
+    bags = EffortWire(bag_types, serialise, deserialise, JOINTS, 'robot1/platform')
+    rng = np.random.default_rng(24)
+    for k in range(100):
+        stamp = int(rng.integers(-2**31, 2**31)) * SECOND + int(rng.integers(0, SECOND))
+        residual, wrench, contact = _numbers(rng, 3), _numbers(rng, 6), bool(k % 2)
+        encoded = live.encode(stamp, residual, wrench, contact)
+        assert bags.encode(stamp, residual, wrench, contact) == encoded
+        assert [topic for topic, _ in encoded] == list(EFFORT_TOPICS)
+        for (topic, data), (_, msg), (_, bag_msg) in zip(
+                encoded, effort_messages(RCLPY_TYPES, stamp, JOINTS, 'robot1/platform',
+                                         residual, wrench, contact),
+                effort_messages(bag_types, stamp, JOINTS, 'robot1/platform', residual, wrench,
+                                contact)):
+            assert data == bytes(store.serialize_cdr(bag_msg, bag_msg.__msgtype__)), topic
+            assert deserialize_message(data, type(msg)) == msg, topic
+    # Each left out when the cycle has none of it.
+    assert [t for t, _ in live.encode(SECOND, None, None, False)] == ['contact']
+    assert live.encode(SECOND, [1.0, 2.0, 3.0], None, None)[0][0] == 'effort_residual'
 
 
 def test_a_padded_layout_zeroes_what_rclpy_leaves_as_garbage():

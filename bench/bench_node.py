@@ -304,7 +304,8 @@ def sink(args: argparse.Namespace) -> None:
         msg_type = _message_type(endpoint['type'])
         stamped.append(hasattr(msg_type(), 'header'))
         subscriptions.append(node.create_subscription(
-            msg_type, f'{args.namespace}/{topic}', taker(*received[topic], stamped[-1]),
+            msg_type, topic if topic.startswith('/') else f'{args.namespace}/{topic}',
+            taker(*received[topic], stamped[-1]),
             qos, raw=True))
     spin_until(executor, lambda: all(s.get_publisher_count() for s in subscriptions), step=0.05)
     gc.collect()

@@ -203,8 +203,9 @@ class ContactDetector:
 
     def retune(self, config: MonitorConfig) -> None:
         """Take changed thresholds."""
-        self._threshold = np.array(per_actuator(config.contact_threshold))
-        self._release = np.array(per_actuator(config.contact_release))
+        # Python floats: three comparisons a cycle cost less than one NumPy call.
+        self._threshold = tuple(float(x) for x in per_actuator(config.contact_threshold))
+        self._release = tuple(float(x) for x in per_actuator(config.contact_release))
 
     @property
     def active(self) -> bool:
@@ -218,26 +219,28 @@ class ContactDetector:
 
         Returns the contact that began at this cycle, else None.
         """
-        size = np.abs(residual)
+        a, b, c = (abs(x) for x in residual.tolist())
         began = None
         if self.current is None:
-            over = np.flatnonzero(size > self._threshold)
-            if not len(over):
+            ta, tb, tc = self._threshold
+            if a > ta or b > tb or c > tc:
+                first = 0 if a > ta else 1 if b > tb else 2
+                self.current = began = Contact(stamp_ns, first)
+                self.contacts.append(began)
+            else:
                 return None
-            self.current = began = Contact(stamp_ns, int(over[0]))
-            self.contacts.append(began)
-        elif bool(np.all(size < self._release)):
-            self.current.end_ns = stamp_ns
-            self.current = None
-            return None
+        else:
+            ra, rb, rc = self._release
+            if a < ra and b < rb and c < rc:
+                self.current.end_ns = stamp_ns
+                self.current = None
+                return None
         contact = self.current
-        vector = np.asarray(force if force is not None else residual, dtype=float)[:3]
-        magnitude = float(np.linalg.norm(vector))
+        x, y, z = (force if force is not None else residual).tolist()[:3]
+        magnitude = math.sqrt(x * x + y * y + z * z)
         if magnitude > contact.peak_force:
             contact.peak_force, contact.peak_ns = magnitude, stamp_ns
-            direction = vector / magnitude
-            contact.peak_direction = (float(direction[0]), float(direction[1]),
-                                      float(direction[2]))
+            contact.peak_direction = (x / magnitude, y / magnitude, z / magnitude)
         return began
 
 

@@ -21,30 +21,25 @@ Its command line is :mod:`rps_force_monitor.cli.replay`.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 import math
 from pathlib import Path
 import time
 from typing import Any, IO
 
-import numpy as np
-
-from rps_force_monitor.bag.chunk_writer import Chunk, ChunkWriter, CsvWriter, IntArray, NoOutput
+from rps_force_monitor.bag.chunk_writer import Chunk, ChunkWriter, CsvWriter, NoOutput
 from rps_force_monitor.bag.effort_chunk import cross_check_chunk, effort_chunk
+from rps_force_monitor.bag.events import bag_deserialiser, chunk_events
 from rps_force_monitor.bag.reports import (
     account, DiagnosticsReports, fatigue_lines, ReplaySummary, write_fatigue_csv)
 from rps_force_monitor.bag.series import ReplaySeries
 from rps_force_monitor.bag.storage import (
-    absolute_namespace, BagError, deserialise, EFFORT_TYPES, InputBag, message_types,
-    output_topic, OutputBag, RawChunk, REPLAY_TYPES, serialise, typestore, UNREADABLE)
+    absolute_namespace, deserialise, EFFORT_TYPES, InputBag, message_types, output_topic,
+    OutputBag, REPLAY_TYPES, serialise)
 from rps_force_monitor.cli.outputs import raise_if_stopped
 from rps_force_monitor.cli.progress import duration
 from rps_force_monitor.core.mechanism import Mechanism
-from rps_force_monitor.core.screws import FloatArray
-from rps_force_monitor.monitoring import inputs
 from rps_force_monitor.monitoring.cycle import MonitorCycle
-from rps_force_monitor.monitoring.decode import (
-    decode_joint_states, decode_wrenches, JointStateRun, WrenchRun)
 from rps_force_monitor.monitoring.effort_cycle import EffortCycle
 from rps_force_monitor.monitoring.efforts import EffortMonitor
 from rps_force_monitor.monitoring.fatigue import FatigueCounter, N_REF
@@ -188,15 +183,7 @@ def _run(source: InputBag, output: OutputBag | NoOutput, cycle: MonitorCycle,
                                  int(round(monitor_config.diagnostics_period * 1e9)))
     table = CsvWriter(csv_stream) if csv_stream is not None else None
     summary.series = ReplaySeries.for_config(monitor_config, source.start_ns)
-    store = typestore()
-
-    def decoded(raw: bytes, msgtype: str) -> Any:
-        try:
-            return store.deserialize_cdr(raw, msgtype)
-        except UNREADABLE as err:  # the bytes', not the decoder's: the bag is damaged
-            raise BagError(f'input bag {str(source.path)!r} is corrupt: '
-                           f'{" ".join(str(err).split()) or type(err).__name__}') from err
-
+    decoded = bag_deserialiser(source.path)
     cycles = 0
     # The sensor's cross-check against the efforts, as the live node's (effort_residual).
     cross_check = (EffortMonitor(cycle.mechanism, monitor_config)
@@ -205,7 +192,8 @@ def _run(source: InputBag, output: OutputBag | NoOutput, cycle: MonitorCycle,
         types, serialise, deserialise, monitor_config.actuator_joints,
         f'{monitor_config.frame_prefix}{monitor_config.platform_frame}')
     for chunk in source.chunks(min(CHUNK, max(CHUNK_MIN, source.message_count // 32))):
-        events, values, wrench_runs, joint_runs, efforts_read = _events(cycle, chunk, decoded)
+        events, values, wrench_runs, joint_runs, efforts_read = chunk_events(
+            cycle, chunk, decoded)
         if efforts is not None and effort_wire is not None:  # message by message, as live
             result = effort_chunk(efforts, chunk, events, values, wrench_runs, joint_runs,
                                   effort_wire)
@@ -239,40 +227,3 @@ def _run(source: InputBag, output: OutputBag | NoOutput, cycle: MonitorCycle,
     summary.peaks = reports.peaks(source.start_ns)
     if progress is not None:
         progress.update(cycles)
-
-
-def _events(cycle: MonitorCycle, chunk: RawChunk, deserialise: Callable[[bytes, str], Any]
-            ) -> tuple[IntArray, FloatArray, list[WrenchRun], list[JointStateRun], FloatArray]:
-    """
-    Decode a chunk in bulk and lay it out as the input step's events (monitoring.inputs).
-
-    Returns the events, their values, the runs they were decoded from and each event's
-    actuator efforts (NaN where it has none to take: a wrench, none or not one per name).
-    """
-    n = len(chunk.log_times)
-    events = np.zeros((n, 3), dtype=np.int64)
-    values = np.zeros((n, inputs.EVENT_FLOATS))
-    efforts = np.full((n, 3), np.nan)
-    joint_rows, wrench_rows = np.flatnonzero(chunk.is_joint), np.flatnonzero(~chunk.is_joint)
-    wrench_runs = decode_wrenches(chunk.wrenches, deserialise)
-    joint_runs = decode_joint_states(chunk.joint_states, deserialise)
-    for wrench_run in wrench_runs:
-        at = wrench_rows[wrench_run.index]
-        events[at, 0] = inputs.WRENCH
-        events[at, 1] = wrench_run.stamp_ns
-        events[at, 2] = cycle.frame_code(wrench_run.frame_id)
-        values[at] = wrench_run.values
-    for run in joint_runs:
-        at = joint_rows[run.index]
-        velocities = run.velocities.shape[1]
-        code, picked, _ = cycle.pick(run.names, run.positions.shape[1], velocities)
-        events[at, 0] = inputs.JOINTS_WITH_VELOCITIES if velocities else inputs.JOINTS
-        events[at, 1] = run.stamp_ns
-        events[at, 2] = code
-        if code == inputs.PREPARED:
-            values[at, :3] = run.positions[:, picked]
-            if velocities:
-                values[at, 3:] = run.velocities[:, picked]
-            if run.efforts.shape[1] == len(run.names):
-                efforts[at] = run.efforts[:, picked]
-    return events, values, wrench_runs, joint_runs, efforts

@@ -55,6 +55,7 @@ setup(
             'rps-bag-record = rps_force_monitor.bridge.recorder:record_main',
             'rps-force-demo = rps_force_monitor.ros.demo:main',
             'rps-force-fleet = rps_force_monitor.fleet.cli:main',
+            'rps-force-identify = rps_force_monitor.cli.identify:main',
             'rps-force-map = rps_force_monitor.cli.map:main',
             'rps-force-monitor = rps_force_monitor.ros.node:main',
             'rps-force-replay = rps_force_monitor.cli.replay:main',

@@ -45,7 +45,8 @@ def _loaded(*modules: str, blocked: tuple[str, ...] = ()) -> set[str]:
     ('rps_force_monitor.params.records', 'rps_force_monitor.params.validation'),
     ('rps_force_monitor.cli.solve',),
     ('rps_force_monitor.analysis.load_map', 'rps_force_monitor.analysis.picture',
-     'rps_force_monitor.cli.map'),
+     'rps_force_monitor.cli.map', 'rps_force_monitor.analysis.identification',
+     'rps_force_monitor.cli.identify'),
 ], ids=['facade', 'core', 'monitoring', 'params', 'solve', 'map'])
 def test_the_core_and_the_cycle_load_no_ros_bags_yaml_or_plots(modules):
     loaded = _loaded(*modules, blocked=FORBIDDEN)

@@ -4,8 +4,9 @@
 In a cache folder of the test's own (``RPS_FORCE_MONITOR_CACHE``), empty: a command says
 that it compiles before it does; after the warm-up, the commands docs/interfaces.md shows
 (``rps-force-solve`` by lengths and by pose, ``rps-force-replay`` with its CSV, /tf and
-fatigue counts, ``rps-force-map``) add no compiled kernel to the cache and say nothing
-of compiling. The kernels' files (``*.nbi``) are counted, not the commands' speed.
+fatigue counts and with ``--wrench-source efforts``, ``rps-force-map``,
+``rps-force-identify``) add no compiled kernel to the cache and say nothing of
+compiling. The kernels' files (``*.nbi``) are counted, not the commands' speed.
 test/test_readme.py runs the README's own blocks after the warm-up in the same way.
 """
 
@@ -47,6 +48,7 @@ def test_after_the_warm_up_no_command_compiles(tmp_path):
         messages.append(('/platform_wrench', stamp, wrench(stamp, [1.0, 2.0, -50.0, 0, 0, 0])))
         messages.append(('/joint_states', stamp + MS // 10, joint_state(stamp, row)))
     bag = write_bag(tmp_path / 'in', messages)
+    efforts_bag = _efforts_bag(tmp_path / 'efforts', mechanism)
     solve = [installed_command('rps-force-solve'), '--lengths', '0.5', '0.5', '0.5',
              '--platform-wrench', '0', '0', '-50', '0', '0', '0']
 
@@ -65,6 +67,10 @@ def test_after_the_warm_up_no_command_compiles(tmp_path):
         [installed_command('rps-force-map'), '--height', '0.3', '0.4', '2', '--tilt', '10', '2',
          '--azimuth', '3', '--wrench-box', '1', '1', '1', '0.1', '0.1', '0.1', '--output',
          str(tmp_path / 'map.npz')],
+        [installed_command('rps-force-replay'), str(efforts_bag), '--output',
+         str(tmp_path / 'efforts_out'), '--wrench-source', 'efforts'],
+        [installed_command('rps-force-identify'), str(efforts_bag), '--output',
+         str(tmp_path / 'fit.yaml')],
     ]
     for command in commands:
         run = _run(command, cache, tmp_path)
@@ -72,3 +78,18 @@ def test_after_the_warm_up_no_command_compiles(tmp_path):
         assert NOTICE not in run.stderr, run.stderr
         added = _kernels(cache) - compiled
         assert not added, (Path(command[0]).name, sorted(p.name for p in added))
+
+
+def _efforts_bag(path: Path, mechanism: Mechanism) -> Path:
+    """Return a bag of a second of leg motion both ways, with velocities and efforts."""
+    t = np.arange(1000) * 1e-3
+    arg = np.outer(t, [13.0, 17.0, 21.0]) + [0.0, 1.0, 2.0]
+    lengths = np.array([0.36, 0.37, 0.35]) + 0.02 * np.sin(arg)
+    rates = 0.02 * np.array([13.0, 17.0, 21.0]) * np.cos(arg)
+    accels = -0.02 * np.array([13.0, 17.0, 21.0]) ** 2 * np.sin(arg)
+    forces = mechanism.solve_batch(lengths, None, leg_rates=rates,
+                                   leg_accelerations=accels).actuator_forces
+    efforts = forces + 3.0 * np.sign(rates) + 10.0 * rates + 0.5
+    return write_bag(path, [
+        ('/joint_states', T0 + k * MS, joint_state(T0 + k * MS, lengths[k], velocities=rates[k],
+                                                   efforts=efforts[k])) for k in range(len(t))])

@@ -74,6 +74,37 @@ def test_only_the_tables_live_parameters_can_be_set_while_running(context):
         node.destroy_node()
 
 
+def test_the_efforts_parameters_are_retuned_live_and_their_topics_follow(context):
+    node = _node(context, consistency_threshold=0.0)
+    try:
+        result = node.set_parameters([Parameter('wrench_source', value='efforts')])[0]
+        assert not result.successful and 'read-only' in result.reason
+        assert set(node.outputs.efforts.by_topic) == set()  # sensor, no cross-check
+        results = node.set_parameters([
+            Parameter('consistency_threshold', value=5.0),
+            Parameter('contact_release', value=[4.0]),  # first: at most the threshold
+            Parameter('contact_threshold', value=[8.0, 9.0, 10.0]),
+            Parameter('observer_gain', value=20.0),
+            Parameter('effort_model', value='heave_tilt')])
+        assert all(r.successful for r in results), [r.reason for r in results]
+        efforts = node.efforts
+        assert efforts.consistency.enabled and efforts.contact._threshold == (8.0, 9.0, 10.0)
+        assert efforts.monitor.config.observer_gain == 20.0
+        assert efforts.monitor.config.effort_model == 'heave_tilt'
+        # The cross-check's residual topic made when it turns on, destroyed when off.
+        assert set(node.outputs.efforts.by_topic) == {'effort_residual'}
+        assert node.set_parameters([Parameter('consistency_threshold', value=0.0)])[0].successful
+        assert set(node.outputs.efforts.by_topic) == set()
+    finally:
+        node.destroy_node()
+    node = _node(context, wrench_source='efforts')
+    try:
+        assert set(node.outputs.efforts.by_topic) == {'estimated_wrench', 'effort_residual',
+                                                      'contact'}
+    finally:
+        node.destroy_node()
+
+
 def _interval(spec):
     """Return (low, high, low excluded) of a spec, in plain numbers."""
     return spec.minimum, spec.maximum, spec.exclusive_minimum
@@ -127,6 +158,17 @@ def test_every_numeric_range_is_in_the_descriptor_for_tools(context, name):
     ('wrench_timeout', -1, 'tables'),            # an integer: rclpy checks no double range
     ('zero_wrench_samples', 2.5, 'tables'),
     ('load_warn_fraction', 5.0, 'tables'),       # above load_error_fraction (1.0)
+    # The efforts' parameters, settable while running (the same checks).
+    ('observer_gain', -1.0, 'rclpy'),            # [0, 1e5]
+    # (1, inf): 1.0 is within rclpy's tolerance of the bound nudged above 1, so the
+    # tables' check refuses it.
+    ('estimate_condition_limit', 1.0, 'tables'),
+    ('friction_velocity_deadband', 2.0, 'rclpy'),  # [0, 1]
+    ('contact_threshold', [0.0], 'tables'),      # (0, inf), each value: rclpy checks no array
+    ('contact_release', [30.0], 'tables'),       # above contact_threshold (20)
+    ('contact_threshold', [10.0, 20.0], 'tables'),  # one value or three
+    ('actuator_friction_coulomb', [1.0, -1.0, 0.0], 'tables'),  # [0, inf), each value
+    ('effort_model', 'point_force', 'tables'),   # tool_force or heave_tilt
 ])
 def test_out_of_range_values_are_refused_and_change_nothing(context, name, value, by):
     node = _node(context)
@@ -173,6 +215,8 @@ def test_values_reach_the_configuration(context):
     ({'diagnostics_period': 0.0}, "'diagnostics_period' = 0.0: allowed range"),
     ({'hardware_id': 5}, "'hardware_id' = 5: expected a string"),
     ({'publish_markers': 'yes'}, "'publish_markers' = 'yes': expected true or false"),
+    ({'wrench_source': 'drives'}, "'wrench_source' = 'drives': expected one of sensor, efforts"),
+    ({'tool_point': [0.0, 0.1]}, "'tool_point' = .*expected 3 values"),
 ])
 def test_bad_values_fail_start_up_naming_the_key(context, values, message):
     with pytest.raises(ConfigError, match=message):

@@ -1,0 +1,208 @@
+"""
+``rps-force-identify``: payload, friction and effort offsets from bags of free motion.
+
+Reads ``joint_states`` (positions, velocities when present, the actuator joints'
+efforts) from one or more bags, fits the parameters of
+:mod:`rps_force_monitor.analysis.identification` by least squares with the geometry and
+the links' mass properties of the parameters file held fixed, and writes them as a ROS 2
+parameters file that the node and the replay take beside the machine's own
+(docs/interfaces.md 3.8). Outputs are staged and moved into place only when all are done.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+import contextlib
+import json
+import math
+from pathlib import Path
+import sys
+from typing import Any
+
+import numpy as np
+
+from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.cli.outputs import (
+    check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
+    Terminated)
+from rps_force_monitor.cli.progress import announce_compiling
+from rps_force_monitor.errors import RpsForceMonitorError
+from rps_force_monitor.params.share import paper_params_file
+
+__all__ = ['main']
+
+PROG = 'rps-force-identify'
+EXIT_OK, EXIT_FAILED = 0, 2
+# A fitted friction below zero (within its noise, or not) is written as 0: the
+# parameters' range; the summary says so.
+_NON_NEGATIVE = ('actuator_friction_coulomb', 'actuator_friction_viscous')
+
+
+def _parser() -> ArgumentParser:
+    parser = ArgumentParser(
+        prog=PROG,
+        description='Identify a 3-RPS machine from bags of its free motion: the platform '
+                    'mass and mass centre as carried (the tool or payload included; with '
+                    '--inertia its inertia tensor), and per actuator the Coulomb and viscous '
+                    'friction and the effort offset, by linear least squares on the '
+                    "joint_states efforts. The geometry and the links' mass properties come "
+                    'from the parameters file and are held fixed.',
+        epilog='The motion must be free (nothing touching the platform) and must move every '
+               'leg both ways at several speeds: a bag at rest cannot give friction, and the '
+               'command refuses (exit 2, naming the parameters the motion does not excite) '
+               'rather than print numbers. Exit status: 0 fitted and written; 2 bad '
+               'arguments, parameters or bags, or a motion that does not excite the '
+               'parameters (nothing written); 130 / 143 stopped by SIGINT / SIGTERM.')
+    parser.add_argument('bags', nargs='+', metavar='BAG', type=Path,
+                        help='bags of free motion (folders or storage files, sqlite3 or mcap)')
+    parser.add_argument('--params-file', metavar='FILE', type=Path,
+                        help='the machine: geometry, links, actuator_joints, length_offsets '
+                             '(default: the installed paper_3rps.yaml)')
+    parser.add_argument('--output', metavar='FIT.yaml', type=Path, required=True,
+                        help='the fitted parameters, a ROS 2 parameters file')
+    parser.add_argument('--report', metavar='FIT.png', type=Path,
+                        help='draw measured against predicted efforts per actuator with the '
+                             'residual, and the parameters with their error bars (needs '
+                             'matplotlib)')
+    parser.add_argument('--json', action='store_true',
+                        help='print the fit as JSON on stdout instead of the summary')
+    parser.add_argument('--inertia', action='store_true',
+                        help="also fit the platform's inertia tensor (the motion must excite "
+                             'it: tilting at speed)')
+    parser.add_argument('--joint-states-topic', default='/joint_states', metavar='TOPIC',
+                        help='the sensor_msgs/JointState topic (default /joint_states)')
+    parser.add_argument('--smooth', type=float, default=0.01, metavar='SECONDS',
+                        help='width of the zero-phase moving average applied alike to the '
+                             'regressor and the efforts (default 0.01 s; 0: none)')
+    parser.add_argument('--force', action='store_true', help='replace existing outputs')
+    parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command; return its exit status."""
+    try:
+        with stop_on_signals():
+            return _main(argv)
+    except Terminated as err:
+        return report_terminated(PROG, err)
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    from rps_force_monitor.analysis.identification import (
+        fit, fitted_parameters, NotExcited)
+    from rps_force_monitor.bag.motion import read_motion
+    from rps_force_monitor.params.file import read_params_file
+    from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
+
+    try:
+        args = _parser().parse_args(argv)
+        params_file = args.params_file or paper_params_file()
+        params = read_params_file(params_file)
+        mechanism_config = MechanismConfig.from_params(params)
+        deadband = MonitorConfig.from_params(params).friction_velocity_deadband
+        _check(args, params_file)
+        if not args.quiet:
+            announce_compiling(PROG)
+        say = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+        samples = read_motion(args.bags, params, joint_topic=args.joint_states_topic,
+                              progress=say)
+        period = float(np.median(np.diff(samples.stamps_ns))) * 1e-9 if len(samples) > 1 else 0
+        window = max(1, int(round(args.smooth / period))) | 1 if period > 0 else 1
+        result = fit(mechanism_config, samples, inertia=args.inertia, deadband=deadband,
+                     window=window)
+        values = fitted_parameters(result, args.inertia)
+        clipped = _clip(values)
+        with contextlib.ExitStack() as stack:
+            output = stack.enter_context(StagedOutput(args.output))
+            report = None if args.report is None else stack.enter_context(
+                StagedOutput(args.report))
+            output.temporary.write_text(_yaml(values, result, args), encoding='utf-8')
+            if report is not None:
+                from rps_force_monitor.analysis.identification_plot import plot_fit
+                plot_fit(result, report.temporary)
+            commit_all([output, report])
+    except NotExcited as err:
+        print(f'ERROR: {err}', file=sys.stderr)
+        return EXIT_FAILED
+    except (UsageError, RpsForceMonitorError, OSError) as err:
+        print(f'ERROR: {" ".join(str(err).splitlines())}', file=sys.stderr)
+        return EXIT_FAILED
+    if args.json:
+        print(json.dumps(_json(result, values, clipped), indent=2))
+    else:
+        print('\n'.join(_summary(result, values, clipped, args.output)))
+    return EXIT_OK
+
+
+def _check(args: Any, params_file: Path) -> None:
+    inputs = [params_file, *args.bags]
+    check_output(args.output, option='--output', inputs=inputs, force=args.force,
+                 suffixes=('.yaml', '.yml'))
+    if args.report is not None:
+        from rps_force_monitor.bag.plot import formats
+        check_output(args.report, option='--report', inputs=inputs, force=args.force,
+                     suffixes=formats())
+    check_apart({'--output': args.output, '--report': args.report})
+    if not math.isfinite(args.smooth) or args.smooth < 0:
+        raise UsageError(f'--smooth {args.smooth:g}: expected seconds >= 0')
+
+
+def _clip(values: dict[str, Any]) -> list[str]:
+    """Set negative frictions to 0 (their range); return the keys and actuators changed."""
+    clipped = []
+    for key in _NON_NEGATIVE:
+        row = values[key]
+        for i, value in enumerate(row):
+            if value < 0.0:
+                clipped.append(f'{key}[{i}] = {value:.4g}')
+                row[i] = 0.0
+    return clipped
+
+
+def _yaml(values: dict[str, Any], result: Any, args: Any) -> str:
+    """Return the parameters file: the fitted keys, each with its standard error noted."""
+    errors = dict(zip(result.names, result.standard_errors.tolist()))
+    lines = [f'# {PROG}: fitted from {", ".join(str(b) for b in args.bags)}',
+             f'# {result.samples} samples; condition number {result.condition_number:.3g}; RMS '
+             'residual per actuator ' + ' '.join(f'{x:.3g}' for x in result.rms) + ' N; held '
+             'out ' + ' '.join(f'{x:.3g}' for x in result.holdout_rms) + ' N',
+             "# Give it after the machine's own file: --params-file machine.yaml then this "
+             '(rps-force-monitor --ros-args --params-file machine.yaml --params-file FIT.yaml).',
+             '/**:', '  ros__parameters:']
+    for key, value in values.items():
+        text = (f'{value!r}' if isinstance(value, float)
+                else '[' + ', '.join(repr(float(x)) for x in value) + ']')
+        lines.append(f'    {key}: {text}')
+    lines.append('# standard errors: ' + ', '.join(f'{name} {error:.3g}'
+                                                   for name, error in errors.items()))
+    return '\n'.join(lines) + '\n'
+
+
+def _json(result: Any, values: dict[str, Any], clipped: list[str]) -> dict[str, Any]:
+    return {'parameters': values, 'samples': result.samples,
+            'condition_number': result.condition_number,
+            'fitted': {name: {'value': float(v), 'standard_error': float(e)}
+                       for name, v, e in zip(result.names, result.values,
+                                             result.standard_errors)},
+            'rms_residual': result.rms.tolist(),
+            'holdout_rms_residual': result.holdout_rms.tolist(),
+            'clipped_to_zero': clipped}
+
+
+def _summary(result: Any, values: dict[str, Any], clipped: list[str], output: Path) -> list[str]:
+    lines = [f'fitted {len(result.names)} parameters to {result.samples} samples; condition '
+             f'number {result.condition_number:.3g}']
+    for name, value, error in zip(result.names, result.values, result.standard_errors):
+        lines.append(f'  {name:28s} {value:12.5g} +- {error:.3g}')
+    lines.append('RMS residual per actuator ' + ', '.join(f'{x:.3g}' for x in result.rms)
+                 + ' N; held out (the last fifth predicted from the rest) '
+                 + ', '.join(f'{x:.3g}' for x in result.holdout_rms) + ' N')
+    for line in clipped:
+        lines.append(f'WARNING: {line} fitted below 0: written as 0')
+    lines.append(f'wrote {output}')
+    return lines
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import NoReturn
+from pathlib import Path
+from typing import Any, NoReturn
 
-__all__ = ['ArgumentParser', 'UsageError', 'positive_number']
+__all__ = ['ArgumentParser', 'UsageError', 'add_params_files', 'params_files',
+           'positive_number']
 
 
 class UsageError(Exception):
@@ -29,3 +31,19 @@ def positive_number(text: str) -> float:
     if not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f'{text!r} is not a positive number')
     return value
+
+
+def add_params_files(parser: argparse.ArgumentParser, what: str) -> None:
+    """Add ``--params-file``, repeatable: later files override earlier ones, as in ROS 2."""
+    parser.add_argument('--params-file', metavar='FILE', type=Path, action='append',
+                        dest='params_files',
+                        help=f'ROS 2 parameters file: {what} (default: the installed '
+                             'paper_3rps.yaml); give it again for a file whose keys override '
+                             "the first's, as the node takes several (the fit of "
+                             'rps-force-identify)')
+
+
+def params_files(args: Any) -> list[Path]:
+    """Return the ``--params-file`` paths given, or the installed paper's file."""
+    from rps_force_monitor.params.share import paper_params_file
+    return list(args.params_files or [paper_params_file()])

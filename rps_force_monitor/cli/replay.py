@@ -20,15 +20,15 @@ from typing import Any
 from rps_force_monitor.bag.replay import replay
 from rps_force_monitor.bag.reports import ReplaySummary, write_fatigue_csv
 from rps_force_monitor.bag.storage import STORAGES
-from rps_force_monitor.cli.arguments import ArgumentParser, positive_number, UsageError
+from rps_force_monitor.cli.arguments import (
+    add_params_files, ArgumentParser, params_files, positive_number, UsageError)
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
     Terminated)
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS
-from rps_force_monitor.params.file import read_params_file
-from rps_force_monitor.params.share import paper_params_file
+from rps_force_monitor.params.file import read_params_files
 
 __all__ = ['main']
 
@@ -57,8 +57,7 @@ def _parser() -> ArgumentParser:
                              'storage file')
     parser.add_argument('--output', required=True, metavar='OUTPUT_BAG', type=Path,
                         help='the new bag to write (must not exist, unless --force)')
-    parser.add_argument('--params-file', metavar='FILE', type=Path,
-                        help='ROS 2 parameters file (default: the installed paper_3rps.yaml)')
+    add_params_files(parser, 'the machine')
     parser.add_argument('--joint-states-topic', default='/joint_states', metavar='TOPIC',
                         help='the sensor_msgs/JointState topic (default /joint_states)')
     parser.add_argument('--platform-wrench-topic', default='/platform_wrench', metavar='TOPIC',
@@ -102,11 +101,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main(argv: Sequence[str] | None) -> int:
     try:
         args = _parser().parse_args(argv)
-        params_file = args.params_file or paper_params_file()
-        params = read_params_file(params_file)
+        files = params_files(args)
+        params = read_params_files(files)
         if args.wrench_source is not None:
             params['wrench_source'] = args.wrench_source
-        _check_outputs(args, params_file)
+        _check_outputs(args, files)
         if not args.quiet:
             announce_compiling(PROG)
         exponents = (args.wohler_exponents or (
@@ -144,9 +143,9 @@ def _main(argv: Sequence[str] | None) -> int:
     return EXIT_OK
 
 
-def _check_outputs(args: Any, params_file: Path) -> None:
+def _check_outputs(args: Any, files: list[Path]) -> None:
     """Refuse, before any work, every output that could destroy an input or fail late."""
-    inputs = [args.input, params_file]
+    inputs = [args.input, *files]
     if args.input.is_file() and (args.input.parent / 'metadata.yaml').is_file():
         inputs.append(args.input.parent)  # a bag's storage file: its folder is the bag
     check_output(args.output, option='--output', inputs=inputs, force=args.force)

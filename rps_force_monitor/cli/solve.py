@@ -9,13 +9,14 @@ import os
 import sys
 from typing import Any
 
-from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.cli.arguments import (
+    add_params_files, ArgumentParser, params_files, UsageError)
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.core.loads import BODY_NAMES
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.results import Solution
 from rps_force_monitor.errors import ConfigError, InputError, RpsForceMonitorError
-from rps_force_monitor.params.share import paper_params_file
+from rps_force_monitor.params.records import MechanismConfig
 
 __all__ = ['main', 'solution_to_json']
 
@@ -34,9 +35,7 @@ def _parser() -> ArgumentParser:
                'solved; 1 unsolvable pose (unreachable, beyond the stroke, singular, below '
                'the base, outside the parametrisation); 2 bad arguments or parameters file; '
                '141 the reader of the output went away (| head).')
-    parser.add_argument('--params-file', metavar='FILE',
-                        help='ROS 2 parameters file describing the mechanism (default: the '
-                             "installed paper_3rps.yaml, the paper's mechanism)")
+    add_params_files(parser, 'the mechanism')
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument('--lengths', nargs=3, type=float, metavar=('L1', 'L2', 'L3'),
                        help='leg lengths (m), within leg_length_range')
@@ -141,7 +140,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         bodies = _body_wrenches(args.body_wrench)
         if args.digits < 0 or args.digits > 12:
             raise UsageError(f'--digits {args.digits}: expected 0 to 12')
-        mechanism = Mechanism.from_params_file(args.params_file or paper_params_file())
+        from rps_force_monitor.params.file import read_params_files  # YAML only here
+        params = read_params_files(params_files(args))
+        mechanism = Mechanism(MechanismConfig.from_params(params))
         announce_compiling('rps-force-solve')
         if args.pose is not None:
             if not all(math.isfinite(x) for x in args.pose):

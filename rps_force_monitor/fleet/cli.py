@@ -23,7 +23,8 @@ import time
 from typing import Any
 
 from rps_force_monitor.bag.storage import STORAGES
-from rps_force_monitor.cli.arguments import ArgumentParser, positive_number, UsageError
+from rps_force_monitor.cli.arguments import (
+    add_params_files, ArgumentParser, params_files, positive_number, UsageError)
 from rps_force_monitor.cli.outputs import stop_on_signals, Terminated
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.errors import RpsForceMonitorError
@@ -35,9 +36,8 @@ from rps_force_monitor.fleet.table import (
     write_tables)
 from rps_force_monitor.fleet.task import BagTask, FleetOptions
 from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS, SnCurve
-from rps_force_monitor.params.file import read_params_file
+from rps_force_monitor.params.file import read_params_files
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
-from rps_force_monitor.params.share import paper_params_file
 
 __all__ = ['main', 'plan']
 
@@ -68,8 +68,7 @@ def _parser() -> ArgumentParser:
     parser.add_argument('--output', required=True, metavar='DIR', type=Path,
                         help='the folder of the table, the picture and the output bags '
                              '(made if missing; its parent must exist)')
-    parser.add_argument('--params-file', metavar='FILE', type=Path,
-                        help='ROS 2 parameters file (default: the installed paper_3rps.yaml)')
+    add_params_files(parser, 'the machine of every bag')
     parser.add_argument('--joint-states-topic', default='/joint_states', metavar='TOPIC',
                         help='default /joint_states; a bag without it whose one topic ending '
                              'in its name is NS/joint_states is read there, in namespace NS')
@@ -191,8 +190,7 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def _options(args: Any, curves: dict[str, SnCurve]) -> tuple[FleetOptions, MonitorConfig]:
-    params_file = args.params_file or paper_params_file()
-    params = read_params_file(params_file)
+    params = read_params_files(params_files(args))
     MechanismConfig.from_params(params)  # bad parameters: one error now, not one per bag
     monitor = MonitorConfig.from_params(params)
     if args.machine_from is not None:

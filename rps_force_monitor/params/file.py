@@ -8,7 +8,7 @@ plain YAML of the fleet's S-N curves (:func:`read_yaml_file`).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 import math
 from pathlib import Path
 import re
@@ -44,6 +44,15 @@ def read_params_file(path: str | Path, *, node_name: str = NODE_NAME) -> dict[st
     if not matched:
         raise ConfigError(f"{where} has no '/**' or {node_name!r} section with "
                           "'ros__parameters'")
+    return merged
+
+
+def read_params_files(paths: Sequence[str | Path], *,
+                      node_name: str = NODE_NAME) -> dict[str, Any]:
+    """Return the parameters of several files merged in order, each overriding the last."""
+    merged: dict[str, Any] = {}
+    for path in paths:
+        merged.update(read_params_file(path, node_name=node_name))
     return merged
 
 

@@ -7,7 +7,8 @@ import math
 import os
 import subprocess
 
-from helpers import installed_command, TABLE1_LINK_T1_WRENCH, TABLE1_PLATFORM_WRENCH
+from helpers import (
+    installed_command, params_yaml, TABLE1_LINK_T1_WRENCH, TABLE1_PLATFORM_WRENCH)
 import pytest
 
 
@@ -72,6 +73,19 @@ def test_params_file_defaults_to_the_installed_configuration(paper):
     assert json.loads(run.stdout)['pose']['position'] == pytest.approx(
         paper.solve((0.364, 0.37, 0.36)).position.tolist(), abs=1e-12)
     assert json.loads(run.stdout)['leg_lengths'] == [0.364, 0.37, 0.36]  # as given
+
+
+def test_a_second_params_file_overrides_the_first(paper_params_file, paper, tmp_path):
+    """A 2 kg platform from a second file is its weight at c on the massless first's."""
+    payload = tmp_path / 'payload.yaml'
+    payload.write_text(params_yaml(platform_mass=2.0))
+    run = _run('--params-file', str(paper_params_file), '--params-file', str(payload),
+               '--lengths', '0.364', '0.37', '0.36', '--json')
+    assert run.returncode == 0, run.stderr
+    got = json.loads(run.stdout)['actuator_forces']
+    weight = paper.solve((0.364, 0.37, 0.36), [0.0, 0.0, -2.0 * 9.81, 0.0, 0.0, 0.0])
+    assert [got[f'limb{i}_prismatic'] for i in (1, 2, 3)] == pytest.approx(
+        weight.actuator_forces.tolist(), abs=1e-9)
 
 
 def test_help_names_the_options_and_the_default():

@@ -15,7 +15,7 @@ SOURCE_TREE = Path(__file__).resolve().parents[1]
 sys.path[:] = [p for p in sys.path if Path(p or '.').resolve() != SOURCE_TREE]
 
 import rps_force_monitor  # noqa: E402 (after the path is mended)
-from rps_force_monitor import Mechanism, MechanismConfig  # noqa: E402
+from rps_force_monitor import Mechanism  # noqa: E402
 from rps_force_monitor.params.share import share_directory  # noqa: E402
 
 # DDS stays on this host, in a domain of this run's own (docs/interfaces.md). Set before
@@ -48,15 +48,5 @@ def paper(paper_params_file: Path) -> Mechanism:
 @pytest.fixture()
 def heavy() -> Mechanism:
     """Give the paper's geometry masses, off-centre mass centres and full inertia tensors."""
-    return Mechanism(MechanismConfig(
-        base_radius=0.4, platform_radius=0.3, link_s_length=0.4, link_t_length=0.3,
-        platform_mass=4.2, link_s_mass=(1.1, 1.3, 0.9), link_t_mass=(0.7, 0.8, 0.6),
-        platform_mass_centre=(0.01, -0.02, 0.03),
-        link_s_mass_centre=((0.01, 0.0, 0.12), (0.0, 0.02, 0.1), (-0.01, 0.01, 0.13)),
-        link_t_mass_centre=((0.0, 0.01, -0.14), (0.02, 0.0, -0.15), (0.0, 0.0, -0.16)),
-        platform_inertia=(0.060, 0.002, -0.001, 0.070, 0.003, 0.110),
-        link_s_inertia=((0.010, 0.0005, 0.0, 0.011, 0.0002, 0.002),
-                        (0.009, 0.0, 0.0003, 0.010, 0.0, 0.0015),
-                        (0.012, 0.0004, 0.0001, 0.012, 0.0, 0.0025)),
-        link_t_inertia=((0.007, 0.0, 0.0002, 0.0072, 0.0001, 0.001),) * 3,
-        gravity=(0.3, -0.2, -9.81)))
+    from helpers import heavy_config
+    return Mechanism(heavy_config())

@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 import numpy as np
+from rps_force_monitor import MechanismConfig
 from rps_force_monitor.core.decoupled import main_pair_matrix
 from rps_force_monitor.core.kinematics import complete_leg_state, STATE_ROWS
 from rps_force_monitor.params.share import share_directory
@@ -22,6 +23,22 @@ TABLE1_LINK_T1_WRENCH = np.array([5.0, 5.0, 6.0, 2.0, 3.0, 2.0])
 # The tests' mechanism: the geometry every parameters file of params_yaml starts with.
 GEOMETRY = {'base_radius': 0.4, 'platform_radius': 0.3, 'link_s_length': 0.25,
             'link_t_length': 0.3}
+
+
+def heavy_config() -> MechanismConfig:
+    """Return the paper's geometry with masses, off-centre mass centres and full tensors."""
+    return MechanismConfig(
+        base_radius=0.4, platform_radius=0.3, link_s_length=0.4, link_t_length=0.3,
+        platform_mass=4.2, link_s_mass=(1.1, 1.3, 0.9), link_t_mass=(0.7, 0.8, 0.6),
+        platform_mass_centre=(0.01, -0.02, 0.03),
+        link_s_mass_centre=((0.01, 0.0, 0.12), (0.0, 0.02, 0.1), (-0.01, 0.01, 0.13)),
+        link_t_mass_centre=((0.0, 0.01, -0.14), (0.02, 0.0, -0.15), (0.0, 0.0, -0.16)),
+        platform_inertia=(0.060, 0.002, -0.001, 0.070, 0.003, 0.110),
+        link_s_inertia=((0.010, 0.0005, 0.0, 0.011, 0.0002, 0.002),
+                        (0.009, 0.0, 0.0003, 0.010, 0.0, 0.0015),
+                        (0.012, 0.0004, 0.0001, 0.012, 0.0, 0.0025)),
+        link_t_inertia=((0.007, 0.0, 0.0002, 0.0072, 0.0001, 0.001),) * 3,
+        gravity=(0.3, -0.2, -9.81))
 
 
 def params_yaml(**values: Any) -> str:

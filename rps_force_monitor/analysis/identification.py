@@ -32,13 +32,18 @@ from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.params.records import MechanismConfig
+from rps_force_monitor.params.validation import inertia_matrix
 
-__all__ = ['CONDITION_LIMIT', 'Fit', 'MotionSamples', 'NotExcited', 'fit', 'parameter_names',
-           'regressor', 'smooth']
+__all__ = ['CONDITION_LIMIT', 'Fit', 'MIN_SAMPLES', 'MotionSamples', 'NotExcited', 'fit',
+           'parameter_names', 'physical_inertia', 'regressor', 'smooth']
 
 # Above this condition number of the column-scaled regressor the fit is refused: a
 # parameter the motion does not excite would take any value the noise gives it.
 CONDITION_LIMIT = 1e4
+_HELD_FITS = 6  # at most, without inertia: see fit
+# Fewer samples than this are refused before any fit: the held-out check fits on four
+# fifths of them, which must still far outnumber the (up to 19) parameters.
+MIN_SAMPLES = 100
 _INERTIA = ('ixx', 'ixy', 'ixz', 'iyy', 'iyz', 'izz')
 _UNIT_INERTIA = np.array([10.0, 0.0, 0.0, 10.0, 0.0, 10.0])  # a valid tensor to differ from
 _INERTIA_INDEX = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # URDF order in the tensor
@@ -195,8 +200,43 @@ def fit(config: MechanismConfig, samples: MotionSamples, *, inertia: bool = Fals
     names the parameters in the singular directions. The standard errors are those of
     ordinary least squares, σ² (YᵀY)⁻¹ with σ² the residual variance; the held-out
     check refits on the first four fifths of the samples (in time) and predicts the last.
+
+    Without ``inertia`` the file's tensor is about the mass centre, which the fit moves:
+    its share about c, m (|c|² E - c cᵀ), is not linear in (m, m c). The fit is repeated
+    with the tensor held about c at the last fit's mass centre, until the mass centre
+    moves by less than 1e-9 m (two or three fits: the share is small).
     """
     names = tuple(parameter_names(inertia))
+    if len(samples) < MIN_SAMPLES:
+        raise RpsForceMonitorError(
+            f'too few samples: {len(samples)} joint_states with efforts, at least '
+            f'{MIN_SAMPLES} needed to fit {len(names)} parameters and check them')
+    if inertia:
+        return _fit(config, samples, names, inertia, deadband, window)
+    held = config
+    centre = np.zeros(3)
+    for _ in range(_HELD_FITS):
+        result = _fit(held, samples, names, inertia, deadband, window)
+        mass, moved = _mass_centre(result)
+        if np.abs(moved - centre).max() < 1e-9:
+            break
+        centre = moved
+        tensor = np.array(inertia_matrix(config.platform_inertia)) + mass * (
+            centre @ centre * np.eye(3) - np.outer(centre, centre))
+        held = dataclasses.replace(config, platform_inertia=tuple(
+            float(tensor[i, j]) for i, j in _INERTIA_INDEX))
+    return result
+
+
+def _mass_centre(result: Fit) -> tuple[float, FloatArray]:
+    """Return the fitted mass and mass centre (c = m c / m; 0 for no mass)."""
+    mass = result.value('platform_mass')
+    first = np.array([result.value(f'platform_first_moment_{a}') for a in 'xyz'])
+    return mass, first / mass if mass > 0 else np.zeros(3)
+
+
+def _fit(config: MechanismConfig, samples: MotionSamples, names: tuple[str, ...],
+         inertia: bool, deadband: float, window: int) -> Fit:
     y, links, solved = regressor(config, samples, inertia=inertia, deadband=deadband)
     n = len(samples)
     keep = np.flatnonzero(solved)
@@ -234,7 +274,7 @@ def fit(config: MechanismConfig, samples: MotionSamples, *, inertia: bool = Fals
                predicted + links_kept, measured + links_kept)
 
 
-def fitted_parameters(result: Fit, inertia: bool = False) -> dict[str, object]:
+def fitted_parameters(result: Fit, inertia: bool = False) -> dict[str, Any]:
     """
     Return the fit as parameters of the monitor: what a parameters file takes.
 
@@ -242,11 +282,9 @@ def fitted_parameters(result: Fit, inertia: bool = False) -> dict[str, object]:
     tensor about the mass centre (moved from c by the parallel-axis rule), and per
     actuator the friction and offsets.
     """
-    mass = result.value('platform_mass')
-    first = np.array([result.value(f'platform_first_moment_{a}') for a in 'xyz'])
-    centre = first / mass if mass > 0 else np.zeros(3)
-    out: dict[str, object] = {'platform_mass': mass,
-                              'platform_mass_centre': [float(x) for x in centre]}
+    mass, centre = _mass_centre(result)
+    out: dict[str, Any] = {'platform_mass': mass,
+                           'platform_mass_centre': [float(x) for x in centre]}
     if inertia:
         ixx, ixy, ixz, iyy, iyz, izz = (result.value(f'platform_inertia_{k}')
                                         for k in _INERTIA)
@@ -261,3 +299,26 @@ def fitted_parameters(result: Fit, inertia: bool = False) -> dict[str, object]:
                       ('actuator_effort_offsets', 'effort_offset')):
         out[key] = [result.value(f'limb{i}_{kind}') for i in (1, 2, 3)]
     return out
+
+
+def physical_inertia(urdf: Sequence[float]) -> tuple[list[float], bool]:
+    """
+    Return the nearest physical tensor to a fitted one, and whether it had to be moved.
+
+    A poorly excited component (a platform's yaw, say) can fit to principal moments
+    that no body has: one below zero or above the sum of the other two, which the
+    monitor refuses. The moments are moved onto the physical set (clipped at 0, then
+    projected onto I_3 = I_1 + I_2, the nearest point of the triangle inequality's
+    boundary) in the tensor's own principal axes.
+    """
+    ixx, ixy, ixz, iyy, iyz, izz = (float(x) for x in urdf)
+    moments, axes = np.linalg.eigh(np.array([[ixx, ixy, ixz], [ixy, iyy, iyz],
+                                             [ixz, iyz, izz]]))
+    physical = np.clip(moments, 0.0, None)
+    excess = physical[2] - physical[0] - physical[1]
+    if excess > 0.0:
+        physical += np.array([1.0, 1.0, -1.0]) * excess / 3.0
+    if np.array_equal(physical, moments):
+        return [ixx, ixy, ixz, iyy, iyz, izz], False
+    tensor = (axes * physical) @ axes.T
+    return [float(tensor[i, j]) for i, j in _INERTIA_INDEX], True

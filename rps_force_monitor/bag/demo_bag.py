@@ -7,22 +7,37 @@ as ``/joint_states`` (sensor_msgs/JointState, the three actuated joints' positio
 the leg lengths of the paper's mechanism) and ``/platform_wrench``
 (geometry_msgs/WrenchStamped, frame ``base``), each cycle's wrench 0.1 ms before its
 joint states, at a fixed start time. No ROS is needed.
+
+With ``--excite`` (:func:`write_excite_bag`) it records instead a motion to identify
+the machine from: every leg moved both ways at several speeds, free of contact, with
+the drives' efforts of a machine that carries a payload the paper's file does not
+hold and whose drives have friction and offsets (:data:`EXCITE_TRUTH`).
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from rps_force_monitor.core.mechanism import Mechanism
 
-__all__ = ['PAYLOAD_KG', 'START_NS', 'motion', 'process_force', 'write_demo_bag']
+__all__ = ['EXCITE_TRUTH', 'PAYLOAD_KG', 'START_NS', 'excite_motion', 'motion', 'process_force',
+           'write_demo_bag', 'write_excite_bag']
 
 PAYLOAD_KG = 8.0
 START_NS = 1_700_000_000 * 1_000_000_000  # the bag's first stamp (2023-11-14)
 ACTUATED = ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
+# The machine of the exciting motion as it is, in the node's parameters: what
+# rps-force-identify is to find from the bag (the README's identify -> monitor).
+EXCITE_TRUTH: dict[str, Any] = {
+    'platform_mass': PAYLOAD_KG, 'platform_mass_centre': [0.02, -0.015, 0.05],
+    'platform_inertia': [0.12, 0.0, 0.0, 0.12, 0.0, 0.2],
+    'actuator_friction_coulomb': [6.0, 8.0, 7.0], 'actuator_friction_viscous': [40.0, 30.0, 50.0],
+    'actuator_effort_offsets': [1.5, -2.0, 0.5]}
+EFFORT_NOISE = 0.3  # N, each drive's effort, as a current-derived force has
 
 
 def motion(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -71,3 +86,87 @@ def write_demo_bag(path: Path, mechanism: Mechanism, *, duration: float, rate: f
                 velocity=np.zeros(0), effort=np.zeros(0))
             writer.write(joints, stamp, store.serialize_cdr(state, joint_type))
     return len(times)
+
+
+def excite_motion(t: np.ndarray, home: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Leg lengths (m), rates (m/s) and accelerations (m/s²) of the exciting motion at times t.
+
+    Two sines a leg about the ``home`` lengths, of incommensurate frequencies and phases
+    that differ from leg to leg: each leg goes both ways at many speeds, and the platform
+    heaves and tilts in every direction, which excites the friction, the offsets and the
+    payload's mass properties apart. The sines fade in over the first second (a quintic
+    smoothstep), so that the machine starts at rest, as a real one does, and the
+    monitor's observer starts on a still machine.
+    """
+    a1, f1 = np.array([0.03, 0.025, 0.02]), np.array([1.3, 1.7, 1.1]) * 2 * math.pi
+    a2, f2 = np.array([0.008, 0.01, 0.012]), np.array([4.1, 3.3, 5.2]) * 2 * math.pi
+    phase = np.array([0.0, 1.0, 2.0])
+    arg1, arg2 = np.outer(t, f1) + phase, np.outer(t, f2) + 2 * phase
+    x = a1 * np.sin(arg1) + a2 * np.sin(arg2)
+    dx = a1 * f1 * np.cos(arg1) + a2 * f2 * np.cos(arg2)
+    ddx = -a1 * f1 ** 2 * np.sin(arg1) - a2 * f2 ** 2 * np.sin(arg2)
+    tau = np.clip(t, 0.0, 1.0)[:, None]  # the fade-in, over 1 s: s, s' and s'' 0 at t = 0
+    inside = (t < 1.0)[:, None]
+    s = tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+    ds = np.where(inside, 30 * tau ** 2 * (1 - tau) ** 2, 0.0)
+    dds = np.where(inside, 60 * tau * (1 - tau) * (1 - 2 * tau), 0.0)
+    return home + s * x, ds * x + s * dx, dds * x + 2 * ds * dx + s * ddx
+
+
+def write_excite_bag(path: Path, mechanism: Mechanism, *, duration: float, rate: float,
+                     storage: str = 'mcap') -> int:
+    """
+    Write the exciting motion's ``/joint_states``, ``duration`` s at ``rate`` Hz.
+
+    Positions, velocities and efforts of the actuated joints: the efforts are the batch
+    solve of ``mechanism`` carrying :data:`EXCITE_TRUTH`'s payload, plus its drives'
+    friction (Eq. E2) and offsets, plus Gaussian noise of :data:`EFFORT_NOISE` (seeded:
+    the same bag every time). Returns the cycles.
+    """
+    import dataclasses
+
+    from rps_force_monitor.core.leg_dynamics import friction_force
+    from rps_force_monitor.params.records import MonitorConfig
+
+    truth = EXCITE_TRUTH
+    machine = Mechanism(dataclasses.replace(
+        mechanism.config, platform_mass=truth['platform_mass'],
+        platform_mass_centre=tuple(truth['platform_mass_centre']),
+        platform_inertia=tuple(truth['platform_inertia'])))
+    period_ns = round(1e9 / rate)
+    times = np.arange(int(duration * rate)) * (period_ns * 1e-9)
+    home = mechanism.inverse_kinematics(np.array([0.34]), np.zeros(1), np.zeros(1)).lengths[0]
+    lengths, rates, accelerations = excite_motion(times, home)
+    solved = machine.solve_batch(lengths, None, leg_rates=rates,
+                                 leg_accelerations=accelerations).actuator_forces
+    deadband = MonitorConfig().friction_velocity_deadband
+    efforts = (np.asarray(solved) + friction_force(rates, truth['actuator_friction_coulomb'],
+                                                   truth['actuator_friction_viscous'], deadband)
+               + np.asarray(truth['actuator_effort_offsets'])
+               + np.random.default_rng(25).normal(scale=EFFORT_NOISE, size=lengths.shape))
+    return _write_joint_states(path, storage, lengths, rates, efforts, period_ns)
+
+
+def _write_joint_states(path: Path, storage: str, lengths: np.ndarray, rates: np.ndarray,
+                        efforts: np.ndarray, period_ns: int) -> int:
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+
+    from rps_force_monitor.monitoring.messages import time_of
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = store.types
+    joint_type = 'sensor_msgs/msg/JointState'
+    header, time_type = types['std_msgs/msg/Header'], types['builtin_interfaces/msg/Time']
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(path, version=Writer.VERSION_LATEST, storage_plugin=plugin) as writer:
+        joints = writer.add_connection('/joint_states', joint_type, typestore=store)
+        for tick in range(len(lengths)):
+            stamp = START_NS + tick * period_ns
+            state = types[joint_type](
+                header=header(stamp=time_of(time_type, stamp), frame_id=''),
+                name=ACTUATED, position=lengths[tick], velocity=rates[tick],
+                effort=efforts[tick])
+            writer.write(joints, stamp, store.serialize_cdr(state, joint_type))
+    return len(lengths)

@@ -34,16 +34,24 @@ _MIN_RUN = 5  # samples a run needs to be differentiated
 
 def read_motion(paths: Sequence[Path], params: dict[str, Any], *,
                 joint_topic: str = '/joint_states',
-                progress: Callable[[str], None] | None = None) -> MotionSamples:
-    """Return the samples of every bag, in order; BagError for an unusable one."""
+                progress: Callable[[str], None] | None = None) -> tuple[MotionSamples, int]:
+    """
+    Return the samples of every bag, in order, and how many joint_states were skipped.
+
+    Skipped: a message whose positions the input step refuses (non-finite, unreachable)
+    or whose actuator efforts are missing, short or non-finite. BagError for an unusable
+    bag, or when no message at all has the actuator joints' efforts.
+    """
     mechanism_config = MechanismConfig.from_params(params)
     monitor_config = MonitorConfig.from_params({**params, 'platform_wrench_required': False})
-    parts = []
+    parts, skipped = [], 0
     for path in paths:
         cycle = MonitorCycle(Mechanism(mechanism_config), monitor_config)
-        part = _read(path, cycle, joint_topic)
+        part, passed = _read(path, cycle, joint_topic)
+        skipped += passed
         if progress is not None:
-            progress(f'{path}: {len(part)} samples with efforts')
+            progress(f'{path}: {len(part)} samples with efforts'
+                     + (f', {passed} joint_states skipped' if passed else ''))
         parts.append(part)
     if not any(len(p) for p in parts):
         joints = ', '.join(monitor_config.actuator_joints)
@@ -51,19 +59,21 @@ def read_motion(paths: Sequence[Path], params: dict[str, Any], *,
                        f'{len(paths)} bag(s): nothing to identify from')
     return MotionSamples(*(np.concatenate([getattr(p, f) for p in parts])
                            for f in ('stamps_ns', 'lengths', 'rates', 'accelerations',
-                                     'efforts')))
+                                     'efforts'))), skipped
 
 
-def _read(path: Path, cycle: MonitorCycle, joint_topic: str) -> MotionSamples:
+def _read(path: Path, cycle: MonitorCycle, joint_topic: str) -> tuple[MotionSamples, int]:
     stamps, lengths, velocities, efforts = [], [], [], []
+    skipped = 0
     with InputBag(path, joint_topic, '/platform_wrench', wrench_required=False) as source:
         decoded = bag_deserialiser(source.path)
         for chunk in source.chunks(8192):
             events, values, _, _, chunk_efforts = chunk_events(cycle, chunk, decoded)
             verdicts, out = cycle.prepare_events(events, values)
-            taken = np.flatnonzero((events[:, 0] != inputs.WRENCH)
-                                   & (verdicts[:, 0] == inputs.PREPARED)
+            joints = events[:, 0] != inputs.WRENCH
+            taken = np.flatnonzero(joints & (verdicts[:, 0] == inputs.PREPARED)
                                    & np.isfinite(chunk_efforts).all(axis=1))
+            skipped += int(np.count_nonzero(joints)) - len(taken)
             stamps.append(events[taken, 1])
             lengths.append(out[taken, :3])
             measured = events[taken, 0] == inputs.JOINTS_WITH_VELOCITIES
@@ -72,7 +82,7 @@ def _read(path: Path, cycle: MonitorCycle, joint_topic: str) -> MotionSamples:
             velocities.append(velocity)
             efforts.append(chunk_efforts[taken])
     return _differentiated(np.concatenate(stamps), np.concatenate(lengths),
-                           np.concatenate(velocities), np.concatenate(efforts))
+                           np.concatenate(velocities), np.concatenate(efforts)), skipped
 
 
 def _differentiated(stamps: np.ndarray, lengths: np.ndarray, velocities: np.ndarray,

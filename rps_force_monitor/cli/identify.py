@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import contextlib
+import datetime
 import json
 import math
 from pathlib import Path
@@ -21,13 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.cli.arguments import (
+    add_params_files, ArgumentParser, params_files, UsageError)
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
     Terminated)
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.errors import RpsForceMonitorError
-from rps_force_monitor.params.share import paper_params_file
 
 __all__ = ['main']
 
@@ -55,9 +56,8 @@ def _parser() -> ArgumentParser:
                'parameters (nothing written); 130 / 143 stopped by SIGINT / SIGTERM.')
     parser.add_argument('bags', nargs='+', metavar='BAG', type=Path,
                         help='bags of free motion (folders or storage files, sqlite3 or mcap)')
-    parser.add_argument('--params-file', metavar='FILE', type=Path,
-                        help='the machine: geometry, links, actuator_joints, length_offsets '
-                             '(default: the installed paper_3rps.yaml)')
+    add_params_files(parser, 'the machine (geometry, links, actuator_joints, '
+                             'length_offsets)')
     parser.add_argument('--output', metavar='FIT.yaml', type=Path, required=True,
                         help='the fitted parameters, a ROS 2 parameters file')
     parser.add_argument('--report', metavar='FIT.png', type=Path,
@@ -90,34 +90,43 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _main(argv: Sequence[str] | None) -> int:
     from rps_force_monitor.analysis.identification import (
-        fit, fitted_parameters, NotExcited)
+        fit, fitted_parameters, NotExcited, physical_inertia)
     from rps_force_monitor.bag.motion import read_motion
-    from rps_force_monitor.params.file import read_params_file
+    from rps_force_monitor.params.file import read_params_files
     from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 
     try:
         args = _parser().parse_args(argv)
-        params_file = args.params_file or paper_params_file()
-        params = read_params_file(params_file)
+        files = params_files(args)
+        params = read_params_files(files)
         mechanism_config = MechanismConfig.from_params(params)
         deadband = MonitorConfig.from_params(params).friction_velocity_deadband
-        _check(args, params_file)
+        _check(args, files)
         if not args.quiet:
             announce_compiling(PROG)
         say = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-        samples = read_motion(args.bags, params, joint_topic=args.joint_states_topic,
-                              progress=say)
+        samples, skipped = read_motion(args.bags, params,
+                                       joint_topic=args.joint_states_topic, progress=say)
         period = float(np.median(np.diff(samples.stamps_ns))) * 1e-9 if len(samples) > 1 else 0
         window = max(1, int(round(args.smooth / period))) | 1 if period > 0 else 1
         result = fit(mechanism_config, samples, inertia=args.inertia, deadband=deadband,
                      window=window)
         values = fitted_parameters(result, args.inertia)
-        clipped = _clip(values)
+        adjusted = _clip_friction(values)
+        if 'platform_inertia' in values:
+            fitted_tensor = values['platform_inertia']
+            values['platform_inertia'], moved = physical_inertia(fitted_tensor)
+            if moved:
+                adjusted.append('platform_inertia = ' + ', '.join(
+                    f'{x:.4g}' for x in fitted_tensor) + ' is not a physical tensor (its '
+                    'principal moments break the triangle inequality or go below 0: the '
+                    'motion excites it too little): written as the nearest physical one')
         with contextlib.ExitStack() as stack:
             output = stack.enter_context(StagedOutput(args.output))
             report = None if args.report is None else stack.enter_context(
                 StagedOutput(args.report))
-            output.temporary.write_text(_yaml(values, result, args), encoding='utf-8')
+            output.temporary.write_text(_yaml(values, result, args, skipped),
+                                        encoding='utf-8')
             if report is not None:
                 from rps_force_monitor.analysis.identification_plot import plot_fit
                 plot_fit(result, report.temporary)
@@ -128,15 +137,17 @@ def _main(argv: Sequence[str] | None) -> int:
     except (UsageError, RpsForceMonitorError, OSError) as err:
         print(f'ERROR: {" ".join(str(err).splitlines())}', file=sys.stderr)
         return EXIT_FAILED
+    for line in adjusted:
+        print(f'WARNING: {line}', file=sys.stderr)
     if args.json:
-        print(json.dumps(_json(result, values, clipped), indent=2))
+        print(json.dumps(_json(result, values, adjusted, skipped), indent=2))
     else:
-        print('\n'.join(_summary(result, values, clipped, args.output)))
+        print('\n'.join(_summary(result, skipped, args.output)))
     return EXIT_OK
 
 
-def _check(args: Any, params_file: Path) -> None:
-    inputs = [params_file, *args.bags]
+def _check(args: Any, files: list[Path]) -> None:
+    inputs = [*files, *args.bags]
     check_output(args.output, option='--output', inputs=inputs, force=args.force,
                  suffixes=('.yaml', '.yml'))
     if args.report is not None:
@@ -148,27 +159,31 @@ def _check(args: Any, params_file: Path) -> None:
         raise UsageError(f'--smooth {args.smooth:g}: expected seconds >= 0')
 
 
-def _clip(values: dict[str, Any]) -> list[str]:
+def _clip_friction(values: dict[str, Any]) -> list[str]:
     """Set negative frictions to 0 (their range); return the keys and actuators changed."""
-    clipped = []
+    adjusted = []
     for key in _NON_NEGATIVE:
         row = values[key]
         for i, value in enumerate(row):
             if value < 0.0:
-                clipped.append(f'{key}[{i}] = {value:.4g}')
+                adjusted.append(f'{key}[{i}] = {value:.4g} fitted below 0: written as 0')
                 row[i] = 0.0
-    return clipped
+    return adjusted
 
 
-def _yaml(values: dict[str, Any], result: Any, args: Any) -> str:
+def _yaml(values: dict[str, Any], result: Any, args: Any, skipped: int) -> str:
     """Return the parameters file: the fitted keys, each with its standard error noted."""
     errors = dict(zip(result.names, result.standard_errors.tolist()))
-    lines = [f'# {PROG}: fitted from {", ".join(str(b) for b in args.bags)}',
-             f'# {result.samples} samples; condition number {result.condition_number:.3g}; RMS '
-             'residual per actuator ' + ' '.join(f'{x:.3g}' for x in result.rms) + ' N; held '
-             'out ' + ' '.join(f'{x:.3g}' for x in result.holdout_rms) + ' N',
-             "# Give it after the machine's own file: --params-file machine.yaml then this "
-             '(rps-force-monitor --ros-args --params-file machine.yaml --params-file FIT.yaml).',
+    when = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
+    rms = ' '.join(f'{x:.3g}' for x in result.rms)
+    held = ' '.join(f'{x:.3g}' for x in result.holdout_rms)
+    lines = [f'# {PROG}: fitted {when} from {", ".join(str(b) for b in args.bags)}',
+             f'# {result.samples} samples ({skipped} joint_states skipped); condition number '
+             f'{result.condition_number:.3g}; RMS residual per actuator {rms} N; held out '
+             f'{held} N',
+             "# Give it after the machine's own file, to the node (rps-force-monitor --ros-args "
+             '--params-file machine.yaml --params-file FIT.yaml) or to rps-force-replay, '
+             '-solve and -fleet (--params-file machine.yaml --params-file FIT.yaml).',
              '/**:', '  ros__parameters:']
     for key, value in values.items():
         text = (f'{value!r}' if isinstance(value, float)
@@ -179,27 +194,29 @@ def _yaml(values: dict[str, Any], result: Any, args: Any) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def _json(result: Any, values: dict[str, Any], clipped: list[str]) -> dict[str, Any]:
-    return {'parameters': values, 'samples': result.samples,
+def _json(result: Any, values: dict[str, Any], adjusted: list[str],
+          skipped: int) -> dict[str, Any]:
+    return {'parameters': values, 'samples': result.samples, 'skipped': skipped,
             'condition_number': result.condition_number,
             'fitted': {name: {'value': float(v), 'standard_error': float(e)}
                        for name, v, e in zip(result.names, result.values,
                                              result.standard_errors)},
             'rms_residual': result.rms.tolist(),
             'holdout_rms_residual': result.holdout_rms.tolist(),
-            'clipped_to_zero': clipped}
+            'adjusted': adjusted}
 
 
-def _summary(result: Any, values: dict[str, Any], clipped: list[str], output: Path) -> list[str]:
+def _summary(result: Any, skipped: int, output: Path) -> list[str]:
     lines = [f'fitted {len(result.names)} parameters to {result.samples} samples; condition '
              f'number {result.condition_number:.3g}']
+    if skipped:
+        lines.append(f'skipped {skipped} joint_states: positions refused, or efforts of the '
+                     'actuator joints missing or non-finite')
     for name, value, error in zip(result.names, result.values, result.standard_errors):
         lines.append(f'  {name:28s} {value:12.5g} +- {error:.3g}')
     lines.append('RMS residual per actuator ' + ', '.join(f'{x:.3g}' for x in result.rms)
                  + ' N; held out (the last fifth predicted from the rest) '
                  + ', '.join(f'{x:.3g}' for x in result.holdout_rms) + ' N')
-    for line in clipped:
-        lines.append(f'WARNING: {line} fitted below 0: written as 0')
     lines.append(f'wrote {output}')
     return lines
 

@@ -7,7 +7,8 @@ precessing tilt) carrying a payload, published as ``joint_states`` and
 ``platform_wrench`` over DDS. It prints the actuator forces and the most loaded
 joints as they arrive, and a summary at the end. Everything stays on this host
 (docs/interfaces.md). With ``--bag OUT`` it records the same simulated machine into a
-bag instead (no ROS needed), to try the replay on.
+bag instead (no ROS needed), to try the replay on; with ``--bag OUT --excite`` a motion of
+free contact with the drives' efforts, to try ``rps-force-identify`` on.
 """
 
 from __future__ import annotations
@@ -69,17 +70,24 @@ def _record(args: Any) -> int:
     """Write the simulated machine into the bag ``args.bag``, staged; say how to replay it."""
     from rosbags.rosbag2 import WriterError
 
-    from rps_force_monitor.bag.demo_bag import write_demo_bag
+    from rps_force_monitor.bag.demo_bag import write_demo_bag, write_excite_bag
 
     mechanism = Mechanism.from_params_file(paper_params_file())
+    write = write_excite_bag if args.excite else write_demo_bag
     try:
         with StagedOutput(args.bag) as bag:
-            cycles = write_demo_bag(bag.temporary, mechanism, duration=args.duration,
-                                    rate=args.rate, storage=args.storage)
+            cycles = write(bag.temporary, mechanism, duration=args.duration, rate=args.rate,
+                           storage=args.storage)
             commit_all([bag])
     except (WriterError, OSError) as err:
         print(f'ERROR: --bag {str(args.bag)!r}: {err}', file=sys.stderr)
         return 1
+    if args.excite:
+        print(f'rps-force-demo: wrote {args.bag} ({args.storage}): {cycles} cycles at '
+              f"{args.rate:g} Hz of the paper's 3-RPS in free motion, carrying a payload its "
+              "parameters file does not hold, with its drives' efforts; identify it with\n"
+              f'  rps-force-identify {args.bag} --output fit.yaml')
+        return 0
     print(f'rps-force-demo: wrote {args.bag} ({args.storage}): {cycles} cycles of the '
           f"paper's 3-RPS carrying {PAYLOAD_KG:g} kg at {args.rate:g} Hz; replay it with\n"
           f'  rps-force-replay {args.bag} --output {args.bag}-replayed --csv cycles.csv')
@@ -89,19 +97,31 @@ def _record(args: Any) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; return its exit status."""
     parser = ArgumentParser(prog='rps-force-demo', description=__doc__.split('\n\n')[1])
-    parser.add_argument('--duration', type=float, default=6.0, help='seconds (default 6)')
-    parser.add_argument('--rate', type=float, default=200.0,
-                        help='joint_states rate, Hz (default 200)')
+    parser.add_argument('--duration', type=float,
+                        help='seconds (default 6; with --excite 20)')
+    parser.add_argument('--rate', type=float,
+                        help='joint_states rate, Hz (default 200; with --excite 1000)')
     parser.add_argument('--bag', type=Path, metavar='OUT',
                         help='record the simulated machine into the bag OUT (it must not '
                              'exist) instead of running it live: /joint_states and '
                              '/platform_wrench, no ROS needed; replay it with rps-force-replay')
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                         help="with --bag: the bag's storage (default mcap)")
+    parser.add_argument('--excite', action='store_true',
+                        help='with --bag: record a motion to identify the machine from '
+                             "instead (every leg both ways at several speeds, the drives' "
+                             'efforts in /joint_states, a payload the parameters file does '
+                             'not hold, friction): for rps-force-identify')
     parser.add_argument('--force', action='store_true',
                         help='with --bag: replace the bag OUT if it exists')
     try:
         args = parser.parse_args(argv)
+        if args.excite and args.bag is None:
+            raise UsageError('--excite records a bag: give --bag OUT')
+        if args.duration is None:
+            args.duration = 20.0 if args.excite else 6.0
+        if args.rate is None:
+            args.rate = 1000.0 if args.excite else 200.0
         for name in ('duration', 'rate'):
             if not 0 < getattr(args, name) < math.inf:
                 raise UsageError(f'--{name} {getattr(args, name)}: must be a positive number')

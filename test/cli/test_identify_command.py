@@ -5,7 +5,9 @@ The efforts of free motion are Pinocchio's closed-chain inverse dynamics of the 
 as it truly is (a payload the parameters file does not know), plus each drive's
 Coulomb and viscous friction and an offset, plus noise: the command, given only the
 geometry and the links, must find the payload, the friction and the offsets back, with
-standard errors that cover the truth, and must refuse a bag at rest.
+standard errors that cover the truth, and must refuse a bag at rest. Its file, given to
+the replay with ``--wrench-source efforts``, finds a known tool force on a second bag of
+the same machine; the demo's exciting bag is the machine it says, and is identified.
 """
 
 from __future__ import annotations
@@ -14,12 +16,13 @@ import json
 import math
 import subprocess
 
-from bag_helpers import joint_state, write_bag
+from bag_helpers import joint_state, output_values, read_bag, write_bag
 from closed_chain import ClosedChain
 from helpers import installed_command, params_yaml
 import numpy as np
 import pytest
 from rps_force_monitor import Mechanism
+from rps_force_monitor.bag.demo_bag import EXCITE_TRUTH
 from rps_force_monitor.params.file import read_params_file
 from rps_force_monitor.params.records import MonitorConfig
 
@@ -35,6 +38,7 @@ PLATFORM = {'platform_mass': 3.2, 'platform_mass_centre': [0.012, -0.018, 0.035]
 COULOMB, VISCOUS, OFFSETS = [4.0, 5.0, 6.0], [20.0, 25.0, 30.0], [1.0, -2.0, 0.5]
 DEADBAND = 0.001
 NOISE = 0.3
+TOOL_POINT = [0.03, -0.02, 0.12]  # platform frame, m: off the plane, every force observable
 
 
 def _motion(seconds, rate, moving=True):
@@ -54,7 +58,9 @@ def _motion(seconds, rate, moving=True):
     return t, lengths, rates, accels
 
 
-def _bag(tmp_path, name, *, seconds=6.0, rate=250, moving=True, seed=3):
+def _bag(tmp_path, name, *, seconds=6.0, rate=250, moving=True, seed=3, tool_force=None,
+         non_finite=()):
+    """Free motion (or, with ``tool_force``, platform axes, a force at TOOL_POINT)."""
     truth = tmp_path / 'truth.yaml'
     truth.write_text(params_yaml(**LINKS, **PLATFORM))
     chain = ClosedChain(Mechanism.from_params_file(truth))
@@ -64,17 +70,20 @@ def _bag(tmp_path, name, *, seconds=6.0, rate=250, moving=True, seed=3):
     for k in range(len(t)):
         friction = (np.array(COULOMB) * np.clip(rates[k] / DEADBAND, -1, 1)
                     + np.array(VISCOUS) * rates[k])
-        efforts = (chain.actuator_forces(lengths[k], rates[k], accels[k]) + friction
+        efforts = (chain.actuator_forces(lengths[k], rates[k], accels[k], tool_force,
+                                         TOOL_POINT) + friction
                    + np.array(OFFSETS) + rng.normal(scale=NOISE, size=3))
+        if k in non_finite:
+            efforts[k % 3] = math.nan
         stamp = T0 + int(round(t[k] * 1e9))
         messages.append(('/joint_states', stamp,
                          joint_state(stamp, lengths[k], velocities=rates[k], efforts=efforts)))
     return write_bag(tmp_path / name, messages)
 
 
-def _identify(tmp_path, *bags, extra=()):
+def _identify(tmp_path, *bags, extra=(), **known):
     params = tmp_path / 'machine.yaml'
-    params.write_text(params_yaml(**LINKS))  # no payload: the fit is to find it, inertia too
+    params.write_text(params_yaml(**LINKS, **known))  # no payload: the fit is to find it
     return subprocess.run(
         [installed_command('rps-force-identify'), *map(str, bags), '--params-file', str(params),
          '--output', str(tmp_path / 'fit.yaml'), '--quiet', *extra],
@@ -139,9 +148,9 @@ def test_without_inertia_the_files_tensor_is_held_and_the_payload_found(tmp_path
     assert 'fitted 13 parameters' in run.stdout and 'held out' in run.stdout, run.stdout
     values = read_params_file(tmp_path / 'fit.yaml')
     assert 'platform_inertia' not in values  # the file's stands
-    # The tensor held about c rather than the mass centre: m |c|^2 = 0.005 kg m^2 of
-    # 0.05 left out, a small bias.
     assert values['platform_mass'] == pytest.approx(PLATFORM['platform_mass'], rel=0.01)
+    np.testing.assert_allclose(values['platform_mass_centre'],
+                               PLATFORM['platform_mass_centre'], atol=0.002)
     np.testing.assert_allclose(values['actuator_friction_coulomb'], COULOMB, atol=0.3)
 
 
@@ -162,3 +171,111 @@ def test_a_bag_without_efforts_is_refused(tmp_path):
     run = _identify(tmp_path, bag)
     assert run.returncode == 2
     assert 'no joint_states with the efforts of' in run.stderr, run.stderr
+
+
+def test_the_fitted_file_lets_the_replay_find_a_tool_force_from_the_efforts(tmp_path):
+    """
+    Fit on free motion, then a 1 kHz bag under a known tool force: within 1 N after 10/K.
+
+    The payload's tensor is known (from its drawing), its mass and mass centre are not.
+    """
+    fitted = _identify(tmp_path, _bag(tmp_path, 'motion'),
+                       platform_inertia=PLATFORM['platform_inertia'])
+    assert fitted.returncode == 0, fitted.stderr
+    force = np.array([6.0, -4.0, -30.0])
+    loaded = _bag(tmp_path, 'loaded', seconds=1.5, rate=1000, seed=5, tool_force=force)
+    tool = tmp_path / 'tool.yaml'
+    tool.write_text(params_yaml(tool_point=TOOL_POINT, observer_gain=50.0))
+    run = subprocess.run(
+        [installed_command('rps-force-replay'), str(loaded), '--output', str(tmp_path / 'out'),
+         '--params-file', str(tmp_path / 'machine.yaml'), '--params-file',
+         str(tmp_path / 'fit.yaml'), '--params-file', str(tool), '--wrench-source', 'efforts'],
+        capture_output=True, text=True, timeout=600, check=False)
+    assert run.returncode == 0, run.stderr
+    estimated = np.array([output_values(msg)[:3]
+                          for _, msg in read_bag(tmp_path / 'out')['/estimated_wrench']])
+    assert len(estimated) == 1500
+    error = np.abs(estimated[200:] - force).max(axis=0)  # after 10/K: the observer's start
+    assert error.max() < 1.0, error
+    # The file alone is not the machine: without the fit the payload is a force.
+    bare = subprocess.run(
+        [installed_command('rps-force-replay'), str(loaded), '--output', str(tmp_path / 'bare'),
+         '--params-file', str(tmp_path / 'machine.yaml'), '--params-file', str(tool),
+         '--wrench-source', 'efforts'], capture_output=True, text=True, timeout=600,
+        check=False)
+    assert bare.returncode == 0, bare.stderr
+    unfitted = np.array([output_values(msg)[:3]
+                         for _, msg in read_bag(tmp_path / 'bare')['/estimated_wrench']])
+    assert np.abs(unfitted[200:] - force).max() > 10.0
+
+
+def test_the_demos_exciting_bag_is_its_machine_and_is_identified(tmp_path, paper_params_file):
+    """rps-force-demo --excite: its efforts are Pinocchio's of EXCITE_TRUTH; identify finds it."""
+    bag = tmp_path / 'excite'
+    demo = subprocess.run([installed_command('rps-force-demo'), '--bag', str(bag), '--excite',
+                           '--duration', '8'], capture_output=True, text=True, timeout=600,
+                          check=False)
+    assert demo.returncode == 0, demo.stderr
+    assert 'rps-force-identify' in demo.stdout
+    states = [msg for _, msg in read_bag(bag)['/joint_states']]
+    assert len(states) == 8000 and all(len(m.effort) == 3 for m in states)
+    truth = tmp_path / 'truth.yaml'
+    truth.write_text(params_yaml(**{**read_params_file(paper_params_file), **{
+        key: value for key, value in EXCITE_TRUTH.items() if key.startswith('platform_')}}))
+    chain = ClosedChain(Mechanism.from_params_file(truth))
+    coulomb, viscous, offsets = (np.array(EXCITE_TRUTH[k]) for k in (
+        'actuator_friction_coulomb', 'actuator_friction_viscous', 'actuator_effort_offsets'))
+    differences = []
+    for k in range(1200, 8000, 50):  # after the fade-in, where accelerations matter
+        msg, after = states[k], states[k + 1]
+        rates = np.array(msg.velocity)
+        accels = (np.array(after.velocity) - np.array(states[k - 1].velocity)) / 2e-3
+        expected = (chain.actuator_forces(msg.position, rates, accels)
+                    + coulomb * np.clip(rates / DEADBAND, -1, 1) + viscous * rates + offsets)
+        differences.append(np.array(msg.effort) - expected)
+    differences = np.array(differences)
+    # The noise (0.3 N) and the central difference's error in the acceleration.
+    assert np.abs(differences).max() < 2.0 and abs(differences.mean()) < 0.1
+    run = subprocess.run(
+        [installed_command('rps-force-identify'), str(bag), '--output', str(tmp_path / 'fit.yaml'),
+         '--inertia', '--json', '--quiet'], capture_output=True, text=True, timeout=600,
+        check=False)
+    assert run.returncode == 0, run.stderr
+    fitted = json.loads(run.stdout)['parameters']
+    assert fitted['platform_mass'] == pytest.approx(EXCITE_TRUTH['platform_mass'], rel=0.005)
+    np.testing.assert_allclose(fitted['platform_mass_centre'],
+                               EXCITE_TRUTH['platform_mass_centre'], atol=0.001)
+    np.testing.assert_allclose(fitted['actuator_friction_coulomb'], coulomb, atol=0.1)
+    np.testing.assert_allclose(fitted['actuator_friction_viscous'], viscous, rtol=0.01)
+    np.testing.assert_allclose(fitted['actuator_effort_offsets'], offsets, atol=0.1)
+
+
+def test_efforts_on_other_joints_are_refused(tmp_path):
+    messages = []
+    for k in range(200):
+        stamp = T0 + k * MS
+        messages.append(('/joint_states', stamp, joint_state(stamp, [0.36, 0.37, 0.35])))
+        messages.append(('/joint_states', stamp, joint_state(
+            stamp, [0.1], names=['gripper_joint'], efforts=[2.0])))
+    run = _identify(tmp_path, write_bag(tmp_path / 'other', messages))
+    assert run.returncode == 2
+    (line,) = run.stderr.strip().splitlines()
+    assert line.startswith('ERROR: no joint_states with the efforts of limb1_prismatic'), line
+
+
+def test_too_few_samples_are_refused(tmp_path):
+    run = _identify(tmp_path, _bag(tmp_path, 'short', seconds=0.2, rate=250))
+    assert run.returncode == 2
+    (line,) = run.stderr.strip().splitlines()
+    assert line == ('ERROR: too few samples: 50 joint_states with efforts, at least 100 needed '
+                    'to fit 13 parameters and check them'), line
+
+
+def test_non_finite_efforts_are_skipped_and_counted(tmp_path):
+    bag = _bag(tmp_path, 'holes', non_finite=range(100, 107))
+    run = _identify(tmp_path, bag, extra=['--json'])
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout)
+    assert result['skipped'] == 7 and result['samples'] == 1500 - 7
+    text = (tmp_path / 'fit.yaml').read_text()
+    assert '(7 joint_states skipped)' in text and 'fitted 20' in text

@@ -22,6 +22,7 @@ naming the parameters it cannot tell apart (:class:`NotExcited`).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from typing import Any, Sequence
 
@@ -32,10 +33,11 @@ from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.params.records import MechanismConfig
-from rps_force_monitor.params.validation import inertia_matrix
+from rps_force_monitor.params.validation import inertia_matrix, INERTIA_TOLERANCE
 
-__all__ = ['CONDITION_LIMIT', 'Fit', 'MIN_SAMPLES', 'MotionSamples', 'NotExcited', 'fit',
-           'parameter_names', 'physical_inertia', 'regressor', 'smooth']
+__all__ = ['CONDITION_LIMIT', 'Fit', 'MIN_SAMPLES', 'MotionSamples', 'NotExcited', 'Regressor',
+           'fit', 'fitted_parameters', 'parameter_names', 'physical_inertia', 'regressor',
+           'smooth', 'smooth_transposed']
 
 # Above this condition number of the column-scaled regressor the fit is refused: a
 # parameter the motion does not excite would take any value the noise gives it.
@@ -47,6 +49,8 @@ MIN_SAMPLES = 100
 _INERTIA = ('ixx', 'ixy', 'ixz', 'iyy', 'iyz', 'izz')
 _UNIT_INERTIA = np.array([10.0, 0.0, 0.0, 10.0, 0.0, 10.0])  # a valid tensor to differ from
 _INERTIA_INDEX = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # URDF order in the tensor
+# The physical principal moments' cone: I_i >= 0 and I_j + I_k - I_i >= 0, as rows a . I >= 0.
+_MOMENT_CONSTRAINTS = np.vstack((np.eye(3), np.ones((3, 3)) - 2 * np.eye(3)))
 
 
 class NotExcited(RpsForceMonitorError):
@@ -91,27 +95,65 @@ def parameter_names(inertia: bool = False) -> list[str]:
     return names
 
 
-def regressor(config: MechanismConfig, samples: MotionSamples, *, inertia: bool = False,
-              deadband: float = 0.001) -> tuple[FloatArray, FloatArray, np.ndarray]:
-    """
-    Return Y (3n, p), the links' own A_0 (3n,) and which samples solved (n,), Eq. I1.
+def _urdf(tensor: FloatArray) -> tuple[float, ...]:
+    """Return a symmetric 3x3 tensor as URDF-ordered [ixx, ixy, ixz, iyy, iyz, izz]."""
+    return tuple(float(tensor[i, j]) for i, j in _INERTIA_INDEX)
 
-    Rows are sample by sample, actuator 1 to 3; a sample whose pose does not solve
-    (unreachable, singular) has NaN rows and False in the mask. The platform's columns
-    are differences of batch solves of ``config`` with the platform's mass properties
-    replaced, everything else (geometry, links, gravity) held as ``config`` has it;
-    without ``inertia`` the platform's inertia tensor is ``config``'s, taken about c,
-    and part of A_0.
+
+def _point_mass(mass: float, centre: FloatArray) -> FloatArray:
+    """Return a point mass's inertia about the origin, m (|c|² E - c cᵀ): the parallel axis."""
+    out: FloatArray = mass * (centre @ centre * np.eye(3) - np.outer(centre, centre))
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Regressor:
+    """
+    The pieces of Eq. I1 at every sample: rows sample by sample, actuator 1 to 3.
+
+    ``links`` is what the links alone need (no platform at all); ``platform`` the
+    columns of m and m c; ``inertia`` those of the platform's tensor about c (URDF
+    order), exact differences since the solve is affine in it; ``drives`` the friction
+    and offset columns. ``solved`` is False at a sample whose pose does not solve.
+    """
+
+    links: FloatArray  # (3n,)
+    platform: FloatArray  # (3n, 4)
+    inertia: FloatArray  # (3n, 6)
+    drives: FloatArray  # (3n, 9)
+    solved: np.ndarray  # (n,) bool
+
+    def system(self, inertia: bool, held: Sequence[float] | FloatArray = (0.0,) * 6
+               ) -> tuple[FloatArray, FloatArray]:
+        """
+        Return Y and A_0 of the fit.
+
+        With ``inertia`` the tensor's columns are in Y, else the tensor ``held`` (about
+        c, URDF order) is in A_0.
+        """
+        if inertia:
+            return np.hstack((self.platform, self.inertia, self.drives)), self.links
+        offset: FloatArray = self.links + self.inertia @ np.asarray(held, dtype=float)
+        return np.hstack((self.platform, self.drives)), offset
+
+
+def regressor_of(config: MechanismConfig, samples: MotionSamples, *,
+                 deadband: float = 0.001) -> Regressor:
+    """
+    Compute the :class:`Regressor` of ``samples`` by eleven batch solves of ``config``.
+
+    The platform's columns are differences of batch solves with the platform's mass
+    properties replaced, everything else (geometry, links, gravity) held as ``config``
+    has it. A sample whose pose does not solve (unreachable, singular) has NaN rows.
     """
     def actuator_forces(**platform: Any) -> FloatArray:
         mechanism = Mechanism(dataclasses.replace(config, **platform))
         batch = mechanism.solve_batch(samples.lengths, None, leg_rates=samples.rates,
                                       leg_accelerations=samples.accelerations)
-        return np.asarray(batch.actuator_forces, dtype=float)
+        return np.asarray(batch.actuator_forces, dtype=float).reshape(-1)
 
-    # Without ``inertia`` the platform's tensor is the file's, taken about c: known.
     zero = {'platform_mass': 0.0, 'platform_mass_centre': (0.0, 0.0, 0.0),
-            'platform_inertia': (0.0,) * 6 if inertia else tuple(config.platform_inertia)}
+            'platform_inertia': (0.0,) * 6}
     links = actuator_forces(**zero)
     # The inertia's columns: with no mass the tensor about the mass centre is the one
     # about c; differences from a valid tensor, as the configuration checks them.
@@ -122,8 +164,9 @@ def regressor(config: MechanismConfig, samples: MotionSamples, *, inertia: bool 
         tensor = _UNIT_INERTIA.copy()
         tensor[k] += 1.0
         inertial.append(actuator_forces(**{**inert, 'platform_inertia': tuple(tensor)}) - base)
+    inertia = np.stack(inertial, axis=1)
     unit_mass = actuator_forces(**{**zero, 'platform_mass': 1.0})
-    columns = [unit_mass - links]
+    platform = [unit_mass - links]
     for k in range(3):
         centre = np.zeros(3)
         centre[k] = 1.0
@@ -131,28 +174,44 @@ def regressor(config: MechanismConfig, samples: MotionSamples, *, inertia: bool 
         # |e_k|^2 E - e_k e_k^T (the parallel-axis term): taken out by its columns.
         moved = actuator_forces(**{**zero, 'platform_mass': 1.0,
                                    'platform_mass_centre': tuple(centre)}) - unit_mass
-        shift = np.eye(3) - np.outer(centre, centre)
-        for column, (i, j) in zip(inertial, _INERTIA_INDEX):
-            moved = moved - shift[i, j] * column
-        columns.append(moved)
-    if inertia:
-        columns += inertial
+        platform.append(moved - inertia @ np.array(_urdf(_point_mass(1.0, centre))))
     n = len(samples)
     rates = samples.rates
     sign = friction_force(rates, np.ones(3), np.zeros(3), deadband)  # s(L'_i)
+    drives = []
     for values in (sign, rates, np.ones((n, 3))):
         for i in range(3):
             column = np.zeros((n, 3))
             column[:, i] = values[:, i]
-            columns.append(column)
-    y = np.stack([c.reshape(-1) for c in columns], axis=1)
-    solved = np.isfinite(links).all(axis=1) & np.isfinite(y.reshape(n, 3, -1)).all(axis=(1, 2))
-    return y, links.reshape(-1), solved
+            drives.append(column.reshape(-1))
+    pieces = Regressor(links, np.stack(platform, axis=1), inertia, np.stack(drives, axis=1),
+                       np.zeros(n, dtype=bool))
+    rows = np.hstack((pieces.links[:, None], pieces.platform, pieces.inertia, pieces.drives))
+    solved = np.isfinite(rows.reshape(n, -1)).all(axis=1)
+    return dataclasses.replace(pieces, solved=solved)
+
+
+def regressor(config: MechanismConfig, samples: MotionSamples, *, inertia: bool = False,
+              deadband: float = 0.001) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """
+    Return Y (3n, p), A_0 (3n,) and which samples solved (n,), Eq. I1.
+
+    Without ``inertia`` the platform's inertia tensor is ``config``'s, taken about c,
+    and part of A_0.
+    """
+    pieces = regressor_of(config, samples, deadband=deadband)
+    y, links = pieces.system(inertia, config.platform_inertia)
+    return y, links, pieces.solved
+
+
+def _window_bounds(n: int, window: int) -> tuple[np.ndarray, np.ndarray]:
+    half = window // 2
+    return (np.clip(np.arange(n) - half, 0, n), np.clip(np.arange(n) + half + 1, 0, n))
 
 
 def smooth(values: FloatArray, window: int) -> FloatArray:
     """
-    Return ``values`` (n, ...) averaged over a centred window of ``window`` samples.
+    Return ``values`` (n, ...) averaged over a centred window of ``window`` samples, S v.
 
     Zero phase: applied alike to the regressor's columns and to the efforts, the same
     linear filter on both sides of e = A_0 + Y π keeps the equation exact while it cuts
@@ -161,13 +220,28 @@ def smooth(values: FloatArray, window: int) -> FloatArray:
     """
     if window <= 1:
         return values
-    half = window // 2
+    lo, hi = _window_bounds(len(values), window)
     padded = np.concatenate((np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)))
-    n = len(values)
-    lo = np.clip(np.arange(n) - half, 0, n)
-    hi = np.clip(np.arange(n) + half + 1, 0, n)
     shape = (-1,) + (1,) * (values.ndim - 1)
     out: FloatArray = (padded[hi] - padded[lo]) / (hi - lo).reshape(shape)
+    return out
+
+
+def smooth_transposed(values: FloatArray, window: int) -> FloatArray:
+    """
+    Return Sᵀ v for the S of :func:`smooth`: what the standard errors need.
+
+    Row k of S averages the window about k, so column j of S holds 1/count_k at every
+    k whose window holds j, which are the k of j's own window: Sᵀ v sums v_k / count_k
+    over the window about j.
+    """
+    if window <= 1:
+        return values
+    lo, hi = _window_bounds(len(values), window)
+    shape = (-1,) + (1,) * (values.ndim - 1)
+    weighted = values / (hi - lo).reshape(shape)
+    padded = np.concatenate((np.zeros((1,) + values.shape[1:]), np.cumsum(weighted, axis=0)))
+    out: FloatArray = padded[hi] - padded[lo]
     return out
 
 
@@ -177,13 +251,13 @@ class Fit:
 
     names: tuple[str, ...]
     values: FloatArray
-    standard_errors: FloatArray
+    standard_errors: FloatArray  # 0 for a parameter held at 0
     condition_number: float
     rms: FloatArray  # (3,) N, per actuator, over the samples fitted
     holdout_rms: FloatArray  # (3,) N: the last fifth predicted from the first four fifths
     samples: int
     predicted: FloatArray  # (n, 3) the efforts the fit predicts, for the report
-    measured: FloatArray  # (n, 3) the efforts fitted (smoothed as the regressor)
+    measured: FloatArray  # (n, 3) the efforts fitted
 
     def value(self, name: str) -> float:
         """Return one parameter's fitted value."""
@@ -191,40 +265,49 @@ class Fit:
 
 
 def fit(config: MechanismConfig, samples: MotionSamples, *, inertia: bool = False,
-        deadband: float = 0.001, window: int = 1) -> Fit:
+        deadband: float = 0.001, window: int = 1, zero: Sequence[str] = ()) -> Fit:
     """
     Fit the parameters of :func:`parameter_names` to free motion by least squares.
 
     The columns are scaled to unit norm before the solve, so that the condition number
     compares excitation, not units; above :data:`CONDITION_LIMIT` :class:`NotExcited`
-    names the parameters in the singular directions. The standard errors are those of
-    ordinary least squares, σ² (YᵀY)⁻¹ with σ² the residual variance; the held-out
-    check refits on the first four fifths of the samples (in time) and predicts the last.
+    names the parameters in the singular directions. The fit is to the system smoothed
+    over ``window`` samples (S Y π = S (e - A_0)); the standard errors are its
+    covariance for white effort noise, σ² B (Sᵀ S Y)ᵀ (Sᵀ S Y) B with B = ((S Y)ᵀ S Y)⁻¹
+    (σ² (YᵀY)⁻¹ without smoothing), σ² and the RMS residuals those of the unsmoothed
+    system: the smoothing's own averaging does not make them look better than they are.
+    The held-out check refits on the first four fifths of the samples (in time) and
+    predicts the last. Parameters named in ``zero`` are held at 0 (standard error 0).
 
     Without ``inertia`` the file's tensor is about the mass centre, which the fit moves:
     its share about c, m (|c|² E - c cᵀ), is not linear in (m, m c). The fit is repeated
-    with the tensor held about c at the last fit's mass centre, until the mass centre
-    moves by less than 1e-9 m (two or three fits: the share is small).
+    with the tensor held about c at the last fit's mass and mass centre until that
+    tensor changes by less than 1e-12 kg m² (two or three fits: the share is small; the
+    solves are not repeated).
     """
     names = tuple(parameter_names(inertia))
-    if len(samples) < MIN_SAMPLES:
+    pieces = regressor_of(config, samples, deadband=deadband)
+    usable = pieces.solved & np.isfinite(samples.efforts).all(axis=1)
+    keep = np.flatnonzero(usable)
+    if len(keep) < MIN_SAMPLES:
+        unsolved = int(np.count_nonzero(~pieces.solved))
         raise RpsForceMonitorError(
-            f'too few samples: {len(samples)} joint_states with efforts, at least '
-            f'{MIN_SAMPLES} needed to fit {len(names)} parameters and check them')
+            f'too few samples: {len(keep)} joint_states with efforts'
+            + (f' ({unsolved} more at poses that do not solve)' if unsolved else '')
+            + f', at least {MIN_SAMPLES} needed to fit {len(names)} parameters and check them')
     if inertia:
-        return _fit(config, samples, names, inertia, deadband, window)
-    held = config
-    centre = np.zeros(3)
+        y, links = pieces.system(True)
+        return _solve(y, links, samples, keep, names, window, zero)
+    about_centre = np.array(inertia_matrix(config.platform_inertia), dtype=float)
+    held = np.array(_urdf(about_centre))
     for _ in range(_HELD_FITS):
-        result = _fit(held, samples, names, inertia, deadband, window)
-        mass, moved = _mass_centre(result)
-        if np.abs(moved - centre).max() < 1e-9:
+        y, links = pieces.system(False, held)
+        result = _solve(y, links, samples, keep, names, window, zero)
+        mass, centre = _mass_centre(result)
+        moved = np.array(_urdf(about_centre + _point_mass(mass, centre)))
+        if np.abs(moved - held).max() < 1e-12:
             break
-        centre = moved
-        tensor = np.array(inertia_matrix(config.platform_inertia)) + mass * (
-            centre @ centre * np.eye(3) - np.outer(centre, centre))
-        held = dataclasses.replace(config, platform_inertia=tuple(
-            float(tensor[i, j]) for i, j in _INERTIA_INDEX))
+        held = moved
     return result
 
 
@@ -235,43 +318,44 @@ def _mass_centre(result: Fit) -> tuple[float, FloatArray]:
     return mass, first / mass if mass > 0 else np.zeros(3)
 
 
-def _fit(config: MechanismConfig, samples: MotionSamples, names: tuple[str, ...],
-         inertia: bool, deadband: float, window: int) -> Fit:
-    y, links, solved = regressor(config, samples, inertia=inertia, deadband=deadband)
-    n = len(samples)
-    keep = np.flatnonzero(solved)
-    if len(keep) * 3 <= len(names):
-        raise NotExcited(names, math.inf) if len(keep) else RpsForceMonitorError(
-            'no sample of the motion solved: nothing to fit')
-    y = smooth(y.reshape(n, 3, -1)[keep], window).reshape(len(keep) * 3, -1)
-    target = smooth((samples.efforts - links.reshape(n, 3))[keep], window).reshape(-1)
-    scale = np.linalg.norm(y, axis=0)
+def _solve(y: FloatArray, links: FloatArray, samples: MotionSamples, keep: np.ndarray,
+           names: tuple[str, ...], window: int, zero: Sequence[str]) -> Fit:
+    n, m = len(samples), len(keep)
+    free = [k for k, name in enumerate(names) if name not in zero]
+    fitted = [names[k] for k in free]
+    regressor = y.reshape(n, 3, -1)[keep][:, :, free]  # (m, 3, p)
+    target = (samples.efforts - links.reshape(n, 3))[keep]  # (m, 3)
+    smoothed = smooth(regressor, window).reshape(3 * m, -1)
+    scale = np.linalg.norm(smoothed, axis=0)
     scale[scale == 0.0] = 1.0
-    scaled = y / scale
+    scaled = smoothed / scale
     _, singular, vt = np.linalg.svd(scaled, full_matrices=False)
     condition = float(singular[0] / singular[-1]) if singular[-1] > 0 else math.inf
     if condition > CONDITION_LIMIT:
         weak = vt[singular < singular[0] / CONDITION_LIMIT]
         involved = np.abs(weak).max(axis=0) > 0.3
-        raise NotExcited([name for name, bad in zip(names, involved) if bad], condition)
-    theta = np.linalg.lstsq(scaled, target, rcond=None)[0]
+        raise NotExcited([name for name, bad in zip(fitted, involved) if bad], condition)
+    smoothed_target = smooth(target, window).reshape(-1)
+    theta = np.linalg.lstsq(scaled, smoothed_target, rcond=None)[0]
     values = theta / scale
-    residual = target - y @ values
-    dof = max(len(target) - len(names), 1)
-    sigma2 = float(residual @ residual) / dof
-    covariance = sigma2 * np.linalg.inv(scaled.T @ scaled)
+    flat = regressor.reshape(3 * m, -1)
+    residual = target.reshape(-1) - flat @ values  # of the unsmoothed system
+    sigma2 = float(residual @ residual) / max(3 * m - len(free), 1)
+    bread = np.linalg.inv(scaled.T @ scaled)
+    meat = smooth_transposed(scaled.reshape(m, 3, -1), window).reshape(3 * m, -1)
+    covariance = sigma2 * bread @ (meat.T @ meat) @ bread
     errors = np.sqrt(np.diag(covariance)) / scale
     rms = np.sqrt(np.mean(residual.reshape(-1, 3) ** 2, axis=0))
     # Held out: the same system, fitted on the first four fifths, predicts the last.
-    cut = int(len(keep) * 0.8) * 3
-    early = np.linalg.lstsq(scaled[:cut], target[:cut], rcond=None)[0] / scale
-    late = target[cut:] - y[cut:] @ early
+    cut = int(m * 0.8) * 3
+    early = np.linalg.lstsq(scaled[:cut], smoothed_target[:cut], rcond=None)[0] / scale
+    late = target.reshape(-1)[cut:] - flat[cut:] @ early
     holdout = np.sqrt(np.mean(late.reshape(-1, 3) ** 2, axis=0))
-    measured = target.reshape(-1, 3) + 0.0
-    predicted = (y @ values).reshape(-1, 3)
-    links_kept = smooth(links.reshape(n, 3)[keep], window)
-    return Fit(names, values, errors, condition, rms, holdout, len(keep),
-               predicted + links_kept, measured + links_kept)
+    all_values, all_errors = np.zeros(len(names)), np.zeros(len(names))
+    all_values[free], all_errors[free] = values, errors
+    links_kept = links.reshape(n, 3)[keep]
+    return Fit(names, all_values, all_errors, condition, rms, holdout, m,
+               (flat @ values).reshape(-1, 3) + links_kept, target + links_kept)
 
 
 def fitted_parameters(result: Fit, inertia: bool = False) -> dict[str, Any]:
@@ -280,20 +364,20 @@ def fitted_parameters(result: Fit, inertia: bool = False) -> dict[str, Any]:
 
     ``platform_mass`` and ``platform_mass_centre`` (c = m c / m), with ``inertia`` the
     tensor about the mass centre (moved from c by the parallel-axis rule), and per
-    actuator the friction and offsets.
+    actuator the friction and offsets. A mass not above zero is no platform's: refused.
     """
     mass, centre = _mass_centre(result)
+    if not mass > 0.0:
+        error = result.standard_errors[result.names.index('platform_mass')]
+        raise RpsForceMonitorError(
+            f'the fitted platform mass is {mass:.4g} +- {error:.2g} kg, not above 0: the '
+            "motion, or the parameters file's links and geometry, do not match the machine")
     out: dict[str, Any] = {'platform_mass': mass,
                            'platform_mass_centre': [float(x) for x in centre]}
     if inertia:
-        ixx, ixy, ixz, iyy, iyz, izz = (result.value(f'platform_inertia_{k}')
-                                        for k in _INERTIA)
-        about_c = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-        shift = mass * (float(centre @ centre) * np.eye(3) - np.outer(centre, centre))
-        tensor = about_c - shift
-        out['platform_inertia'] = [float(tensor[0, 0]), float(tensor[0, 1]),
-                                   float(tensor[0, 2]), float(tensor[1, 1]),
-                                   float(tensor[1, 2]), float(tensor[2, 2])]
+        about_c = np.array(inertia_matrix([result.value(f'platform_inertia_{k}')
+                                           for k in _INERTIA]))
+        out['platform_inertia'] = list(_urdf(about_c - _point_mass(mass, centre)))
     for key, kind in (('actuator_friction_coulomb', 'friction_coulomb'),
                       ('actuator_friction_viscous', 'friction_viscous'),
                       ('actuator_effort_offsets', 'effort_offset')):
@@ -307,18 +391,24 @@ def physical_inertia(urdf: Sequence[float]) -> tuple[list[float], bool]:
 
     A poorly excited component (a platform's yaw, say) can fit to principal moments
     that no body has: one below zero or above the sum of the other two, which the
-    monitor refuses. The moments are moved onto the physical set (clipped at 0, then
-    projected onto I_3 = I_1 + I_2, the nearest point of the triangle inequality's
-    boundary) in the tensor's own principal axes.
+    monitor refuses. The moments are projected onto that cone (I_i >= 0,
+    I_j + I_k >= I_i), the nearest point in the Euclidean sense, found over its faces:
+    the projection onto each subspace of active constraints, the nearest that is
+    feasible. The tensor keeps its principal axes. Within the tolerance the monitor
+    allows (INERTIA_TOLERANCE of the largest moment) nothing is moved.
     """
-    ixx, ixy, ixz, iyy, iyz, izz = (float(x) for x in urdf)
-    moments, axes = np.linalg.eigh(np.array([[ixx, ixy, ixz], [ixy, iyy, iyz],
-                                             [ixz, iyz, izz]]))
-    physical = np.clip(moments, 0.0, None)
-    excess = physical[2] - physical[0] - physical[1]
-    if excess > 0.0:
-        physical += np.array([1.0, 1.0, -1.0]) * excess / 3.0
-    if np.array_equal(physical, moments):
-        return [ixx, ixy, ixz, iyy, iyz, izz], False
-    tensor = (axes * physical) @ axes.T
-    return [float(tensor[i, j]) for i, j in _INERTIA_INDEX], True
+    tensor = np.array(inertia_matrix([float(x) for x in urdf]))
+    moments, axes = np.linalg.eigh(tensor)
+    slack = INERTIA_TOLERANCE * float(np.abs(moments).max())
+    if (_MOMENT_CONSTRAINTS @ moments >= -slack).all():
+        return [float(x) for x in urdf], False
+    best, distance = np.zeros(3), float(moments @ moments)
+    for active in itertools.product((False, True), repeat=len(_MOMENT_CONSTRAINTS)):
+        rows = _MOMENT_CONSTRAINTS[list(active)]
+        if not len(rows):
+            continue
+        point = moments - np.linalg.pinv(rows) @ (rows @ moments)
+        gap = float((point - moments) @ (point - moments))
+        if gap < distance and (_MOMENT_CONSTRAINTS @ point >= -1e-12).all():
+            best, distance = point, gap
+    return list(_urdf((axes * best) @ axes.T)), True

@@ -1,8 +1,8 @@
 """
 The identification's picture (matplotlib): measured against predicted efforts, and the fit.
 
-Three panels, one per actuator, of the efforts as measured (smoothed as the fit saw
-them) and as the fit predicts them against the sample's time, with the residual below
+Three panels, one per actuator, of the efforts as measured
+and as the fit predicts them against the sample's index, with the residual below
 on its own axis; and a panel of the fitted parameters, each as its value over its
 standard error's ±2σ bar, normalised to its own value so that kilograms and newtons
 share one axis.

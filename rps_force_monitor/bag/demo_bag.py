@@ -54,38 +54,79 @@ def process_force(t: float) -> np.ndarray:
 def write_demo_bag(path: Path, mechanism: Mechanism, *, duration: float, rate: float,
                    storage: str = 'mcap') -> int:
     """Write the simulated machine's inputs, ``duration`` s at ``rate`` Hz; return the cycles."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import get_typestore, Stores
-
-    from rps_force_monitor.monitoring.messages import time_of
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    types = store.types
-    joint_type, wrench_type = 'sensor_msgs/msg/JointState', 'geometry_msgs/msg/WrenchStamped'
-    header, vector = types['std_msgs/msg/Header'], types['geometry_msgs/msg/Vector3']
-    time_type, wrench_of = types['builtin_interfaces/msg/Time'], types['geometry_msgs/msg/Wrench']
-    period_ns = round(1e9 / rate)
-    times = np.arange(int(duration * rate)) * (period_ns * 1e-9)
+    period_ns, times = _ticks(duration, rate)
     lengths = mechanism.inverse_kinematics(*motion(times)).lengths
-    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
-    with Writer(path, version=Writer.VERSION_LATEST, storage_plugin=plugin) as writer:
-        joints = writer.add_connection('/joint_states', joint_type, typestore=store)
-        wrenches = writer.add_connection('/platform_wrench', wrench_type, typestore=store)
+    with _DemoWriter(path, storage) as out:
+        joints = out.connection('/joint_states', _JOINTS)
+        wrenches = out.connection('/platform_wrench', _WRENCH)
+        types = out.store.types
+        vector, wrench_of = types['geometry_msgs/msg/Vector3'], types['geometry_msgs/msg/Wrench']
         for tick, (t, row) in enumerate(zip(times.tolist(), lengths)):
             stamp = START_NS + tick * period_ns
             ahead = stamp - 100_000  # the wrench's stamp and log time
             f = process_force(t).tolist()
-            wrench = types[wrench_type](
-                header=header(stamp=time_of(time_type, ahead), frame_id='base'),
+            out.write(wrenches, ahead, types[_WRENCH](
+                header=out.header(ahead, 'base'),
                 wrench=wrench_of(force=vector(x=f[0], y=f[1], z=f[2]),
-                                 torque=vector(x=f[3], y=f[4], z=f[5])))
-            writer.write(wrenches, ahead, store.serialize_cdr(wrench, wrench_type))
-            state = types[joint_type](
-                header=header(stamp=time_of(time_type, stamp), frame_id=''),
-                name=ACTUATED, position=np.array(row, dtype=np.float64),
-                velocity=np.zeros(0), effort=np.zeros(0))
-            writer.write(joints, stamp, store.serialize_cdr(state, joint_type))
+                                 torque=vector(x=f[3], y=f[4], z=f[5]))))
+            out.write(joints, stamp, out.joint_state(stamp, row))
     return len(times)
+
+
+_JOINTS, _WRENCH = 'sensor_msgs/msg/JointState', 'geometry_msgs/msg/WrenchStamped'
+
+
+def _ticks(duration: float, rate: float) -> tuple[int, np.ndarray]:
+    """Return the period (ns) and the times (s) of ``duration`` s at ``rate`` Hz."""
+    period_ns = round(1e9 / rate)
+    return period_ns, np.arange(int(duration * rate)) * (period_ns * 1e-9)
+
+
+class _DemoWriter:
+    """A rosbags writer of the demo's messages, Jazzy's types, CDR-serialised."""
+
+    def __init__(self, path: Path, storage: str) -> None:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import get_typestore, Stores
+
+        from rps_force_monitor.monitoring.messages import time_of
+
+        self.store = get_typestore(Stores.ROS2_JAZZY)
+        plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+        self._writer = Writer(path, version=Writer.VERSION_LATEST, storage_plugin=plugin)
+        self._time_of = time_of
+
+    def __enter__(self) -> _DemoWriter:
+        self._writer.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._writer.close()
+
+    def connection(self, topic: str, msgtype: str) -> Any:
+        """Add a topic of ``msgtype``."""
+        return self._writer.add_connection(topic, msgtype, typestore=self.store)
+
+    def header(self, stamp_ns: int, frame_id: str = '') -> Any:
+        """Return a std_msgs/Header at ``stamp_ns``."""
+        types = self.store.types
+        return types['std_msgs/msg/Header'](
+            stamp=self._time_of(types['builtin_interfaces/msg/Time'], stamp_ns),
+            frame_id=frame_id)
+
+    def joint_state(self, stamp_ns: int, positions: Any, velocities: Any = (),
+                    efforts: Any = ()) -> Any:
+        """Return the actuated joints' sensor_msgs/JointState."""
+        return self.store.types[_JOINTS](
+            header=self.header(stamp_ns), name=ACTUATED,
+            position=np.asarray(positions, dtype=np.float64),
+            velocity=np.asarray(velocities, dtype=np.float64),
+            effort=np.asarray(efforts, dtype=np.float64))
+
+    def write(self, connection: Any, log_ns: int, message: Any) -> None:
+        """Write ``message`` at log time ``log_ns``."""
+        self._writer.write(connection, log_ns, self.store.serialize_cdr(
+            message, connection.msgtype))
 
 
 def excite_motion(t: np.ndarray, home: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -134,8 +175,7 @@ def write_excite_bag(path: Path, mechanism: Mechanism, *, duration: float, rate:
         mechanism.config, platform_mass=truth['platform_mass'],
         platform_mass_centre=tuple(truth['platform_mass_centre']),
         platform_inertia=tuple(truth['platform_inertia'])))
-    period_ns = round(1e9 / rate)
-    times = np.arange(int(duration * rate)) * (period_ns * 1e-9)
+    period_ns, times = _ticks(duration, rate)
     home = mechanism.inverse_kinematics(np.array([0.34]), np.zeros(1), np.zeros(1)).lengths[0]
     lengths, rates, accelerations = excite_motion(times, home)
     solved = machine.solve_batch(lengths, None, leg_rates=rates,
@@ -145,28 +185,10 @@ def write_excite_bag(path: Path, mechanism: Mechanism, *, duration: float, rate:
                                                    truth['actuator_friction_viscous'], deadband)
                + np.asarray(truth['actuator_effort_offsets'])
                + np.random.default_rng(25).normal(scale=EFFORT_NOISE, size=lengths.shape))
-    return _write_joint_states(path, storage, lengths, rates, efforts, period_ns)
-
-
-def _write_joint_states(path: Path, storage: str, lengths: np.ndarray, rates: np.ndarray,
-                        efforts: np.ndarray, period_ns: int) -> int:
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import get_typestore, Stores
-
-    from rps_force_monitor.monitoring.messages import time_of
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    types = store.types
-    joint_type = 'sensor_msgs/msg/JointState'
-    header, time_type = types['std_msgs/msg/Header'], types['builtin_interfaces/msg/Time']
-    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
-    with Writer(path, version=Writer.VERSION_LATEST, storage_plugin=plugin) as writer:
-        joints = writer.add_connection('/joint_states', joint_type, typestore=store)
+    with _DemoWriter(path, storage) as out:
+        joints = out.connection('/joint_states', _JOINTS)
         for tick in range(len(lengths)):
             stamp = START_NS + tick * period_ns
-            state = types[joint_type](
-                header=header(stamp=time_of(time_type, stamp), frame_id=''),
-                name=ACTUATED, position=lengths[tick], velocity=rates[tick],
-                effort=efforts[tick])
-            writer.write(joints, stamp, store.serialize_cdr(state, joint_type))
+            out.write(joints, stamp, out.joint_state(stamp, lengths[tick], rates[tick],
+                                                     efforts[tick]))
     return len(lengths)

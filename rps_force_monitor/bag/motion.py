@@ -39,7 +39,8 @@ def read_motion(paths: Sequence[Path], params: dict[str, Any], *,
     Return the samples of every bag, in order, and how many joint_states were skipped.
 
     Skipped: a message whose positions the input step refuses (non-finite, unreachable)
-    or whose actuator efforts are missing, short or non-finite. BagError for an unusable
+    or whose actuator efforts are missing, short or non-finite, and the samples of a
+    run of increasing stamps too short (under five) to differentiate. BagError for an unusable
     bag, or when no message at all has the actuator joints' efforts.
     """
     mechanism_config = MechanismConfig.from_params(params)
@@ -81,8 +82,10 @@ def _read(path: Path, cycle: MonitorCycle, joint_topic: str) -> tuple[MotionSamp
             velocity[~measured] = np.nan
             velocities.append(velocity)
             efforts.append(chunk_efforts[taken])
-    return _differentiated(np.concatenate(stamps), np.concatenate(lengths),
-                           np.concatenate(velocities), np.concatenate(efforts)), skipped
+    samples = _differentiated(np.concatenate(stamps), np.concatenate(lengths),
+                              np.concatenate(velocities), np.concatenate(efforts))
+    read = sum(len(part) for part in stamps)
+    return samples, skipped + read - len(samples)  # runs too short to differentiate
 
 
 def _differentiated(stamps: np.ndarray, lengths: np.ndarray, velocities: np.ndarray,

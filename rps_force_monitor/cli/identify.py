@@ -34,9 +34,6 @@ __all__ = ['main']
 
 PROG = 'rps-force-identify'
 EXIT_OK, EXIT_FAILED = 0, 2
-# A fitted friction below zero (within its noise, or not) is written as 0: the
-# parameters' range; the summary says so.
-_NON_NEGATIVE = ('actuator_friction_coulomb', 'actuator_friction_viscous')
 
 
 def _parser() -> ArgumentParser:
@@ -73,7 +70,8 @@ def _parser() -> ArgumentParser:
                         help='the sensor_msgs/JointState topic (default /joint_states)')
     parser.add_argument('--smooth', type=float, default=0.01, metavar='SECONDS',
                         help='width of the zero-phase moving average applied alike to the '
-                             'regressor and the efforts (default 0.01 s; 0: none)')
+                             'regressor and the efforts, rounded to an odd number of '
+                             'samples (default 0.01 s; 0: none)')
     parser.add_argument('--force', action='store_true', help='replace existing outputs')
     parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
     return parser
@@ -90,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _main(argv: Sequence[str] | None) -> int:
     from rps_force_monitor.analysis.identification import (
-        fit, fitted_parameters, NotExcited, physical_inertia)
+        fit, fitted_parameters, physical_inertia)
     from rps_force_monitor.bag.motion import read_motion
     from rps_force_monitor.params.file import read_params_files
     from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
@@ -111,8 +109,16 @@ def _main(argv: Sequence[str] | None) -> int:
         window = max(1, int(round(args.smooth / period))) | 1 if period > 0 else 1
         result = fit(mechanism_config, samples, inertia=args.inertia, deadband=deadband,
                      window=window)
+        # A friction below zero (its range's floor) is held at 0 and the rest refitted,
+        # so that the file written still fits the motion.
+        negative = [name for name, value in zip(result.names, result.values)
+                    if 'friction' in name and value < 0.0]
+        adjusted = [f'{name} fitted {result.value(name):.4g}, below 0: held at 0 and the '
+                    'other parameters refitted' for name in negative]
+        if negative:
+            result = fit(mechanism_config, samples, inertia=args.inertia, deadband=deadband,
+                         window=window, zero=negative)
         values = fitted_parameters(result, args.inertia)
-        adjusted = _clip_friction(values)
         if 'platform_inertia' in values:
             fitted_tensor = values['platform_inertia']
             values['platform_inertia'], moved = physical_inertia(fitted_tensor)
@@ -131,9 +137,6 @@ def _main(argv: Sequence[str] | None) -> int:
                 from rps_force_monitor.analysis.identification_plot import plot_fit
                 plot_fit(result, report.temporary)
             commit_all([output, report])
-    except NotExcited as err:
-        print(f'ERROR: {err}', file=sys.stderr)
-        return EXIT_FAILED
     except (UsageError, RpsForceMonitorError, OSError) as err:
         print(f'ERROR: {" ".join(str(err).splitlines())}', file=sys.stderr)
         return EXIT_FAILED
@@ -157,18 +160,6 @@ def _check(args: Any, files: list[Path]) -> None:
     check_apart({'--output': args.output, '--report': args.report})
     if not math.isfinite(args.smooth) or args.smooth < 0:
         raise UsageError(f'--smooth {args.smooth:g}: expected seconds >= 0')
-
-
-def _clip_friction(values: dict[str, Any]) -> list[str]:
-    """Set negative frictions to 0 (their range); return the keys and actuators changed."""
-    adjusted = []
-    for key in _NON_NEGATIVE:
-        row = values[key]
-        for i, value in enumerate(row):
-            if value < 0.0:
-                adjusted.append(f'{key}[{i}] = {value:.4g} fitted below 0: written as 0')
-                row[i] = 0.0
-    return adjusted
 
 
 def _yaml(values: dict[str, Any], result: Any, args: Any, skipped: int) -> str:

@@ -11,7 +11,8 @@ traceback. The exception is raised wherever the interpreter happens to be, and C
 that calls back into Python (NumPy looking up an attribute, say) may swallow it: so
 the signal is also recorded, and :func:`raise_if_stopped`, :func:`commit_all` and the
 end of the block raise it again. A run killed outright (SIGKILL) leaves only its
-``.NAME.partial-PID`` staging folder, never a file under the final name.
+``.NAME.partial-PID`` staging folder, never a file under the final name; the next run
+that writes NAME removes such folders of processes that no longer run, and says so.
 
 The order of a command: :func:`check_output` (and :func:`check_apart`) for every
 output before any work, a :class:`StagedOutput` for each, the work, then
@@ -33,7 +34,7 @@ from types import FrameType
 from rps_force_monitor.cli.arguments import UsageError
 
 __all__ = ['StagedOutput', 'Terminated', 'check_apart', 'check_output', 'commit_all',
-           'raise_if_stopped', 'report_terminated', 'stop_on_signals']
+           'raise_if_stopped', 'remove_stale_partials', 'report_terminated', 'stop_on_signals']
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _received: list[int] = []  # the signal stop_on_signals' block has had, if any
@@ -164,6 +165,7 @@ class StagedOutput:
 
     def __enter__(self) -> StagedOutput:
         self.discard()
+        remove_stale_partials(self.path)
         try:
             self._staging.mkdir()
         except BaseException:  # a signal just after mkdir: __exit__ will not run
@@ -191,3 +193,45 @@ class StagedOutput:
     def discard(self) -> None:
         """Remove the staging folder and whatever was written in it."""
         shutil.rmtree(self._staging, ignore_errors=True)
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process
+    return True
+
+
+def remove_stale_partials(path: Path) -> list[Path]:
+    """
+    Remove the staging folders of ``path`` left by killed runs; return those removed.
+
+    A ``.NAME.partial-PID`` folder or file (or ``.old`` or a suffix after it) whose
+    process no longer runs
+    can only be a run killed outright: nothing will ever finish it. One of a running
+    process (another run writing the same output now) is left alone. Each removal is
+    said in one line on stderr.
+    """
+    removed: list[Path] = []
+    prefix = f'.{path.name}.partial-'
+    try:
+        entries = list(path.parent.iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        if not entry.name.startswith(prefix):
+            continue
+        pid_text = entry.name[len(prefix):].split('.', 1)[0]  # PID, PID.old, PID.png
+        if not pid_text.isdigit() or int(pid_text) == os.getpid() or _running(int(pid_text)):
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            entry.unlink(missing_ok=True)
+        removed.append(entry)
+        print(f'{Path(sys.argv[0]).name}: removed {str(entry)!r}, the partial output of a run '
+              f'(process {pid_text}) that no longer runs', file=sys.stderr)
+    return removed

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rps_force_monitor.cli.outputs import remove_stale_partials
 from rps_force_monitor.fleet.table import Row, STATUS_ERROR
 from rps_force_monitor.monitoring.diagnostics import LOAD_KEYS
 
@@ -113,6 +114,7 @@ def draw_fleet(rows: Sequence[Row], path: Path, *, warn_fraction: float,
     axes.set_title(title + (f'\n{note}' if note else ''), fontsize=10)
     figure.tight_layout()
     temporary = path.with_name(f'.{path.name}.partial-{os.getpid()}.png')
+    remove_stale_partials(path)
     try:
         figure.savefig(temporary, dpi=110)
         os.replace(temporary, path)

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from rps_force_monitor.bag.reports import ReplaySummary
+from rps_force_monitor.cli.outputs import remove_stale_partials
 from rps_force_monitor.monitoring.diagnostics import LOAD_KEYS
 from rps_force_monitor.monitoring.fatigue import (
     DEFAULT_EXPONENTS, equivalent_load, exponent_label, miner_sum, SignalFatigue, SIGNALS,
@@ -286,6 +287,7 @@ def write_tables(folder: Path, rows: Iterable[Row], *, parquet: bool = True,
 
 def _replace(path: Path, write: Any) -> None:
     temporary = path.with_name(f'.{path.name}.partial-{os.getpid()}')
+    remove_stale_partials(path)
     try:
         write(temporary)
         os.replace(temporary, path)

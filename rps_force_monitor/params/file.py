@@ -24,36 +24,44 @@ def read_params_file(path: str | Path, *, node_name: str = NODE_NAME) -> dict[st
     """
     Return the ``ros__parameters`` that apply to ``node_name`` in a ROS 2 parameters file.
 
-    Sections apply in ROS 2's order: the ``/**`` wildcard first, then the node's own
-    name (with or without a leading slash or namespace), each overriding the last.
-    The file is read as rcl reads it (:func:`load_params_file`).
+    The file is read as rcl reads it (:func:`load_params_file`), and its sections apply
+    as rclpy applies them (:func:`read_params_files`).
     """
-    sections = load_params_file(path)
-    where = f'parameters file {str(path)!r}'
-    check_section_names(sections, where, f'/{node_name}')
-    merged: dict[str, Any] = {}
-    matched = False
-    for section in ('/**', '**'):
-        if section in sections:
-            merged.update(sections[section])
-            matched = True
-    for section, params in sections.items():
-        if section.rstrip('/').rsplit('/', 1)[-1] == node_name:
-            merged.update(params)
-            matched = True
-    if not matched:
-        raise ConfigError(f"{where} has no '/**' or {node_name!r} section with "
-                          "'ros__parameters'")
-    return merged
+    return read_params_files([path], node_name=node_name)
 
 
 def read_params_files(paths: Sequence[str | Path], *,
                       node_name: str = NODE_NAME) -> dict[str, Any]:
-    """Return the parameters of several files merged in order, each overriding the last."""
-    merged: dict[str, Any] = {}
+    """
+    Return the ``ros__parameters`` that apply to ``node_name`` in several files, as rclpy.
+
+    As rcl merges the ``--params-file`` arguments of a node: each section's parameters
+    are merged across the files in order (a later file's value replaces an earlier
+    one's), the sections keep the order in which they first appeared, and every
+    section that applies to the node (the ``/**`` wildcard, or its own name with or
+    without a leading slash or namespace) is applied in that order, each overriding the
+    last. So a fit's ``/**`` after a machine file's own-name section overrides it, as
+    in the node. Each file must hold a section that applies.
+    """
+    merged_sections: dict[str, dict[str, Any]] = {}
     for path in paths:
-        merged.update(read_params_file(path, node_name=node_name))
+        sections = load_params_file(path)
+        where = f'parameters file {str(path)!r}'
+        check_section_names(sections, where, f'/{node_name}')
+        if not any(_applies(section, node_name) for section in sections):
+            raise ConfigError(f"{where} has no '/**' or {node_name!r} section with "
+                              "'ros__parameters'")
+        for section, params in sections.items():
+            merged_sections.setdefault(section, {}).update(params)
+    merged: dict[str, Any] = {}
+    for section, params in merged_sections.items():
+        if _applies(section, node_name):
+            merged.update(params)
     return merged
+
+
+def _applies(section: str, node_name: str) -> bool:
+    return section in ('/**', '**') or section.rstrip('/').rsplit('/', 1)[-1] == node_name
 
 
 def _read_text(path: str | Path, where: str) -> str:

@@ -86,7 +86,7 @@ def _record(args: Any) -> int:
         print(f'rps-force-demo: wrote {args.bag} ({args.storage}): {cycles} cycles at '
               f"{args.rate:g} Hz of the paper's 3-RPS in free motion, carrying a payload its "
               "parameters file does not hold, with its drives' efforts; identify it with\n"
-              f'  rps-force-identify {args.bag} --output fit.yaml')
+              f'  rps-force-identify {args.bag} --inertia --output fit.yaml')
         return 0
     print(f'rps-force-demo: wrote {args.bag} ({args.storage}): {cycles} cycles of the '
           f"paper's 3-RPS carrying {PAYLOAD_KG:g} kg at {args.rate:g} Hz; replay it with\n"

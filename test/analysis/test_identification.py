@@ -93,15 +93,22 @@ def test_noise_free_efforts_give_every_parameter_back_to_1e_6(free_motion):
     assert result.condition_number < 1e3
 
 
-def test_noisy_fits_lie_within_three_errors_and_the_errors_are_their_spread(free_motion):
-    """σ = 0.3 N at 1 kHz over 20 s; the errors against the spread of 12 fits (factor 2)."""
+@pytest.mark.parametrize('window', [1, 11])
+def test_noisy_fits_lie_within_three_errors_and_the_errors_are_their_spread(free_motion,
+                                                                            window):
+    """
+    σ = 0.3 N at 1 kHz over 20 s; the errors against the spread of 12 fits (factor 2).
+
+    Smoothed over 11 samples (the command's default at 1 kHz) as well as not: the
+    averaging must not make the errors or the residual look smaller than they are.
+    """
     config, samples = free_motion
     truth = _true_parameters(config)
     values, errors = [], []
     for seed in range(12):
         noise = np.random.default_rng(seed).normal(scale=NOISE, size=samples.efforts.shape)
         noisy = dataclasses.replace(samples, efforts=samples.efforts + noise)
-        result = fit(config, noisy, inertia=True, deadband=DEADBAND)
+        result = fit(config, noisy, inertia=True, deadband=DEADBAND, window=window)
         values.append(result.values)
         errors.append(result.standard_errors)
         if seed == 0:
@@ -125,5 +132,24 @@ def test_a_tensor_past_the_triangle_inequality_is_moved_onto_it():
     expected = axes @ np.diag([4 / 3, 7 / 3, 11 / 3]) @ axes.T
     np.testing.assert_allclose(moved, [expected[i, j] for i, j in (
         (0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))], atol=1e-12)
+    # (-1, 0.5, 3): onto I_3 = I_1 + I_2 by 3.5/3 each, (1/6, 5/3, 11/6), nearer than
+    # clipping -1 to 0 first would give.
+    moved, changed = physical_inertia([-1.0, 0.0, 0.0, 0.5, 0.0, 3.0])
+    assert changed
+    np.testing.assert_allclose(moved, [1 / 6, 0.0, 0.0, 5 / 3, 0.0, 11 / 6], atol=1e-12)
     assert physical_inertia([0.05, 0.001, 0.0, 0.06, 0.0, 0.08]) == (
         [0.05, 0.001, 0.0, 0.06, 0.0, 0.08], False)
+
+
+def test_a_parameter_held_at_zero_leaves_the_others_exact(free_motion):
+    """A drive without Coulomb friction, the command's refit of a friction fitted below 0."""
+    config, samples = free_motion
+    coulomb = FRICTION[0] * np.clip(samples.rates[:, 0] / DEADBAND, -1, 1)
+    efforts = samples.efforts.copy()
+    efforts[:, 0] -= coulomb
+    result = fit(config, dataclasses.replace(samples, efforts=efforts), inertia=True,
+                 deadband=DEADBAND, zero=['limb1_friction_coulomb'])
+    truth = _true_parameters(config)
+    truth[result.names.index('limb1_friction_coulomb')] = 0.0
+    np.testing.assert_allclose(result.values, truth, rtol=1e-6, atol=1e-12)
+    assert result.standard_errors[result.names.index('limb1_friction_coulomb')] == 0.0

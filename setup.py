@@ -50,16 +50,18 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'force_monitor = rps_force_monitor.ros.node:main',
-            'rps-bag-play = rps_force_monitor.bridge.player:play_main',
-            'rps-bag-record = rps_force_monitor.bridge.recorder:record_main',
-            'rps-force-demo = rps_force_monitor.ros.demo:main',
-            'rps-force-fleet = rps_force_monitor.fleet.cli:main',
-            'rps-force-identify = rps_force_monitor.cli.identify:main',
-            'rps-force-map = rps_force_monitor.cli.map:main',
-            'rps-force-monitor = rps_force_monitor.ros.node:main',
-            'rps-force-replay = rps_force_monitor.cli.replay:main',
-            'rps-force-solve = rps_force_monitor.cli.solve:main',
+            # Each through rps_force_monitor.entry: its signals are taken before the
+            # command's heavy imports.
+            'force_monitor = rps_force_monitor.entry:monitor',
+            'rps-bag-play = rps_force_monitor.entry:play',
+            'rps-bag-record = rps_force_monitor.entry:record',
+            'rps-force-demo = rps_force_monitor.entry:demo',
+            'rps-force-fleet = rps_force_monitor.entry:fleet',
+            'rps-force-identify = rps_force_monitor.entry:identify',
+            'rps-force-map = rps_force_monitor.entry:map_',
+            'rps-force-monitor = rps_force_monitor.entry:monitor',
+            'rps-force-replay = rps_force_monitor.entry:replay',
+            'rps-force-solve = rps_force_monitor.entry:solve',
         ],
     },
 )

@@ -16,22 +16,54 @@ The sub-packages are layers; each imports only those above it in this list:
 :mod:`.errors` is the exception family of every layer.
 """
 
-from rps_force_monitor.core.mechanism import Mechanism
-from rps_force_monitor.core.results import BatchSolution, SampleStatus, Solution
-from rps_force_monitor.errors import (
-    BelowBaseError,
-    BeyondStrokeError,
-    ConfigError,
-    ForwardKinematicsError,
-    InputError,
-    KinematicsError,
-    PoseOutOfRangeError,
-    RpsForceMonitorError,
-    SingularPoseError,
-    UnreachableLengthsError,
-    UnreachablePoseError,
-)
-from rps_force_monitor.params.records import MechanismConfig
+from __future__ import annotations
+
+import importlib
+
+TYPE_CHECKING = False  # as typing's, without importing typing before the entry points
+
+if TYPE_CHECKING:  # the names below, imported when first used: see __getattr__
+    from typing import Any  # noqa: I300 (the plugin takes TYPE_CHECKING for typing's)
+
+    from rps_force_monitor.core.mechanism import Mechanism
+    from rps_force_monitor.core.results import BatchSolution, SampleStatus, Solution
+    from rps_force_monitor.errors import (
+        BelowBaseError,
+        BeyondStrokeError,
+        ConfigError,
+        ForwardKinematicsError,
+        InputError,
+        KinematicsError,
+        PoseOutOfRangeError,
+        RpsForceMonitorError,
+        SingularPoseError,
+        UnreachableLengthsError,
+        UnreachablePoseError,
+    )
+    from rps_force_monitor.params.records import MechanismConfig
+
+# Where each public name lives. They are imported on first use (PEP 562), so that a
+# command's entry point (rps_force_monitor.entry) can take its signals before NumPy and
+# the compiled kernels load, and `import rps_force_monitor.cli.outputs` stays light.
+_HOMES = {
+    'Mechanism': 'rps_force_monitor.core.mechanism',
+    'BatchSolution': 'rps_force_monitor.core.results',
+    'SampleStatus': 'rps_force_monitor.core.results',
+    'Solution': 'rps_force_monitor.core.results',
+    'MechanismConfig': 'rps_force_monitor.params.records',
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _HOMES:
+        value = getattr(importlib.import_module(_HOMES[name]), name)
+    elif name in __all__:
+        value = getattr(importlib.import_module('rps_force_monitor.errors'), name)
+    else:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     'BatchSolution',

@@ -34,7 +34,6 @@ def _loaded(*modules: str, blocked: tuple[str, ...] = ()) -> set[str]:
 
 
 @pytest.mark.parametrize('modules', [
-    ('rps_force_monitor',),
     ('rps_force_monitor.core.mechanism', 'rps_force_monitor.core.full_system',
      'rps_force_monitor.core.mobility'),
     ('rps_force_monitor.monitoring.cycle', 'rps_force_monitor.monitoring.diagnostics',
@@ -47,11 +46,19 @@ def _loaded(*modules: str, blocked: tuple[str, ...] = ()) -> set[str]:
     ('rps_force_monitor.analysis.load_map', 'rps_force_monitor.analysis.picture',
      'rps_force_monitor.cli.map', 'rps_force_monitor.analysis.identification',
      'rps_force_monitor.cli.identify'),
-], ids=['facade', 'core', 'monitoring', 'params', 'solve', 'map'])
+], ids=['core', 'monitoring', 'params', 'solve', 'map'])
 def test_the_core_and_the_cycle_load_no_ros_bags_yaml_or_plots(modules):
     loaded = _loaded(*modules, blocked=FORBIDDEN)
     assert 'numpy' in loaded  # the probe did import something real
     assert not loaded & set(FORBIDDEN), sorted(loaded & set(FORBIDDEN))
+
+
+def test_the_facade_and_the_entry_points_load_only_the_standard_library():
+    """Commands take their signals before NumPy, Numba, rosbags or rclpy load (entry.py)."""
+    loaded = _loaded('rps_force_monitor', 'rps_force_monitor.entry',
+                     'rps_force_monitor.cli.outputs')
+    assert 'rps_force_monitor' in loaded
+    assert not loaded & {'numpy', 'numba', 'rosbags', 'rclpy', 'yaml'}, sorted(loaded)
 
 
 def test_the_bag_layer_loads_no_rclpy_and_the_ros_layer_no_rosbags():

@@ -25,8 +25,8 @@ import numpy as np
 from rps_force_monitor.cli.arguments import (
     add_params_files, ArgumentParser, params_files, UsageError)
 from rps_force_monitor.cli.outputs import (
-    check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
-    Terminated)
+    check_apart, check_output, commit_all, load_kernels, report_terminated, StagedOutput,
+    stop_on_signals, Terminated)
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.errors import RpsForceMonitorError
 
@@ -90,6 +90,8 @@ def _main(argv: Sequence[str] | None) -> int:
     from rps_force_monitor.analysis.identification import (
         fit, fitted_parameters, physical_inertia)
     from rps_force_monitor.bag.motion import read_motion
+    from rps_force_monitor.core.mechanism import Mechanism
+    from rps_force_monitor.monitoring.node_cycle import warm_up_monitor
     from rps_force_monitor.params.file import read_params_files
     from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 
@@ -102,6 +104,7 @@ def _main(argv: Sequence[str] | None) -> int:
         _check(args, files)
         if not args.quiet:
             announce_compiling(PROG)
+        load_kernels(lambda: warm_up_monitor(Mechanism(mechanism_config)))
         say = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
         samples, skipped = read_motion(args.bags, params,
                                        joint_topic=args.joint_states_topic, progress=say)

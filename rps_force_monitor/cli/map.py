@@ -14,10 +14,11 @@ import numpy as np
 
 from rps_force_monitor.analysis.load_map import (
     JOINT_NAMES, load_map, LoadMap, pose_grid, PoseStatus, ratings_of)
+from rps_force_monitor.analysis.load_map import warm_up as warm_up_load_map
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import (
-    check_apart, check_output, commit_all, raise_if_stopped, report_terminated, StagedOutput,
-    stop_on_signals, Terminated)
+    check_apart, check_output, commit_all, load_kernels, raise_if_stopped, report_terminated,
+    StagedOutput, stop_on_signals, Terminated)
 from rps_force_monitor.cli.progress import announce_compiling, duration
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
@@ -234,6 +235,7 @@ def _run(args: Any) -> int:
     progress = _Progress(None if args.quiet else sys.stderr)
     started = time.monotonic()
     with stop_on_signals():
+        load_kernels(warm_up_load_map)
         try:
             result = load_map(mechanism, ratings_of(monitor), poses, payload=payload,
                               wrench_centre=centre, half_widths=half_widths,

@@ -21,7 +21,7 @@ output before any work, a :class:`StagedOutput` for each, the work, then
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 import contextlib
 import itertools
 import os
@@ -34,7 +34,8 @@ from types import FrameType
 from rps_force_monitor.cli.arguments import UsageError
 
 __all__ = ['StagedOutput', 'Terminated', 'check_apart', 'check_output', 'commit_all',
-           'raise_if_stopped', 'remove_stale_partials', 'report_terminated', 'stop_on_signals']
+           'load_kernels', 'raise_if_stopped', 'remove_stale_partials', 'report_terminated',
+           'signals_held', 'stop_on_signals']
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _received: list[int] = []  # the signal stop_on_signals' block has had, if any
@@ -76,6 +77,36 @@ def stop_on_signals() -> Iterator[None]:
         for signum, old in previous.items():
             signal.signal(signum, old)
         _received.clear()
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """
+    Inside :func:`stop_on_signals`: record SIGINT and SIGTERM during the block, raise after.
+
+    For C code that calls back into Python, where the exception a handler raises is
+    printed as "Exception ignored ... Traceback" and lost: Numba loading the compiled
+    kernels from their cache is such code, so each command loads them in this block
+    (:func:`load_kernels`). :class:`Terminated` is raised when the block ends.
+    """
+    def record(signum: int, frame: FrameType | None) -> None:
+        _ignore_signals()
+        _received.append(signum)
+
+    previous = {s: signal.signal(s, record) for s in _SIGNALS}
+    try:
+        yield
+    finally:
+        if not _received:
+            for signum, old in previous.items():
+                signal.signal(signum, old)
+    raise_if_stopped()
+
+
+def load_kernels(load: Callable[[], object]) -> None:
+    """Run ``load`` (the kernels' warm-up) with the signals held: see :func:`signals_held`."""
+    with signals_held():
+        load()
 
 
 def raise_if_stopped() -> None:

@@ -23,12 +23,13 @@ from rps_force_monitor.bag.storage import STORAGES
 from rps_force_monitor.cli.arguments import (
     add_params_files, ArgumentParser, params_files, positive_number, UsageError)
 from rps_force_monitor.cli.outputs import (
-    check_apart, check_output, commit_all, report_terminated, StagedOutput, stop_on_signals,
-    Terminated)
+    check_apart, check_output, commit_all, load_kernels, report_terminated, StagedOutput,
+    stop_on_signals, Terminated)
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS
 from rps_force_monitor.params.file import read_params_files
+from rps_force_monitor.warm import warm_up
 
 __all__ = ['main']
 
@@ -108,6 +109,7 @@ def _main(argv: Sequence[str] | None) -> int:
         _check_outputs(args, files)
         if not args.quiet:
             announce_compiling(PROG)
+        load_kernels(warm_up)
         exponents = (args.wohler_exponents or (
             DEFAULT_EXPONENTS if args.fatigue is not None else None))
         with contextlib.ExitStack() as stack:

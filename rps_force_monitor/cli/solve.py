@@ -11,6 +11,8 @@ from typing import Any
 
 from rps_force_monitor.cli.arguments import (
     add_params_files, ArgumentParser, params_files, UsageError)
+from rps_force_monitor.cli.outputs import (
+    load_kernels, report_terminated, stop_on_signals, Terminated)
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.core.loads import BODY_NAMES
 from rps_force_monitor.core.mechanism import Mechanism
@@ -144,6 +146,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         params = read_params_files(params_files(args))
         mechanism = Mechanism(MechanismConfig.from_params(params))
         announce_compiling('rps-force-solve')
+        with stop_on_signals():
+            load_kernels(lambda: mechanism.warm_up(batch=False))
         if args.pose is not None:
             if not all(math.isfinite(x) for x in args.pose):
                 raise UsageError(f'--pose {" ".join(f"{x:g}" for x in args.pose)}: Z, AZIMUTH '
@@ -153,6 +157,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                             args.platform_wrench, bodies)
         else:
             solution = mechanism.solve(args.lengths, args.platform_wrench, bodies)
+    except Terminated as err:  # while the kernels load: nothing printed yet
+        return report_terminated('rps-force-solve', err)
     except (UsageError, RpsForceMonitorError) as err:
         print(f'ERROR: {err}', file=sys.stderr)
         # Bad arguments and parameters are 2; a pose that cannot be solved (unreachable,

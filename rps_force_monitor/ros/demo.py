@@ -27,7 +27,8 @@ import numpy as np
 
 from rps_force_monitor.bag.demo_bag import motion, PAYLOAD_KG, process_force
 from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
-from rps_force_monitor.cli.outputs import check_output, commit_all, StagedOutput
+from rps_force_monitor.cli.outputs import (
+    check_output, commit_all, report_terminated, StagedOutput, stop_on_signals, Terminated)
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.monitoring.messages import REACTION_TOPICS, stamp_ns, time_of
 from rps_force_monitor.monitoring.node_cycle import warm_up_monitor
@@ -75,10 +76,12 @@ def _record(args: Any) -> int:
     mechanism = Mechanism.from_params_file(paper_params_file())
     write = write_excite_bag if args.excite else write_demo_bag
     try:
-        with StagedOutput(args.bag) as bag:
+        with stop_on_signals(), StagedOutput(args.bag) as bag:
             cycles = write(bag.temporary, mechanism, duration=args.duration, rate=args.rate,
                            storage=args.storage)
             commit_all([bag])
+    except Terminated as err:
+        return report_terminated('rps-force-demo', err)
     except (WriterError, OSError) as err:
         print(f'ERROR: --bag {str(args.bag)!r}: {err}', file=sys.stderr)
         return 1

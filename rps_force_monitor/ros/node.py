@@ -528,6 +528,13 @@ def main(args: list[str] | None = None) -> int:
         print(f'ERROR: the output templates: {err}', file=sys.stderr)
         rclpy.try_shutdown()
         return 3
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGINT or SIGTERM shut the context down while the node was being built: its
+        # next publisher or timer fails on the invalid context. A stop, not a failure.
+        print('rps-force-monitor: stopped while starting', file=sys.stderr)
+        return 0
     # The EventsExecutor keeps up with 1 kHz where the SingleThreadedExecutor drops
     # inputs (spin_until says how to spin it).
     # Everything built at start-up lives as long as the node: keep it out of the cyclic

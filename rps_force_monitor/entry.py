@@ -1,0 +1,103 @@
+"""
+The commands' entry points: SIGINT and SIGTERM are taken from a command's first instruction.
+
+A console script imports its module before it runs a line of it: NumPy, rosbags, the
+compiled kernels' dispatchers, rclpy, over half a second in which Python's own default
+would turn Ctrl-C into a ``KeyboardInterrupt`` traceback. Each entry point here imports
+nothing but the standard library before it sets a handler that only records the signal;
+it then imports the command, and if a signal came meanwhile it ends with one line and
+the shell's status for it (130, 143), nothing written. Otherwise it restores the
+previous handlers and runs the command, which takes its signals from there on
+(``rps_force_monitor.cli.outputs.stop_on_signals``, rclpy's own). A Ctrl-C in the few
+instructions between the two is still one line and 130, not a traceback; once the
+command has returned, the signals are ignored while the interpreter exits with its
+status.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import importlib
+import signal
+import sys
+from types import FrameType
+
+__all__ = ['demo', 'fleet', 'identify', 'map_', 'monitor', 'play', 'record', 'replay', 'solve']
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _run(prog: str, module: str, function: str = 'main') -> int:
+    received: list[int] = []
+
+    def record(signum: int, frame: FrameType | None) -> None:
+        for other in _SIGNALS:  # the first one decides; the clean-up is not cut short
+            signal.signal(other, signal.SIG_IGN)
+        received.append(signum)
+
+    previous = {s: signal.signal(s, record) for s in _SIGNALS}
+    try:
+        main: Callable[[], int] = getattr(importlib.import_module(module), function)
+    except KeyboardInterrupt:  # a handler of the imported code's own, or none
+        received.append(signal.SIGINT)
+    if received:
+        name = signal.Signals(received[0]).name
+        print(f'{prog}: stopped by {name} while starting; no output written', file=sys.stderr)
+        return 128 + received[0]
+    for signum, old in previous.items():
+        signal.signal(signum, old)
+    try:
+        status = main()
+    except KeyboardInterrupt:
+        print(f'{prog}: stopped by SIGINT; no output written', file=sys.stderr)
+        return 128 + signal.SIGINT
+    # Done: a signal now would kill the interpreter's exit with its default action,
+    # its status no longer the command's.
+    for signum in _SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+    return status
+
+
+def replay() -> int:
+    """``rps-force-replay``."""
+    return _run('rps-force-replay', 'rps_force_monitor.cli.replay')
+
+
+def fleet() -> int:
+    """``rps-force-fleet``."""
+    return _run('rps-force-fleet', 'rps_force_monitor.fleet.cli')
+
+
+def identify() -> int:
+    """``rps-force-identify``."""
+    return _run('rps-force-identify', 'rps_force_monitor.cli.identify')
+
+
+def map_() -> int:
+    """``rps-force-map``."""
+    return _run('rps-force-map', 'rps_force_monitor.cli.map')
+
+
+def solve() -> int:
+    """``rps-force-solve``."""
+    return _run('rps-force-solve', 'rps_force_monitor.cli.solve')
+
+
+def demo() -> int:
+    """``rps-force-demo``."""
+    return _run('rps-force-demo', 'rps_force_monitor.ros.demo')
+
+
+def monitor() -> int:
+    """``rps-force-monitor`` and ``force_monitor`` (``ros2 run``): the node."""
+    return _run('rps-force-monitor', 'rps_force_monitor.ros.node')
+
+
+def play() -> int:
+    """``rps-bag-play``."""
+    return _run('rps-bag-play', 'rps_force_monitor.bridge.player', 'play_main')
+
+
+def record() -> int:
+    """``rps-bag-record``."""
+    return _run('rps-bag-record', 'rps_force_monitor.bridge.recorder', 'record_main')

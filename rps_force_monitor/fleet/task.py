@@ -13,9 +13,11 @@ import contextlib
 import dataclasses
 import hashlib
 import json
+import os
 from pathlib import Path
 import re
 import signal
+import threading
 import time
 from types import FrameType
 from typing import Any
@@ -83,6 +85,33 @@ def worker_init() -> None:
 
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, stop)
+    _watch_driver()
+
+
+# How often a worker checks that its driver lives, and how long it gives its task's
+# clean-up (the staged output discarded) before it exits regardless.
+_WATCH_PERIOD_S, _CLEAN_UP_S = 0.2, 2.0
+
+
+def _watch_driver() -> None:
+    """
+    End this worker soon after its driver dies, however it died (SIGKILL too).
+
+    A spawned worker whose driver is gone is re-parented; left alone it would replay on,
+    place bags the journal never hears of, and hang writing its result to a pipe no one
+    reads. A thread notices the new parent, stops the task as a signal does (its staged
+    output is discarded) and ends the process within :data:`_CLEAN_UP_S`.
+    """
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(_WATCH_PERIOD_S)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(_CLEAN_UP_S)
+        os._exit(128 + signal.SIGTERM)
+
+    threading.Thread(target=watch, name='watch-driver', daemon=True).start()
 
 
 def single_threaded() -> None:

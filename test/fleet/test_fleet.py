@@ -17,7 +17,7 @@ from bag_helpers import damage, read_bag, storage_file, WRENCH, write_bag
 from fleet_helpers import assert_row, expected_row, scenario
 from helpers import installed_command
 import pytest
-from rps_force_monitor.fleet.table import COLUMNS, read_csv
+from rps_force_monitor.fleet.table import COLUMNS, read_csv, read_journal
 from rps_force_monitor.params.file import read_params_file
 
 
@@ -221,3 +221,69 @@ def test_a_stopped_run_keeps_the_bags_it_finished_and_the_rerun_resumes(
     assert f'{len(kept)} of 4 bags already done' in run.stderr, run.stderr
     rows = _rows(out)
     assert len(rows) == 4 and {k: rows[k] for k in kept} == kept
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` now (from /proc)."""
+    parents = {}
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            fields = stat.read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier}
+        found |= frontier
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != 'Z'
+
+
+@pytest.mark.skipif(not Path('/proc/self/stat').exists(), reason='needs /proc')
+def test_a_killed_driver_leaves_no_worker_and_no_bag_the_journal_does_not_hold(
+        tmp_path, mechanism, params_file):
+    """SIGKILL of the driver mid-run: its tree gone within 5 s, the rerun completes."""
+    import signal
+    import time
+
+    first = write_bag(tmp_path / 'archive' / 'robot0' / 'shift0',
+                      scenario(mechanism, 15_000, 0), storage='mcap')
+    for k in range(1, 4):
+        shutil.copytree(first, tmp_path / 'archive' / f'robot{k}' / 'shift0')
+    out = tmp_path / 'out'
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED='0')
+    process = subprocess.Popen(
+        [installed_command('rps-force-fleet'), str(tmp_path / 'archive'), '--output', str(out),
+         '--params-file', str(params_file), '--jobs', '2'],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        for line in process.stderr:
+            if line.startswith('fleet: 1/4 bags'):
+                break
+        tree = _descendants(process.pid)
+        assert tree, 'no worker was running'
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    deadline = time.monotonic() + 5.0
+    while any(_alive(pid) for pid in tree) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [pid for pid in tree if _alive(pid)], 'processes outlived the driver'
+    journal = {Path(row['output']).resolve() for row in read_journal(out).values()
+               if row.get('output')}
+    placed = {p.parent.resolve() for p in (out / 'bags').rglob('metadata.yaml')}
+    assert placed <= journal, placed - journal
+    run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
+                 '--jobs', '2', check_status=0)
+    assert len(_rows(out)) == 4, run.stderr
+    assert not [p for p in out.rglob('*') if '.partial' in p.name]

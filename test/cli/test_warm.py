@@ -12,6 +12,7 @@ test/test_readme.py runs the README's own blocks after the warm-up in the same w
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 import subprocess
@@ -87,8 +88,10 @@ def _efforts_bag(path: Path, mechanism: Mechanism) -> Path:
     lengths = np.array([0.36, 0.37, 0.35]) + 0.02 * np.sin(arg)
     rates = 0.02 * np.array([13.0, 17.0, 21.0]) * np.cos(arg)
     accels = -0.02 * np.array([13.0, 17.0, 21.0]) ** 2 * np.sin(arg)
-    forces = mechanism.solve_batch(lengths, None, leg_rates=rates,
-                                   leg_accelerations=accels).actuator_forces
+    # A 2 kg platform: the identification refuses a machine with none.
+    loaded = Mechanism(dataclasses.replace(mechanism.config, platform_mass=2.0))
+    forces = loaded.solve_batch(lengths, None, leg_rates=rates,
+                                leg_accelerations=accels).actuator_forces
     efforts = forces + 3.0 * np.sign(rates) + 10.0 * rates + 0.5
     return write_bag(path, [
         ('/joint_states', T0 + k * MS, joint_state(T0 + k * MS, lengths[k], velocities=rates[k],

@@ -30,12 +30,13 @@ import shutil
 import signal
 import sys
 from types import FrameType
+from typing import Any
 
 from rps_force_monitor.cli.arguments import UsageError
 
 __all__ = ['StagedOutput', 'Terminated', 'check_apart', 'check_output', 'commit_all',
            'load_kernels', 'raise_if_stopped', 'remove_stale_partials', 'report_terminated',
-           'signals_held', 'stop_on_signals']
+           'run_stopping_on_signals', 'signals_held', 'stop_on_signals']
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _received: list[int] = []  # the signal stop_on_signals' block has had, if any
@@ -118,6 +119,15 @@ def raise_if_stopped() -> None:
 def _ignore_signals() -> None:
     for signum in _SIGNALS:
         signal.signal(signum, signal.SIG_IGN)
+
+
+def run_stopping_on_signals(prog: str, run: Callable[[Any], int], argv: Any) -> int:
+    """Return ``run(argv)`` run inside :func:`stop_on_signals`; a signal is reported."""
+    try:
+        with stop_on_signals():
+            return run(argv)
+    except Terminated as err:
+        return report_terminated(prog, err)
 
 
 def report_terminated(prog: str, err: Terminated) -> int:

@@ -23,8 +23,8 @@ from rps_force_monitor.bag.storage import STORAGES
 from rps_force_monitor.cli.arguments import (
     add_params_files, ArgumentParser, params_files, positive_number, UsageError)
 from rps_force_monitor.cli.outputs import (
-    check_apart, check_output, commit_all, load_kernels, report_terminated, StagedOutput,
-    stop_on_signals, Terminated)
+    check_apart, check_output, commit_all, load_kernels, run_stopping_on_signals,
+    StagedOutput)
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS
@@ -92,11 +92,7 @@ def _parser() -> ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command; return its exit status."""
-    try:
-        with stop_on_signals():
-            return _main(argv)
-    except Terminated as err:
-        return report_terminated(PROG, err)
+    return run_stopping_on_signals(PROG, _main, argv)
 
 
 def _main(argv: Sequence[str] | None) -> int:

@@ -182,21 +182,26 @@ def test_ray_gives_the_same_rows_as_local_workers(tmp_path, fleet, params_file):
                                      '/robot7' if machine == 'robot7' else ''))
 
 
+def _start_on_four_bags(tmp_path, mechanism, params_file, *args):
+    """Start the fleet on four bags of 15,000 cycles (a few seconds each) into tmp/out."""
+    first = write_bag(tmp_path / 'archive' / 'robot0' / 'shift0',
+                      scenario(mechanism, 15_000, 0), storage='mcap')
+    for k in range(1, 4):
+        shutil.copytree(first, tmp_path / 'archive' / f'robot{k}' / 'shift0')
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED='0')
+    return subprocess.Popen(
+        [installed_command('rps-force-fleet'), str(tmp_path / 'archive'), '--output',
+         str(tmp_path / 'out'), '--params-file', str(params_file), *args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
 def test_a_stopped_run_keeps_the_bags_it_finished_and_the_rerun_resumes(
         tmp_path, mechanism, params_file):
     """SIGTERM after the first bag: exit 143, no partial output, and the rerun skips it."""
     import signal
 
-    first = write_bag(tmp_path / 'archive' / 'robot0' / 'shift0',
-                      scenario(mechanism, 15_000, 0), storage='mcap')
-    for k in range(1, 4):  # four bags of 15,000 cycles: a few seconds each
-        shutil.copytree(first, tmp_path / 'archive' / f'robot{k}' / 'shift0')
     out = tmp_path / 'out'
-    env = dict(os.environ, RAY_USAGE_STATS_ENABLED='0')
-    process = subprocess.Popen(
-        [installed_command('rps-force-fleet'), str(tmp_path / 'archive'), '--output', str(out),
-         '--params-file', str(params_file), '--jobs', '1'],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    process = _start_on_four_bags(tmp_path, mechanism, params_file, '--jobs', '1')
     try:
         seen = []
         for line in process.stderr:
@@ -254,16 +259,8 @@ def test_a_killed_driver_leaves_no_worker_and_no_bag_the_journal_does_not_hold(
     import signal
     import time
 
-    first = write_bag(tmp_path / 'archive' / 'robot0' / 'shift0',
-                      scenario(mechanism, 15_000, 0), storage='mcap')
-    for k in range(1, 4):
-        shutil.copytree(first, tmp_path / 'archive' / f'robot{k}' / 'shift0')
     out = tmp_path / 'out'
-    env = dict(os.environ, RAY_USAGE_STATS_ENABLED='0')
-    process = subprocess.Popen(
-        [installed_command('rps-force-fleet'), str(tmp_path / 'archive'), '--output', str(out),
-         '--params-file', str(params_file), '--jobs', '2'],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    process = _start_on_four_bags(tmp_path, mechanism, params_file, '--jobs', '2')
     try:
         for line in process.stderr:
             if line.startswith('fleet: 1/4 bags'):

@@ -27,12 +27,16 @@ __all__ = ['demo', 'fleet', 'identify', 'map_', 'monitor', 'play', 'record', 're
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
+def absorb(signum: int, frame: FrameType | None) -> None:
+    """Do nothing: as SIG_IGN, without its race with a pending signal (cli.outputs)."""
+
+
 def _run(prog: str, module: str, function: str = 'main') -> int:
     received: list[int] = []
 
     def record(signum: int, frame: FrameType | None) -> None:
         for other in _SIGNALS:  # the first one decides; the clean-up is not cut short
-            signal.signal(other, signal.SIG_IGN)
+            signal.signal(other, absorb)
         received.append(signum)
 
     previous = {s: signal.signal(s, record) for s in _SIGNALS}

@@ -35,8 +35,9 @@ from typing import Any
 from rps_force_monitor.cli.arguments import UsageError
 
 __all__ = ['StagedOutput', 'Terminated', 'check_apart', 'check_output', 'commit_all',
-           'load_kernels', 'raise_if_stopped', 'remove_stale_partials', 'report_terminated',
-           'run_stopping_on_signals', 'signals_held', 'stop_on_signals']
+           'absorb_signal', 'load_kernels', 'raise_if_stopped', 'remove_stale_partials',
+           'report_terminated', 'run_stopping_on_signals', 'signals_held', 'stop_handled',
+           'stop_on_signals']
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _received: list[int] = []  # the signal stop_on_signals' block has had, if any
@@ -116,9 +117,24 @@ def raise_if_stopped() -> None:
         raise Terminated(_received[0])
 
 
+def absorb_signal(signum: int, frame: FrameType | None) -> None:
+    """
+    Do nothing: ignore a signal from Python, race-free.
+
+    SIG_IGN set while a signal is pending (a group's SIGINT, then the driver's SIGTERM)
+    makes Python raise "OSError: Signal 15 ignored due to race condition" wherever it
+    is next; a handler that does nothing takes the pending one too.
+    """
+
+
 def _ignore_signals() -> None:
     for signum in _SIGNALS:
-        signal.signal(signum, signal.SIG_IGN)
+        signal.signal(signum, absorb_signal)
+
+
+def stop_handled() -> None:
+    """Say that the block's :class:`Terminated` was caught and reported: not raised again."""
+    _received.clear()
 
 
 def run_stopping_on_signals(prog: str, run: Callable[[Any], int], argv: Any) -> int:

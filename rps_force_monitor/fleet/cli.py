@@ -25,7 +25,7 @@ from typing import Any
 from rps_force_monitor.bag.storage import STORAGES
 from rps_force_monitor.cli.arguments import (
     add_params_files, ArgumentParser, params_files, positive_number, UsageError)
-from rps_force_monitor.cli.outputs import stop_on_signals, Terminated
+from rps_force_monitor.cli.outputs import stop_handled, stop_on_signals, Terminated
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.fleet.bags import BagFile, find_bags
@@ -242,6 +242,7 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
         rebuild(now=True)
         print(f'{PROG}: stopped by {err}; {len(rows)} of {len(work.bags)} bags done are kept '
               f'in {str(output)!r} (a rerun goes on from there)', file=sys.stderr)
+        stop_handled()  # said: the block's end must not say "no bag started" as well
         return err.exit_status
     progress.close()
     rebuild(now=True)

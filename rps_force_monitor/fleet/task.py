@@ -22,7 +22,7 @@ import time
 from types import FrameType
 from typing import Any
 
-from rps_force_monitor.cli.outputs import StagedOutput, Terminated
+from rps_force_monitor.cli.outputs import absorb_signal, StagedOutput, Terminated
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.fleet.table import Row, STATUS_ERROR, summary_columns
 from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS
@@ -80,7 +80,7 @@ def worker_init() -> None:
         global _STOPPING
         _STOPPING = True
         for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, signal.SIG_IGN)
+            signal.signal(s, absorb_signal)
         raise Terminated(signum)
 
     for s in (signal.SIGINT, signal.SIGTERM):

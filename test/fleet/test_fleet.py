@@ -182,7 +182,7 @@ def test_ray_gives_the_same_rows_as_local_workers(tmp_path, fleet, params_file):
                                      '/robot7' if machine == 'robot7' else ''))
 
 
-def _start_on_four_bags(tmp_path, mechanism, params_file, *args):
+def _start_on_four_bags(tmp_path, mechanism, params_file, *args, session=False):
     """Start the fleet on four bags of 15,000 cycles (a few seconds each) into tmp/out."""
     first = write_bag(tmp_path / 'archive' / 'robot0' / 'shift0',
                       scenario(mechanism, 15_000, 0), storage='mcap')
@@ -192,7 +192,8 @@ def _start_on_four_bags(tmp_path, mechanism, params_file, *args):
     return subprocess.Popen(
         [installed_command('rps-force-fleet'), str(tmp_path / 'archive'), '--output',
          str(tmp_path / 'out'), '--params-file', str(params_file), *args],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        start_new_session=session)
 
 
 def test_a_stopped_run_keeps_the_bags_it_finished_and_the_rerun_resumes(
@@ -284,3 +285,37 @@ def test_a_killed_driver_leaves_no_worker_and_no_bag_the_journal_does_not_hold(
                  '--jobs', '2', check_status=0)
     assert len(_rows(out)) == 4, run.stderr
     assert not [p for p in out.rglob('*') if '.partial' in p.name]
+
+
+def test_ctrl_c_on_the_process_group_ends_workers_quietly_with_one_summary(
+        tmp_path, mechanism, params_file):
+    """A terminal's SIGINT reaches the driver and every worker: one line, 130, resume exact."""
+    import signal
+
+    out = tmp_path / 'out'
+    process = _start_on_four_bags(tmp_path, mechanism, params_file, '--jobs', '2',
+                                  session=True)
+    try:
+        seen = []
+        for line in process.stderr:
+            seen.append(line)
+            if line.startswith('fleet: 1/4 bags'):
+                break
+        assert seen and seen[-1].startswith('fleet: 1/4 bags'), seen
+        os.killpg(process.pid, signal.SIGINT)
+        _, rest = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.communicate()
+    assert process.returncode == 130, rest
+    assert 'Traceback' not in rest and 'Error' not in rest, rest
+    (line,) = [x for x in rest.splitlines() if 'stopped by' in x]
+    kept = _rows(out)
+    assert line.startswith(f'rps-force-fleet: stopped by SIGINT; {len(kept)} of 4 bags done'), line
+    assert not [p for p in out.rglob('*') if '.partial' in p.name]
+    run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
+                 '--jobs', '2', check_status=0)
+    assert f'{len(kept)} of 4 bags already done' in run.stderr, run.stderr
+    rows = _rows(out)
+    assert len(rows) == 4 and {k: rows[k] for k in kept} == kept

@@ -196,6 +196,26 @@ def _start_on_four_bags(tmp_path, mechanism, params_file, *args, session=False):
         start_new_session=session)
 
 
+def _wait_for_the_first_bag(process):
+    """Read the fleet's progress until its first bag of four is done."""
+    seen = []
+    for line in process.stderr:
+        seen.append(line)
+        if line.startswith('fleet: 1/4 bags'):
+            break
+    assert seen and seen[-1].startswith('fleet: 1/4 bags'), seen
+
+
+def _check_the_rerun_resumes(tmp_path, params_file, kept):
+    """Rerun into tmp/out: the rows ``kept`` are skipped as they are, the rest replayed."""
+    out = tmp_path / 'out'
+    run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
+                 '--jobs', '2', check_status=0)
+    assert f'{len(kept)} of 4 bags already done' in run.stderr, run.stderr
+    rows = _rows(out)
+    assert len(rows) == 4 and {k: rows[k] for k in kept} == kept
+
+
 def test_a_stopped_run_keeps_the_bags_it_finished_and_the_rerun_resumes(
         tmp_path, mechanism, params_file):
     """SIGTERM after the first bag: exit 143, no partial output, and the rerun skips it."""
@@ -204,12 +224,7 @@ def test_a_stopped_run_keeps_the_bags_it_finished_and_the_rerun_resumes(
     out = tmp_path / 'out'
     process = _start_on_four_bags(tmp_path, mechanism, params_file, '--jobs', '1')
     try:
-        seen = []
-        for line in process.stderr:
-            seen.append(line)
-            if line.startswith('fleet: 1/4 bags'):
-                break
-        assert seen and seen[-1].startswith('fleet: 1/4 bags'), seen
+        _wait_for_the_first_bag(process)
         process.send_signal(signal.SIGTERM)
         _, rest = process.communicate(timeout=120)
     finally:
@@ -222,11 +237,7 @@ def test_a_stopped_run_keeps_the_bags_it_finished_and_the_rerun_resumes(
     assert 1 <= len(kept) < 4 and all(row['status'] == 'ok' for row in kept.values())
     leftovers = [p for p in out.rglob('*') if '.partial' in p.name]
     assert leftovers == [], leftovers
-    run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
-                 '--jobs', '2', check_status=0)
-    assert f'{len(kept)} of 4 bags already done' in run.stderr, run.stderr
-    rows = _rows(out)
-    assert len(rows) == 4 and {k: rows[k] for k in kept} == kept
+    _check_the_rerun_resumes(tmp_path, params_file, kept)
 
 
 def _descendants(pid: int) -> set[int]:
@@ -263,9 +274,7 @@ def test_a_killed_driver_leaves_no_worker_and_no_bag_the_journal_does_not_hold(
     out = tmp_path / 'out'
     process = _start_on_four_bags(tmp_path, mechanism, params_file, '--jobs', '2')
     try:
-        for line in process.stderr:
-            if line.startswith('fleet: 1/4 bags'):
-                break
+        _wait_for_the_first_bag(process)
         tree = _descendants(process.pid)
         assert tree, 'no worker was running'
         process.send_signal(signal.SIGKILL)
@@ -296,12 +305,7 @@ def test_ctrl_c_on_the_process_group_ends_workers_quietly_with_one_summary(
     process = _start_on_four_bags(tmp_path, mechanism, params_file, '--jobs', '2',
                                   session=True)
     try:
-        seen = []
-        for line in process.stderr:
-            seen.append(line)
-            if line.startswith('fleet: 1/4 bags'):
-                break
-        assert seen and seen[-1].startswith('fleet: 1/4 bags'), seen
+        _wait_for_the_first_bag(process)
         os.killpg(process.pid, signal.SIGINT)
         _, rest = process.communicate(timeout=120)
     finally:
@@ -314,8 +318,4 @@ def test_ctrl_c_on_the_process_group_ends_workers_quietly_with_one_summary(
     kept = _rows(out)
     assert line.startswith(f'rps-force-fleet: stopped by SIGINT; {len(kept)} of 4 bags done'), line
     assert not [p for p in out.rglob('*') if '.partial' in p.name]
-    run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
-                 '--jobs', '2', check_status=0)
-    assert f'{len(kept)} of 4 bags already done' in run.stderr, run.stderr
-    rows = _rows(out)
-    assert len(rows) == 4 and {k: rows[k] for k in kept} == kept
+    _check_the_rerun_resumes(tmp_path, params_file, kept)

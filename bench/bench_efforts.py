@@ -5,7 +5,8 @@ Benchmark the estimate from the drives' efforts: cost per cycle, detection delay
 - Cost: the effort monitor's cycle (the terms of the efforts' model at the pose, the
   observer or the direct residual, the 3 x 3 estimate and the pose solved under it)
   against the sensor's cycle of the same pose (``Mechanism.solve``), interleaved sample
-  by sample along a 1 kHz path; and the kernel of the terms alone.
+  by sample along a 1 kHz path, in Python and as the two kernels alone; ``--runs``
+  rounds.
 - Detection: a step of ``--step`` N on one drive, ``--noise`` N of effort noise at 1 kHz,
   ``--trials`` onsets: the delay in cycles from the step's stamp to ``contact``.
 - False alarms: ``--free-seconds`` of motion with the same noise: contacts counted.
@@ -24,9 +25,11 @@ import time
 
 import numpy as np
 from rps_force_monitor import Mechanism, MechanismConfig
-from rps_force_monitor.core.leg_dynamics import leg_terms, TERM_COLUMNS
+from rps_force_monitor.core.effort_step import effort_step, RESULT_FLOATS, WORK_INPUTS
+from rps_force_monitor.core.kinematics import WARM
+from rps_force_monitor.core.loads import PLATFORM_WRENCH_FRAMES
 from rps_force_monitor.core.results import ROW
-from rps_force_monitor.core.sample import new_scratch
+from rps_force_monitor.core.sample import IN_LENGTHS, IN_WRENCH, INPUTS, solve_one
 from rps_force_monitor.monitoring.cycle import JointStateInput, MonitorCycle, Solved
 from rps_force_monitor.monitoring.effort_cycle import EffortCycle
 from rps_force_monitor.monitoring.efforts import EffortMonitor, warm_up
@@ -50,32 +53,53 @@ def path(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def bench_cost(n: int) -> dict[str, float]:
-    """Median microseconds a cycle: the sensor's solve, the effort monitor's, the terms."""
-    mechanism, reference = Mechanism(MECHANISM), Mechanism(MECHANISM)
+    """
+    Median microseconds a cycle, interleaved sample by sample along the path.
+
+    In Python: the sensor's ``Mechanism.solve`` and ``EffortMonitor.step``; their
+    kernels alone, called as those methods call them (``solve_one``, ``effort_step``);
+    and the estimate's cost beside the solve as the median of the per-sample
+    differences, which holds while the host's speed drifts within the run.
+    """
+    mechanism, kernel_mechanism, reference = (Mechanism(MECHANISM) for _ in range(3))
     mechanism.warm_up(batch=False)
     warm_up(mechanism)
     config = MonitorConfig(wrench_source='efforts', tool_point=(0.0, 0.0, 0.15))
-    monitor = EffortMonitor(mechanism, config)
+    monitor, kernel_monitor = EffortMonitor(mechanism, config), EffortMonitor(
+        kernel_mechanism, config)
     lengths, rates, accels = path(np.arange(n) * 1e-3)
     efforts = [reference.solve(row).actuator_forces.tolist() for row in lengths]
     wrench = [0.0, 0.0, -20.0, 0.0, 0.0, 0.0]
-    terms, out, scratch = np.zeros((3, TERM_COLUMNS)), np.zeros(ROW), new_scratch()
     g = mechanism.geometry.kernel
-    times: tuple[list[float], list[float], list[float]] = ([], [], [])
+    inputs, solve_memory = np.zeros(INPUTS), np.zeros((2, 3))
+    inputs[IN_WRENCH] = wrench
+    frame = PLATFORM_WRENCH_FRAMES.index('platform')
+    work, stamp = kernel_monitor._work, kernel_monitor._observer_stamp
+    effort_memory, results, out = np.zeros((2, 3)), np.empty(RESULT_FLOATS), np.empty(ROW)
+    names = ('sensor_solve', 'effort_step', 'solve_kernel', 'effort_kernel')
+    times: dict[str, list[float]] = {name: [] for name in names}
     for k in range(n):
         row, rate, accel = lengths[k].tolist(), rates[k].tolist(), accels[k].tolist()
-        start = time.perf_counter()
+        inputs[IN_LENGTHS] = row
+        work[:WORK_INPUTS] = (*row, *rate, *accel, *efforts[k])
+        count = min(k, 2)
+        t0 = time.perf_counter()
         reference.solve(row, wrench, platform_wrench_frame='platform')
-        first = time.perf_counter()
-        monitor.step(k * 1_000_000, row, rate, accel, efforts[k])
-        second = time.perf_counter()
-        leg_terms(g, lengths[k], 0, np.zeros((2, 3)), 0, rates[k], terms, out, scratch)
-        third = time.perf_counter()
-        times[0].append(first - start)
-        times[1].append(second - first)
-        times[2].append(third - second)
-    return {name: statistics.median(x) * 1e6 for name, x in zip(
-        ('sensor_solve_us', 'effort_cycle_us', 'terms_kernel_us'), times)}
+        t1 = time.perf_counter()
+        monitor.step((k + 1) * 1_000_000, row, rate, accel, efforts[k])
+        t2 = time.perf_counter()
+        solve_one(g, inputs, WARM, solve_memory, count, frame, False, out)
+        t3 = time.perf_counter()
+        effort_step(g, WARM, effort_memory, count, work, stamp, (k + 1) * 1_000_000, results)
+        t4 = time.perf_counter()
+        for name, seconds in zip(names, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            times[name].append(seconds * 1e6)
+    figures = {name: statistics.median(x) for name, x in times.items()}
+    figures['step_beside_solve'] = statistics.median(
+        np.subtract(times['effort_step'], times['sensor_solve']))
+    figures['kernel_beside_solve'] = statistics.median(
+        np.subtract(times['effort_kernel'], times['solve_kernel']))
+    return figures
 
 
 def _cycle(threshold: float, release: float) -> tuple[Mechanism, EffortCycle]:
@@ -131,6 +155,7 @@ def bench_false_alarms(seconds: float, noise: float, threshold: float,
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--cycles', type=int, default=5000)
+    parser.add_argument('--runs', type=int, default=3)
     parser.add_argument('--step', type=float, default=25.0)
     parser.add_argument('--noise', type=float, default=0.5)
     parser.add_argument('--threshold', type=float, default=10.0)
@@ -140,11 +165,14 @@ def main() -> None:
     args = parser.parse_args()
     print(f'machine: {os.cpu_count()} cores, {platform.machine()}, Python '
           f'{platform.python_version()}; observer_gain 50 /s, 1 kHz')
-    cost = bench_cost(args.cycles)
-    print(f'cost per cycle, median of {args.cycles}: sensor solve '
-          f'{cost["sensor_solve_us"]:.1f} us; effort cycle {cost["effort_cycle_us"]:.1f} us '
-          f'(terms kernel {cost["terms_kernel_us"]:.1f} us); the estimate beside the solve '
-          f'{cost["effort_cycle_us"] - cost["sensor_solve_us"]:.1f} us')
+    for run in range(args.runs):
+        cost = bench_cost(args.cycles)
+        print(f'run {run + 1}, medians of {args.cycles} cycles: sensor solve '
+              f'{cost["sensor_solve"]:.1f} us, EffortMonitor.step '
+              f'{cost["effort_step"]:.1f} us: the estimate beside the solve '
+              f'{cost["step_beside_solve"]:.1f} us; kernels alone: solve_one '
+              f'{cost["solve_kernel"]:.1f} us, effort_step {cost["effort_kernel"]:.1f} us, '
+              f'beside {cost["kernel_beside_solve"]:.1f} us')
     delays = bench_detection(args.step, args.noise, args.trials, args.threshold, args.release)
     caught = [d for d in delays if d >= 0]
     print(f'detection of a {args.step:g} N step, noise {args.noise:g} N, threshold '

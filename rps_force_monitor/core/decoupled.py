@@ -37,7 +37,8 @@ from rps_force_monitor.core.kinematics import (
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.core.vectors import cross, scale, sub, Vec
 
-__all__ = ['SOLVE_VECTORS', 'Reactions', 'invert', 'main_pair_matrix', 'solve_reactions']
+__all__ = ['SOLVE_VECTORS', 'Reactions', 'actuator_forces_given_inverse', 'invert',
+           'main_pair_matrix', 'reactions_given_inverse', 'solve_reactions']
 
 # The rows of solve_reactions' scratch vectors (SOLVE_VECTORS, 6).
 _PIVOTS, _S_V, _RHS, _MAGNITUDES, _RESIDUAL = range(5)
@@ -171,12 +172,24 @@ def solve_reactions(g: FloatArray, state: FloatArray, platform: FloatArray, link
     scratch space, given rather than cut from one array: every view a kernel makes
     costs a reference count, about a tenth of the sample in all.
     """
+    main_pair_matrix(g, state, matrix)
+    condition = invert(matrix, inverse, vectors[_PIVOTS])
+    return condition, reactions_given_inverse(g, state, platform, links, out, inverse, vectors)
+
+
+@kernel
+def _main_pair_rhs(g: FloatArray, state: FloatArray, platform: FloatArray, links: FloatArray,
+                   vectors: FloatArray) -> None:
+    """
+    Fill the S_i . v_i of the short cut and the right-hand side of Eq. (8) into ``vectors``.
+
+    Sec. 3.1.2: limb i's moment balance about its R axis fixes S_i . v_i; Eq. (8) is
+    sum_i (-S_i at a_i) + W_platform = 0 with those v parts moved to the right, its
+    moments divided by r as the matrix's are.
+    """
     r = g[PLATFORM_RADIUS]
-    # Sec. 3.1.2 short cut: limb i's moment balance about its R axis fixes S_i . v_i.
     for k in range(3):  # (M_t + M_s) . u / L
         vectors[_S_V, k] = (links[1, k, 3] + links[0, k, 3]) / state[LENGTHS, k]
-
-    # Eq. (8): sum_i (-S_i at a_i) + W_platform = 0, with the v parts moved to the right.
     for j in range(6):
         vectors[_RHS, j] = platform[j]
     for k in range(3):
@@ -188,8 +201,39 @@ def solve_reactions(g: FloatArray, state: FloatArray, platform: FloatArray, link
             vectors[_RHS, 3 + j] -= moment[j]
     for j in range(3, 6):
         vectors[_RHS, j] *= 1.0 / r
-    main_pair_matrix(g, state, matrix)
-    condition = invert(matrix, inverse, vectors[_PIVOTS])
+
+
+@kernel
+def actuator_forces_given_inverse(g: FloatArray, state: FloatArray, platform: FloatArray,
+                                  links: FloatArray, inverse: FloatArray, vectors: FloatArray,
+                                  forces: FloatArray) -> None:
+    """
+    Write the three actuator forces under another load case of a solved pose into ``forces``.
+
+    Superposition (Eq. (18)): every load case of a pose shares its main-pair matrix, so
+    with the ``inverse`` that :func:`solve_reactions` left, a load case's actuator forces
+    are its Eq. (8) right-hand side times rows 2i + 1 of the inverse (S_i . w_i) and
+    Eq. (20)'s A_i = -(W_t,w + S_i . w_i): 18 multiply-adds, no elimination.
+    """
+    _main_pair_rhs(g, state, platform, links, vectors)
+    for k in range(3):
+        s_w = 0.0
+        for j in range(6):
+            s_w += inverse[2 * k + 1, j] * vectors[_RHS, j]
+        forces[k] = -(links[1, k, 2] + s_w)
+
+
+@kernel
+def reactions_given_inverse(g: FloatArray, state: FloatArray, platform: FloatArray,
+                            links: FloatArray, out: FloatArray, inverse: FloatArray,
+                            vectors: FloatArray) -> float:
+    """
+    :func:`solve_reactions` for a pose whose main-pair ``inverse`` is known; return the residual.
+
+    Another load case of a solved pose (Eq. (18)): the same ``out[:48]``, without
+    building or inverting the matrix again.
+    """
+    _main_pair_rhs(g, state, platform, links, vectors)
     for i in range(6):  # inverse @ rhs, written out: np.dot would need BLAS
         vectors[_MAGNITUDES, i] = 0.0
         for j in range(6):
@@ -228,4 +272,4 @@ def solve_reactions(g: FloatArray, state: FloatArray, platform: FloatArray, link
         out[revolute + 4], out[revolute + 5] = p[4] - links[0, k, 4], p[5] - links[0, k, 5]
     for j in range(6):
         residual = max(residual, abs(vectors[_RESIDUAL, j]))
-    return condition, residual
+    return residual

@@ -29,7 +29,8 @@ from rps_force_monitor.core.results import (
 from rps_force_monitor.core.screws import FloatArray
 
 __all__ = ['IN_ACCELERATIONS', 'IN_BODIES', 'IN_LENGTHS', 'IN_RATES', 'IN_WRENCH', 'INPUTS',
-           'new_scratch', 'solve_one', 'solve_sample', 'solve_samples']
+           'SCRATCH_FLOATS', 'all_finite', 'new_scratch', 'scratch_views', 'solve_one',
+           'solve_sample', 'solve_samples']
 
 # The packed inputs of solve_one: lengths, platform wrench, rates, accelerations, and the
 # body wrenches (7, 6) row by row.
@@ -50,7 +51,8 @@ _FK_OK, _FK_OTHER_MODE = int(FkStatus.OK), int(FkStatus.OTHER_ASSEMBLY_MODE)
 
 
 @kernel
-def _all_finite(values: FloatArray) -> bool:
+def all_finite(values: FloatArray) -> bool:
+    """Return whether every element of ``values`` is finite."""
     for x in values.flat:  # no view, unlike ravel
         if not math.isfinite(x):
             return False
@@ -72,6 +74,25 @@ def new_scratch() -> tuple[FloatArray, ...]:
             np.empty((6, 6)), np.empty((SOLVE_VECTORS, 6)))
 
 
+# The same scratch as views of one flat array of SCRATCH_FLOATS (scratch_views), for a
+# caller that keeps its work in one array: a view costs a fifth of an allocation.
+_SCRATCH_SIZES = (6, 3 * STATE_ROWS, 9, 6, 36, 3 * MOTION_ROWS, 36, 36, 6 * SOLVE_VECTORS)
+SCRATCH_FLOATS = sum(_SCRATCH_SIZES)
+_SCRATCH_STARTS = tuple(sum(_SCRATCH_SIZES[:k]) for k in range(len(_SCRATCH_SIZES)))
+
+
+@kernel
+def scratch_views(array: FloatArray) -> tuple[FloatArray, ...]:
+    """Return :func:`new_scratch`'s arrays cut from ``array`` (:data:`SCRATCH_FLOATS`,)."""
+    s = _SCRATCH_STARTS
+    return (array[s[0]:s[0] + 6], array[s[1]:s[1] + 3 * STATE_ROWS].reshape(STATE_ROWS, 3),
+            array[s[2]:s[2] + 9].reshape(3, 3), array[s[3]:s[3] + 6],
+            array[s[4]:s[4] + 36].reshape(2, 3, 6),
+            array[s[5]:s[5] + 3 * MOTION_ROWS].reshape(MOTION_ROWS, 3),
+            array[s[6]:s[6] + 36].reshape(6, 6), array[s[7]:s[7] + 36].reshape(6, 6),
+            array[s[8]:s[8] + 6 * SOLVE_VECTORS].reshape(SOLVE_VECTORS, 6))
+
+
 @kernel
 def solve_sample(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArray,
                  count: int, wrench: FloatArray, frame: int, bodies: FloatArray,
@@ -91,8 +112,8 @@ def solve_sample(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArr
     ``out`` is written in full for a solved or singular sample only. ``scratch`` is
     :func:`new_scratch`'s.
     """
-    if not (_all_finite(lengths) and _all_finite(wrench) and _all_finite(bodies)
-            and (not moving or (_all_finite(rates) and _all_finite(accelerations)))):
+    if not (all_finite(lengths) and all_finite(wrench) and all_finite(bodies)
+            and (not moving or (all_finite(rates) and all_finite(accelerations)))):
         return _NON_FINITE
     fk_work, state, rotation, platform, links, motion, matrix, inverse, vectors = scratch
     fk_status = forward_kinematics(g, lengths, mode, memory, count, state, fk_work)

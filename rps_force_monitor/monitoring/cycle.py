@@ -96,7 +96,7 @@ class MonitorCycle:
         inputs.warm_up()
         live.warm_up(mechanism.geometry.kernel)
         # The joint names of the last joint_states that had them all, and where they were.
-        self._names_seen: list[str] | None = None
+        self._names_seen: Sequence[str] | None = None
         self._picked: list[int] = []
         # The last cycle's stamp, joint positions and velocities, for solved_cycle.
         self._last: tuple[int, tuple[float, float, float],
@@ -193,7 +193,8 @@ class MonitorCycle:
         if missing:
             return inputs.MISSING_JOINT, [], f'no {", ".join(missing)} in joint_states'
         picked = [index[j] for j in self.config.actuator_joints]
-        self._names_seen, self._picked = list(names), picked
+        # A copy of the same type: a tuple never equals a list, and the next call compares.
+        self._names_seen, self._picked = names[:], picked
         return inputs.PREPARED, picked, ''
 
     def prepare_events(self, events: npt.NDArray[np.int64], values: FloatArray,

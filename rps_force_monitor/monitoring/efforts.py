@@ -21,21 +21,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 import time
 from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from rps_force_monitor.core.effort_step import (
-    effort_step, RESULT_CONDITION, RESULT_FLOATS, RESULT_RESIDUAL, RESULT_UNKNOWNS,
-    RESULT_WRENCH, SETTING_COULOMB, SETTING_DEADBAND, SETTING_GAIN, SETTING_LIMIT,
-    SETTING_MOVING, SETTING_OFFSETS, SETTING_VISCOUS, SETTINGS, UNOBSERVABLE)
+    effort_step, RESULT_CONDITION, RESULT_FLOATS, RESULT_LENGTHS, RESULT_RESIDUAL, RESULT_ROW,
+    RESULT_UNKNOWNS, RESULT_WRENCH, SETTING_COULOMB, SETTING_DEADBAND, SETTING_GAIN,
+    SETTING_LIMIT, SETTING_MOVING, SETTING_OFFSETS, SETTING_VISCOUS, SETTINGS, UNOBSERVABLE,
+    WORK_BASIS, WORK_FLOATS, WORK_INPUTS, WORK_OBSERVER, WORK_SETTINGS)
 from rps_force_monitor.core.kinematics import WARM
-from rps_force_monitor.core.leg_dynamics import friction_force, TERM_COLUMNS
+from rps_force_monitor.core.leg_dynamics import friction_force
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.core.observer import OBSERVER_FLOATS
-from rps_force_monitor.core.results import ROW, SampleStatus, Solution
-from rps_force_monitor.core.sample import new_scratch
+from rps_force_monitor.core.results import SampleStatus, Solution
 from rps_force_monitor.core.screws import FloatArray
 from rps_force_monitor.core.wrench_estimate import contact_basis, ContactModel, WrenchEstimate
 from rps_force_monitor.params.records import MonitorConfig, per_actuator
@@ -44,6 +45,11 @@ __all__ = ['ConsistencyCheck', 'Contact', 'ContactDetector', 'EffortMonitor', 'E
            'efforts_of', 'warm_up']
 
 _OK, _SINGULAR = int(SampleStatus.OK), int(SampleStatus.SINGULAR)
+_INPUTS = struct.Struct(f'{WORK_INPUTS}d')  # a cycle's inputs, the work array's first floats
+_RESIDUAL = slice(RESULT_RESIDUAL, RESULT_RESIDUAL + 3)
+_WRENCH = slice(RESULT_WRENCH, RESULT_WRENCH + 6)
+_UNKNOWNS = slice(RESULT_UNKNOWNS, RESULT_UNKNOWNS + 3)
+_LENGTHS = slice(RESULT_LENGTHS, RESULT_LENGTHS + 3)
 
 
 def efforts_of(names: Sequence[str], efforts: Sequence[float], picked: Sequence[int]
@@ -89,23 +95,18 @@ class EffortMonitor:
 
     def __init__(self, mechanism: Mechanism, config: MonitorConfig) -> None:
         self.mechanism = mechanism
-        self._terms = np.zeros((3, TERM_COLUMNS))
-        self._row = np.zeros(ROW)
-        self._results = np.zeros(RESULT_FLOATS)
-        self._scratch = new_scratch()
-        self._observer = np.zeros(OBSERVER_FLOATS)
+        self._work = np.zeros(WORK_FLOATS)
+        self._inputs = self._work.data  # struct packs a cycle's floats in at 0.4 us
         self._observer_stamp = np.zeros(1, dtype=np.int64)
-        self._settings = np.zeros(SETTINGS)
-        self._lengths, self._rates, self._accelerations, self._efforts = (
-            np.zeros(3) for _ in range(4))
         self.retune(config)
 
     def retune(self, config: MonitorConfig) -> None:
         """Take changed settings; a change of model or point rebuilds the basis only."""
         self.config = config
-        self._basis = contact_basis(ContactModel(config.effort_model), config.tool_point,
-                                    self.mechanism.config.platform_radius)
-        s = self._settings
+        basis = contact_basis(ContactModel(config.effort_model), config.tool_point,
+                              self.mechanism.config.platform_radius)
+        self._work[WORK_BASIS:WORK_BASIS + basis.size] = basis.ravel()
+        s = self._work[WORK_SETTINGS:WORK_SETTINGS + SETTINGS]
         s[SETTING_OFFSETS:SETTING_OFFSETS + 3] = config.actuator_effort_offsets
         s[SETTING_COULOMB:SETTING_COULOMB + 3] = config.actuator_friction_coulomb
         s[SETTING_VISCOUS:SETTING_VISCOUS + 3] = config.actuator_friction_viscous
@@ -116,7 +117,7 @@ class EffortMonitor:
 
     def restart(self) -> None:
         """Forget the observer: the next cycle starts it afresh (a time jump, a reset)."""
-        self._observer[:] = 0.0
+        self._work[WORK_OBSERVER:WORK_OBSERVER + OBSERVER_FLOATS] = 0.0
 
     def forces(self, efforts: Sequence[float] | FloatArray, rates: Sequence[float] | FloatArray
                ) -> FloatArray:
@@ -132,35 +133,31 @@ class EffortMonitor:
         return forces
 
     def _offsets(self) -> FloatArray:
-        return self._settings[SETTING_OFFSETS:SETTING_OFFSETS + 3]
+        return self._work[WORK_SETTINGS + SETTING_OFFSETS:WORK_SETTINGS + SETTING_OFFSETS + 3]
 
     def step(self, stamp_ns: int, lengths: Sequence[float], rates: Sequence[float],
              accelerations: Sequence[float], efforts: Sequence[float]) -> EffortStep:
         """Run one cycle of ``wrench_source: efforts``."""
         mechanism = self.mechanism
         g, _, memory, count = mechanism.warm_start()
-        self._lengths[:], self._rates[:] = lengths, rates
-        self._accelerations[:], self._efforts[:] = accelerations, efforts
-        out = np.empty(ROW)
-        status = int(effort_step(
-            g, self._lengths, WARM, memory, count, self._rates, self._accelerations,
-            self._efforts, self._settings, self._basis, self._observer, self._observer_stamp,
-            stamp_ns, self._terms, self._row, out, self._results, self._scratch))
+        _INPUTS.pack_into(self._inputs, 0, *lengths, *rates, *accelerations, *efforts)
+        results = np.empty(RESULT_FLOATS)  # the records' arrays are views of it
+        status = int(effort_step(g, WARM, memory, count, self._work, self._observer_stamp,
+                                 stamp_ns, results))
         # The pose's own status decides the warm start: a refused estimate is no bad pose.
         mechanism.remember(_OK if status == UNOBSERVABLE else status)
         if status != _OK and status != _SINGULAR and status != UNOBSERVABLE:
             self.restart()
             return EffortStep(status, None, None, None)
-        results = self._results
-        residual = results[RESULT_RESIDUAL:RESULT_RESIDUAL + 3].copy()
+        residual = results[_RESIDUAL]
         if status == _SINGULAR:
             return EffortStep(status, residual, None, None)
-        estimate = WrenchEstimate(results[RESULT_WRENCH:RESULT_WRENCH + 6].copy(),
-                                  results[RESULT_UNKNOWNS:RESULT_UNKNOWNS + 3].copy(),
+        estimate = WrenchEstimate(results[_WRENCH], results[_UNKNOWNS],
                                   float(results[RESULT_CONDITION]), status != UNOBSERVABLE)
         if status == UNOBSERVABLE:
             return EffortStep(status, residual, estimate, None)
-        return EffortStep(status, residual, estimate, Solution(self._lengths.copy(), out))
+        return EffortStep(status, residual, estimate,
+                          Solution(results[_LENGTHS], results[RESULT_ROW:]))
 
     def cross_check(self, efforts: Sequence[float] | FloatArray,
                     rates: Sequence[float] | FloatArray, actuator_forces: FloatArray

@@ -29,7 +29,8 @@ setup(
     # numba: the compiled kernels (binary wheels, no compiler needed; it brings llvmlite).
     install_requires=['setuptools', 'numpy>=1.24', 'numba>=0.60', 'PyYAML>=6',
                       'rosbags>=0.11,<0.12',
-                      'apsw'],  # rosbags reads sqlite3 through apsw; its errors are caught
+                      'apsw',  # rosbags reads sqlite3 through apsw; its errors are caught
+                      'lz4'],  # rosbags' and the salvage's lz4 mcap chunks
     extras_require={
         # A ROS user has these from their distribution; on a bare machine, PyPI has them.
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],

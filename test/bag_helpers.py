@@ -8,6 +8,7 @@ from typing import Iterable
 from helpers import params_yaml
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.typesys import get_typestore, Stores
 from rps_force_monitor.monitoring.messages import stamp_ns, time_of
 
@@ -43,15 +44,20 @@ def wrench(stamp: int, values, frame_id: str = 'base'):
 
 
 def write_bag(path: Path, messages: Iterable[tuple[str, int, object]], *,
-              storage: str = 'sqlite3', types: dict[str, str] | None = None) -> Path:
+              storage: str = 'sqlite3', types: dict[str, str] | None = None,
+              zstd_chunks: bool = False) -> Path:
     """
     Write (topic, log time, message) triples; ``types`` maps topic -> msgtype.
 
-    A message given as ``bytes`` is written as it is: a payload that is not CDR.
+    A message given as ``bytes`` is written as it is: a payload that is not CDR. With
+    ``zstd_chunks`` an mcap's chunks are zstd-compressed.
     """
     types = types or {'/joint_states': JOINT_STATE, '/platform_wrench': WRENCH}
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
-    with Writer(path, version=9, storage_plugin=plugin) as writer:
+    writer = Writer(path, version=9, storage_plugin=plugin)
+    if zstd_chunks:
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    with writer:
         connections = {topic: writer.add_connection(topic, msgtype, typestore=STORE)
                        for topic, msgtype in types.items()}
         for topic, log_time, message in messages:

@@ -34,21 +34,23 @@ _MIN_RUN = 5  # samples a run needs to be differentiated
 
 def read_motion(paths: Sequence[Path], params: dict[str, Any], *,
                 joint_topic: str = '/joint_states',
-                progress: Callable[[str], None] | None = None) -> tuple[MotionSamples, int]:
+                progress: Callable[[str], None] | None = None,
+                warn: Callable[[str], None] | None = None) -> tuple[MotionSamples, int]:
     """
     Return the samples of every bag, in order, and how many joint_states were skipped.
 
     Skipped: a message whose positions the input step refuses (non-finite, unreachable)
     or whose actuator efforts are missing, short or non-finite, and the samples of a
     run of increasing stamps too short (under five) to differentiate. BagError for an unusable
-    bag, or when no message at all has the actuator joints' efforts.
+    bag, or when no message at all has the actuator joints' efforts. ``warn`` is told of
+    each unfinished bag whose intact part alone was read.
     """
     mechanism_config = MechanismConfig.from_params(params)
     monitor_config = MonitorConfig.from_params({**params, 'platform_wrench_required': False})
     parts, skipped = [], 0
     for path in paths:
         cycle = MonitorCycle(Mechanism(mechanism_config), monitor_config)
-        part, passed = _read(path, cycle, joint_topic)
+        part, passed = _read(path, cycle, joint_topic, warn)
         skipped += passed
         if progress is not None:
             progress(f'{path}: {len(part)} samples with efforts'
@@ -63,7 +65,8 @@ def read_motion(paths: Sequence[Path], params: dict[str, Any], *,
                                      'efforts'))), skipped
 
 
-def _read(path: Path, cycle: MonitorCycle, joint_topic: str) -> tuple[MotionSamples, int]:
+def _read(path: Path, cycle: MonitorCycle, joint_topic: str,
+          warn: Callable[[str], None] | None) -> tuple[MotionSamples, int]:
     stamps, lengths, velocities, efforts = [], [], [], []
     skipped = 0
     with InputBag(path, joint_topic, '/platform_wrench', wrench_required=False) as source:
@@ -82,6 +85,8 @@ def _read(path: Path, cycle: MonitorCycle, joint_topic: str) -> tuple[MotionSamp
             velocity[~measured] = np.nan
             velocities.append(velocity)
             efforts.append(chunk_efforts[taken])
+    if source.salvaged and warn is not None:
+        warn(source.salvaged)
     samples = _differentiated(np.concatenate(stamps), np.concatenate(lengths),
                               np.concatenate(velocities), np.concatenate(efforts))
     read = sum(len(part) for part in stamps)

@@ -147,6 +147,7 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
                 meter.close()
         summary.written = {output_topic(topic, namespace): n
                            for topic, n in output.counts.items()}
+        summary.salvaged = source.salvaged
     summary.time_jumps = cycle.time_jumps
     if efforts is not None:
         summary.contacts = list(efforts.contact.contacts)

@@ -57,6 +57,8 @@ class ReplaySummary:
     seconds: float = 0.0
     # Set when the bag has no platform wrench and the parameters allow it.
     wrench_missing: str = ''
+    # Set when the bag was unfinished and its intact part replayed (the WARNING line).
+    salvaged: str = ''
     # With wohler_exponents: every signal's rainflow count and damage sums (fatigue).
     fatigue: list[SignalFatigue] = dataclasses.field(default_factory=list)
     # With wrench_source efforts: every contact detected, in bag order (None: not looked for).

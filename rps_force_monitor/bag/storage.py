@@ -34,6 +34,8 @@ try:  # where rosbags takes zstd from
 except ImportError:
     from backports.zstd import ZstdError  # type: ignore[import-not-found,no-redef]
 
+from rps_force_monitor.bag.salvage import (
+    mcap_file_of, NotSalvageable, SalvagedMcap, SalvagedSqlite, sqlite_cut_short)
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.messages import (
     EFFORT_TOPICS, LOAD_TOPICS, MessageTypes, OUTPUT_TOPICS, TF_TOPIC)
@@ -169,6 +171,10 @@ class InputBag:
     storage: str = 'sqlite3'
     message_count: int = 0
     wrench_missing: str = ''
+    # Set when the bag was unfinished (its recorder died) and its intact part was read:
+    # how it ended and how much was read, for the WARNING line.
+    salvaged: str = ''
+    _salvage_note: str = ''
     _reader: Any = None
     _connections: list[Any] = dataclasses.field(default_factory=list)
 
@@ -182,14 +188,27 @@ class InputBag:
             self._reader = Reader(self.path)
             self._reader.open()
         except UNREADABLE as err:
-            raise BagError(f'input bag {str(self.path)!r} cannot be read: {_reason(err)}') \
-                from err
+            self._reader = self._salvaged(err)
         try:
             self._check_topics()
         except BaseException:
             self.__exit__()
             raise
         return self
+
+    def _salvaged(self, err: BaseException) -> SalvagedMcap | SalvagedSqlite:
+        """Return the intact part of an unfinished bag rosbags refused, or raise its error."""
+        refused = BagError(f'input bag {str(self.path)!r} cannot be read: {_reason(err)}')
+        file = mcap_file_of(self.path)
+        try:
+            reader = SalvagedMcap(file) if file is not None else SalvagedSqlite(self.path)
+        except (NotSalvageable, OSError):
+            raise refused from err
+        if not reader.message_count:
+            reader.close()
+            raise refused from err
+        self._salvage_note = reader.note
+        return reader
 
     def _check_topics(self) -> None:
         self.storage = _storage_of(self.path)
@@ -255,7 +274,7 @@ class InputBag:
         stream = self._reader.messages(self._connections)
         counts: Counter[int] = Counter()
         joints = {c.id for c in self._connections if c.topic == self.joint_topic}
-        done = False
+        done, last = False, start
         while not done:
             is_joint: list[bool] = []
             times: list[int] = []
@@ -268,6 +287,7 @@ class InputBag:
                             f'message logged at {timestamp} ns, outside the span of the bag '
                             f'[{start}, {end}) ns')
                     counts[connection.id] += 1
+                    last = timestamp
                     is_joint.append(connection.id in joints)
                     times.append(timestamp)
                     raws.append(raw)
@@ -276,13 +296,22 @@ class InputBag:
                 else:
                     done = True
             except UNREADABLE as err:
-                raise BagError(f'input bag {str(self.path)!r} is corrupt: {_reason(err)}') \
-                    from err
+                cut = sqlite_cut_short(self.path) if self.storage == 'sqlite3' else ''
+                if not cut:
+                    raise BagError(f'input bag {str(self.path)!r} is corrupt: '
+                                   f'{_reason(err)}') from err
+                self._salvage_note, done = cut, True  # SQLite reads no further than the cut
             if raws:
                 flags = np.array(is_joint, dtype=bool)
                 yield RawChunk(flags, np.array(times, dtype=np.int64),
                                [r for r, j in zip(raws, is_joint) if j],
                                [r for r, j in zip(raws, is_joint) if not j])
+        if self._salvage_note:
+            read = sum(counts.values())
+            self.salvaged = (f'input bag {str(self.path)!r} is unfinished '
+                             f'({self._salvage_note}): read its intact part, {read} messages '
+                             f'of the topics replayed, {(last - start) * 1e-9:.3f} s of the bag')
+            return
         for connection in self._connections:
             if counts[connection.id] != connection.msgcount:
                 raise BagError(f'input bag {str(self.path)!r} is corrupt: its metadata lists '

@@ -102,8 +102,9 @@ def _main(argv: Sequence[str] | None) -> int:
             announce_compiling(PROG)
         load_kernels(lambda: warm_up_monitor(Mechanism(mechanism_config)))
         say = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-        samples, skipped = read_motion(args.bags, params,
-                                       joint_topic=args.joint_states_topic, progress=say)
+        unfinished: list[str] = []  # bags whose recorder died: their intact part read
+        samples, skipped = read_motion(args.bags, params, joint_topic=args.joint_states_topic,
+                                       progress=say, warn=unfinished.append)
         period = float(np.median(np.diff(samples.stamps_ns))) * 1e-9 if len(samples) > 1 else 0
         window = max(1, int(round(args.smooth / period))) | 1 if period > 0 else 1
         result = fit(mechanism_config, samples, inertia=args.inertia, deadband=deadband,
@@ -139,10 +140,10 @@ def _main(argv: Sequence[str] | None) -> int:
     except (UsageError, RpsForceMonitorError, OSError) as err:
         print(f'ERROR: {" ".join(str(err).splitlines())}', file=sys.stderr)
         return EXIT_FAILED
-    for line in adjusted:
+    for line in unfinished + adjusted:
         print(f'WARNING: {line}', file=sys.stderr)
     if args.json:
-        print(json.dumps(_json(result, values, adjusted, skipped), indent=2))
+        print(json.dumps(_json(result, values, adjusted, skipped, unfinished), indent=2))
     else:
         print('\n'.join(_summary(result, skipped, args.output)))
     return EXIT_OK
@@ -184,8 +185,8 @@ def _yaml(values: dict[str, Any], result: Any, args: Any, skipped: int) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def _json(result: Any, values: dict[str, Any], adjusted: list[str],
-          skipped: int) -> dict[str, Any]:
+def _json(result: Any, values: dict[str, Any], adjusted: list[str], skipped: int,
+          unfinished: list[str]) -> dict[str, Any]:
     return {'parameters': values, 'samples': result.samples, 'skipped': skipped,
             'condition_number': result.condition_number,
             'fitted': {name: {'value': float(v), 'standard_error': float(e)}
@@ -193,7 +194,7 @@ def _json(result: Any, values: dict[str, Any], adjusted: list[str],
                                              result.standard_errors)},
             'rms_residual': result.rms.tolist(),
             'holdout_rms_residual': result.holdout_rms.tolist(),
-            'adjusted': adjusted}
+            'adjusted': adjusted, 'unfinished': unfinished}
 
 
 def _summary(result: Any, skipped: int, output: Path) -> list[str]:

@@ -34,7 +34,7 @@ from rps_force_monitor.warm import warm_up
 __all__ = ['main']
 
 EXIT_OK = 0
-EXIT_REFUSED = 3  # the replay completed, but some cycles were refused or time jumped
+EXIT_REFUSED = 3  # completed, but cycles were refused, time jumped or the bag was unfinished
 EXIT_FAILED = 2
 PROG = 'rps-force-replay'
 
@@ -134,11 +134,13 @@ def _main(argv: Sequence[str] | None) -> int:
         print(f'ERROR: {text}', file=sys.stderr)
         return EXIT_FAILED
     _print_summary(summary, args.quiet)
+    if summary.salvaged:
+        print(f'WARNING: {summary.salvaged}', file=sys.stderr)
     if summary.refused or summary.time_jumps:
         print(f'WARNING: {sum(summary.refused.values())} cycles refused, time went backwards '
               f'{summary.time_jumps} times', file=sys.stderr)
-        return EXIT_REFUSED
-    return EXIT_OK
+    return EXIT_REFUSED if summary.refused or summary.time_jumps or summary.salvaged \
+        else EXIT_OK
 
 
 def _check_outputs(args: Any, files: list[Path]) -> None:

@@ -269,7 +269,7 @@ def test_time_going_backwards_resets_and_is_reported(tmp_path, params_file, mech
 
 
 @pytest.mark.parametrize('case', ['missing', 'corrupt', 'no_topics', 'wrong_type', 'empty',
-                                  'output_exists', 'truncated_mcap', 'bad_params',
+                                  'output_exists', 'bad_params',
                                   'not_a_bag'])
 def test_bad_input_gives_one_clear_error(tmp_path, params_file, mechanism, case):
     messages, _ = _scenario(mechanism, n=30)
@@ -279,7 +279,7 @@ def test_bad_input_gives_one_clear_error(tmp_path, params_file, mechanism, case)
         'missing': 'does not exist', 'corrupt': 'cannot be read',
         'no_topics': 'has no /joint_states topic', 'wrong_type':
         '/joint_states in', 'empty': 'has no /joint_states messages',
-        'output_exists': 'exists already', 'truncated_mcap': 'input bag',
+        'output_exists': 'exists already',
         'bad_params': "parameter 'base_radius'",
         'not_a_bag': 'is a folder without the metadata.yaml of a ROS 2 bag'}[case]
     if case == 'corrupt':
@@ -297,10 +297,6 @@ def test_bad_input_gives_one_clear_error(tmp_path, params_file, mechanism, case)
     elif case == 'output_exists':
         write_bag(source, messages)
         (tmp_path / 'out').mkdir()
-    elif case == 'truncated_mcap':
-        write_bag(source, messages, storage='mcap')
-        (mcap,) = source.glob('*.mcap')
-        mcap.write_bytes(mcap.read_bytes()[:len(mcap.read_bytes()) // 2])
     elif case == 'not_a_bag':
         source.mkdir()
         (source / 'notes.txt').write_text('not a bag')

@@ -213,10 +213,10 @@ def test_a_bag_that_lost_messages_is_an_error(tmp_path):
 # runs it, on a longer bag. Before the fix, 4 KB zeroed at the middle of this mcap lost 43 %
 # of its messages without a word (exit 0); from byte 60,817 of its chunk's records, it was
 # that OverflowError.
+# (A bag cut short is no longer an error: test_salvage.py replays its intact part.)
 @pytest.mark.parametrize('storage, kind, size, at', [
     ('mcap', 'zero', 4096, 'middle'), ('mcap', 'zero', 4096, 'chunk+60817'),
-    ('sqlite3', 'zero', 4096, 'middle'), ('sqlite3', 'truncate', 0, 'middle'),
-    ('mcap', 'truncate', 0, 'middle')])
+    ('sqlite3', 'zero', 4096, 'middle')])
 def test_a_damaged_bag_as_a_command(tmp_path, storage, kind, size, at):
     (tmp_path / 'params.yaml').write_text(PARAMS)
     bag = write_bag(tmp_path / 'in', _messages(400), storage=storage)

@@ -105,10 +105,14 @@ def test_summaries_only_writes_no_bag_and_the_same_table(tmp_path, fleet, params
 
 def test_a_corrupt_and_a_wrongly_typed_bag_are_rows_in_error(
         tmp_path, fleet, params_file, mechanism):
-    broken = tmp_path / 'archive' / 'robot3' / 'truncated'
+    broken = tmp_path / 'archive' / 'robot3' / 'damaged'
     shutil.copytree(fleet['robot0'], broken)
     data = storage_file(broken).read_bytes()
-    storage_file(broken).write_bytes(damage(data, 'truncate', len(data) // 2))
+    storage_file(broken).write_bytes(damage(data, 'zero', len(data) // 2, 4096))
+    # A recorder that died: the bag's intact part is replayed, its row says so.
+    cut = tmp_path / 'archive' / 'robot5' / 'cut'
+    shutil.copytree(fleet['robot0'], cut)
+    storage_file(cut).write_bytes(damage(data, 'truncate', len(data) * 3 // 4))
     # A wrongly typed topic: wrenches on the joint states' topic.
     typed = write_bag(tmp_path / 'archive' / 'robot4' / 'typed', [
         ('/joint_states', t, message) for topic, t, message in scenario(mechanism, 20, 4)
@@ -117,7 +121,10 @@ def test_a_corrupt_and_a_wrongly_typed_bag_are_rows_in_error(
     run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
                  '--summaries-only', '--jobs', '2', check_status=2)
     rows = _rows(out)
-    assert len(rows) == 5
+    assert len(rows) == 6
+    row = rows[str(cut.resolve())]
+    assert row['status'] == 'refusals' and 'is unfinished' in row['error'], row
+    assert 0 < row['cycles'] < rows[str(fleet['robot0'].resolve())]['cycles'], row
     for bag in (broken, typed):
         row = rows[str(bag.resolve())]
         assert row['status'] == 'error' and row['error'], row
@@ -125,7 +132,7 @@ def test_a_corrupt_and_a_wrongly_typed_bag_are_rows_in_error(
     assert 'carries geometry_msgs/msg/WrenchStamped' in rows[str(typed.resolve())]['error']
     assert rows[str(broken.resolve())]['machine'] == 'robot3'
     assert [rows[str(b.resolve())]['status'] for b in fleet.values()] == ['ok', 'refusals', 'ok']
-    assert 'ERROR: 2 of 5 bags could not be replayed' in run.stderr
+    assert 'ERROR: 2 of 6 bags could not be replayed' in run.stderr
     assert run.stdout.count('error: ') == 2
 
 

@@ -195,7 +195,7 @@ class CsvWriter:
 
     def __init__(self, stream: IO[str]) -> None:
         self.stream = stream
-        self.writer = csv.writer(stream)
+        self.writer = csv.writer(stream, lineterminator='\n')  # not CRLF: awk, cut, diff
         header = ['stamp_s'] + [f'limb{i}_length_m' for i in (1, 2, 3)]
         header += [f'limb{i}_actuator_force_N' for i in (1, 2, 3)]
         for i in (1, 2, 3):
@@ -233,7 +233,7 @@ class CsvWriter:
             # Refused: the lengths when they were readable, no numbers.
             lengths = (_LENGTH_CELLS % tuple((chunk.out[k, :3] + 0.0).tolist())
                        if chunk.prepared_mask[k] else ',,')
-            lines.append(f'{stamp}{lengths}{self.empty}{REFUSALS[chunk.reason[k]].value}\r\n')
+            lines.append(f'{stamp}{lengths}{self.empty}{REFUSALS[chunk.reason[k]].value}\n')
         self.stream.write(''.join(lines))
 
 
@@ -245,4 +245,4 @@ _CSV_COLUMNS = np.array(list(range(3)) + [
 # A solved row after its stamp, as csv.writer ends a row: the lengths, the columns above
 # (%.12g, as format's .12g) and the condition number.
 _LENGTH_CELLS = ','.join(['%.12g'] * 3)
-_SOLVED_CELLS = ','.join(['%.12g'] * (3 + len(_CSV_COLUMNS))) + ',%.6g,ok\r\n'
+_SOLVED_CELLS = ','.join(['%.12g'] * (3 + len(_CSV_COLUMNS))) + ',%.6g,ok\n'

@@ -138,7 +138,7 @@ def fatigue_lines(signals: Sequence[SignalFatigue]) -> list[str]:
 
 def write_fatigue_csv(stream: IO[str], signals: Sequence[SignalFatigue]) -> None:
     """Write the ``--fatigue`` table: a row per signal, its counts, D_m and DEL_m per m."""
-    writer = csv.writer(stream)
+    writer = csv.writer(stream, lineterminator='\n')
     exponents = signals[0].exponents if signals else DEFAULT_EXPONENTS
     header = ['signal', 'unit', 'cycles', 'max_range']
     for m in exponents:

@@ -306,7 +306,7 @@ def _cell(value: Any) -> str:
 
 def _write_csv(path: Path, rows: list[Row], names: list[tuple[str, type]]) -> None:
     with path.open('x', newline='', encoding='utf-8') as stream:
-        writer = csv.writer(stream)
+        writer = csv.writer(stream, lineterminator='\n')
         writer.writerow([name for name, _ in names])
         for row in rows:
             writer.writerow([_cell(row.get(name)) for name, _ in names])

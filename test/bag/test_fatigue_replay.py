@@ -58,6 +58,7 @@ def test_fatigue_csv_equals_rainflow_of_the_api_cycles(tmp_path, params_file, me
                           '--wohler-exponents', '3', '4.5', '10'],
                          capture_output=True, text=True, timeout=300, check=False)
     assert run.returncode == 3, run.stderr  # the refused cycles
+    assert b'\r' not in (tmp_path / 'fatigue.csv').read_bytes()  # LF line ends, for awk
     with (tmp_path / 'fatigue.csv').open(newline='') as stream:
         rows = list(csv.DictReader(stream))
     assert list(rows[0]) == ['signal', 'unit', 'cycles', 'max_range', 'damage_sum_m3',

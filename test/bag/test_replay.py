@@ -196,9 +196,10 @@ def test_command_csv_plot_and_summary(tmp_path, params_file, mechanism):
 
 def test_the_csv_is_what_csv_writer_writes_of_every_cycle(tmp_path, params_file, mechanism):
     """
-    Every row, solved or refused, is what csv.writer writes of its cells.
+    Every row, solved or refused, is what csv.writer writes of its cells, lines ending in LF.
 
-    The csv module reads the file and writes it back the same, byte for byte; each
+    The csv module reads the file and writes it back the same, byte for byte (with LF
+    line ends, which awk and cut take as they are: no CR in the last cell); each
     number is its value formatted by format() (.12g, the condition number .6g); the
     solved rows' numbers are the API's for their cycle.
     """
@@ -211,8 +212,8 @@ def test_the_csv_is_what_csv_writer_writes_of_every_cycle(tmp_path, params_file,
     with table.open(newline='', encoding='utf-8') as stream:
         rows = list(csv.reader(stream))
     again = io.StringIO(newline='')
-    csv.writer(again).writerows(rows)
-    assert again.getvalue() == text
+    csv.writer(again, lineterminator='\n').writerows(rows)
+    assert again.getvalue() == text and '\r' not in text
     header, rows = rows[0], rows[1:]
     assert len(rows) == len(expected) and all(len(row) == len(header) == 54 for row in rows)
     assert not any(cell == '-0' for row in rows for cell in row)  # no negative zero

@@ -31,6 +31,7 @@ def _fleet(*args, check_status=None):
 
 
 def _rows(out: Path) -> dict[str, dict]:
+    assert b'\r' not in (out / 'fleet.csv').read_bytes()  # LF line ends, for awk
     return {row['bag']: row for row in read_csv(out / 'fleet.csv')}
 
 

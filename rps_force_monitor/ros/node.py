@@ -61,7 +61,7 @@ from rps_force_monitor.ros.arguments import (
 from rps_force_monitor.ros.efforts import run_cross_check, run_effort_cycle
 from rps_force_monitor.ros.outputs import NodeOutputs, OutputWires, RCLPY_TYPES
 from rps_force_monitor.ros.parameters import NodeParameters
-from rps_force_monitor.ros.spinning import spin_until
+from rps_force_monitor.ros.spinning import spin_until, stops_quietly
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -328,6 +328,7 @@ class ForceMonitorNode(LifecycleNode):
         if self._failure_timer is None:
             self._failure_timer = self.create_timer(FAILURE_REPORT_PERIOD, self._publish_failure)
 
+    @stops_quietly
     def _publish_failure(self) -> None:
         if self.configure_error is not None:
             self._publish_lifecycle_status(Level.ERROR, f'configure failed: '
@@ -347,12 +348,14 @@ class ForceMonitorNode(LifecycleNode):
 
     # --- services -------------------------------------------------------------------
 
+    @stops_quietly
     def reset_callback(self, request: Trigger.Request, response: Trigger.Response
                        ) -> Trigger.Response:
         """``~/reset``: forget the warm start, the leg rates and the load peaks."""
         return services.reset(response, self.cycle, self.diagnostics, self._take_held_wrenches,
                               self.get_logger(), self.efforts)
 
+    @stops_quietly
     def zero_wrench_callback(self, request: Trigger.Request, response: Trigger.Response
                              ) -> Trigger.Response:
         """``~/zero_wrench``: make the mean of the last readings the wrench bias."""
@@ -373,6 +376,7 @@ class ForceMonitorNode(LifecycleNode):
             return int(self.get_clock().now().nanoseconds)
         return time.time_ns()
 
+    @stops_quietly
     def platform_wrench_callback(self, msg: WrenchStamped) -> None:
         """
         Hold the wrench message, with its arrival time, for the next joint_states.
@@ -410,6 +414,7 @@ class ForceMonitorNode(LifecycleNode):
                     f'platform_wrench refused ({problem.value}): frame {msg.header.frame_id!r}',
                     throttle_duration_sec=1.0)
 
+    @stops_quietly
     def joint_states_callback(self, msg: JointState) -> None:
         """Run one monitoring cycle and publish it when active, or report why not."""
         cycle, diagnostics, outputs = self.cycle, self.diagnostics, self.outputs
@@ -449,6 +454,7 @@ class ForceMonitorNode(LifecycleNode):
         self.get_logger().warning(f'cycle refused ({refused.reason.value}): {refused.detail}',
                                   throttle_duration_sec=1.0)
 
+    @stops_quietly
     def diagnostics_timer_callback(self) -> None:
         """Publish the health of the last period on /diagnostics."""
         if self.diagnostics is None or not self.context.ok():  # released, or shutting down

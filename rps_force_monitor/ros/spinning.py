@@ -1,13 +1,40 @@
-"""Spinning rclpy's EventsExecutor: every event runs, without busy-waiting."""
+"""Spinning rclpy's EventsExecutor: every event runs, without busy-waiting, and stops quietly."""
 
 from __future__ import annotations
 
-from typing import Any, Callable
+import functools
+from typing import Any, Callable, TypeVar
 
 import rclpy
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.task import Future
 
-__all__ = ['spin_until']
+__all__ = ['spin_until', 'stops_quietly']
+
+F = TypeVar('F', bound=Callable[..., Any])
+_RCLError = rclpy_implementation.RCLError
+
+
+def stops_quietly(callback: F) -> F:
+    """
+    Make a callback end quietly when a signal shuts the context down while it runs.
+
+    SIGINT and SIGTERM make rclpy shut the context down from its signal handler,
+    whenever they come: a callback past its own check then fails to publish on the
+    invalid context (RCLError), and the EventsExecutor logs that as FATAL with its stack
+    before re-raising it. With the context down that failure is the stop itself: the
+    callback returns, and :func:`spin_until` ends on the context. With the context up,
+    the error is raised as it is.
+    """
+    @functools.wraps(callback)
+    def quietly(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return callback(*args, **kwargs)
+        except _RCLError:
+            if rclpy.ok():
+                raise
+            return None
+    return quietly  # type: ignore[return-value]
 
 
 def spin_until(executor: Any, done: Callable[[], bool], step: float = 0.1) -> None:

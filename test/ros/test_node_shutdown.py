@@ -5,7 +5,8 @@ SIGINT and SIGTERM make rclpy shut the context down from its signal handler, whe
 they come; a callback that checked the context and then publishes fails on the invalid
 context with RCLError, which ``main`` takes as the normal way to stop (seen once in CI,
 by chance). Here the diagnostics timer's callback shuts the context down itself, after
-its check and before its publish: the race, every run.
+its check and before its publish: the race, every run. Every callback of the node takes
+that failure as the stop (``ros/spinning.py``'s ``stops_quietly``): nothing on stderr.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import gc
 
 import pytest
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rps_force_monitor.ros import node as node_module
 
 PARAMS = """\
@@ -31,8 +33,9 @@ def _raced(monkeypatch, tmp_path):
     """
     Run ``main`` with the context shut down inside the diagnostics timer, before it publishes.
 
-    Return main's exit status and the exceptions that came out of its spin (the publish's
-    RCLError, for main's ``except RCLError`` to take); stderr is left to the caller's capfd.
+    Return main's exit status and the exceptions that came out of its spin (rclpy's own
+    for a shut-down context at most: the callback takes the publish's RCLError as the
+    stop); stderr is left to the caller's capfd.
     """
     path = tmp_path / 'monitor.yaml'
     path.write_text(PARAMS)
@@ -69,20 +72,28 @@ def _raced(monkeypatch, tmp_path):
 def test_a_publish_on_the_context_a_signal_shut_down_ends_main_normally(
         monkeypatch, tmp_path, capfd):
     code, through = _raced(monkeypatch, tmp_path)
-    # The race, taken every run: the publish failed on the invalid context, main's spin
-    # raised it, and main ended as a signal should end it.
-    assert [type(err) for err in through] == [node_module.RCLError], through
-    assert "publisher's context is invalid" in str(through[0])
+    # The race, taken every run: the publish failed on the invalid context inside the
+    # callback, which took it as the stop it is; main's spin ended on the context, as
+    # rclpy ends it on a signal (ExternalShutdownException), not on the RCLError.
+    assert all(isinstance(err, ExternalShutdownException) for err in through), through
     assert code == 0
     err = capfd.readouterr().err
     assert 'Traceback' not in err, err
-
-
-@pytest.mark.xfail(strict=True, reason="rclpy's EventsExecutor logs a callback's exception "
-                   '(FATAL, then "Error occurred at:" and its stack) before it re-raises it to '
-                   "main; the node would have to catch the publish's RCLError in its callbacks")
-def test_the_shutdown_race_writes_no_stack_on_stderr(monkeypatch, tmp_path, capfd):
-    code, _ = _raced(monkeypatch, tmp_path)
-    assert code == 0
-    err = capfd.readouterr().err
+    # Nor the EventsExecutor's FATAL line and stack for a callback's exception.
     assert 'FATAL' not in err and 'Error occurred at' not in err, err
+
+
+def test_a_callback_failing_with_the_context_up_still_raises():
+    """The quiet stop is for a context a signal shut down, not for any publish failure."""
+    from rps_force_monitor.ros.spinning import stops_quietly
+
+    @stops_quietly
+    def failing():
+        raise node_module.RCLError('a real failure')
+    rclpy.init(args=['test', '--ros-args', '-r', '__ns:=/quiet'])
+    try:
+        with pytest.raises(node_module.RCLError, match='a real failure'):
+            failing()
+    finally:
+        rclpy.try_shutdown()
+    assert failing() is None  # the context down: the stop, quietly

@@ -64,6 +64,11 @@ class ReplaySummary:
     # With wrench_source efforts: every contact detected, in bag order (None: not looked for).
     contacts: list[Contact] | None = None
 
+    @property
+    def complete(self) -> bool:
+        """Return whether every cycle solved, time never jumped and the bag was whole."""
+        return not (self.refused or self.time_jumps or self.salvaged)
+
     def lines(self) -> list[str]:
         out = [f'cycles read {self.joint_states}, solved {self.solved}, refused '
                f'{sum(self.refused.values())}'

@@ -29,13 +29,8 @@ from rosbags.rosbag2.errors import ReaderError, WriterError
 from rosbags.serde import SerdeError
 from rosbags.typesys import get_typestore, Stores
 
-try:  # where rosbags takes zstd from
-    from compression.zstd import ZstdError  # type: ignore[import-not-found]
-except ImportError:
-    from backports.zstd import ZstdError  # type: ignore[import-not-found,no-redef]
-
 from rps_force_monitor.bag.salvage import (
-    mcap_file_of, NotSalvageable, SalvagedMcap, SalvagedSqlite, sqlite_cut_short)
+    MAGIC as _MCAP_MAGIC, salvaged_reader, SalvagedMcap, SalvagedSqlite, ZstdError)
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.messages import (
     EFFORT_TOPICS, LOAD_TOPICS, MessageTypes, OUTPUT_TOPICS, TF_TOPIC)
@@ -60,7 +55,6 @@ REPLAY_TYPES = {**OUTPUT_TYPES, 'tf': 'tf2_msgs/msg/TFMessage',
 # sensor's cross-check): the node publishes them, the replay and the recorder add them.
 EFFORT_TYPES = dict(zip(EFFORT_TOPICS, (WRENCH_STAMPED, JOINT_STATE, 'std_msgs/msg/Bool')))
 STORAGES = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
-_MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 
 def absolute_namespace(namespace: str) -> str:
@@ -198,15 +192,10 @@ class InputBag:
 
     def _salvaged(self, err: BaseException) -> SalvagedMcap | SalvagedSqlite:
         """Return the intact part of an unfinished bag rosbags refused, or raise its error."""
-        refused = BagError(f'input bag {str(self.path)!r} cannot be read: {_reason(err)}')
-        file = mcap_file_of(self.path)
-        try:
-            reader = SalvagedMcap(file) if file is not None else SalvagedSqlite(self.path)
-        except (NotSalvageable, OSError):
-            raise refused from err
-        if not reader.message_count:
-            reader.close()
-            raise refused from err
+        reader = salvaged_reader(self.path)
+        if reader is None:
+            raise BagError(f'input bag {str(self.path)!r} cannot be read: {_reason(err)}') \
+                from err
         self._salvage_note = reader.note
         return reader
 
@@ -296,11 +285,8 @@ class InputBag:
                 else:
                     done = True
             except UNREADABLE as err:
-                cut = sqlite_cut_short(self.path) if self.storage == 'sqlite3' else ''
-                if not cut:
-                    raise BagError(f'input bag {str(self.path)!r} is corrupt: '
-                                   f'{_reason(err)}') from err
-                self._salvage_note, done = cut, True  # SQLite reads no further than the cut
+                raise BagError(f'input bag {str(self.path)!r} is corrupt: {_reason(err)}') \
+                    from err
             if raws:
                 flags = np.array(is_joint, dtype=bool)
                 yield RawChunk(flags, np.array(times, dtype=np.int64),

@@ -139,8 +139,7 @@ def _main(argv: Sequence[str] | None) -> int:
     if summary.refused or summary.time_jumps:
         print(f'WARNING: {sum(summary.refused.values())} cycles refused, time went backwards '
               f'{summary.time_jumps} times', file=sys.stderr)
-    return EXIT_REFUSED if summary.refused or summary.time_jumps or summary.salvaged \
-        else EXIT_OK
+    return EXIT_OK if summary.complete else EXIT_REFUSED
 
 
 def _check_outputs(args: Any, files: list[Path]) -> None:

@@ -126,8 +126,7 @@ def summary_columns(summary: ReplaySummary) -> Row:
     series = summary.series
     refused = sum(summary.refused.values())
     row: Row = {
-        'status': (STATUS_REFUSALS if refused or summary.time_jumps or summary.salvaged
-                   else STATUS_OK),
+        'status': STATUS_OK if summary.complete else STATUS_REFUSALS,
         'error': summary.salvaged,
         'cycles': summary.joint_states, 'solved': summary.solved, 'refused': refused,
         'refusals': ';'.join(f'{reason}:{n}' for reason, n in sorted(summary.refused.items())),

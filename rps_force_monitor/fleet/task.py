@@ -175,21 +175,29 @@ def _replay(task: BagTask, row: Row) -> Row:
 
 def _probe(path: Path) -> tuple[dict[str, set[str]], int | None, int | None]:
     """Return the bag's topics and types, its first and last log time; empty if unreadable."""
-    from rps_force_monitor.bag.storage import UNREADABLE
+    from rps_force_monitor.bag.salvage import salvaged_reader
     from rosbags.rosbag2 import Reader
 
     try:
         with Reader(path) as reader:
-            topics: dict[str, set[str]] = {}
-            for connection in reader.connections:
-                topics.setdefault(connection.topic, set()).add(connection.msgtype)
-            if not reader.message_count:
-                return topics, None, None
-            return topics, int(reader.start_time), int(reader.end_time) - 1
-    except UNREADABLE:  # the replay says why, in its own words
-        return {}, None, None
-    except Exception:  # noqa: B902 (as above: rosbags raises its own kinds for bad metadata)
-        return {}, None, None
+            return _probed(reader)
+    except Exception:  # noqa: B902 (rosbags raises its own kinds for bad metadata too)
+        salvaged = salvaged_reader(path)  # an unfinished bag: its intact part
+        if salvaged is None:
+            return {}, None, None  # the replay says why, in its own words
+        try:
+            return _probed(salvaged)
+        finally:
+            salvaged.close()
+
+
+def _probed(reader: Any) -> tuple[dict[str, set[str]], int | None, int | None]:
+    topics: dict[str, set[str]] = {}
+    for connection in reader.connections:
+        topics.setdefault(connection.topic, set()).add(connection.msgtype)
+    if not reader.message_count:
+        return topics, None, None
+    return topics, int(reader.start_time), int(reader.end_time) - 1
 
 
 def _topics(topics: dict[str, set[str]], options: FleetOptions) -> tuple[str, str, str]:

@@ -145,6 +145,39 @@ def test_a_bag_damaged_in_its_middle_is_still_one_error(bags, kind):
     assert line.startswith('ERROR: input bag '), line
 
 
+@pytest.mark.parametrize('kind, damage_at', [
+    ('mcap-zstd', 'a byte of the first chunk flipped'),
+    ('mcap', "the first chunk's opcode made a message index's"),
+    ('mcap', "the first chunk's length off by one bit"),
+    ('sqlite3', 'a page of the middle zeroed')])
+def test_a_cut_bag_damaged_before_its_cut_is_one_error(bags, kind, damage_at):
+    """Cut as a recorder leaves it, and damaged earlier: refused, not taken for a prefix."""
+    folder, found = bags
+    bag, _ = found[kind]
+    data = bytearray(storage_file(bag).read_bytes())
+    if kind == 'sqlite3':
+        page = 4096
+        data[len(data) // 3 // page * page:len(data) // 3 // page * page + page] = bytes(page)
+        cut_at = int(len(data) * 0.9)
+    else:
+        (first, first_end), (second, second_end) = _chunks(bytes(data))[0]
+        if damage_at.startswith('a byte'):
+            data[(first + first_end) // 2] ^= 0xFF
+        elif 'opcode' in damage_at:
+            data[first] = 0x07
+        else:
+            data[first + 4] ^= 0x01  # the length's fourth byte: 16 MiB longer
+        cut_at = second + (second_end - second) * 4 // 5
+    cut = folder / 'damaged'
+    shutil.rmtree(cut, ignore_errors=True)
+    shutil.copytree(bag, cut)
+    storage_file(cut).write_bytes(bytes(data[:cut_at]))
+    status, stderr, _ = _replay(folder, cut)
+    assert status == 2, (damage_at, stderr)
+    (line,) = stderr.splitlines()
+    assert line.startswith('ERROR: input bag ') and 'Traceback' not in stderr, line
+
+
 def test_the_command_salvages_a_bare_mcap_file_its_recorder_left(bags, tmp_path):
     """As a user meets it: the recorder's .mcap alone, no metadata.yaml, cut in a chunk."""
     folder, found = bags

@@ -20,6 +20,8 @@ from rps_force_monitor.core.leg_dynamics import friction_force, leg_dynamics
 from rps_force_monitor.core.observer import direct_residual, observe, start_observer
 from rps_force_monitor.core.wrench_estimate import (
     contact_basis, ContactModel, estimate_wrench)
+from rps_force_monitor.monitoring.efforts import EffortMonitor
+from rps_force_monitor.params.records import MonitorConfig
 from scipy.spatial.transform import Rotation
 
 TOOL_POINT = np.array([0.04, -0.03, 0.15])  # platform frame (m)
@@ -169,3 +171,36 @@ def test_friction_is_coulomb_with_a_smooth_sign_plus_viscous():
                                [10.0 + 50.0, -10.0, 0.0])
     np.testing.assert_allclose(friction_force(rates, coulomb, viscous, 0.0),
                                [60.0, -20.0, 0.0])
+
+
+@pytest.mark.parametrize('gain', [0.0, 50.0])
+def test_the_compiled_cycle_is_the_records_equations(heavy, gain):
+    """
+    EffortMonitor.step (one compiled call, M never formed) against the records' path.
+
+    The records (leg_dynamics' M column by column, observe / direct_residual, then
+    estimate_wrench) are what the tests above check against Pinocchio; the node and the
+    replay run the compiled step: both must give the same residual and wrench.
+    """
+    monitor = EffortMonitor(heavy, MonitorConfig(
+        wrench_source='efforts', tool_point=tuple(TOOL_POINT.tolist()), observer_gain=gain))
+    chain = ClosedChain(heavy)
+    basis = contact_basis(ContactModel.TOOL_FORCE, TOOL_POINT, 0.3)
+    state = None
+    for k in range(200):
+        t = k * 1e-3
+        lengths, rates, accels = _fast_path(t)
+        efforts = chain.actuator_forces(lengths, rates, accels, _slow_force(t), TOOL_POINT)
+        stamp = int(round(t * 1e9))
+        step = monitor.step(stamp, lengths.tolist(), rates.tolist(), accels.tolist(),
+                            efforts.tolist())
+        _, dynamics = leg_dynamics(heavy.geometry.kernel, lengths, rates)
+        if gain == 0.0:
+            residual = direct_residual(dynamics, efforts, accels)
+        else:
+            state = (start_observer(stamp, dynamics, efforts, rates) if state is None
+                     else observe(state, stamp, dynamics, efforts, rates, gain))
+            residual = state.residual
+        estimate = estimate_wrench(dynamics.wrench_map, residual, basis, 1e3)
+        np.testing.assert_allclose(step.residual, residual, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(step.estimate.wrench, estimate.wrench, rtol=0, atol=1e-9)

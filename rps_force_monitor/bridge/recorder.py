@@ -99,7 +99,7 @@ def record_main(argv: Sequence[str] | None = None) -> int:
             args = parser.parse_args(argv)
             if not (math.isfinite(args.duration) and args.duration >= 0):
                 raise UsageError(f'--duration {args.duration}: must be >= 0')
-            check_output(args.output, option='OUTPUT_BAG', force=args.force)
+            check_output(args.output, option='OUTPUT_BAG', force=args.force, bag=True)
             return _record(args, stop)
         except (UsageError, BagError) as err:
             print(f'ERROR: {err}', file=sys.stderr)

@@ -153,14 +153,21 @@ def report_terminated(prog: str, err: Terminated) -> int:
 
 
 def check_output(path: Path, *, option: str, inputs: Sequence[Path] = (), force: bool = False,
-                 suffixes: Sequence[str] = ()) -> None:
+                 suffixes: Sequence[str] = (), bag: bool = False) -> None:
     """
     Refuse an output path before any work: raise :class:`UsageError` naming ``option``.
 
     An output may never be, contain or lie inside an input (``--force`` or not); its
     folder must exist; its suffix, when ``suffixes`` are given, must be one of them
-    (the format follows from it); and it must not exist unless ``force``.
+    (the format follows from it); and it must not exist unless ``force``. A ``bag`` is a
+    rosbag2 folder, as ``ros2 bag record -o`` makes one: a name ending in a storage
+    file's suffix is refused (``x.mcap`` would be a folder holding ``x.mcap.mcap``).
     """
+    if bag and path.suffix.lower() in ('.mcap', '.db3'):
+        folder = path.with_suffix('')
+        raise UsageError(f'{option} {str(path)!r}: a bag is a folder, as ros2 bag record -o '
+                         f'makes one; name it without {path.suffix} ({str(folder)!r} will '
+                         f'hold {folder.name}{path.suffix.lower()})')
     target = path.resolve()
     for source in inputs:
         source = source.resolve()

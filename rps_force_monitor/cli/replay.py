@@ -147,7 +147,7 @@ def _check_outputs(args: Any, files: list[Path]) -> None:
     inputs = [args.input, *files]
     if args.input.is_file() and (args.input.parent / 'metadata.yaml').is_file():
         inputs.append(args.input.parent)  # a bag's storage file: its folder is the bag
-    check_output(args.output, option='--output', inputs=inputs, force=args.force)
+    check_output(args.output, option='--output', inputs=inputs, force=args.force, bag=True)
     if args.output.exists() and not _is_bag_folder(args.output):  # what --force may replace
         raise UsageError(f'--output {str(args.output)!r} exists and is not a bag (no '
                          'metadata.yaml): not replacing it, --force or not')

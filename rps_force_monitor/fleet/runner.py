@@ -108,8 +108,11 @@ def run_ray(tasks: Sequence[BagTask], address: str, on_row: OnRow,
 
     ``address`` ``auto``: ``ray.init()`` (a cluster this machine is part of, else a new
     local one); otherwise the cluster at that address. When Ray is initialised already
-    (by a caller), that connection is used and left open.
+    (by a caller), that connection is used and left open. With no task, Ray is not even
+    imported: a rerun with every bag done pays nothing for it.
     """
+    if not tasks:
+        return
     try:
         import ray
     except ImportError as err:

@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             if not 0 < getattr(args, name) < math.inf:
                 raise UsageError(f'--{name} {getattr(args, name)}: must be a positive number')
         if args.bag is not None:
-            check_output(args.bag, option='--bag', force=args.force)
+            check_output(args.bag, option='--bag', force=args.force, bag=True)
             if args.bag.exists() and not (args.bag / 'metadata.yaml').is_file():
                 raise UsageError(f'--bag {str(args.bag)!r} exists and is not a bag (no '
                                  'metadata.yaml): not replacing it')

@@ -46,6 +46,11 @@ def test_the_demo_bag_is_the_scripted_machine_and_replays_whole(tmp_path):
 
     again = subprocess.run(demo, capture_output=True, text=True, timeout=120, check=False)
     assert again.returncode == 2 and 'exists already' in again.stderr, again.stderr
+    named = subprocess.run([installed_command('rps-force-demo'), '--bag',
+                            str(tmp_path / 'demo.mcap'), '--duration', '0.5'],
+                           capture_output=True, text=True, timeout=120, check=False)
+    assert named.returncode == 2 and 'a bag is a folder' in named.stderr, named.stderr
+    assert not (tmp_path / 'demo.mcap').exists()  # a folder demo.mcap holding demo.mcap.mcap
     replay = subprocess.run([installed_command('rps-force-replay'), str(bag), '--output',
                              str(tmp_path / 'out'), '--quiet'], capture_output=True, text=True,
                             timeout=120, check=False)

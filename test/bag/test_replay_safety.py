@@ -166,6 +166,10 @@ def test_a_run_that_fails_half_way_leaves_no_output(tmp_path, params_file, mecha
     (['--output', 'missing/dir/out'], ['--output', 'does not exist']),
     (['--output', 'twice.csv', '--csv', 'twice.csv'], ['--csv', '--output', 'twice.csv']),
     (['--csv', 'c.csv', '--plot', 'c.csv'], ['--plot', 'unknown format']),
+    # A bag is a folder: result.mcap would be a folder holding result.mcap.mcap.
+    (['--output', 'result.mcap'], ['--output', 'a bag is a folder', "'result' will hold "
+                                   'result.mcap']),
+    (['--output', 'result.db3'], ['--output', 'a bag is a folder', 'without .db3']),
 ])
 def test_output_arguments_are_checked_before_the_work(tmp_path, params_file, mechanism, extra,
                                                       words):

@@ -337,6 +337,10 @@ def test_record_refuses_an_output_before_it_starts(tmp_path):
     assert missing.stderr.startswith('ERROR:') and str(tmp_path / 'no' / 'such') in missing.stderr
     assert len(missing.stderr.splitlines()) == 1, missing.stderr
 
+    named = _run('rps-bag-record', str(tmp_path / 'out.mcap'))  # a bag is a folder
+    assert named.returncode == 2 and 'a bag is a folder' in named.stderr, named.stderr
+    assert len(named.stderr.splitlines()) == 1 and not (tmp_path / 'out.mcap').exists()
+
     existing = _string_bag(tmp_path / 'old', '/old', 3)
     refused = _run('rps-bag-record', str(existing))
     assert refused.returncode == 2 and refused.stdout == ''

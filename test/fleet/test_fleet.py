@@ -21,8 +21,10 @@ from rps_force_monitor.fleet.table import COLUMNS, read_csv, read_journal
 from rps_force_monitor.params.file import read_params_file
 
 
-def _fleet(*args, check_status=None):
+def _fleet(*args, check_status=None, pythonpath=None):
     env = dict(os.environ, RAY_USAGE_STATS_ENABLED='0')
+    if pythonpath is not None:
+        env['PYTHONPATH'] = os.pathsep.join([str(pythonpath), env.get('PYTHONPATH', '')])
     run = subprocess.run([installed_command('rps-force-fleet'), *map(str, args)],
                          capture_output=True, text=True, timeout=300, env=env, check=False)
     if check_status is not None:
@@ -144,6 +146,15 @@ def test_a_rerun_skips_the_bags_done_and_replays_what_changed(tmp_path, fleet, p
     first = _rows(out)
     run = _fleet(*args, check_status=3)
     assert '3 of 3 bags already done' in run.stderr and 'replayed now 0 bags' in run.stdout
+    assert _rows(out) == first
+    # Nothing to do on Ray either: Ray is not even imported (a ray that cannot be is not
+    # noticed; before, this rerun started Ray for nothing).
+    shim = tmp_path / 'no_ray'
+    shim.mkdir()
+    (shim / 'ray.py').write_text("raise ImportError('ray was imported')\n")
+    run = _fleet(*args, '--ray', 'auto', check_status=3, pythonpath=shim)
+    assert 'replayed now 0 bags' in run.stdout and 'Ray' not in run.stderr, run.stderr
+    assert 'ray was imported' not in run.stderr
     assert _rows(out) == first
     # Touch one bag: only it is replayed.
     stat = storage_file(fleet['robot0']).stat()

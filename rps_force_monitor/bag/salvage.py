@@ -6,13 +6,15 @@ summary and end magic, often with its last chunk cut short, and rosbags refuses 
 whole file. :class:`SalvagedMcap` reads such a file from its start instead, as the MCAP
 specification lays the records out (schemas, channels and messages, inside chunks or
 not), up to the last record that is whole, and the messages of a cut last chunk as far
-as its bytes decompress. Damage before the end (a whole record that is wrong: a chunk
-whose CRC or compression fails, an unknown opcode with more data after it) is not
-salvaged: :class:`NotSalvageable` says so, and the caller reports rosbags' own error.
+as its bytes decompress. Damage before the end is not salvaged (a record the data
+section may not hold, a chunk whose CRC, size or compression fails or whose records do
+not fill it, a message on a channel never announced): :class:`NotSalvageable` says so,
+and the caller reports rosbags' own error.
 
 An sqlite3 bag whose file is shorter than its header says (:func:`sqlite_cut_short`:
 the pages written last are missing) is read by :class:`SalvagedSqlite` row by row, in
-the order the rows were written, until SQLite cannot go on.
+the order the rows were written, until SQLite reaches the cut (a stop before it, on a
+damaged page, is refused).
 
 Both offer what :class:`~rps_force_monitor.bag.storage.InputBag` reads of rosbags'
 reader: ``connections`` (id, topic, msgtype, msgcount), ``start_time`` and
@@ -43,7 +45,7 @@ __all__ = ['MAGIC', 'NotSalvageable', 'SalvagedConnection', 'SalvagedMcap', 'Sal
 
 MAGIC = b'\x89MCAP0\r\n'
 ZstdError = zstd.ZstdError
-_HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_HEADER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK = 0x01, 0x03, 0x04, 0x05, 0x06
 _MESSAGE_INDEX, _ATTACHMENT, _METADATA, _DATA_END = 0x07, 0x09, 0x0C, 0x0F
 # What the specification lets the data section hold (the summary's records come after
 # DataEnd), and a chunk: anything else there is damage, not a recorder that stopped.

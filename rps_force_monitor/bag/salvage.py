@@ -89,6 +89,16 @@ def _string(data: bytes | memoryview, at: int) -> tuple[str, int]:
     return bytes(data[at:at + n]).decode(), at + n
 
 
+def _on(connections: Iterable[SalvagedConnection], messages: Iterable[tuple[int, int, bytes]]
+        ) -> Iterator[tuple[SalvagedConnection, int, bytes]]:
+    """Yield (connection, log time, CDR) of the messages (channel first) on these connections."""
+    wanted = {c.id: c for c in connections}
+    for channel, log_time, raw in messages:
+        connection = wanted.get(channel)
+        if connection is not None:
+            yield connection, log_time, raw
+
+
 class _Span:
     """Each channel's message count, and the first and last log times, of a read."""
 
@@ -137,11 +147,7 @@ class SalvagedMcap:
     def messages(self, connections: Iterable[SalvagedConnection]
                  ) -> Iterator[tuple[SalvagedConnection, int, bytes]]:
         """Yield (connection, log time, raw CDR) of these connections, in the file's order."""
-        wanted = {c.id: c for c in connections}
-        for channel, log_time, raw in self._records(keep=True):
-            connection = wanted.get(channel)
-            if connection is not None:
-                yield connection, log_time, raw
+        return _on(connections, self._records(keep=True))
 
     def close(self) -> None:
         """Release the mapping."""
@@ -344,11 +350,7 @@ class SalvagedSqlite:
     def messages(self, connections: Iterable[SalvagedConnection]
                  ) -> Iterator[tuple[SalvagedConnection, int, bytes]]:
         """Yield (connection, log time, raw CDR) of these connections, as written."""
-        wanted = {c.id: c for c in connections}
-        for topic, log_time, raw in self._rows('SELECT topic_id, timestamp, data'):
-            connection = wanted.get(topic)
-            if connection is not None:
-                yield connection, log_time, raw
+        return _on(connections, self._rows('SELECT topic_id, timestamp, data'))
 
     def close(self) -> None:
         """Close the database."""

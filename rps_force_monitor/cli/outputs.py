@@ -35,7 +35,8 @@ from typing import Any
 from rps_force_monitor.cli.arguments import UsageError
 
 __all__ = ['StagedOutput', 'Terminated', 'check_apart', 'check_output', 'commit_all',
-           'absorb_signal', 'load_kernels', 'raise_if_stopped', 'remove_stale_partials',
+           'absorb_signal', 'load_kernels', 'place_staged', 'raise_if_stopped',
+           'remove_stale_partials',
            'report_terminated', 'run_stopping_on_signals', 'signals_held', 'stop_handled',
            'stop_on_signals']
 
@@ -226,6 +227,7 @@ class StagedOutput:
         self.path = path
         self._staging = path.parent / f'.{path.name}.partial-{os.getpid()}'
         self.temporary = self._staging / path.name
+        self._handed_over = False
 
     def __enter__(self) -> StagedOutput:
         self.discard()
@@ -238,25 +240,42 @@ class StagedOutput:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.discard()  # after commit() there is nothing left to discard
+        if not self._handed_over:
+            self.discard()  # after commit() there is nothing left to discard
 
     def commit(self) -> None:
         """Move the finished output to its final path, replacing what ``--force`` allowed."""
-        if not (self.temporary.exists() or self.temporary.is_symlink()):
-            self.discard()
-            return  # the run wrote nothing here (an empty plot, say): nothing to place
-        old = self._staging.with_name(self._staging.name + '.old')
-        replaced = self.path.exists() and (self.path.is_dir() or self.temporary.is_dir())
-        if replaced:  # only a file replaces a file in one rename
-            os.replace(self.path, old)
-        os.replace(self.temporary, self.path)
-        if replaced:
-            shutil.rmtree(old) if old.is_dir() else old.unlink()
-        self.discard()
+        place_staged(self.temporary, self.path)
+
+    def hand_over(self) -> str:
+        """
+        Leave the finished output staged; return its path, for :func:`place_staged`.
+
+        The fleet's worker hands its bag to the driver, which places it only after its
+        journal holds the bag's row: a killed driver then never leaves a placed bag that
+        its journal does not know. Until then the staging folder carries this process's
+        id, so a run that finds it after this process ended removes it as stale.
+        """
+        self._handed_over = True
+        return str(self.temporary)
 
     def discard(self) -> None:
         """Remove the staging folder and whatever was written in it."""
         shutil.rmtree(self._staging, ignore_errors=True)
+
+
+def place_staged(temporary: Path, path: Path) -> None:
+    """Move a :class:`StagedOutput`'s finished ``temporary`` to ``path``; remove its staging."""
+    staging = temporary.parent
+    if temporary.exists() or temporary.is_symlink():  # else: nothing was written, an empty plot
+        old = staging.with_name(staging.name + '.old')
+        replaced = path.exists() and (path.is_dir() or temporary.is_dir())
+        if replaced:  # only a file replaces a file in one rename
+            os.replace(path, old)
+        os.replace(temporary, path)
+        if replaced:
+            shutil.rmtree(old) if old.is_dir() else old.unlink()
+    shutil.rmtree(staging, ignore_errors=True)
 
 
 def _running(pid: int) -> bool:

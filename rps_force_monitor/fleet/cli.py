@@ -4,8 +4,8 @@
 The inputs and options are checked before any work; the bags already done (the same
 path, size, modification time and options hash in the journal) are skipped and
 counted; the others run on local worker processes (``--jobs``) or on Ray (``--ray``).
-Each finished bag's row goes to the journal at once and its output bag is placed
-atomically by its task; ``fleet.csv`` and ``fleet.parquet`` are rebuilt from the rows
+Each finished bag's row goes to the journal at once, and only then does the driver
+move its output bag, staged by the worker, into place; ``fleet.csv`` and ``fleet.parquet`` are rebuilt from the rows
 every few seconds and at the end, then ``fleet.png``. SIGINT or SIGTERM stops the
 workers (their unfinished output bags are discarded), writes the table of the bags
 finished and exits 130 or 143.
@@ -34,7 +34,7 @@ from rps_force_monitor.fleet.runner import Progress, run_local, run_ray
 from rps_force_monitor.fleet.table import (
     append_journal, machine_rows, read_journal, Row, STATUS_ERROR, STATUS_OK, STATUS_REFUSALS,
     write_tables)
-from rps_force_monitor.fleet.task import BagTask, FleetOptions
+from rps_force_monitor.fleet.task import BagTask, FleetOptions, place_output
 from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS, SnCurve
 from rps_force_monitor.params.file import read_params_files
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
@@ -226,7 +226,11 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
             last[0] = time.monotonic()
 
     def on_row(row: Row) -> None:
-        append_journal(output, row, options.wohler_exponents)
+        append_journal(output, row, options.wohler_exponents)  # first: see place_output
+        placed = place_output(row)
+        if placed is not row:
+            append_journal(output, placed, options.wohler_exponents)
+            row = placed
         rows[row['bag']] = row
         progress.add(row)
         rebuild()

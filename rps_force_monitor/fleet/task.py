@@ -1,5 +1,5 @@
 """
-The task of one bag: replay it, place its output bag atomically, return its row.
+The task of one bag: replay it, stage its output bag, return its row.
 
 The same function runs in a local worker process and in a Ray task, so that both give
 the same row. It never raises for a bad bag: whatever goes wrong is the row's
@@ -22,12 +22,14 @@ import time
 from types import FrameType
 from typing import Any
 
-from rps_force_monitor.cli.outputs import absorb_signal, StagedOutput, Terminated
+from rps_force_monitor.cli.outputs import (
+    absorb_signal, place_staged, StagedOutput, Terminated)
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.fleet.table import Row, STATUS_ERROR, summary_columns
 from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS
 
-__all__ = ['BagTask', 'FleetOptions', 'run_bag', 'single_threaded', 'worker_init']
+__all__ = ['BagTask', 'FleetOptions', 'place_output', 'run_bag', 'single_threaded', 'STAGED',
+           'worker_init']
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +71,9 @@ class BagTask:
     options_hash: str
 
 
+# The row's key of its output bag, still staged: the driver places it after journaling
+# the row (place_output). It is no column, so the journal never holds it.
+STAGED = 'staged'
 _STOPPING = False
 
 
@@ -165,12 +170,29 @@ def _replay(task: BagTask, row: Row) -> Row:
     try:
         with StagedOutput(output) as staged:
             summary = replay(path, staged.temporary, **arguments)
-            staged.commit()
+            return {**summary_columns(summary), 'output': task.output,
+                    STAGED: staged.hand_over()}
     except BaseException:
         with contextlib.suppress(OSError):  # the folder made for it, when it stays empty
             output.parent.rmdir()
         raise
-    return {**summary_columns(summary), 'output': task.output}
+
+
+def place_output(row: Row) -> Row:
+    """
+    Place a journaled row's output bag, staged by its worker; return the row as it stands.
+
+    A bag that cannot be moved into place makes the row an error, to be journaled again.
+    """
+    staged = row.pop(STAGED, None)
+    if staged is None:
+        return row
+    try:
+        place_staged(Path(staged), Path(str(row['output'])))
+    except OSError as err:
+        return {**row, 'status': STATUS_ERROR, 'output': '',
+                'error': f'its output bag could not be placed: {_one_line(err)}'}
+    return row
 
 
 def _probe(path: Path) -> tuple[dict[str, set[str]], int | None, int | None]:

@@ -5,8 +5,9 @@ The inputs and options are checked before any work; the bags already done (the s
 path, size, modification time and options hash in the journal) are skipped and
 counted; the others run on local worker processes (``--jobs``) or on Ray (``--ray``).
 Each finished bag's row goes to the journal at once, and only then does the driver
-move its output bag, staged by the worker, into place; ``fleet.csv`` and ``fleet.parquet`` are rebuilt from the rows
-every few seconds and at the end, then ``fleet.png``. SIGINT or SIGTERM stops the
+move its output bag, staged by the worker, into place; ``fleet.csv`` and
+``fleet.parquet`` are rebuilt from the rows every few seconds and at the end, then
+``fleet.png``. SIGINT or SIGTERM stops the
 workers (their unfinished output bags are discarded), writes the table of the bags
 finished and exits 130 or 143.
 """

@@ -52,11 +52,11 @@ def process_force(t: float) -> np.ndarray:
 
 
 def write_demo_bag(path: Path, mechanism: Mechanism, *, duration: float, rate: float,
-                   storage: str = 'mcap') -> int:
+                   storage: str = 'mcap', compression: str | None = None) -> int:
     """Write the simulated machine's inputs, ``duration`` s at ``rate`` Hz; return the cycles."""
     period_ns, times = _ticks(duration, rate)
     lengths = mechanism.inverse_kinematics(*motion(times)).lengths
-    with _DemoWriter(path, storage) as out:
+    with _DemoWriter(path, storage, compression) as out:
         joints = out.connection('/joint_states', _JOINTS)
         wrenches = out.connection('/platform_wrench', _WRENCH)
         types = out.store.types
@@ -85,23 +85,29 @@ def _ticks(duration: float, rate: float) -> tuple[int, np.ndarray]:
 class _DemoWriter:
     """A rosbags writer of the demo's messages, Jazzy's types, CDR-serialised."""
 
-    def __init__(self, path: Path, storage: str) -> None:
-        from rosbags.rosbag2 import StoragePlugin, Writer
+    def __init__(self, path: Path, storage: str, compression: str | None) -> None:
         from rosbags.typesys import get_typestore, Stores
 
+        from rps_force_monitor.bag.storage import chunk_compression
         from rps_force_monitor.monitoring.messages import time_of
 
         self.store = get_typestore(Stores.ROS2_JAZZY)
-        plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
-        self._writer = Writer(path, version=Writer.VERSION_LATEST, storage_plugin=plugin)
+        self._path, self._storage = path, storage
+        self._compression = chunk_compression(storage, compression)
         self._time_of = time_of
 
     def __enter__(self) -> _DemoWriter:
-        self._writer.open()
+        from rps_force_monitor.bag.storage import open_writer
+
+        self._writer = open_writer(self._path, self._storage, self._compression)
         return self
 
     def __exit__(self, *exc: object) -> None:
+        from rps_force_monitor.bag.storage import add_mcap_crcs
+
         self._writer.close()
+        if self._storage == 'mcap':  # as every bag the package writes: with its CRCs
+            add_mcap_crcs(self._path / f'{self._path.name}.mcap')
 
     def connection(self, topic: str, msgtype: str) -> Any:
         """Add a topic of ``msgtype``."""
@@ -156,7 +162,7 @@ def excite_motion(t: np.ndarray, home: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def write_excite_bag(path: Path, mechanism: Mechanism, *, duration: float, rate: float,
-                     storage: str = 'mcap') -> int:
+                     storage: str = 'mcap', compression: str | None = None) -> int:
     """
     Write the exciting motion's ``/joint_states``, ``duration`` s at ``rate`` Hz.
 
@@ -185,7 +191,7 @@ def write_excite_bag(path: Path, mechanism: Mechanism, *, duration: float, rate:
                                                    truth['actuator_friction_viscous'], deadband)
                + np.asarray(truth['actuator_effort_offsets'])
                + np.random.default_rng(25).normal(scale=EFFORT_NOISE, size=lengths.shape))
-    with _DemoWriter(path, storage) as out:
+    with _DemoWriter(path, storage, compression) as out:
         joints = out.connection('/joint_states', _JOINTS)
         for tick in range(len(lengths)):
             stamp = START_NS + tick * period_ns

@@ -92,7 +92,8 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
            joint_topic: str = '/joint_states', wrench_topic: str = '/platform_wrench',
            storage: str | None = None, csv_stream: IO[str] | None = None,
            progress: IO[str] | None = None, namespace: str = '',
-           wohler_exponents: Sequence[float] | None = None) -> ReplaySummary:
+           wohler_exponents: Sequence[float] | None = None,
+           compression: str | None = None) -> ReplaySummary:
     """
     Replay a bag through the monitoring cycle into a new bag; return what happened.
 
@@ -103,7 +104,8 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
     ``platform_wrench_required`` is false: every cycle with gravity alone. With
     ``wohler_exponents``, every signal of :mod:`~rps_force_monitor.monitoring.fatigue`
     is counted over the solved cycles in bag order (a refused cycle is absent from the
-    histories) into ``summary.fatigue``.
+    histories) into ``summary.fatigue``. ``compression`` is the output's chunk
+    compression (:func:`~rps_force_monitor.bag.storage.chunk_compression`).
     """
     mechanism_config = MechanismConfig.from_params(params)
     monitor_config = MonitorConfig.from_params(params)
@@ -132,7 +134,8 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
             topics['effort_residual'] = EFFORT_TYPES['effort_residual']
         output: OutputBag | NoOutput = (
             NoOutput() if output_path is None
-            else OutputBag(output_path, storage or source.storage, namespace, topics))
+            else OutputBag(output_path, storage or source.storage, namespace, topics,
+                           compression))
         meter = _Progress(source.joint_count, progress) if progress is not None else None
         try:
             _run(source, output, cycle, mechanism_config, monitor_config, summary,

@@ -33,18 +33,13 @@ from typing import Any, NamedTuple
 import zlib
 
 import apsw
-import lz4.frame  # type: ignore[import-untyped]
 
-try:  # where rosbags takes zstd from
-    from compression import zstd  # type: ignore[import-not-found]
-except ImportError:
-    from backports import zstd  # type: ignore[import-not-found,no-redef]
+from rps_force_monitor.bag.mcap_codecs import lz4, zstd, ZstdError
 
 __all__ = ['MAGIC', 'NotSalvageable', 'SalvagedConnection', 'SalvagedMcap', 'SalvagedSqlite',
            'ZstdError', 'mcap_file_of', 'salvaged_reader', 'sqlite_cut_short']
 
 MAGIC = b'\x89MCAP0\r\n'
-ZstdError = zstd.ZstdError
 _HEADER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK = 0x01, 0x03, 0x04, 0x05, 0x06
 _MESSAGE_INDEX, _ATTACHMENT, _METADATA, _DATA_END = 0x07, 0x09, 0x0C, 0x0F
 # What the specification lets the data section hold (the summary's records come after

@@ -24,20 +24,24 @@ import zlib
 import apsw
 import numpy as np
 import numpy.typing as npt
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2 import (
+    CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer)
 from rosbags.rosbag2.errors import ReaderError, WriterError
 from rosbags.serde import SerdeError
 from rosbags.typesys import get_typestore, Stores
 
+from rps_force_monitor.bag.mcap_codecs import (
+    COMPRESSIONS, COMPRESSORS, DECOMPRESSORS, ZstdError)
 from rps_force_monitor.bag.salvage import (
-    MAGIC as _MCAP_MAGIC, salvaged_reader, SalvagedMcap, SalvagedSqlite, ZstdError)
+    MAGIC as _MCAP_MAGIC, salvaged_reader, SalvagedMcap, SalvagedSqlite)
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.messages import (
     EFFORT_TOPICS, LOAD_TOPICS, MessageTypes, OUTPUT_TOPICS, TF_TOPIC)
 
-__all__ = ['absolute_namespace', 'add_mcap_crcs', 'BagError', 'EFFORT_TYPES', 'InputBag',
+__all__ = ['absolute_namespace', 'add_mcap_crcs', 'BagError', 'chunk_compression', 'COMPRESSIONS',
+           'EFFORT_TYPES', 'InputBag', 'open_writer',
            'OutputBag', 'OUTPUT_TYPES', 'REPLAY_TYPES', 'STORAGES', 'UNREADABLE', 'deserialise',
-           'message_types', 'output_topic', 'serialise', 'typestore']
+           'message_types', 'output_topic', 'serialise', 'storage_of', 'typestore']
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
@@ -200,7 +204,7 @@ class InputBag:
         return reader
 
     def _check_topics(self) -> None:
-        self.storage = _storage_of(self.path)
+        self.storage = storage_of(self.path)
         found: dict[str, list[Any]] = {}
         for connection in self._reader.connections:
             found.setdefault(connection.topic, []).append(connection)
@@ -315,10 +319,48 @@ class RawChunk:
     wrenches: list[bytes]  # the platform wrenches' CDR, in order
 
 
-def _storage_of(path: Path) -> str:
+def storage_of(path: Path) -> str:
     """Return the storage of a bag: a directory's files, or a storage file, say which."""
     suffixes = {p.suffix for p in path.iterdir()} if path.is_dir() else {path.suffix}
     return 'mcap' if '.mcap' in suffixes else 'sqlite3'
+
+
+def chunk_compression(storage: str, compression: str | None) -> str:
+    """
+    Return an output bag's chunk compression, one of :data:`COMPRESSIONS`.
+
+    None gives the default: ``zstd`` for an mcap, as ``ros2 bag record`` and Foxglove
+    write theirs, and ``none`` for sqlite3, which has no chunks: rosbag2 compresses a
+    sqlite3 bag only file by file or message by message, which few readers take, so a
+    compression asked for it is refused.
+    """
+    if compression is None:
+        return 'zstd' if storage == 'mcap' else 'none'
+    if compression not in COMPRESSIONS:
+        raise BagError(f'compression {compression!r}: expected one of {", ".join(COMPRESSIONS)}')
+    if storage != 'mcap' and compression != 'none':
+        raise BagError(f'compression {compression}: a {storage} bag has no chunks to compress '
+                       '(rosbag2 compresses those only file by file or message by message); '
+                       'write mcap (--storage mcap) or choose --compression none')
+    return compression
+
+
+def open_writer(path: Path, storage: str, compression: str) -> Writer:
+    """Open rosbags' writer of a new bag at ``path`` with chunks compressed as given."""
+    try:
+        writer = Writer(path, version=Writer.VERSION_LATEST, storage_plugin=STORAGES[storage])
+        if compression != 'none':
+            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        writer.open()
+    except (WriterError, OSError, sqlite3.Error) as err:
+        raise BagError(f'bag {str(path)!r} cannot be written: {err}') from err
+    if compression != 'none':
+        # rosbags' mcap writer compresses its chunks with zstd only: its codec, two
+        # attributes of rosbags 0.11's McapWriter, is set here.
+        chunks = writer.storage
+        chunks.compression = compression  # type: ignore[union-attr]
+        chunks.compressor = COMPRESSORS[compression]  # type: ignore[union-attr]
+    return writer
 
 
 class OutputBag:
@@ -326,24 +368,21 @@ class OutputBag:
     A new bag with output topics; deleted again if writing fails.
 
     ``topics`` maps each topic (relative, as :func:`output_topic` takes it) to its
-    message type, by default the node's (:data:`OUTPUT_TYPES`). An mcap is closed with
-    the CRCs rosbags leaves out (:func:`add_mcap_crcs`).
+    message type, by default the node's (:data:`OUTPUT_TYPES`). An mcap's chunks (about
+    1 MiB of records each) are compressed as :func:`chunk_compression` says, and it is
+    closed with the CRCs rosbags leaves out (:func:`add_mcap_crcs`).
     """
 
     def __init__(self, path: Path, storage: str, namespace: str = '',
-                 topics: dict[str, str] | None = None) -> None:
+                 topics: dict[str, str] | None = None, compression: str | None = None) -> None:
         topics = OUTPUT_TYPES if topics is None else topics
+        self.compression = chunk_compression(storage, compression)
         if path.exists():
             raise BagError(f'output bag {str(path)!r} exists already: not overwriting it')
         self.path = path
         self.storage = storage
+        self._writer = open_writer(path, storage, self.compression)
         try:
-            self._writer = Writer(path, version=Writer.VERSION_LATEST,
-                                  storage_plugin=STORAGES[storage])
-        except WriterError as err:
-            raise BagError(f'output bag {str(path)!r} cannot be written: {err}') from err
-        try:
-            self._writer.open()
             self._connections = {}
             store = typestore()
             for topic, msgtype in topics.items():
@@ -430,11 +469,10 @@ def add_mcap_crcs(path: Path) -> None:
     Fill in the CRC32s of an mcap file that rosbags 0.11 writes as 0 ("none").
 
     rosbags' mcap writer has no option for them: each chunk's (of its uncompressed
-    records, which a reader checks before it decodes the chunk), the data section's
+    records, which a reader checks after it decodes the chunk), the data section's
     (in the Data End record) and the summary section's (in the Footer). Written in
-    place: no offset moves. A compressed chunk (rosbags writes none here) keeps 0.
-    Read record by record, at most a chunk in memory: the file is never held whole (nor
-    mapped, whose pages would count as the process's memory).
+    place: no offset moves. Read record by record, at most a chunk in memory: the file
+    is never held whole (nor mapped, whose pages would count as the process's memory).
     """
     with path.open('r+b') as stream:
         running = zlib.crc32(stream.read(len(_MCAP_MAGIC)))
@@ -454,12 +492,13 @@ def add_mcap_crcs(path: Path) -> None:
                 compression = bytes(record[32:32 + size])
                 (records,) = struct.unpack_from('<Q', record, 32 + size)
                 first = 40 + size
-                if not compression:
-                    records_crc = zlib.crc32(memoryview(record)[first:first + records])
-                    patch = struct.pack('<I', records_crc)
-                    record[24:28] = patch
-                    stream.seek(body + 24)
-                    stream.write(patch)
+                data = memoryview(record)[first:first + records]
+                records_crc = zlib.crc32(DECOMPRESSORS[compression.decode()](data)
+                                         if compression else data)
+                patch = struct.pack('<I', records_crc)
+                record[24:28] = patch
+                stream.seek(body + 24)
+                stream.write(patch)
             running = zlib.crc32(record, zlib.crc32(head, running))
             offset = body + length
         # Footer (opcode, length, summary start, summary offset start, CRC), then the magic.

@@ -21,11 +21,11 @@ from types import FrameType
 from typing import Any
 
 from rps_force_monitor.bag.storage import (
-    absolute_namespace, add_mcap_crcs, BagError, EFFORT_TYPES, JOINT_STATE, output_topic,
-    OUTPUT_TYPES, STORAGES, typestore, WRENCH_STAMPED)
+    absolute_namespace, add_mcap_crcs, BagError, chunk_compression, EFFORT_TYPES, JOINT_STATE,
+    open_writer, output_topic, OUTPUT_TYPES, STORAGES, typestore, WRENCH_STAMPED)
 from rps_force_monitor.bridge.shared import (
     check_namespace, import_message_class, keep_dds_on_this_host, name_reason)
-from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.cli.arguments import add_compression, ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import check_output, StagedOutput
 
 __all__ = ['INPUT_TYPES', 'record_main']
@@ -90,6 +90,7 @@ def record_main(argv: Sequence[str] | None = None) -> int:
                         help='also record these topics, typed as their publishers are')
     parser.add_argument('--storage', choices=sorted(STORAGES), default='sqlite3',
                         help='the bag storage (default sqlite3)')
+    add_compression(parser)
     parser.add_argument('--duration', type=float, default=0.0, metavar='S',
                         help='stop after S seconds (default: at SIGINT or SIGTERM)')
     parser.add_argument('--force', action='store_true',
@@ -100,6 +101,7 @@ def record_main(argv: Sequence[str] | None = None) -> int:
             if not (math.isfinite(args.duration) and args.duration >= 0):
                 raise UsageError(f'--duration {args.duration}: must be >= 0')
             check_output(args.output, option='OUTPUT_BAG', force=args.force, bag=True)
+            args.compression = chunk_compression(args.storage, args.compression)
             return _record(args, stop)
         except (UsageError, BagError) as err:
             print(f'ERROR: {err}', file=sys.stderr)
@@ -125,7 +127,7 @@ def _record(args: Any, stop: _StopRequest) -> int:
         node = rclpy.create_node('rps_bag_recorder', namespace=namespace)
         stack.callback(node.destroy_node)
         staged = stack.enter_context(StagedOutput(args.output))
-        recorder = _Recorder(node, staged.temporary, args.storage)
+        recorder = _Recorder(node, staged.temporary, args.storage, args.compression)
         stack.callback(recorder.close)
         for topic, msgtype in OUTPUT_TYPES.items():
             recorder.subscribe(output_topic(topic, namespace), msgtype)
@@ -189,8 +191,7 @@ def _topic_names(topics: Sequence[str], namespace: str) -> list[str]:
 class _Recorder:
     """The subscriptions and the bag writer of one recording, and what each topic got."""
 
-    def __init__(self, node: Any, path: Path, storage: str) -> None:
-        from rosbags.rosbag2 import Writer
+    def __init__(self, node: Any, path: Path, storage: str, compression: str) -> None:
         from rosbags.rosbag2.errors import WriterError
 
         self.node = node
@@ -203,13 +204,8 @@ class _Recorder:
         self._subscriptions: list[Any] = []
         self._last_time = 0
         self._mcap = path / f'{path.name}.mcap' if storage == 'mcap' else None
-        self._writer = Writer(path, version=Writer.VERSION_LATEST,
-                              storage_plugin=STORAGES[storage])
+        self._writer = open_writer(path, storage, compression)
         self._write_errors = (WriterError, OSError)
-        try:
-            self._writer.open()
-        except self._write_errors as err:
-            raise BagError(f'bag {str(path)!r} cannot be written: {err}') from err
         self._open = True
 
     @property

@@ -7,8 +7,8 @@ import math
 from pathlib import Path
 from typing import Any, NoReturn
 
-__all__ = ['ArgumentParser', 'UsageError', 'add_params_files', 'params_files',
-           'positive_number']
+__all__ = ['ArgumentParser', 'UsageError', 'add_compression', 'add_params_files',
+           'params_files', 'positive_number']
 
 
 class UsageError(Exception):
@@ -41,6 +41,15 @@ def add_params_files(parser: argparse.ArgumentParser, what: str) -> None:
                              'paper_3rps.yaml); give it again for a file whose keys override '
                              "the first's, as the node takes several (the fit of "
                              'rps-force-identify)')
+
+
+def add_compression(parser: argparse.ArgumentParser) -> None:
+    """Add ``--compression``, an output bag's chunk compression (``bag.storage``)."""
+    from rps_force_monitor.bag.mcap_codecs import COMPRESSIONS
+    parser.add_argument('--compression', choices=COMPRESSIONS,
+                        help="the output bag's chunk compression: zstd (the default for mcap, "
+                             'as ros2 bag record writes), lz4 (faster, larger) or none; a '
+                             'sqlite3 bag has none')
 
 
 def params_files(args: Any) -> list[Path]:

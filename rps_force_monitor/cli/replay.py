@@ -21,7 +21,8 @@ from rps_force_monitor.bag.replay import replay
 from rps_force_monitor.bag.reports import ReplaySummary, write_fatigue_csv
 from rps_force_monitor.bag.storage import STORAGES
 from rps_force_monitor.cli.arguments import (
-    add_params_files, ArgumentParser, params_files, positive_number, UsageError)
+    add_compression, add_params_files, ArgumentParser, params_files, positive_number,
+    UsageError)
 from rps_force_monitor.cli.outputs import (
     check_apart, check_output, commit_all, load_kernels, run_stopping_on_signals,
     StagedOutput)
@@ -71,6 +72,7 @@ def _parser() -> ArgumentParser:
                              'wrench_source, else sensor)')
     parser.add_argument('--storage', choices=sorted(STORAGES),
                         help="output storage (default: the input's)")
+    add_compression(parser)
     parser.add_argument('--namespace', default='', help='prefix of the output topics')
     parser.add_argument('--csv', metavar='FILE.csv', type=Path, help='one row per cycle')
     parser.add_argument('--fatigue', metavar='FILE.csv', type=Path,
@@ -119,7 +121,8 @@ def _main(argv: Sequence[str] | None) -> int:
                              joint_topic=args.joint_states_topic,
                              wrench_topic=args.platform_wrench_topic, storage=args.storage,
                              csv_stream=csv_stream, progress=None if args.quiet else sys.stderr,
-                             namespace=args.namespace, wohler_exponents=exponents)
+                             namespace=args.namespace, wohler_exponents=exponents,
+                             compression=args.compression)
             if damage is not None:
                 with damage.temporary.open('x', newline='', encoding='utf-8') as stream:
                     write_fatigue_csv(stream, summary.fatigue)

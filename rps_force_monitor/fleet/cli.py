@@ -23,9 +23,10 @@ import sys
 import time
 from typing import Any
 
-from rps_force_monitor.bag.storage import STORAGES
+from rps_force_monitor.bag.storage import storage_of, STORAGES
 from rps_force_monitor.cli.arguments import (
-    add_params_files, ArgumentParser, params_files, positive_number, UsageError)
+    add_compression, add_params_files, ArgumentParser, params_files, positive_number,
+    UsageError)
 from rps_force_monitor.cli.outputs import stop_handled, stop_on_signals, Terminated
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.errors import RpsForceMonitorError
@@ -78,6 +79,7 @@ def _parser() -> ArgumentParser:
                              'are')
     parser.add_argument('--storage', choices=sorted(STORAGES),
                         help="output storage (default: each input's)")
+    add_compression(parser)
     parser.add_argument('--namespace', default=None,
                         help="prefix of the output topics (default: each bag's namespace)")
     parser.add_argument('--machine-from', metavar='REGEX',
@@ -139,6 +141,13 @@ def plan(inputs: Sequence[Path], output: Path, options: FleetOptions) -> _Plan:
         if (source / 'metadata.yaml').is_file() and source in output.parents:
             raise UsageError(f'--output {str(output)!r} lies inside the bag {str(given)!r}')
     bags = find_bags(list(inputs), exclude=output)
+    if options.compression not in (None, 'none') and options.storage != 'mcap':
+        chunkless = sum(storage_of(b.path) != 'mcap' for b in bags)
+        if chunkless and not options.summaries_only:
+            raise UsageError(f'--compression {options.compression}: {chunkless} of {len(bags)} '
+                             'bags are sqlite3, and so would their outputs be, which have no '
+                             'chunks to compress: add --storage mcap, or leave --compression '
+                             'out (zstd for mcap outputs, none for sqlite3)')
     digest = options.digest()
     root = Path(os.path.commonpath([str(b.path.parent) for b in bags]))
     journal = read_journal(output) if output.is_dir() else {}
@@ -201,6 +210,7 @@ def _options(args: Any, curves: dict[str, SnCurve]) -> tuple[FleetOptions, Monit
             raise UsageError(f'--machine-from {args.machine_from!r}: {err}') from err
     return FleetOptions(params=params, joint_topic=args.joint_states_topic,
                         wrench_topic=args.platform_wrench_topic, storage=args.storage,
+                        compression=args.compression,
                         namespace=args.namespace, machine_from=args.machine_from,
                         summaries_only=args.summaries_only,
                         wohler_exponents=tuple(dict.fromkeys(

@@ -40,6 +40,7 @@ class FleetOptions:
     joint_topic: str = '/joint_states'
     wrench_topic: str = '/platform_wrench'
     storage: str | None = None
+    compression: str | None = None  # None: each output's default (bag.storage)
     namespace: str | None = None  # None: each bag's own (its topics'), '' the root
     machine_from: str | None = None
     summaries_only: bool = False
@@ -160,7 +161,8 @@ def _replay(task: BagTask, row: Row) -> Row:
         row['end_s'] = end * 1e-9 if end is not None else None
     arguments: dict[str, Any] = {
         'params': options.params, 'joint_topic': joint_topic, 'wrench_topic': wrench_topic,
-        'storage': options.storage, 'wohler_exponents': options.wohler_exponents,
+        'storage': options.storage, 'compression': options.compression,
+        'wohler_exponents': options.wohler_exponents,
         'namespace': namespace if options.namespace is None else options.namespace}
     if task.output is None:
         summary = replay(path, None, **arguments)

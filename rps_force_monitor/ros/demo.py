@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from rps_force_monitor.bag.demo_bag import motion, PAYLOAD_KG, process_force
-from rps_force_monitor.cli.arguments import ArgumentParser, UsageError
+from rps_force_monitor.cli.arguments import add_compression, ArgumentParser, UsageError
 from rps_force_monitor.cli.outputs import (
     check_output, commit_all, report_terminated, StagedOutput, stop_on_signals, Terminated)
 from rps_force_monitor.core.mechanism import Mechanism
@@ -72,17 +72,18 @@ def _record(args: Any) -> int:
     from rosbags.rosbag2 import WriterError
 
     from rps_force_monitor.bag.demo_bag import write_demo_bag, write_excite_bag
+    from rps_force_monitor.bag.storage import BagError
 
     mechanism = Mechanism.from_params_file(paper_params_file())
     write = write_excite_bag if args.excite else write_demo_bag
     try:
         with stop_on_signals(), StagedOutput(args.bag) as bag:
             cycles = write(bag.temporary, mechanism, duration=args.duration, rate=args.rate,
-                           storage=args.storage)
+                           storage=args.storage, compression=args.compression)
             commit_all([bag])
     except Terminated as err:
         return report_terminated('rps-force-demo', err)
-    except (WriterError, OSError) as err:
+    except (WriterError, BagError, OSError) as err:
         print(f'ERROR: --bag {str(args.bag)!r}: {err}', file=sys.stderr)
         return 1
     if args.excite:
@@ -110,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                              '/platform_wrench, no ROS needed; replay it with rps-force-replay')
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                         help="with --bag: the bag's storage (default mcap)")
+    add_compression(parser)
     parser.add_argument('--excite', action='store_true',
                         help='with --bag: record a motion to identify the machine from '
                              "instead (every leg both ways at several speeds, the drives' "
@@ -130,6 +132,11 @@ def main(argv: list[str] | None = None) -> int:
                 raise UsageError(f'--{name} {getattr(args, name)}: must be a positive number')
         if args.bag is not None:
             check_output(args.bag, option='--bag', force=args.force, bag=True)
+            from rps_force_monitor.bag.storage import BagError, chunk_compression
+            try:
+                chunk_compression(args.storage, args.compression)
+            except BagError as err:
+                raise UsageError(str(err)) from err
             if args.bag.exists() and not (args.bag / 'metadata.yaml').is_file():
                 raise UsageError(f'--bag {str(args.bag)!r} exists and is not a bag (no '
                                  'metadata.yaml): not replacing it')

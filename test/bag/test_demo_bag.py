@@ -56,3 +56,29 @@ def test_the_demo_bag_is_the_scripted_machine_and_replays_whole(tmp_path):
                             timeout=120, check=False)
     assert replay.returncode == 0, replay.stderr
     assert len(read_bag(tmp_path / 'out')['/actuator_forces']) == 100
+    sqlite_lz4 = subprocess.run([installed_command('rps-force-demo'), '--bag',
+                                 str(tmp_path / 'lz4'), '--storage', 'sqlite3',
+                                 '--compression', 'lz4'],
+                                capture_output=True, text=True, timeout=120, check=False)
+    assert sqlite_lz4.returncode == 2 and '--storage mcap' in sqlite_lz4.stderr
+    assert not (tmp_path / 'lz4').exists()
+
+
+def test_the_demo_bag_is_zstd_mcap_by_default_and_lz4_or_plain_on_request(tmp_path):
+    """Chunks compressed as asked, each with its CRC, read by the mcap library: one bag."""
+    from mcap.reader import make_reader
+    got = {}
+    for compression in (None, 'lz4', 'none'):
+        bag = tmp_path / str(compression)
+        chosen = [] if compression is None else ['--compression', compression]
+        run = subprocess.run([installed_command('rps-force-demo'), '--bag', str(bag),
+                              '--duration', '0.5', *chosen],
+                             capture_output=True, text=True, timeout=120, check=False)
+        assert run.returncode == 0, run.stderr
+        with (bag / f'{bag.name}.mcap').open('rb') as stream:
+            reader = make_reader(stream, validate_crcs=True)
+            got[compression] = ([(c.topic, m.log_time, m.data)
+                                 for _, c, m in reader.iter_messages()],
+                                {c.compression for c in reader.get_summary().chunk_indexes})
+    assert got[None][1] == {'zstd'} and got['lz4'][1] == {'lz4'} and got['none'][1] == {''}
+    assert got[None][0] == got['lz4'][0] == got['none'][0] and len(got[None][0]) == 200

@@ -7,6 +7,7 @@ from an earlier replay.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -162,6 +163,46 @@ def test_output_mcap_is_a_standard_bag(tmp_path, params_file, mechanism):
                 assert message.log_time == stamp + MS // 10
     good = sum(e is not None for e in expected)
     assert counts['/actuator_forces'] == good and counts['/reactions/limb3_spherical'] == good
+
+
+def _mcap_messages(bag):
+    """Return an mcap bag's messages and its chunks' compressions, by the mcap library."""
+    from mcap.reader import make_reader
+    (mcap_file,) = bag.glob('*.mcap')
+    with mcap_file.open('rb') as stream:
+        reader = make_reader(stream, validate_crcs=True)
+        messages = [(channel.topic, message.log_time, message.data)
+                    for _, channel, message in reader.iter_messages()]
+        compressions = {c.compression for c in reader.get_summary().chunk_indexes}
+    return messages, compressions
+
+
+def test_compressed_outputs_hold_the_uncompressed_messages(tmp_path, params_file, mechanism):
+    """Chunks of zstd (the default for mcap) and lz4, read back by the mcap library: the same."""
+    from rps_force_monitor.cli.replay import main
+    messages, _ = _scenario(mechanism, n=400)
+    source = write_bag(tmp_path / 'in', messages, storage='mcap')
+    got, sizes = {}, {}
+    for compression in (None, 'zstd', 'lz4', 'none'):
+        out = tmp_path / f'out_{compression}'
+        chosen = [] if compression is None else ['--compression', compression]
+        assert main([str(source), '--output', str(out), '--params-file', str(params_file),
+                     '--quiet', *chosen]) == 3  # the scenario's three refused cycles
+        got[compression] = _mcap_messages(out)
+        sizes[compression] = next(out.glob('*.mcap')).stat().st_size
+    plain, chunks = got['none']
+    assert chunks == {''} and len(plain) > 400 * 10
+    assert got[None] == (plain, {'zstd'}) and got['zstd'] == (plain, {'zstd'})
+    assert got['lz4'] == (plain, {'lz4'})
+    assert sizes['zstd'] < sizes['lz4'] < sizes['none']  # a figure, not a limit: bench/
+    # sqlite3 has no chunks: a compression asked for one is refused before any work.
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        status = main([str(source), '--output', str(tmp_path / 'sq'), '--params-file',
+                       str(params_file), '--storage', 'sqlite3', '--compression', 'zstd'])
+    assert status == 2 and err.getvalue().count('\n') == 1, err.getvalue()
+    assert 'ERROR: ' in err.getvalue() and '--storage mcap' in err.getvalue()
+    assert not (tmp_path / 'sq').exists()
 
 
 def test_command_csv_plot_and_summary(tmp_path, params_file, mechanism):

@@ -163,15 +163,20 @@ def test_a_damaged_mcap_with_chunk_crcs_is_always_an_error(bags):
     assert not failures, failures
 
 
-def test_the_output_mcap_carries_crcs_an_independent_reader_checks(bags):
+@pytest.mark.parametrize('compression', [None, 'zstd', 'lz4', 'none'])
+def test_the_output_mcap_carries_crcs_an_independent_reader_checks(bags, compression):
     """Check that the replay's mcap has every CRC, each right (rosbags writes 0, "none")."""
+    import lz4.frame
     from mcap.records import Chunk, DataEnd, Footer
+    import zstandard  # the mcap library's zstd
     from mcap.stream_reader import CRCValidationError, StreamReader
+    zstd = pytest.importorskip('backports.zstd')  # rosbags' zstd before Python 3.14
     folder, paths = bags
     out = folder / 'crc_out'
     shutil.rmtree(out, ignore_errors=True)
+    chosen = [] if compression is None else ['--compression', compression]
     assert main([str(paths['mcap']), '--output', str(out), '--params-file',
-                 str(folder / 'params.yaml'), '--quiet']) == 0
+                 str(folder / 'params.yaml'), '--quiet', *chosen]) == 0
     data = storage_file(out).read_bytes()
     # The mcap library checks every chunk's CRC and the data section's while it reads...
     with storage_file(out).open('rb') as stream:
@@ -183,12 +188,19 @@ def test_the_output_mcap_carries_crcs_an_independent_reader_checks(bags):
     chunks = [r for r in records if isinstance(r, Chunk)]
     (data_end,) = [r for r in records if isinstance(r, DataEnd)]
     (footer,) = [r for r in records if isinstance(r, Footer)]
-    assert chunks and all(c.uncompressed_crc == zlib.crc32(c.data) != 0 for c in chunks)
+    # zstd is the default, as ros2 bag record writes mcap.
+    assert {c.compression for c in chunks} == {'' if compression == 'none' else
+                                               compression or 'zstd'}
+    plain = {'': bytes, 'zstd': zstd.decompress, 'lz4': lz4.frame.decompress}
+    assert chunks and all(c.uncompressed_crc == zlib.crc32(plain[c.compression](c.data)) != 0
+                          for c in chunks)
     assert data_end.data_section_crc != 0
     assert footer.summary_crc == zlib.crc32(data[footer.summary_start:len(data) - 8 - 4]) != 0
-    # A flipped byte in a chunk's messages is now caught by the reader.
+    # A flipped byte in a chunk's messages is now caught by the reader: by the CRC, or
+    # by the decompression before it (zstd's own checks, lz4's).
     ((start, end),) = _chunk_payloads(storage_file(out))
-    with pytest.raises(CRCValidationError):
+    with pytest.raises(CRCValidationError if compression == 'none'
+                       else (CRCValidationError, zstandard.ZstdError, RuntimeError)):
         list(StreamReader(io.BytesIO(damage(data, 'flip', (start + end) // 2)),
                           validate_crcs=True).records)
 

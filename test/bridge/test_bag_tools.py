@@ -276,7 +276,7 @@ def test_record_named_topics_with_their_types_from_the_graph(tmp_path):
 
 @pytest.mark.parametrize('signum, storage, force', [(signal.SIGINT, 'sqlite3', False),
                                                     (signal.SIGTERM, 'mcap', True)],
-                         ids=['SIGINT-sqlite3', 'SIGTERM-mcap-force'])
+                         ids=['SIGINT-sqlite3', 'SIGTERM-mcap-force-lz4'])
 def test_record_stops_on_a_signal_with_its_bag_closed_and_kept(tmp_path, signum, storage,
                                                                force):
     namespace = unique_namespace('sig')
@@ -289,7 +289,8 @@ def test_record_stops_on_a_signal_with_its_bag_closed_and_kept(tmp_path, signum,
     if force:  # an older recording, replaced only by a recording that succeeded
         _string_bag(output, '/old', 3)
     recorder = _start('rps-bag-record', str(output), '--namespace', namespace,
-                      '--storage', storage, *(['--force'] if force else []))
+                      '--storage', storage, *(['--force'] if force else []),
+                      *(['--compression', 'lz4'] if storage == 'mcap' else []))
     player = None
     try:
         _recording(recorder)
@@ -309,12 +310,15 @@ def test_record_stops_on_a_signal_with_its_bag_closed_and_kept(tmp_path, signum,
     data_suffix = '.db3' if storage == 'sqlite3' else '.mcap'
     assert {p.suffix for p in output.iterdir()} == {'.yaml', data_suffix}
     if storage == 'mcap':  # closed with every chunk's CRC, which the mcap library checks
+        import lz4.frame
         from mcap.records import Chunk
         from mcap.stream_reader import StreamReader
         with (output / f'{output.name}.mcap').open('rb') as stream:
-            chunks = [r for r in StreamReader(stream, emit_chunks=True).records
+            chunks = [r for r in StreamReader(stream, emit_chunks=True, validate_crcs=True).records
                       if isinstance(r, Chunk)]
-        assert chunks and all(c.uncompressed_crc == zlib.crc32(c.data) != 0 for c in chunks)
+        assert chunks and {c.compression for c in chunks} == {'lz4'}
+        assert all(c.uncompressed_crc == zlib.crc32(lz4.frame.decompress(c.data)) != 0
+                   for c in chunks)
     with Reader(output) as reader:
         connections = {c.topic: c for c in reader.connections}
         assert '/old' not in connections
@@ -457,8 +461,8 @@ def test_a_users_discovery_range_is_left_alone(tmp_path, side):
 @pytest.mark.parametrize('command, options', [
     ('rps-bag-play', ['--rate', '--topics', '--clock', '--wait-for-subscribers',
                       '--subscribers', '--namespace']),
-    ('rps-bag-record', ['--namespace', '--inputs', '--topics', '--storage', '--duration',
-                        '--force'])])
+    ('rps-bag-record', ['--namespace', '--inputs', '--topics', '--storage', '--compression',
+                        '--duration', '--force'])])
 def test_help(command, options):
     run = _run(command, '--help')
     assert run.returncode == 0 and run.stderr == ''

@@ -165,12 +165,23 @@ def test_a_rerun_skips_the_bags_done_and_replays_what_changed(tmp_path, fleet, p
     assert again[str(fleet['robot0'].resolve())]['mtime_ns'] == stat.st_mtime_ns + 10**9
     assert {k: v for k, v in again.items() if 'robot0' not in k} == {
         k: v for k, v in first.items() if 'robot0' not in k}
-    # Another parameter: every bag again, with another options hash.
+    # A compression sqlite3 outputs cannot have: refused before any work.
+    run = _fleet(*args, '--compression', 'lz4', check_status=2)
+    assert run.stderr.startswith('ERROR: --compression lz4: 2 of 3 bags are sqlite3'), run.stderr
+    assert run.stderr.count('\n') == 1 and _rows(out) == again
+    # Another parameter and storage: every bag again, with another options hash.
     params_file.write_text(params_file.read_text() + '    load_warn_fraction: 0.5\n')
-    run = _fleet(*args, check_status=3)
+    run = _fleet(*args, '--storage', 'mcap', '--compression', 'lz4', check_status=3)
     assert 'already done' not in run.stderr and 'replayed now 3 bags' in run.stdout
-    hashes = {row['options_hash'] for row in _rows(out).values()}
+    rows = _rows(out)
+    hashes = {row['options_hash'] for row in rows.values()}
     assert len(hashes) == 1 and hashes != {first[str(fleet['robot0'].resolve())]['options_hash']}
+    from mcap.reader import make_reader
+    for row in rows.values():  # each output an mcap of lz4 chunks
+        (mcap_file,) = Path(row['output']).glob('*.mcap')
+        with mcap_file.open('rb') as stream:
+            summary = make_reader(stream, validate_crcs=True).get_summary()
+        assert {c.compression for c in summary.chunk_indexes} == {'lz4'}
 
 
 def test_ray_gives_the_same_rows_as_local_workers(tmp_path, fleet, params_file):

@@ -30,6 +30,8 @@ def warm_up() -> float:
 
 def main() -> int:
     """Warm the cache and say how long it took and where it is."""
+    from rps_force_monitor.cli.progress import announce_compiling
+    announce_compiling('rps_force_monitor.warm')
     seconds = warm_up()
     print(f'compiled kernels ready in {seconds:.1f} s (cache {cache_directory()})',
           file=sys.stderr)

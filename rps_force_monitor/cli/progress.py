@@ -5,17 +5,22 @@ from __future__ import annotations
 import math
 import sys
 
-from rps_force_monitor.core.compiled import cache_directory, cache_is_empty
+from rps_force_monitor.core.compiled import cache_directory, on_first_compile
 
-__all__ = ['announce_compiling', 'duration']
+__all__ = ['announce_compiling', 'compiling_notice', 'duration']
+
+
+def compiling_notice() -> str:
+    """Return what a command says as its kernels start compiling."""
+    return (f'compiling the kernels into {cache_directory()} (once after an install, an '
+            'upgrade or a move to another processor, up to a minute; python -m '
+            'rps_force_monitor.warm does it ahead)')
 
 
 def announce_compiling(program: str) -> None:
-    """Say on stderr, before the wait, that the kernels compile now: the cache is empty."""
-    if cache_is_empty():
-        print(f'{program}: compiling the kernels into {cache_directory()} (once after an '
-              'install or an upgrade, up to a minute; python -m rps_force_monitor.warm does '
-              'it ahead)', file=sys.stderr, flush=True)
+    """From now on, say on stderr, as the wait starts, that the kernels compile now."""
+    on_first_compile(lambda: print(f'{program}: {compiling_notice()}', file=sys.stderr,
+                                   flush=True))
 
 
 def duration(seconds: float) -> str:

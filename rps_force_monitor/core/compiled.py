@@ -16,6 +16,13 @@ any change to any of them compiles afresh. The folder is
 folder (``$XDG_CACHE_HOME`` or ``~/.cache``). Where it cannot be written (a read-only
 home, say), the kernels are compiled in memory at every start, and a warning says so
 once.
+
+Inside the folder a kernel's files lie under its module's place in the package
+(``core/``, ``monitoring/``), not under a hash of the folder the package is installed
+in, as Numba's own locator puts them: so installs of the same sources (a colcon
+workspace, a pip environment, a second checkout) share the compiled kernels, and the
+first start after an install elsewhere is a warm start. Numba checks each file's
+contents (a SHA-256 of its source) before it uses what is cached for it.
 """
 
 from __future__ import annotations
@@ -30,9 +37,10 @@ from typing import Any, TypeVar
 import warnings
 
 import numba
+from numba.core import caching as numba_caching, event as numba_event
 
-__all__ = ['CACHE_ENVIRONMENT', 'JIT_ENABLED', 'CacheWarning', 'cache_directory',
-           'cache_is_empty', 'kernel', 'parallel_kernel', 'parallel_range']
+__all__ = ['CACHE_ENVIRONMENT', 'JIT_ENABLED', 'CacheWarning', 'cache_directory', 'kernel',
+           'on_first_compile', 'parallel_kernel', 'parallel_range']
 
 F = TypeVar('F', bound=Callable[..., Any])
 
@@ -86,14 +94,67 @@ if JIT_ENABLED and _CACHE is None:
         'writable folder to keep them', CacheWarning, stacklevel=2)
 
 
+_PACKAGE = Path(__file__).resolve().parent.parent
+
+
+class _PackageCacheLocator(numba_caching._SourceFileBackedLocatorMixin,  # type: ignore[misc]
+                           numba_caching._CacheLocator):
+    """Numba's locator for this package's kernels: by their place in it, not on disk."""
+
+    def __init__(self, py_func: Callable[..., Any], py_file: str) -> None:
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        place = Path(py_file).resolve().parent.relative_to(_PACKAGE)
+        assert _CACHE is not None, 'from_function makes none without a cache'
+        self._cache_path = str(_CACHE / '_'.join(place.parts or ('package',)))
+
+    def get_cache_path(self) -> str:
+        return self._cache_path
+
+    @classmethod
+    def from_function(cls, py_func: Callable[..., Any],
+                      py_file: str) -> _PackageCacheLocator | None:
+        if _CACHE is None or _PACKAGE not in Path(py_file).resolve().parents:
+            return None  # another package's kernel: Numba's own locators
+        return super().from_function(  # type: ignore[no-any-return,no-untyped-call]
+            py_func, py_file)
+
+
+if _CACHE is not None:  # before every other locator, which keep every other package's
+    numba_caching.CacheImpl._locator_classes.insert(0, _PackageCacheLocator)
+
+
 def cache_directory() -> Path | None:
     """Return the folder the compiled kernels are cached in, or None when there is none."""
     return _CACHE
 
 
-def cache_is_empty() -> bool:
-    """Return whether the kernels will compile at this start: a cache folder with none in it."""
-    return _CACHE is not None and next(_CACHE.rglob('*.nbi'), None) is None
+class _FirstCompile(numba_event.Listener):  # type: ignore[misc]
+    """Numba's compile events: ``say`` at the first one of a kernel cached on disk."""
+
+    def __init__(self, say: Callable[[], None]) -> None:
+        self._say: Callable[[], None] | None = say
+
+    def on_start(self, event: Any) -> None:
+        cache = getattr((event.data or {}).get('dispatcher'), '_cache', None)
+        if self._say is not None and cache is not None and not isinstance(
+                cache, numba_caching.NullCache):
+            say, self._say = self._say, None
+            say()
+
+    def on_end(self, event: Any) -> None:
+        pass
+
+
+def on_first_compile(say: Callable[[], None]) -> None:
+    """
+    Call ``say`` once, when a kernel cached on disk is first compiled in this process.
+
+    Numba compiles a cached kernel only when its cache has nothing for it (an empty
+    folder, a changed source, another processor): this says so whatever the reason,
+    as the compilation starts.
+    """
+    numba_event.register('numba:compile', _FirstCompile(say))  # type: ignore[no-untyped-call]
 
 
 def _compile(function: F, **options: Any) -> F:
@@ -104,14 +165,7 @@ def _compile(function: F, **options: Any) -> F:
     options.update(nogil=True, error_model='numpy')
     if _CACHE is None:
         return numba.njit(**options)(function)  # type: ignore[no-any-return]
-    # Numba's user-provided cache locator reads its folder when a function is decorated.
-    config: Any = numba.config  # type: ignore[attr-defined]
-    saved = config.CACHE_DIR
-    config.CACHE_DIR = str(_CACHE)
-    try:
-        return numba.njit(cache=True, **options)(function)  # type: ignore[no-any-return]
-    finally:
-        config.CACHE_DIR = saved
+    return numba.njit(cache=True, **options)(function)  # type: ignore[no-any-return]
 
 
 def kernel(function: F) -> F:

@@ -6,7 +6,9 @@ that it compiles before it does; after the warm-up, the commands docs/interfaces
 (``rps-force-solve`` by lengths and by pose, ``rps-force-replay`` with its CSV, /tf and
 fatigue counts and with ``--wrench-source efforts``, ``rps-force-map``,
 ``rps-force-identify``) add no compiled kernel to the cache and say nothing of
-compiling. The kernels' files (``*.nbi``) are counted, not the commands' speed.
+compiling, nor does a copy of the package installed elsewhere; one whose kernel file
+changed says it compiles. The kernels' files (``*.nbi``) are counted, not the commands'
+speed.
 test/test_readme.py runs the README's own blocks after the warm-up in the same way.
 """
 
@@ -15,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
+import shutil
 import subprocess
 import sys
 
@@ -31,8 +34,9 @@ def _kernels(cache: Path) -> set[Path]:
     return set(cache.rglob('*.nbi'))
 
 
-def _run(command: list[str], cache: Path, cwd: Path) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, 'RPS_FORCE_MONITOR_CACHE': str(cache)}
+def _run(command: list[str], cache: Path, cwd: Path,
+         more: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, 'RPS_FORCE_MONITOR_CACHE': str(cache), **(more or {})}
     return subprocess.run(command, env=env, cwd=cwd, capture_output=True, text=True,
                           timeout=600, check=False)
 
@@ -79,6 +83,29 @@ def test_after_the_warm_up_no_command_compiles(tmp_path):
         assert NOTICE not in run.stderr, run.stderr
         added = _kernels(cache) - compiled
         assert not added, (Path(command[0]).name, sorted(p.name for p in added))
+
+    # The same sources installed elsewhere (a colcon workspace beside a pip environment)
+    # share the kernels: their first start is a warm one.
+    import rps_force_monitor
+    elsewhere = tmp_path / 'elsewhere'
+    shutil.copytree(Path(rps_force_monitor.__file__).parent, elsewhere / 'rps_force_monitor',
+                    ignore=shutil.ignore_patterns('__pycache__'))
+    moved = {'PYTHONPATH': str(elsewhere)}
+    where = _run([sys.executable, '-c', 'import rps_force_monitor as m; print(m.__file__)'],
+                 cache, tmp_path, moved)
+    assert where.stdout.startswith(str(elsewhere)), where.stdout + where.stderr
+    replay = [installed_command('rps-force-replay'), str(bag), '--csv',
+              str(tmp_path / 'cycles.csv'), '--fatigue', str(tmp_path / 'fatigue.csv'),
+              '--force', '--output']
+    run = _run([*replay, str(tmp_path / 'out')], cache, tmp_path, moved)
+    assert run.returncode == 0 and NOTICE not in run.stderr, run.stderr
+    assert _kernels(cache) == compiled
+    # A kernel file changed there: its kernels compile again, in a cache that is not
+    # empty, and the command says so.
+    changed = elsewhere / 'rps_force_monitor' / 'monitoring' / 'rainflow.py'
+    changed.write_text(changed.read_text() + '\n# changed\n')
+    run = _run([*replay, str(tmp_path / 'out')], cache, tmp_path, moved)
+    assert run.returncode == 0 and run.stderr.count(NOTICE) == 1, run.stderr
 
 
 def _efforts_bag(path: Path, mechanism: Mechanism) -> Path:

@@ -38,7 +38,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rps_force_monitor.cli.arguments import UsageError
-from rps_force_monitor.core.compiled import cache_directory
+from rps_force_monitor.cli.progress import compiling_notice
+from rps_force_monitor.core.compiled import cache_directory, on_first_compile
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.errors import ConfigError, MissingParameterError, RpsForceMonitorError
 from rps_force_monitor.monitoring import efforts as effort_kernels
@@ -70,6 +71,10 @@ __all__ = ['ForceMonitorNode', 'main']
 RCLError = rclpy_implementation.RCLError
 UnknownROSArgsError = rclpy_implementation.UnknownROSArgsError
 INPUT_QUEUE_DEPTH = 100
+# The outputs' history: a reliable publisher drops what a subscriber has not taken once
+# that many newer messages are queued, so a recorder that pauses for 100 cycles (a
+# loaded host) still gets every one.
+OUTPUT_QUEUE_DEPTH = 100
 # Wrench messages held for the next joint_states before they are taken without one: a
 # wrench stream whose joint_states stopped is still taken and counted.
 HELD_WRENCHES = 64
@@ -113,7 +118,9 @@ class ForceMonitorNode(LifecycleNode):
         self._arguments, self._files = arguments, dict(files or {})
         self._ros_time = self._uses_ros_time()
         self.parameters = NodeParameters(self)
-        self._reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._reliable = QoSProfile(depth=OUTPUT_QUEUE_DEPTH,
+                                    reliability=ReliabilityPolicy.RELIABLE)
+        on_first_compile(lambda: self.get_logger().info(compiling_notice()))
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                            self._reliable)
         self.configure_error: BaseException | None = None

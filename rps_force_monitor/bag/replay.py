@@ -31,7 +31,7 @@ from rps_force_monitor.bag.chunk_writer import Chunk, ChunkWriter, CsvWriter, No
 from rps_force_monitor.bag.effort_chunk import cross_check_chunk, effort_chunk
 from rps_force_monitor.bag.events import bag_deserialiser, chunk_events
 from rps_force_monitor.bag.reports import (
-    account, DiagnosticsReports, fatigue_lines, ReplaySummary, write_fatigue_csv)
+    account, DiagnosticsReports, fatigue_lines, ReplaySummary, write_fatigue_csv, wrong_setup)
 from rps_force_monitor.bag.series import ReplaySeries
 from rps_force_monitor.bag.storage import (
     absolute_namespace, deserialise, EFFORT_TYPES, InputBag, message_types, output_topic,
@@ -40,6 +40,7 @@ from rps_force_monitor.cli.outputs import raise_if_stopped
 from rps_force_monitor.cli.progress import duration
 from rps_force_monitor.core.mechanism import Mechanism
 from rps_force_monitor.monitoring.cycle import MonitorCycle
+from rps_force_monitor.monitoring.decode import JointStateRun, WrenchRun
 from rps_force_monitor.monitoring.effort_cycle import EffortCycle
 from rps_force_monitor.monitoring.efforts import EffortMonitor
 from rps_force_monitor.monitoring.fatigue import FatigueCounter, N_REF
@@ -152,12 +153,26 @@ def replay(input_path: Path, output_path: Path | None, *, params: dict[str, Any]
                            for topic, n in output.counts.items()}
         summary.salvaged = source.salvaged
     summary.time_jumps = cycle.time_jumps
+    summary.wrong_setup = wrong_setup(summary, monitor_config)
     if efforts is not None:
         summary.contacts = list(efforts.contact.contacts)
     if fatigue is not None:
         summary.fatigue = fatigue.results()
     summary.seconds = time.monotonic() - started
     return summary
+
+
+def _note_setup(summary: ReplaySummary, cycle: MonitorCycle, wrench_runs: list[WrenchRun],
+                joint_runs: list[JointStateRun]) -> None:
+    """Count the wrenches of frames no parameter names and the joint_states refused by name."""
+    for wrenches in wrench_runs:
+        if cycle.frame_code(wrenches.frame_id) < 0:
+            summary.unknown_frames[wrenches.frame_id] += len(wrenches.index)
+    for states in joint_runs:
+        code, _, detail = cycle.pick(states.names, states.positions.shape[1],
+                                     states.velocities.shape[1])
+        if detail:
+            summary.joint_problems[detail] += len(states.index)
 
 
 def _run(source: InputBag, output: OutputBag | NoOutput, cycle: MonitorCycle,
@@ -198,6 +213,7 @@ def _run(source: InputBag, output: OutputBag | NoOutput, cycle: MonitorCycle,
     for chunk in source.chunks(min(CHUNK, max(CHUNK_MIN, source.message_count // 32))):
         events, values, wrench_runs, joint_runs, efforts_read = chunk_events(
             cycle, chunk, decoded)
+        _note_setup(summary, cycle, wrench_runs if efforts is None else [], joint_runs)
         if efforts is not None and effort_wire is not None:  # message by message, as live
             result = effort_chunk(efforts, chunk, events, values, wrench_runs, joint_runs,
                                   effort_wire)

@@ -63,11 +63,22 @@ class ReplaySummary:
     fatigue: list[SignalFatigue] = dataclasses.field(default_factory=list)
     # With wrench_source efforts: every contact detected, in bag order (None: not looked for).
     contacts: list[Contact] | None = None
+    # What the parameters did not accept, for wrong_setup: the wrenches of each frame id
+    # no parameter names, and the joint_states refused by their names, by the reason.
+    unknown_frames: Counter[str] = dataclasses.field(default_factory=Counter)
+    joint_problems: Counter[str] = dataclasses.field(default_factory=Counter)
+    # Set when most wrenches or joint_states were refused for one reason of the setup.
+    wrong_setup: str = ''
 
     @property
     def complete(self) -> bool:
         """Return whether every cycle solved, time never jumped and the bag was whole."""
         return not (self.refused or self.time_jumps or self.salvaged)
+
+    @property
+    def nothing_solved(self) -> bool:
+        """Return whether no cycle solved: every number of the replay is missing."""
+        return self.solved == 0
 
     def lines(self) -> list[str]:
         out = [f'cycles read {self.joint_states}, solved {self.solved}, refused '
@@ -80,13 +91,17 @@ class ReplaySummary:
                   + ')' if self.wrenches_rejected else ''),
                f'time went backwards {self.time_jumps} times'
                + (' (each time the cycle reset)' if self.time_jumps else ''),
-               f'largest condition number {self.condition_number_max:.4g}',
+               'largest condition number ' + (
+                   'none (no cycle solved)' if self.nothing_solved
+                   else f'{self.condition_number_max:.4g}'),
                f'messages written {sum(self.written.values())} in {self.seconds:.2f} s '
                f'({self.joint_states / max(self.seconds, 1e-9):,.0f} cycles/s)']
         if self.written:
             out.append('  ' + ', '.join(f'{topic} {n}' for topic, n in self._by_topic()))
         if self.wrench_missing:
             out.insert(0, self.wrench_missing)
+        if self.wrong_setup:
+            out.insert(0, f'wrong setup? {self.wrong_setup}')
         if self.peaks:
             out.append("peak loads (N, N m), the stamp (s) and the time since the bag's start "
                        '(s) they came at:')
@@ -94,8 +109,11 @@ class ReplaySummary:
                 value, stamp, since = self.peaks[key]
                 out.append(f'  {key:24s} {value:10.3f}  at {stamp * 1e-9:.6f}  '
                            f'(+{since:.3f} s)')
-        out += fatigue_lines(self.fatigue) + contact_lines(self.contacts)
-        return out
+        if self.fatigue and self.nothing_solved:
+            out.append('fatigue: no cycle solved, nothing to count')
+        else:
+            out += fatigue_lines(self.fatigue)
+        return out + contact_lines(self.contacts)
 
     def _by_topic(self) -> list[tuple[str, int]]:
         """Return (topic, messages) written, the nine reaction topics as one."""
@@ -233,6 +251,33 @@ class DiagnosticsReports:
         times = self.diagnostics.peak_times
         return {key: (value, stamp, (times[key] - start_ns) * 1e-9)
                 for key, (value, stamp) in self.diagnostics.peak_loads.items()}
+
+
+def wrong_setup(summary: ReplaySummary, config: MonitorConfig) -> str:
+    """
+    Say what in the setup most refusals come from, and which parameter would accept it.
+
+    When more than half the platform wrenches are in frames no parameter names, or more
+    than half the joint_states lack the actuator joints or their arrays' lengths: one
+    sentence naming the frame or the joints seen, what is accepted and where it is set;
+    else ''.
+    """
+    rejected = sum(summary.unknown_frames.values())
+    if summary.wrenches and 2 * rejected > summary.wrenches:
+        frame, n = summary.unknown_frames.most_common(1)[0]
+        sensors = list(config.sensor_frames)
+        taken = (f'base_frame {config.base_frame!r}, platform_frame {config.platform_frame!r}'
+                 + (f', sensor_frame_names {sensors}' if sensors else ''))
+        return (f'{n} of {summary.wrenches} platform wrenches are in frame {frame!r}, which '
+                f'no parameter names (taken: {taken}); to take it, add {frame!r} to '
+                f'sensor_frame_names with its pose on the platform (sensor_frames.{frame}.'
+                'translation and .rotation_xyzw)')
+    refused = sum(summary.joint_problems.values())
+    if summary.joint_states and 2 * refused > summary.joint_states:
+        detail, n = summary.joint_problems.most_common(1)[0]
+        return (f'{n} of {summary.joint_states} joint_states refused: {detail}; the '
+                f'parameter actuator_joints names {list(config.actuator_joints)}')
+    return ''
 
 
 def account(summary: ReplaySummary, chunk: Chunk) -> None:

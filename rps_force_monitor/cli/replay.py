@@ -37,6 +37,7 @@ __all__ = ['main']
 EXIT_OK = 0
 EXIT_REFUSED = 3  # completed, but cycles were refused, time jumped or the bag was unfinished
 EXIT_FAILED = 2
+EXIT_NOTHING_SOLVED = 4  # completed, but no cycle solved: the setup, most likely
 PROG = 'rps-force-replay'
 
 
@@ -51,7 +52,9 @@ def _parser() -> ArgumentParser:
                     'tf_period s of stamps) and /diagnostics (every diagnostics_period s).',
         epilog='Every output is written under a temporary name and moved into place only when '
                'the whole run succeeded. Exit status: 0 every cycle solved; 3 done, but some '
-               'cycles were refused or time went backwards (see the summary); 2 bad arguments, '
+               'cycles were refused or time went backwards (see the summary); 4 done, but no '
+               'cycle solved (the outputs written; the summary names a wrong setup when it sees '
+               'one); 2 bad arguments, '
                'parameters or bag (nothing written); 130 / 143 stopped by SIGINT / SIGTERM '
                '(nothing written).')
     parser.add_argument('input', metavar='INPUT_BAG', type=Path,
@@ -139,9 +142,15 @@ def _main(argv: Sequence[str] | None) -> int:
     _print_summary(summary, args.quiet)
     if summary.salvaged:
         print(f'WARNING: {summary.salvaged}', file=sys.stderr)
+    setup = f'; wrong setup? {summary.wrong_setup}' if summary.wrong_setup else ''
+    if summary.nothing_solved:
+        reasons = ', '.join(f'{n} {r}' for r, n in summary.refused.most_common())
+        print(f'ERROR: no cycle of {summary.joint_states} solved'
+              + (f' ({reasons})' if reasons else '') + setup, file=sys.stderr)
+        return EXIT_NOTHING_SOLVED
     if summary.refused or summary.time_jumps:
         print(f'WARNING: {sum(summary.refused.values())} cycles refused, time went backwards '
-              f'{summary.time_jumps} times', file=sys.stderr)
+              f'{summary.time_jumps} times{setup}', file=sys.stderr)
     return EXIT_OK if summary.complete else EXIT_REFUSED
 
 

@@ -34,7 +34,8 @@ from rps_force_monitor.fleet.bags import BagFile, find_bags
 from rps_force_monitor.fleet.curves import curve_exponents, read_sn_curves, signal_curves
 from rps_force_monitor.fleet.runner import Progress, run_local, run_ray
 from rps_force_monitor.fleet.table import (
-    append_journal, machine_rows, read_journal, Row, STATUS_ERROR, STATUS_OK, STATUS_REFUSALS,
+    append_journal, machine_rows, read_journal, Row, STATUS_ERROR, STATUS_NOTHING_SOLVED,
+    STATUS_OK, STATUS_REFUSALS,
     write_tables)
 from rps_force_monitor.fleet.task import BagTask, FleetOptions, place_output
 from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS, SnCurve
@@ -44,7 +45,7 @@ from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 __all__ = ['main', 'plan']
 
 PROG = 'rps-force-fleet'
-EXIT_OK, EXIT_FAILED, EXIT_REFUSED = 0, 2, 3
+EXIT_OK, EXIT_FAILED, EXIT_REFUSED, EXIT_NOTHING_SOLVED = 0, 2, 3, 4
 REBUILD_S = 5.0  # the table is rebuilt at most this often while bags finish
 # Errors of the executor, not of the bag: a rerun tries those bags again.
 _RETRY = ('the worker process replaying it died', 'the Ray task replaying it failed')
@@ -283,6 +284,11 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
         print(f'ERROR: {statuses[STATUS_ERROR]} of {len(mine)} bags could not be replayed '
               "(fleet.csv's error column says why)", file=sys.stderr)
         return EXIT_FAILED
+    if statuses[STATUS_NOTHING_SOLVED]:
+        print(f'ERROR: {statuses[STATUS_NOTHING_SOLVED]} of {len(mine)} bags solved no cycle '
+              "(fleet.csv's error column names a wrong setup where it sees one)",
+              file=sys.stderr)
+        return EXIT_NOTHING_SOLVED
     if statuses[STATUS_REFUSALS]:
         print(f'WARNING: {statuses[STATUS_REFUSALS]} of {len(mine)} bags had refused cycles '
               'or time going backwards', file=sys.stderr)
@@ -294,9 +300,11 @@ def _print_summary(rows: list[Row], statuses: Counter[str], skipped: int, progre
                    seconds: float, output: Path, machines: list[Row], written: list[str],
                    ) -> None:
     cycles = sum(int(r.get('cycles') or 0) for r in rows)
+    nothing = statuses[STATUS_NOTHING_SOLVED]
     lines = [f'bags {len(rows)}: ok {statuses[STATUS_OK]}, refusals '
-             f'{statuses[STATUS_REFUSALS]}, error {statuses[STATUS_ERROR]}, skipped {skipped} '
-             '(already done)',
+             f'{statuses[STATUS_REFUSALS]}, error {statuses[STATUS_ERROR]}'
+             + (f', nothing solved {nothing}' if nothing else '')
+             + f', skipped {skipped} (already done)',
              f'cycles {cycles:,}, solved {sum(int(r.get("solved") or 0) for r in rows):,}, '
              f'refused {sum(int(r.get("refused") or 0) for r in rows):,}; replayed now '
              f'{progress.done} bags, {progress.cycles:,} cycles in {seconds:.1f} s '
@@ -314,8 +322,8 @@ def _print_summary(rows: list[Row], statuses: Counter[str], skipped: int, progre
         worst = max(damaged, key=lambda m: float(m['miner_max']))
         lines.append(f'most damaged: machine {worst["machine"]}, {worst["miner_max_signal"]} '
                      f'at a Miner sum of {float(worst["miner_max"]):.3g} (machines.csv)')
-    for r in [r for r in rows if r.get('status') == STATUS_ERROR][:20]:
-        lines.append(f'error: {r["bag"]}: {r.get("error")}')
+    for r in [r for r in rows if r.get('status') in (STATUS_ERROR, STATUS_NOTHING_SOLVED)][:20]:
+        lines.append(f'{str(r["status"]).replace("_", " ")}: {r["bag"]}: {r.get("error")}')
     lines.append(f'written in {output}: {", ".join(written)}')
     try:
         print('\n'.join(lines), flush=True)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from rps_force_monitor.cli.outputs import remove_stale_partials
-from rps_force_monitor.fleet.table import Row, STATUS_ERROR
+from rps_force_monitor.fleet.table import Row, STATUS_ERROR, STATUS_NOTHING_SOLVED
 from rps_force_monitor.monitoring.diagnostics import LOAD_KEYS
 
 __all__ = ['MAX_ROWS', 'draw_fleet', 'picture_matrix']
@@ -43,7 +43,9 @@ def picture_matrix(rows: Sequence[Row]) -> tuple[np.ndarray, list[str], list[str
     values = np.array([[np.nan if r.get(f'{k}{suffix}') is None else float(r[f'{k}{suffix}'])
                         for k in keys] for r in good], dtype=np.float64).reshape(len(good),
                                                                                  len(keys))
-    labels = [f'{r.get("machine") or "?"}: {Path(str(r["bag"])).name}' for r in good]
+    labels = [f'{r.get("machine") or "?"}: {Path(str(r["bag"])).name}'
+              + (' (nothing solved)' if r.get('status') == STATUS_NOTHING_SOLVED else '')
+              for r in good]
     notes = []
     if len(good) > MAX_ROWS:  # one row per machine: its worst bag for each load
         machines = sorted({str(r.get('machine') or '?') for r in good})

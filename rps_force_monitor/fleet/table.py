@@ -34,13 +34,15 @@ from rps_force_monitor.monitoring.fatigue import (
     SnCurve, sum_fatigue)
 
 __all__ = ['COLUMNS', 'JOURNAL', 'LOAD_COLUMNS', 'Row', 'STATUS_ERROR', 'STATUS_OK',
-           'STATUS_REFUSALS', 'append_journal', 'columns', 'fatigue_of', 'machine_columns',
+           'STATUS_NOTHING_SOLVED', 'STATUS_REFUSALS', 'append_journal', 'columns',
+           'fatigue_of', 'machine_columns',
            'machine_rows', 'read_csv', 'read_journal', 'summary_columns', 'time_above',
            'write_tables']
 
 Row = dict[str, Any]
 
 STATUS_OK, STATUS_REFUSALS, STATUS_ERROR = 'ok', 'refusals', 'error'
+STATUS_NOTHING_SOLVED = 'nothing_solved'  # replayed, but not one cycle solved
 JOURNAL = 'fleet-rows.jsonl'
 # (name, type): str, int or float; a missing value is None (an empty CSV cell, a parquet null).
 _HEAD: list[tuple[str, type]] = [
@@ -126,8 +128,10 @@ def summary_columns(summary: ReplaySummary) -> Row:
     series = summary.series
     refused = sum(summary.refused.values())
     row: Row = {
-        'status': STATUS_OK if summary.complete else STATUS_REFUSALS,
-        'error': summary.salvaged,
+        'status': (STATUS_NOTHING_SOLVED if summary.nothing_solved else STATUS_OK
+                   if summary.complete else STATUS_REFUSALS),
+        'error': '; '.join(filter(None, [summary.salvaged, summary.wrong_setup and
+                                         f'wrong setup? {summary.wrong_setup}'])),
         'cycles': summary.joint_states, 'solved': summary.solved, 'refused': refused,
         'refusals': ';'.join(f'{reason}:{n}' for reason, n in sorted(summary.refused.items())),
         'time_jumps': summary.time_jumps, 'wrenches': summary.wrenches,

@@ -205,6 +205,63 @@ def test_compressed_outputs_hold_the_uncompressed_messages(tmp_path, params_file
     assert not (tmp_path / 'sq').exists()
 
 
+def _replayed(*args):
+    from rps_force_monitor.cli.replay import main
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main([str(a) for a in args])
+    return status, out.getvalue(), err.getvalue()
+
+
+def test_a_wrench_frame_no_parameter_names_is_called_a_wrong_setup(tmp_path, params_file):
+    """Every wrench in a frame not configured: the summary names it and the parameter."""
+    messages = []
+    for k in range(50):
+        stamp = T0 + k * MS
+        messages.append(('/platform_wrench', stamp, wrench(stamp, [0, 0, -30, 0, 0, 0],
+                                                           frame_id='ft_sensor_link')))
+        messages.append(('/joint_states', stamp, joint_state(stamp, [0.5, 0.5, 0.5])))
+    source = write_bag(tmp_path / 'in', messages)
+    status, out, err = _replayed(source, '--output', tmp_path / 'out', '--params-file',
+                                 params_file, '--fatigue', tmp_path / 'fatigue.csv')
+    assert status == 4, err  # its own status: done, nothing solved
+    first = out.splitlines()[0]
+    assert first.startswith('wrong setup? 50 of 50 platform wrenches are in frame '
+                            "'ft_sensor_link', which no parameter names (taken: base_frame "
+                            "'base', platform_frame 'platform')"), first
+    assert "add 'ft_sensor_link' to sensor_frame_names" in first
+    assert 'largest condition number none (no cycle solved)' in out and 'nan' not in out
+    assert 'fatigue: no cycle solved, nothing to count' in out and '0.000 N' not in out
+    assert err.splitlines()[-1].startswith('ERROR: no cycle of 50 solved (50 no_wrench); '
+                                           'wrong setup? 50 of 50 platform wrenches')
+    assert (tmp_path / 'out' / 'metadata.yaml').is_file()  # written: /diagnostics says why
+
+
+@pytest.mark.parametrize('renamed', [20, 2])
+def test_joint_names_no_parameter_names_are_called_a_wrong_setup(
+        tmp_path, params_file, renamed):
+    """Most joint_states without the actuator joints: named; a few: no wrong setup."""
+    messages = []
+    for k in range(21):
+        names = ['leg1', 'leg2', 'leg3'] if k < renamed else None
+        messages.append(('/platform_wrench', T0 + k * MS,
+                         wrench(T0 + k * MS, [0, 0, -30, 0, 0, 0])))
+        messages.append(('/joint_states', T0 + k * MS,  # 0.3 m offsets: legs of 0.364 m
+                         joint_state(T0 + k * MS, [0.064, 0.064, 0.064], names=names)))
+    source = write_bag(tmp_path / 'in', messages)
+    status, out, err = _replayed(source, '--output', tmp_path / 'out', '--params-file',
+                                 params_file)
+    assert status == 3, err  # some cycles solved: refused cycles, not nothing solved
+    if renamed == 2:
+        assert 'wrong setup' not in out + err
+        return
+    assert out.startswith('wrong setup? 20 of 21 joint_states refused: no limb1_prismatic, '
+                          'limb2_prismatic, limb3_prismatic in joint_states; the parameter '
+                          "actuator_joints names ['limb1_prismatic', 'limb2_prismatic', "
+                          "'limb3_prismatic']"), out
+    assert 'wrong setup? 20 of 21 joint_states' in err.splitlines()[-1]
+
+
 def test_command_csv_plot_and_summary(tmp_path, params_file, mechanism):
     messages, expected = _scenario(mechanism, n=120)
     source = write_bag(tmp_path / 'in', messages)

@@ -13,7 +13,7 @@ import shutil
 import subprocess
 import sys
 
-from bag_helpers import damage, read_bag, storage_file, WRENCH, write_bag
+from bag_helpers import damage, read_bag, storage_file, WRENCH, wrench, write_bag
 from fleet_helpers import assert_row, expected_row, scenario
 from helpers import installed_command
 import pytest
@@ -120,11 +120,25 @@ def test_a_corrupt_and_a_wrongly_typed_bag_are_rows_in_error(
     typed = write_bag(tmp_path / 'archive' / 'robot4' / 'typed', [
         ('/joint_states', t, message) for topic, t, message in scenario(mechanism, 20, 4)
         if topic == '/platform_wrench'], types={'/joint_states': WRENCH})
+    # A wrong setup: every wrench in a frame the parameters do not name.
+    framed = write_bag(tmp_path / 'archive' / 'robot6' / 'framed', [
+        (topic, t, wrench(t, [0, 0, -30, 0, 0, 0], frame_id='ft_sensor_link')
+         if topic == '/platform_wrench' else message)
+        for topic, t, message in scenario(mechanism, 20, 6)])
     out = tmp_path / 'out'
     run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
                  '--summaries-only', '--jobs', '2', check_status=2)
     rows = _rows(out)
-    assert len(rows) == 6
+    assert len(rows) == 7
+    row = rows[str(framed.resolve())]
+    assert row['status'] == 'nothing_solved' and row['solved'] == 0, row
+    assert row['error'].startswith('wrong setup? 20 of 20 platform wrenches are in frame '
+                                   "'ft_sensor_link'"), row
+    assert f'nothing solved: {framed.resolve()}: wrong setup?' in run.stdout
+    assert ', nothing solved 1,' in run.stdout
+    from rps_force_monitor.fleet.picture import picture_matrix
+    _, labels, _, _, _ = picture_matrix(list(rows.values()))
+    assert 'robot6: framed (nothing solved)' in labels, labels
     row = rows[str(cut.resolve())]
     assert row['status'] == 'refusals' and 'is unfinished' in row['error'], row
     assert 0 < row['cycles'] < rows[str(fleet['robot0'].resolve())]['cycles'], row
@@ -135,8 +149,12 @@ def test_a_corrupt_and_a_wrongly_typed_bag_are_rows_in_error(
     assert 'carries geometry_msgs/msg/WrenchStamped' in rows[str(typed.resolve())]['error']
     assert rows[str(broken.resolve())]['machine'] == 'robot3'
     assert [rows[str(b.resolve())]['status'] for b in fleet.values()] == ['ok', 'refusals', 'ok']
-    assert 'ERROR: 2 of 6 bags could not be replayed' in run.stderr
+    assert 'ERROR: 2 of 7 bags could not be replayed' in run.stderr
     assert run.stdout.count('error: ') == 2
+    # Alone, the wrong setup has its own status.
+    alone = _fleet(framed.parent, '--output', tmp_path / 'alone', '--params-file', params_file,
+                   '--summaries-only', check_status=4)
+    assert 'ERROR: 1 of 1 bags solved no cycle' in alone.stderr, alone.stderr
 
 
 def test_a_rerun_skips_the_bags_done_and_replays_what_changed(tmp_path, fleet, params_file):

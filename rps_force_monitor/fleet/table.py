@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 import csv
+from decimal import Decimal
 import json
 import math
 import os
@@ -36,7 +37,8 @@ from rps_force_monitor.monitoring.fatigue import (
 __all__ = ['COLUMNS', 'JOURNAL', 'LOAD_COLUMNS', 'Row', 'STATUS_ERROR', 'STATUS_OK',
            'STATUS_NOTHING_SOLVED', 'STATUS_REFUSALS', 'append_journal', 'columns',
            'fatigue_of', 'machine_columns',
-           'machine_rows', 'read_csv', 'read_journal', 'summary_columns', 'time_above',
+           'machine_rows', 'read_csv', 'read_journal', 'seconds', 'summary_columns',
+           'time_above',
            'write_tables']
 
 Row = dict[str, Any]
@@ -47,7 +49,7 @@ JOURNAL = 'fleet-rows.jsonl'
 # (name, type): str, int or float; a missing value is None (an empty CSV cell, a parquet null).
 _HEAD: list[tuple[str, type]] = [
     ('bag', str), ('machine', str), ('status', str), ('error', str),
-    ('start_s', float), ('end_s', float), ('cycles', int), ('solved', int), ('refused', int),
+    ('start_s', Decimal), ('end_s', Decimal), ('cycles', int), ('solved', int), ('refused', int),
     ('refusals', str), ('time_jumps', int), ('wrenches', int), ('wrenches_rejected', int),
     ('condition_number_max', float), ('contacts', int), ('peak_fraction', float),
     ('peak_load', str)]
@@ -70,8 +72,9 @@ def columns(exponents: Sequence[float] = DEFAULT_EXPONENTS) -> list[tuple[str, t
 
 COLUMNS: list[tuple[str, type]] = columns()
 _TYPES = dict(COLUMNS)
+_EXACT = [name for name, kind in COLUMNS if kind is Decimal]
 _MACHINE_HEAD: list[tuple[str, type]] = [
-    ('machine', str), ('bags', int), ('solved', int), ('duration_s', float),
+    ('machine', str), ('bags', int), ('solved', int), ('duration_s', Decimal),
     ('miner_max', float), ('miner_max_signal', str)]
 
 
@@ -199,11 +202,11 @@ def machine_rows(rows: Iterable[Row], exponents: Sequence[float] = DEFAULT_EXPON
     for machine in sorted(parts):
         bags = parts[machine]
         total = sum_fatigue(counts for _, counts in bags)
-        spans = [float(r['end_s']) - float(r['start_s']) for r, _ in bags
+        spans = [Decimal(r['end_s']) - Decimal(r['start_s']) for r, _ in bags
                  if r.get('start_s') is not None and r.get('end_s') is not None]
         machine_row: Row = {'machine': machine, 'bags': len(bags),
                             'solved': sum(int(r.get('solved') or 0) for r, _ in bags),
-                            'duration_s': math.fsum(spans) if spans else None}
+                            'duration_s': sum(spans) if spans else None}
         worst: tuple[float, str] | None = None
         for signal in total:
             at = {m: k for k, m in enumerate(signal.exponents)}
@@ -235,7 +238,8 @@ def append_journal(folder: Path, row: Row,
                    exponents: Sequence[float] = DEFAULT_EXPONENTS) -> None:
     """Append a finished bag's row and its damage sums to the journal, on disk at return."""
     line = json.dumps({**{name: row.get(name) for name, _ in columns(exponents)},
-                       'fatigue': row.get('fatigue')}, allow_nan=False)
+                       'fatigue': row.get('fatigue')}, allow_nan=False,
+                      default=_exact_text)
     with (folder / JOURNAL).open('a', encoding='utf-8') as stream:
         stream.write(line + '\n')
         stream.flush()
@@ -255,6 +259,9 @@ def read_journal(folder: Path) -> dict[str, Row]:
             except ValueError:  # a line cut short by a kill: that bag was not done
                 continue
             if isinstance(row, dict) and isinstance(row.get('bag'), str):
+                for name in _EXACT:
+                    if row.get(name) is not None:
+                        row[name] = Decimal(str(row[name]))
                 rows[row['bag']] = row
     return rows
 
@@ -299,11 +306,25 @@ def _replace(path: Path, write: Any) -> None:
         temporary.unlink(missing_ok=True)
 
 
+def seconds(ns: int) -> Decimal:
+    """Return a time in integer nanoseconds as exact seconds, nine decimals."""
+    return Decimal(int(ns)).scaleb(-9)
+
+
+def _exact_text(value: Any) -> str:
+    """Return a Decimal's exact text for JSON (read back by the column's type)."""
+    if isinstance(value, Decimal):
+        return format(value, 'f')
+    raise TypeError(f'{type(value).__name__} is not a column type')
+
+
 def _cell(value: Any) -> str:
     if value is None:
         return ''
     if isinstance(value, float):
         return repr(value)  # the shortest text that reads back as the same double
+    if isinstance(value, Decimal):
+        return format(value, 'f')  # 1700000004.995000000, never 1.7E+9
     return str(value)
 
 
@@ -321,7 +342,8 @@ def _write_parquet(path: Path, rows: list[Row], names: list[tuple[str, type]]) -
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    kinds = {str: pa.string(), int: pa.int64(), float: pa.float64()}
+    kinds = {str: pa.string(), int: pa.int64(), float: pa.float64(),
+             Decimal: pa.decimal128(38, 9)}  # seconds, to the nanosecond
     table = pa.table({name: pa.array([row.get(name) for row in rows], type=kinds[kind])
                       for name, kind in names})
     pq.write_table(table, path)

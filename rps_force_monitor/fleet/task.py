@@ -25,7 +25,7 @@ from typing import Any
 from rps_force_monitor.cli.outputs import (
     absorb_signal, place_staged, StagedOutput, Terminated)
 from rps_force_monitor.errors import RpsForceMonitorError
-from rps_force_monitor.fleet.table import Row, STATUS_ERROR, summary_columns
+from rps_force_monitor.fleet.table import Row, seconds, STATUS_ERROR, summary_columns
 from rps_force_monitor.monitoring.fatigue import DEFAULT_EXPONENTS
 
 __all__ = ['BagTask', 'FleetOptions', 'place_output', 'run_bag', 'single_threaded', 'STAGED',
@@ -157,8 +157,8 @@ def _replay(task: BagTask, row: Row) -> Row:
     if not row['machine']:
         row['machine'] = namespace.strip('/') or path.parent.name
     if start is not None:
-        row['start_s'] = start * 1e-9
-        row['end_s'] = end * 1e-9 if end is not None else None
+        row['start_s'] = seconds(start)
+        row['end_s'] = seconds(end) if end is not None else None
     arguments: dict[str, Any] = {
         'params': options.params, 'joint_topic': joint_topic, 'wrench_topic': wrench_topic,
         'storage': options.storage, 'compression': options.compression,

@@ -26,7 +26,8 @@ Per signal and Wöhler exponent m the damage sum D_m = sum n_i S_i^m over the ra
 S_i (half cycles n = 0.5), which adds across histories, and the range-based
 damage-equivalent load DEL_m = (D_m / N_ref)^(1/m), N_ref = 1e6 by default. With an
 S-N curve N(S) = N_ref,c (S_ref / S)^m (S a range), Miner's sum is
-D_m / (N_ref,c S_ref^m). Ranges of zero are not counted.
+D_m / (N_ref,c S_ref^m). A constant history counts as the package counts it: one half
+cycle of range 0, no damage.
 """
 
 from __future__ import annotations
@@ -109,6 +110,7 @@ class TurningPoints:
     def __init__(self) -> None:
         # [the last turning point given, the last value after it (different)] or [first].
         self._tail: FloatArray = np.zeros(0)
+        self._many = False  # more than one value seen: the last one is a point
 
     def add(self, values: npt.ArrayLike) -> FloatArray:
         """Take the next values of the history; return the turning points they confirm."""
@@ -116,6 +118,7 @@ class TurningPoints:
         if not v.size:
             return np.zeros(0)
         first = not self._tail.size
+        self._many = self._many or not first or v.size > 1
         x = np.concatenate((self._tail, v)) if not first else v
         keep = np.empty(len(x), dtype=bool)
         keep[0] = True
@@ -131,9 +134,20 @@ class TurningPoints:
         return points
 
     def finish(self) -> FloatArray:
-        """Return the history's last point when it is still to be given (a 0- or 1-array)."""
-        out = self._tail[1:].copy() if len(self._tail) == 2 else np.zeros(0)
+        """
+        Return the history's last point when it is still to be given (a 0- or 1-array).
+
+        A constant history of two values or more ends in its last point, equal to its
+        first, as ``rainflow.reversals`` gives it: one half cycle of range 0.
+        """
+        if len(self._tail) == 2:
+            out = self._tail[1:].copy()
+        elif len(self._tail) == 1 and self._many:
+            out = self._tail.copy()
+        else:
+            out = np.zeros(0)
         self._tail = out[-1:] if len(out) else self._tail
+        self._many = False  # given: a second finish gives nothing
         return out
 
 
@@ -201,8 +215,6 @@ class RainflowStream:
         else:
             self._residue = np.zeros(0)
         ranges, counts = ranges[:kept], counts[:kept]
-        counted = ranges > 0
-        ranges, counts = ranges[counted], counts[counted]
         if not len(ranges):
             return
         if self.recorded is not None:

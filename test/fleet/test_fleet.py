@@ -7,8 +7,10 @@ in-process on a local two-CPU Ray.
 
 from __future__ import annotations
 
+from decimal import Decimal
 import os
 from pathlib import Path
+import re
 import shutil
 import subprocess
 import sys
@@ -33,7 +35,9 @@ def _fleet(*args, check_status=None, pythonpath=None):
 
 
 def _rows(out: Path) -> dict[str, dict]:
-    assert b'\r' not in (out / 'fleet.csv').read_bytes()  # LF line ends, for awk
+    text = (out / 'fleet.csv').read_text()
+    assert '\r' not in text  # LF line ends, for awk
+    assert re.search(r',(\d+\.\d{9}),(\d+\.\d{9}),', text)  # start_s, end_s exact
     return {row['bag']: row for row in read_csv(out / 'fleet.csv')}
 
 
@@ -44,8 +48,9 @@ def _check_table(rows, fleet, params_file):
         row = rows[str(bag.resolve())]
         assert row['machine'] == machine and row['error'] == ''
         assert_row(row, expected_row(bag, params, '/robot7' if machine == 'robot7' else ''))
-        assert row['start_s'] == pytest.approx((5_000e9 - 200_000) * 1e-9, abs=1e-12)
-        assert row['end_s'] == pytest.approx((5_000e9 + 199e6 + 100_000) * 1e-9, abs=1e-12)
+        # Exact: seconds from the log times' integer nanoseconds, nine decimals.
+        assert row['start_s'] == Decimal('4999.999800000')
+        assert row['end_s'] == Decimal('5000.199100000')
         assert row['limb1_actuator_force_above_warn_s'] is not None
 
 

@@ -8,6 +8,7 @@ cycles of the API's cycles, counted by the ``rainflow`` package directly.
 
 from __future__ import annotations
 
+from decimal import Decimal
 import math
 import os
 import subprocess
@@ -18,6 +19,7 @@ from fleet_helpers import scenario
 from helpers import installed_command
 import pytest
 import rainflow
+from rosbags.rosbag2 import Reader
 from rps_force_monitor.bag.replay import replay
 from rps_force_monitor.fleet.table import machine_columns, read_csv
 from rps_force_monitor.monitoring.fatigue import SIGNALS
@@ -63,9 +65,18 @@ def test_machine_totals_add_the_bags_damage_sums_and_give_miner_sums(
     assert pq.read_table(out / 'machines.parquet').num_rows == 2
     mine = {'robotA': [('robotA', 'shift1'), ('robotA', 'shift2')],
             'robotB': [('robotB', 'shift1')]}
+    text = (out / 'machines.csv').read_text()
     for machine, keys in mine.items():
         row = machines[machine]
         assert row['bags'] == len(keys)
+        # The hours logged, exact: the bags' first to last log time, in integer ns.
+        spans = 0
+        for k in keys:
+            with Reader(bags[k]) as reader:
+                times = [t for _, t, _ in reader.messages()]
+            spans += max(times) - min(times)
+        assert row['duration_s'] == Decimal(spans).scaleb(-9)
+        assert f',{Decimal(spans).scaleb(-9):f},' in text
         assert row['solved'] == sum(summaries[k].solved for k in keys)
         for j, signal in enumerate(SIGNALS):
             parts = [summaries[k].fatigue[j] for k in keys]

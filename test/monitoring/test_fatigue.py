@@ -47,8 +47,8 @@ def _counted(stream) -> dict[float, float]:
 
 
 def _reference(history) -> dict[float, float]:
-    """Return ``rainflow.count_cycles`` of the whole history, zero ranges left out."""
-    return {rng: n for rng, n in rainflow.count_cycles(list(map(float, history))) if rng > 0}
+    """Return ``rainflow.count_cycles`` of the whole history (a constant one: half a 0)."""
+    return dict(rainflow.count_cycles(list(map(float, history))))
 
 
 def _compiled_cycles(series):
@@ -118,9 +118,20 @@ def test_turning_points_are_the_packages_reversals_chunk_by_chunk():
             at, k = at + sizes[k % 5], k + 1
         got += points.finish().tolist()
         want = [x for _, x in rainflow.reversals(history.tolist())]
-        if len(set(history.tolist())) == 1:  # the package gives [] or [x, x]: no cycle either
+        if n == 1:  # the package gives no reversal of one value; the stream its first point
             want = [history[0]]
         assert got == want, (trial, history.tolist(), sizes)
+
+
+@pytest.mark.parametrize('history', [[0.0] * 7, [2.5] * 2, [1.0], [0.0, 0.0, 1.0, 1.0]])
+@pytest.mark.parametrize('sizes', [[1], [3, 2], [100]])
+def test_a_constant_history_counts_as_the_package_counts_it(history, sizes):
+    """A signal identically zero (or any constant): one half cycle of range 0, no damage."""
+    stream = _streamed(history, sizes)
+    want = _reference(history)
+    assert _counted(stream) == want and stream.cycles == sum(want.values())
+    assert stream.max_range == max(want, default=0.0)
+    assert stream.damage.tolist() == [sum(c * r**m for r, c in want.items()) for m in (3, 5)]
 
 
 @pytest.mark.parametrize('kind', ['normal', 'ties', 'walk', 'decaying'])
@@ -172,8 +183,9 @@ def test_the_del_of_a_pure_sine_is_its_closed_form(m):
     rectified.add(signals)
     assert rectified.results()[0].cycles == 2 * n
     assert rectified.results()[0].equivalent_loads()[0] < result.equivalent_loads()[0]
-    # Every other signal is constant: no cycle at all.
-    assert all(r.cycles == 0 and r.damage == (0.0,) for r in counter.results()[1:])
+    # Every other signal is constant: half a cycle of range 0, as rainflow counts it.
+    assert all(r.cycles == 0.5 and r.max_range == 0.0 and r.damage == (0.0,)
+               for r in counter.results()[1:])
 
 
 def test_the_signals_are_the_replays_csv_columns_less_the_structural_zeros():

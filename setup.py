@@ -11,7 +11,7 @@ LINT = [
     'flake8-docstrings', 'flake8-class-newline', 'flake8-deprecated', 'flake8-blind-except',
 ]
 
-FLEET = ['ray[default]>=2.9,<3', 'pyarrow>=14', 'matplotlib>=3.6']
+FLEET = ['ray[default]>=2.9,<3', 'pyarrow>=14', 'matplotlib>=3.7']
 
 setup(
     name=package_name,
@@ -34,14 +34,14 @@ setup(
     extras_require={
         # A ROS user has these from their distribution; on a bare machine, PyPI has them.
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
-        'plot': ['matplotlib>=3.6'],
+        'plot': ['matplotlib>=3.7'],
         # rps-force-fleet: Ray for a cluster, pyarrow for fleet.parquet, matplotlib for
         # fleet.png. Ray 2.x has cp311 wheels.
         'fleet': FLEET,
         # rainflow: the fatigue counts' reference (monitoring/rainflow.py is compiled).
         'test': ['pytest>=7', 'scipy>=1.10', 'mypy>=1.8', 'colcon-common-extensions',
                  'rainflow>=3.2,<4',
-                 'matplotlib>=3.6', 'mcap>=1.1', 'mcap-ros2-support>=0.5',
+                 'matplotlib>=3.7', 'mcap>=1.1', 'mcap-ros2-support>=0.5',
                  'pin>=3'] + LINT + FLEET,  # pin: Pinocchio, the dynamics reference
     },
     zip_safe=True,

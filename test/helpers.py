@@ -97,3 +97,50 @@ def singular_tilt(mechanism):
         main_pair_matrix(mechanism.geometry.kernel, state, matrix)
         return np.linalg.det(matrix)
     return brentq(det, 0.5, 0.8, xtol=1e-15)
+
+
+def texts_outside(figure: Any) -> list[str]:
+    """
+    Return what of a matplotlib figure is drawn outside its place: [] when nothing is.
+
+    The figure is drawn (labels are placed at drawing time); an axis label longer than
+    its panel is returned; then the figure's tight bounding box,
+    that of everything drawn (titles, axis and tick labels, legends, colour bars), is
+    compared with the canvas, a pixel's give allowed; when it reaches out, the texts
+    whose boxes do are returned (or the box itself, when no text is to blame).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.text import Text
+    if not isinstance(figure.canvas, FigureCanvasAgg):
+        FigureCanvasAgg(figure)
+    figure.canvas.draw()
+    renderer = figure.canvas.get_renderer()
+    # An axis label longer than its panel runs into the next one's, or off the figure.
+    overlong = []
+    for axes in figure.axes:
+        panel = axes.get_window_extent(renderer)
+        for label, (low, high), (start, end) in (
+                (axes.yaxis.label, (panel.y0, panel.y1), (1, 3)),
+                (axes.xaxis.label, (panel.x0, panel.x1), (0, 2))):
+            if label.get_visible() and label.get_text().strip():
+                box = label.get_window_extent(renderer).extents
+                if box[start] < low - 1 or box[end] > high + 1:
+                    overlong.append(label.get_text())
+    if overlong:
+        return overlong
+    tight = figure.get_tightbbox(renderer)  # inches
+    give = 1.0 / figure.dpi
+    width, height = figure.get_size_inches()
+    if (tight.x0 >= -give and tight.y0 >= -give and tight.x1 <= width + give
+            and tight.y1 <= height + give):
+        return []
+    canvas = figure.bbox
+    out = []
+    for text in figure.findobj(Text):
+        if not text.get_visible() or not text.get_text().strip():
+            continue
+        box = text.get_window_extent(renderer)
+        if (box.x0 < canvas.x0 - 1 or box.y0 < canvas.y0 - 1 or box.x1 > canvas.x1 + 1
+                or box.y1 > canvas.y1 + 1):
+            out.append(text.get_text())
+    return out or [f'the drawing reaches {tight} inches, the canvas {width} x {height}']

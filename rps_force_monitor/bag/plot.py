@@ -212,22 +212,34 @@ def _actuator_panel(axes: Axes, t: _Array, values: _Array, ratings: dict[str, fl
     if not len(t):
         _nothing_solved(axes)
     axes.axhline(0.0, color='black', linewidth=0.6)
-    _rating_lines(axes, ratings, 'actuator_force', 'N', (1.0, -1.0))
-    axes.set_ylabel('actuator force A_i (N), + pushes the platform away')
-    axes.set_title('Actuator forces')
+    _rating_lines(axes, ratings, ('actuator_force',), 'N', (1.0, -1.0))
+    axes.set_ylabel('actuator force (N), + pushes')
+    axes.set_title('Actuator forces A_i (+ pushes the platform away)')
 
 
 def _load_panel(axes: Axes, t: _Array, loads: _Array, ratings: dict[str, float],
                 kinds: tuple[str, ...], ylabel: str, title: str, gap: float) -> None:
-    for kind in kinds:
-        joint = kind.split('_')[0]
-        for limb, colour in zip((1, 2, 3), LIMB_COLOURS):
-            if len(t):
-                column = LOAD_KEYS.index(_key(limb, kind))
-                x, y = _drawn(t, np.ascontiguousarray(loads[:, column]), gap)
-                axes.plot(x, y, color=colour, linestyle=JOINT_STYLES[joint], linewidth=0.9,
-                          label=f'limb {limb} {joint} {kind.split("_")[1]}')
-        _rating_lines(axes, ratings, kind, 'N m' if kind.endswith('moment') else 'N', (1.0,))
+    quantity = kinds[0].split('_')[1]
+    for limb, colour in zip((1, 2, 3), LIMB_COLOURS):
+        if not len(t):
+            continue
+        # Loads equal cycle for cycle (by statics a limb's S and R forces, its P and R
+        # moments) are one line, labelled for each, not lines hiding one another.
+        columns = [np.ascontiguousarray(loads[:, LOAD_KEYS.index(_key(limb, kind))])
+                   for kind in kinds]
+        drawn: list[tuple[_Array, list[str]]] = []
+        for kind, column in zip(kinds, columns):
+            same = next((joints for values, joints in drawn
+                         if np.array_equal(values, column)), None)
+            if same is not None:
+                same.append(kind.split('_')[0])
+            else:
+                drawn.append((column, [kind.split('_')[0]]))
+        for column, joints in drawn:
+            x, y = _drawn(t, column, gap)
+            axes.plot(x, y, color=colour, linestyle=JOINT_STYLES[joints[0]], linewidth=0.9,
+                      label=f'limb {limb} {" = ".join(joints)} {quantity}')
+    _rating_lines(axes, ratings, kinds, 'N m' if quantity == 'moment' else 'N', (1.0,))
     if not len(t):
         _nothing_solved(axes)
     axes.set_ylabel(ylabel)
@@ -235,21 +247,31 @@ def _load_panel(axes: Axes, t: _Array, loads: _Array, ratings: dict[str, float],
     axes.set_ylim(bottom=0.0)
 
 
-def _rating_lines(axes: Axes, ratings: dict[str, float], kind: str, unit: str,
+def _rating_lines(axes: Axes, ratings: dict[str, float], kinds: tuple[str, ...], unit: str,
                   signs: tuple[float, ...]) -> None:
-    """Draw each distinct rating of ``kind`` (one per value, naming its limbs if not all)."""
-    by_value: dict[float, list[int]] = {}
-    for limb in (1, 2, 3):
-        rating = ratings[_key(limb, kind)]
-        if rating > 0.0:
-            by_value.setdefault(rating, []).append(limb)
-    joint, quantity = kind.split('_')
-    for value, limbs in by_value.items():
-        which = '' if len(limbs) == 3 else ' limb ' + ', '.join(map(str, limbs))
-        label = (f'{joint} {quantity} rating{which} '
+    """
+    Draw each distinct rating of ``kinds``: one line per value, labelled once.
+
+    The label names the joints and limbs that share the value (all limbs unnamed).
+    """
+    by_value: dict[float, dict[str, list[int]]] = {}
+    for kind in kinds:
+        for limb in (1, 2, 3):
+            rating = ratings[_key(limb, kind)]
+            if rating > 0.0:
+                by_value.setdefault(rating, {}).setdefault(kind, []).append(limb)
+    for value, rated in by_value.items():
+        named = []
+        for kind, limbs in rated.items():
+            which = '' if len(limbs) == 3 else ' (limb ' + ', '.join(map(str, limbs)) + ')'
+            named.append(kind.split('_')[0] + which)
+        first = next(iter(rated))
+        joint, quantity = first.split('_')
+        label = (f'{", ".join(named)} {quantity} rating '
                  f'{"±" if len(signs) > 1 else ""}{value:g} {unit}')
+        colour = RATING_COLOURS[first] if len(rated) == 1 else 'dimgray'
         for k, sign in enumerate(signs):
-            axes.axhline(sign * value, color=RATING_COLOURS[kind], linewidth=1.6,
+            axes.axhline(sign * value, color=colour, linewidth=1.6,
                          linestyle=JOINT_STYLES[joint] if joint != 'actuator' else '-.',
                          label=label if k == 0 else None)
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,7 +24,7 @@ from rps_force_monitor.cli.outputs import remove_stale_partials
 from rps_force_monitor.fleet.table import Row, STATUS_ERROR, STATUS_NOTHING_SOLVED
 from rps_force_monitor.monitoring.diagnostics import LOAD_KEYS
 
-__all__ = ['MAX_ROWS', 'draw_fleet', 'picture_matrix']
+__all__ = ['MAX_ROWS', 'draw_fleet', 'fleet_figure', 'picture_matrix']
 
 MAX_ROWS = 60
 
@@ -73,14 +74,27 @@ def picture_matrix(rows: Sequence[Row]) -> tuple[np.ndarray, list[str], list[str
 
 def draw_fleet(rows: Sequence[Row], path: Path, *, warn_fraction: float,
                error_fraction: float) -> None:
-    """Draw the fleet's picture into ``path`` (a PNG), atomically."""
+    """Draw :func:`fleet_figure` into ``path`` (a PNG), atomically."""
+    figure = fleet_figure(rows, warn_fraction=warn_fraction, error_fraction=error_fraction)
+    temporary = path.with_name(f'.{path.name}.partial-{os.getpid()}.png')
+    remove_stale_partials(path)
+    try:
+        figure.savefig(temporary, dpi=110)
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+def fleet_figure(rows: Sequence[Row], *, warn_fraction: float, error_fraction: float) -> Any:
+    """Return the fleet's picture: a row per bag (or machine), a column per load."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
     values, labels, keys, rated, note = picture_matrix(rows)
-    height = 2.5 + 0.28 * max(len(labels), 1)
-    figure = Figure(figsize=(max(8.0, 0.55 * len(keys) + 4.5), height))
+    height = 3.6 + 0.28 * max(len(labels), 1)  # the colour bar as long as its label
+    # Constrained: the colour bar's label and the rotated load names stay in the frame.
+    figure = Figure(figsize=(max(8.0, 0.55 * len(keys) + 4.5), height), layout='constrained')
     FigureCanvasAgg(figure)
     axes = figure.add_subplot()
     top = max(1.2 * error_fraction, float(np.nanmax(values)) if np.isfinite(values).any()
@@ -106,7 +120,7 @@ def draw_fleet(rows: Sequence[Row], path: Path, *, warn_fraction: float,
         title = ('peak fraction of rating per bag and joint, worst first '
                  f'(warn {warn_fraction:g}, error {error_fraction:g})')
     else:
-        bar.set_label("peak / the fleet's largest peak of that load")
+        bar.set_label("peak / the load's largest")
         title = 'no ratings configured: peak values, normalised per load (1 = its largest)'
     if len(labels) <= 30 and len(keys) <= 18:
         for i, j in zip(*np.nonzero(np.isfinite(values))):
@@ -114,11 +128,4 @@ def draw_fleet(rows: Sequence[Row], path: Path, *, warn_fraction: float,
             axes.text(j, i, f'{v:.2f}', ha='center', va='center', fontsize=6,
                       color='white' if v > 0.6 * top else 'black')
     axes.set_title(title + (f'\n{note}' if note else ''), fontsize=10)
-    figure.tight_layout()
-    temporary = path.with_name(f'.{path.name}.partial-{os.getpid()}.png')
-    remove_stale_partials(path)
-    try:
-        figure.savefig(temporary, dpi=110)
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
+    return figure

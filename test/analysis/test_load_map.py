@@ -207,3 +207,42 @@ def test_bad_arguments_are_refused(paper):
         load_map(paper.config, zeros, np.zeros((4, 2)))
     with pytest.raises(ValueError, match='payload'):
         load_map(paper.config, zeros, np.zeros((1, 3)), payload=-1.0)
+
+
+@pytest.mark.parametrize('rated', [True, False])
+def test_the_picture_says_what_it_colours_and_every_line_shows(paper, rated):
+    """Title, colour bar and legend true to the drawing; the boundary shows on any colour."""
+    from helpers import texts_outside
+    from matplotlib.colors import to_rgba
+    from rps_force_monitor.analysis.picture import load_map_figure, UNREACHABLE_GREY
+    heights, tilts, azimuths = [0.05, 0.3], np.radians([0, 15, 30, 45, 60]), np.radians(
+        np.arange(0, 360, 30))
+    ratings = np.full(len(JOINT_NAMES), 60.0 if rated else 0.0)
+    result = load_map(paper.config, ratings, pose_grid(heights, tilts, azimuths),
+                      payload=4.0, half_widths=[10, 10, 20, 1, 1, 1])
+    figure = load_map_figure(result, (2, 5, 12), heights=np.array(heights), tilts=tilts,
+                             azimuths=azimuths, condition_warn=8.0, condition_limit=30.0)
+    what = ('largest load / its rating' if rated else 'condition number (no load rated)')
+    assert figure._suptitle.get_text().startswith(
+        f'colour: {what}' + (', worst case over the wrench box' if rated else ''))
+    bar = figure.axes[-1]
+    assert bar.get_ylabel() == what
+    legend = {t.get_text(): h for t, h in zip(figure.legends[0].get_texts(),
+                                              figure.legends[0].legend_handles)}
+    # The grey of the unreachable poses is the grey the legend shows.
+    assert to_rgba(legend['grey: unreachable or singular'].get_facecolor()) == to_rgba(
+        UNREACHABLE_GREY) == to_rgba(figure.axes[0].get_facecolor())
+    assert not result.reachable.all()  # 60 deg of tilt is beyond this machine
+    boundary = 'largest load / rating = 1 (inside: every load below its rating)'
+    assert (boundary in legend) == rated
+    # Every contour has a white edge around its line: it shows on the darkest colours
+    # and on the lightest alike, whatever the colour map ends in.
+    contours = [c for axes in figure.axes[:2] for c in axes.collections
+                if type(c).__name__ == 'QuadContourSet']
+    assert contours and all(
+        [e.__class__.__name__ for e in c.get_path_effects()] == ['withStroke'] for c in contours)
+    cmap = figure.axes[0].collections[0].get_cmap()
+    darkest = min(sum(cmap(x)[:3]) for x in np.linspace(0, 1, 64))
+    if rated:  # the black boundary sits on a map without black
+        assert darkest > 0.3
+    assert texts_outside(figure) == []

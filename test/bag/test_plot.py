@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections import Counter
 import types
 
+from helpers import texts_outside
 from matplotlib.collections import PolyCollection
 from matplotlib.colors import to_rgba
 import numpy as np
@@ -116,8 +117,52 @@ def test_rating_lines_are_at_the_ratings(close_figures):
                       if line.get_color() == 'crimson']
     assert list(upper.get_ydata()) == [150.0, 150.0] and list(lower.get_ydata()) == [-150, -150]
     assert list(_line(moments, 'prismatic moment rating 40 N m').get_ydata()) == [40.0, 40.0]
-    assert list(_line(moments, 'revolute moment rating limb 1, 3 25 N m').get_ydata()) == [25, 25]
-    assert list(_line(moments, 'revolute moment rating limb 2 30 N m').get_ydata()) == [30, 30]
+    assert list(_line(moments, 'revolute (limb 1, 3) moment rating 25 N m').get_ydata()) == [
+        25, 25]
+    assert list(_line(moments, 'revolute (limb 2) moment rating 30 N m').get_ydata()) == [30, 30]
+
+
+def test_equal_ratings_are_one_line_labelled_once(close_figures):
+    """Three joints rated 300 N: one line naming the three, not three lines on one another."""
+    ratings = dict(RATINGS, **{f'limb{i}_{j}_force': 300.0 for i in (1, 2, 3)
+                               for j in ('spherical', 'prismatic', 'revolute')})
+    forces = figure_of(_summary(ratings=ratings)).axes[2]
+    rated = [line for line in forces.get_lines() if 'rating' in line.get_label()]
+    assert [line.get_label() for line in rated] == [
+        'spherical, prismatic, revolute force rating 300 N']
+    assert list(rated[0].get_ydata()) == [300.0, 300.0]
+    assert _labels(forces).count('spherical, prismatic, revolute force rating 300 N') == 1
+
+
+def test_loads_equal_cycle_for_cycle_are_one_line_labelled_for_each(close_figures):
+    """By statics a limb's S and R forces (and P and R moments) coincide: one line each."""
+    summary = _summary(ratings=RATINGS)
+    loads = summary.series.loads
+    for limb in (1, 2, 3):
+        loads[:, LOAD_KEYS.index(f'limb{limb}_revolute_force')] = loads[
+            :, LOAD_KEYS.index(f'limb{limb}_spherical_force')]
+        loads[:, LOAD_KEYS.index(f'limb{limb}_revolute_moment')] = loads[
+            :, LOAD_KEYS.index(f'limb{limb}_prismatic_moment')]
+    _, moments, forces, *_ = figure_of(summary).axes
+    for limb in (1, 2, 3):
+        assert f'limb {limb} spherical = revolute force' in _labels(forces)
+        assert f'limb {limb} prismatic force' in _labels(forces)
+        assert f'limb {limb} prismatic = revolute moment' in _labels(moments)
+        line = _line(forces, f'limb {limb} spherical = revolute force')
+        np.testing.assert_array_equal(line.get_ydata(), loads[
+            :, LOAD_KEYS.index(f'limb{limb}_revolute_force')])
+    assert len([ln for ln in forces.get_lines() if ln.get_label().startswith('limb')]) == 6
+    assert len([ln for ln in moments.get_lines() if ln.get_label().startswith('limb')]) == 3
+
+
+@pytest.mark.parametrize('case', ['full', 'no_solved', 'no_ratings'])
+def test_every_text_lies_inside_the_figure(close_figures, case):
+    summary = {'full': lambda: _summary(refused=[(10, 'singular'), (20, 'stale_wrench')],
+                                        ratings=RATINGS),
+               'no_solved': lambda: _summary(0, [(k, 'unreachable') for k in range(50)],
+                                             ratings=RATINGS),
+               'no_ratings': lambda: _summary(refused=[(3, 'no_wrench')])}[case]()
+    assert texts_outside(figure_of(summary)) == []
 
 
 def test_no_ratings_draw_no_line(close_figures):

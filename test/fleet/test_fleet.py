@@ -372,3 +372,26 @@ def test_ctrl_c_on_the_process_group_ends_workers_quietly_with_one_summary(
     assert line.startswith(f'rps-force-fleet: stopped by SIGINT; {len(kept)} of 4 bags done'), line
     assert not [p for p in out.rglob('*') if '.partial' in p.name]
     _check_the_rerun_resumes(tmp_path, params_file, kept)
+
+
+@pytest.mark.parametrize('rated', [True, False])
+def test_the_fleet_picture_labels_every_row_and_keeps_its_text_in_the_frame(rated):
+    from helpers import texts_outside
+    from rps_force_monitor.fleet.picture import fleet_figure
+    from rps_force_monitor.monitoring.diagnostics import LOAD_KEYS
+    rows = []
+    for k, status in enumerate(['ok', 'refusals', 'nothing_solved', 'error']):
+        row = {'bag': f'/archive/robot{k}/shift1', 'machine': f'robot{k}', 'status': status}
+        if status in ('ok', 'refusals'):
+            for j, key in enumerate(LOAD_KEYS):
+                row[f'{key}_peak'] = 10.0 * (j + 1) * (k + 1)
+                row[f'{key}_peak_fraction'] = 0.05 * (j + 1) * (k + 1) if rated else None
+        rows.append(row)
+    figure = fleet_figure(rows, warn_fraction=0.8, error_fraction=0.95)
+    heatmap, bar = figure.axes
+    labels = [t.get_text() for t in heatmap.get_yticklabels()]
+    assert sorted(labels) == ['robot0: shift1', 'robot1: shift1',
+                              'robot2: shift1 (nothing solved)']  # the bag in error left out
+    assert bar.get_ylabel() == ('peak load / rating' if rated
+                                else "peak / the load's largest")
+    assert texts_outside(figure) == []

@@ -192,6 +192,11 @@ class MonitorCycle:
         missing = [j for j in self.config.actuator_joints if j not in index]
         if missing:
             return inputs.MISSING_JOINT, [], f'no {", ".join(missing)} in joint_states'
+        if len(index) < len(names):  # which of two positions is the leg's? Neither is taken.
+            twice = [j for j in self.config.actuator_joints if list(names).count(j) > 1]
+            if twice:
+                return inputs.DUPLICATE_JOINT, [], (
+                    f'{", ".join(twice)} more than once in joint_states')
         picked = [index[j] for j in self.config.actuator_joints]
         # A copy of the same type: a tuple never equals a list, and the next call compares.
         self._names_seen, self._picked = names[:], picked

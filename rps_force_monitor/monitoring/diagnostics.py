@@ -31,7 +31,8 @@ __all__ = ['JOINT_LOADS', 'LOAD_KEYS', 'Level', 'MonitorDiagnostics', 'StatusRep
 IntArray = npt.NDArray[np.int64]
 
 _INPUT_REFUSALS = (Refusal.NON_FINITE_INPUT, Refusal.MISSING_JOINT, Refusal.MISMATCHED_ARRAYS,
-                   Refusal.NO_WRENCH, Refusal.STALE_WRENCH, Refusal.NO_EFFORT)
+                   Refusal.NO_WRENCH, Refusal.STALE_WRENCH, Refusal.NO_EFFORT,
+                   Refusal.DUPLICATE_JOINT)
 # Every other refusal but the estimate's (the efforts' status reports it) is the pose's:
 # unreachable, other assembly mode, singular, beyond stroke.
 _KINEMATIC_REFUSALS = tuple(r for r in Refusal

@@ -12,8 +12,8 @@ An event is three integers, ``(kind, stamp ns, code)``, and six floats:
   table (-1 unknown), the floats its force and torque as they arrived;
 - a joint_states (kind :data:`JOINTS` without velocities, :data:`JOINTS_WITH_VELOCITIES`
   with): ``code`` a refusal the message's names already decided (:data:`MISSING_JOINT`,
-  :data:`MISMATCHED_ARRAYS`) or 0, the floats the actuator joints' positions then their
-  velocities.
+  :data:`MISMATCHED_ARRAYS`, :data:`DUPLICATE_JOINT`) or 0, the floats the actuator
+  joints' positions then their velocities.
 
 For each event the kernel writes its verdict (a joint_states: :data:`PREPARED` or a
 refusal; a wrench: :data:`TAKEN` or a problem), the frame of the wrench a prepared cycle
@@ -43,7 +43,8 @@ from rps_force_monitor.core.compiled import kernel
 from rps_force_monitor.core.screws import FloatArray
 
 __all__ = ['EVENT_FLOATS', 'FRAME_BASE', 'FRAME_NONE', 'FRAME_PLATFORM', 'JOINTS',
-           'JOINTS_WITH_VELOCITIES', 'MISMATCHED_ARRAYS', 'MISSING_JOINT', 'NO_WRENCH',
+           'DUPLICATE_JOINT', 'JOINTS_WITH_VELOCITIES', 'MISMATCHED_ARRAYS', 'MISSING_JOINT',
+           'NO_WRENCH',
            'NON_FINITE', 'NON_FINITE_INPUT', 'OUT_FLOATS', 'PREPARED', 'STALE_WRENCH', 'TAKEN',
            'UNKNOWN_FRAME', 'WRENCH', 'FRAME_COLUMNS', 'InputState', 'run_events', 'warm_up']
 
@@ -59,6 +60,7 @@ MISSING_JOINT = 2
 MISMATCHED_ARRAYS = 3
 NO_WRENCH = 4
 STALE_WRENCH = 5
+DUPLICATE_JOINT = 6
 # Verdicts on a platform wrench.
 TAKEN = 0
 NON_FINITE = 1

@@ -39,6 +39,7 @@ class Refusal(enum.Enum):
     BEYOND_STROKE = 'beyond_stroke'
     NO_EFFORT = 'no_effort'
     UNOBSERVABLE = 'unobservable'
+    DUPLICATE_JOINT = 'duplicate_joint'
 
 
 class WrenchProblem(enum.Enum):
@@ -117,6 +118,7 @@ INPUT_REFUSALS = {
     inputs.MISMATCHED_ARRAYS: Refusal.MISMATCHED_ARRAYS,
     inputs.NO_WRENCH: Refusal.NO_WRENCH,
     inputs.STALE_WRENCH: Refusal.STALE_WRENCH,
+    inputs.DUPLICATE_JOINT: Refusal.DUPLICATE_JOINT,
 }
 
 SAMPLE_REFUSALS = {

@@ -120,7 +120,10 @@ class ForceMonitorNode(LifecycleNode):
         self.parameters = NodeParameters(self)
         self._reliable = QoSProfile(depth=OUTPUT_QUEUE_DEPTH,
                                     reliability=ReliabilityPolicy.RELIABLE)
-        on_first_compile(lambda: self.get_logger().info(compiling_notice()))
+        # By the logger's name: Numba's listeners live as long as the process, and one that
+        # held the node would keep it, its context and its DDS participant alive too.
+        logger = rclpy.logging.get_logger(self.get_logger().name)
+        on_first_compile(lambda: logger.info(compiling_notice()))
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                            self._reliable)
         self.configure_error: BaseException | None = None

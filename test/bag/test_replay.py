@@ -262,6 +262,28 @@ def test_joint_names_no_parameter_names_are_called_a_wrong_setup(
     assert 'wrong setup? 20 of 21 joint_states' in err.splitlines()[-1]
 
 
+def test_an_actuator_joint_named_twice_is_refused_with_its_name(tmp_path, params_file):
+    """Which of two positions is the leg's cannot be told: the cycle is refused, and says so."""
+    names = ['limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic', 'limb2_prismatic']
+    messages = [('/platform_wrench', T0, wrench(T0, [0, 0, -30, 0, 0, 0])),
+                ('/joint_states', T0, joint_state(T0, [0.064, 0.064, 0.064, 0.07], names=names)),
+                ('/platform_wrench', T0 + MS, wrench(T0 + MS, [0, 0, -30, 0, 0, 0])),
+                ('/joint_states', T0 + MS, joint_state(T0 + MS, [0.064] * 3)),
+                # Another joint twice is no concern of the monitor's.
+                ('/platform_wrench', T0 + 2 * MS, wrench(T0 + 2 * MS, [0, 0, -30, 0, 0, 0])),
+                ('/joint_states', T0 + 2 * MS, joint_state(
+                    T0 + 2 * MS, [0.064, 0.064, 0.064, 1.0, 2.0],
+                    names=names[:3] + ['gripper', 'gripper']))]
+    source = write_bag(tmp_path / 'in', messages)
+    status, out, err = _replayed(source, '--output', tmp_path / 'out', '--params-file',
+                                 params_file, '--csv', tmp_path / 'cycles.csv')
+    assert status == 3, err
+    assert 'cycles read 3, solved 2, refused 1 (1 duplicate_joint)' in out, out
+    with (tmp_path / 'cycles.csv').open() as stream:
+        rows = list(csv.DictReader(stream))
+    assert [r['status'] for r in rows] == ['duplicate_joint', 'ok', 'ok']
+
+
 def test_command_csv_plot_and_summary(tmp_path, params_file, mechanism):
     messages, expected = _scenario(mechanism, n=120)
     source = write_bag(tmp_path / 'in', messages)

@@ -248,3 +248,21 @@ def test_the_overrides_the_unknown_key_check_reads_are_still_where_rclpy_keeps_t
         assert overrides['base_radius'].value == GEOMETRY['base_radius']
     finally:
         node.destroy_node()
+
+
+def test_a_destroyed_node_leaves_nothing_that_holds_it(context):
+    """
+    Nothing process-wide (Numba's compile listeners, say) keeps a destroyed node alive.
+
+    And so its DDS participant: in-process tests that built many nodes ended every later
+    test's discovery, the participants' ids all taken.
+    """
+    import gc
+    import weakref
+    node = _node(context)
+    held = weakref.ref(node)
+    node.destroy_node()
+    del node
+    gc.unfreeze()  # configure froze what it built, for its collections to stay short
+    gc.collect()
+    assert held() is None, gc.get_referrers(held())

@@ -228,6 +228,14 @@ class MonitorConfig:
             if name not in self.sensor_frames:
                 raise ConfigError(f"parameter 'sensor_frames.{name}.translation' is missing "
                                   f"for the sensor frame {name!r} of 'sensor_frame_names'")
+        if self.wrench_bias_frame:  # a bias no reading would ever lose is a typo
+            known = [self.base_frame, self.platform_frame, *self.sensor_frame_names]
+            if self.wrench_bias_frame.lstrip('/') not in {
+                    n for name in known for n in (name, self.frame_prefix + name)}:
+                raise ConfigError(f"parameter 'wrench_bias_frame' = "
+                                  f'{self.wrench_bias_frame!r}: no such frame; expected '
+                                  f"base_frame, platform_frame or a sensor_frame_names entry: "
+                                  f'{", ".join(map(repr, known))}')
         for name, frame in self.sensor_frames.items():
             q = frame.rotation_xyzw
             if len(frame.translation) != 3 or len(q) != 4 or not all(

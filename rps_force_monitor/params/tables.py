@@ -191,8 +191,9 @@ MONITOR_PARAMETERS: dict[str, ParameterSpec] = {
                       'wrench_bias_frame, before the filter: [fx, fy, fz, tx, ty, tz] (N, N m). '
                       '~/zero_wrench sets it.', lengths=(6,), read_only=False),
         ParameterSpec('wrench_bias_frame', 'string', '',
-                      'frame_id of the readings wrench_bias applies to, as they arrive; empty '
-                      'with a zero bias.', read_only=False),
+                      'frame_id of the readings wrench_bias applies to, as they arrive: '
+                      'base_frame, platform_frame or a sensor_frame_names entry (with or '
+                      'without frame_prefix); empty with a zero bias.', read_only=False),
         ParameterSpec('zero_wrench_samples', 'integer', 100,
                       'Platform wrench readings ~/zero_wrench averages: the last ones received.',
                       minimum=1, maximum=100000, read_only=False),

@@ -163,6 +163,13 @@ def test_only_settings_that_leave_the_mechanism_and_the_layout_alone_can_be_retu
         config.retuned({'load_warn_fraction': 0.9, 'load_error_fraction': 0.85})
     with pytest.raises(ConfigError, match="'wrench_bias_frame' must name"):
         config.retuned({'wrench_bias': [1.0, 0, 0, 0, 0, 0]})
+    # A frame that does not exist: no reading would ever lose the bias.
+    with pytest.raises(ConfigError, match="'wrench_bias_frame' = 'ft_sensor': no such frame; "
+                                          "expected base_frame, platform_frame or a "
+                                          "sensor_frame_names entry: 'base', 'platform', 'ft'"):
+        config.retuned({'wrench_bias': [1.0, 0, 0, 0, 0, 0], 'wrench_bias_frame': 'ft_sensor'})
+    for frame in ('ft', '/ft', 'platform'):
+        assert config.retuned({'wrench_bias_frame': frame}).wrench_bias_frame == frame
     changed = config.retuned({'load_warn_fraction': 0.5, 'actuator_force_rating': 80})
     assert (changed.load_warn_fraction, changed.actuator_force_rating) == (0.5, 80.0)
     assert config.load_warn_fraction == 0.8  # a new record: the old one is unchanged

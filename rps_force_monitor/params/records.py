@@ -234,7 +234,7 @@ class MonitorConfig:
                     n for name in known for n in (name, self.frame_prefix + name)}:
                 raise ConfigError(f"parameter 'wrench_bias_frame' = "
                                   f'{self.wrench_bias_frame!r}: no such frame; expected '
-                                  f"base_frame, platform_frame or a sensor_frame_names entry: "
+                                  'base_frame, platform_frame or a sensor_frame_names entry: '
                                   f'{", ".join(map(repr, known))}')
         for name, frame in self.sensor_frames.items():
             q = frame.rotation_xyzw

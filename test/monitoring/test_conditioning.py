@@ -165,7 +165,7 @@ def test_only_settings_that_leave_the_mechanism_and_the_layout_alone_can_be_retu
         config.retuned({'wrench_bias': [1.0, 0, 0, 0, 0, 0]})
     # A frame that does not exist: no reading would ever lose the bias.
     with pytest.raises(ConfigError, match="'wrench_bias_frame' = 'ft_sensor': no such frame; "
-                                          "expected base_frame, platform_frame or a "
+                                          'expected base_frame, platform_frame or a '
                                           "sensor_frame_names entry: 'base', 'platform', 'ft'"):
         config.retuned({'wrench_bias': [1.0, 0, 0, 0, 0, 0], 'wrench_bias_frame': 'ft_sensor'})
     for frame in ('ft', '/ft', 'platform'):

@@ -259,7 +259,12 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
         print(f'{PROG}: stopped by {err}; {len(rows)} of {len(work.bags)} bags done are kept '
               f'in {str(output)!r} (a rerun goes on from there)', file=sys.stderr)
         stop_handled()  # said: the block's end must not say "no bag started" as well
-        return err.exit_status
+        # Every row is on disk and said. A worker the signal ended while it wrote to the
+        # pool can leave the pool's manager thread waiting for ever, and the interpreter's
+        # exit joins that thread (a CI run hung there after this line): end here.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(err.exit_status)
     progress.close()
     rebuild(now=True)
     for warning in warnings:

@@ -16,6 +16,7 @@ import json
 import os
 from pathlib import Path
 import re
+import shutil
 import signal
 import threading
 import time
@@ -76,6 +77,9 @@ class BagTask:
 # the row (place_output). It is no column, so the journal never holds it.
 STAGED = 'staged'
 _STOPPING = False
+# The staging folders this worker handed to its driver, perhaps not yet placed: a worker
+# whose driver died removes those still there (the driver never placed them).
+_HANDED_OVER: list[Path] = []
 
 
 def worker_init() -> None:
@@ -105,14 +109,17 @@ def _watch_driver() -> None:
 
     A spawned worker whose driver is gone is re-parented; left alone it would replay on,
     place bags the journal never hears of, and hang writing its result to a pipe no one
-    reads. A thread notices the new parent, stops the task as a signal does (its staged
-    output is discarded) and ends the process within :data:`_CLEAN_UP_S`.
+    reads. A thread notices the new parent, removes the bags it handed over that the
+    driver never placed, stops the task as a signal does (its staged output is
+    discarded) and ends the process within :data:`_CLEAN_UP_S`.
     """
     parent = os.getppid()
 
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(_WATCH_PERIOD_S)
+        for folder in list(_HANDED_OVER):
+            shutil.rmtree(folder, ignore_errors=True)
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(_CLEAN_UP_S)
         os._exit(128 + signal.SIGTERM)
@@ -172,8 +179,10 @@ def _replay(task: BagTask, row: Row) -> Row:
     try:
         with StagedOutput(output) as staged:
             summary = replay(path, staged.temporary, **arguments)
-            return {**summary_columns(summary), 'output': task.output,
-                    STAGED: staged.hand_over()}
+            _HANDED_OVER[:] = [folder for folder in _HANDED_OVER if folder.exists()]
+            handed = staged.hand_over()
+            _HANDED_OVER.append(Path(handed).parent)
+            return {**summary_columns(summary), 'output': task.output, STAGED: handed}
     except BaseException:
         with contextlib.suppress(OSError):  # the folder made for it, when it stays empty
             output.parent.rmdir()

@@ -343,6 +343,8 @@ def test_a_killed_driver_leaves_no_worker_and_no_bag_the_journal_does_not_hold(
                if row.get('output')}
     placed = {p.parent.resolve() for p in (out / 'bags').rglob('metadata.yaml')}
     assert placed <= journal, placed - journal
+    # Nor a finished bag handed over to the driver and never placed: its worker removed it.
+    assert not [p for p in out.rglob('*') if '.partial' in p.name]
     run = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
                  '--jobs', '2', check_status=0)
     assert len(_rows(out)) == 4, run.stderr

@@ -103,11 +103,9 @@ class _DemoWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        from rps_force_monitor.bag.storage import add_mcap_crcs
+        from rps_force_monitor.bag.storage import close_writer
 
-        self._writer.close()
-        if self._storage == 'mcap':  # as every bag the package writes: with its CRCs
-            add_mcap_crcs(self._path / f'{self._path.name}.mcap')
+        close_writer(self._writer, self._path, self._storage)  # as every bag: with its CRCs
 
     def connection(self, topic: str, msgtype: str) -> Any:
         """Add a topic of ``msgtype``."""

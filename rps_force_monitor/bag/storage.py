@@ -38,8 +38,8 @@ from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.messages import (
     EFFORT_TOPICS, LOAD_TOPICS, MessageTypes, OUTPUT_TOPICS, TF_TOPIC)
 
-__all__ = ['absolute_namespace', 'add_mcap_crcs', 'BagError', 'chunk_compression', 'COMPRESSIONS',
-           'EFFORT_TYPES', 'InputBag', 'open_writer',
+__all__ = ['absolute_namespace', 'add_mcap_crcs', 'BagError', 'chunk_compression',
+           'close_writer', 'COMPRESSIONS', 'EFFORT_TYPES', 'InputBag', 'open_writer',
            'OutputBag', 'OUTPUT_TYPES', 'REPLAY_TYPES', 'STORAGES', 'UNREADABLE', 'deserialise',
            'message_types', 'output_topic', 'serialise', 'storage_of', 'typestore']
 
@@ -363,6 +363,13 @@ def open_writer(path: Path, storage: str, compression: str) -> Writer:
     return writer
 
 
+def close_writer(writer: Writer, path: Path, storage: str) -> None:
+    """Close an :func:`open_writer` bag at ``path``: its metadata, and an mcap's CRCs."""
+    writer.close()
+    if storage == 'mcap':
+        add_mcap_crcs(path / f'{path.name}.mcap')
+
+
 class OutputBag:
     """
     A new bag with output topics; deleted again if writing fails.
@@ -451,9 +458,7 @@ class OutputBag:
     def close(self) -> None:
         """Finish the bag: its index and metadata, and for an mcap its CRCs."""
         try:
-            self._writer.close()
-            if self.storage == 'mcap':
-                add_mcap_crcs(self.path / f'{self.path.name}.mcap')
+            close_writer(self._writer, self.path, self.storage)
         except (WriterError, OSError, sqlite3.Error) as err:
             raise BagError(f'output bag {str(self.path)!r} cannot be written: {err}') from err
 

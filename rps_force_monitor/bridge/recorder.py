@@ -21,7 +21,7 @@ from types import FrameType
 from typing import Any
 
 from rps_force_monitor.bag.storage import (
-    absolute_namespace, add_mcap_crcs, BagError, chunk_compression, EFFORT_TYPES, JOINT_STATE,
+    absolute_namespace, BagError, chunk_compression, close_writer, EFFORT_TYPES, JOINT_STATE,
     open_writer, output_topic, OUTPUT_TYPES, STORAGES, typestore, WRENCH_STAMPED)
 from rps_force_monitor.bridge.shared import (
     check_namespace, import_message_class, keep_dds_on_this_host, name_reason)
@@ -203,7 +203,7 @@ class _Recorder:
         self._notes: list[str] = []
         self._subscriptions: list[Any] = []
         self._last_time = 0
-        self._mcap = path / f'{path.name}.mcap' if storage == 'mcap' else None
+        self._path, self._storage = path, storage
         self._writer = open_writer(path, storage, compression)
         self._write_errors = (WriterError, OSError)
         self._open = True
@@ -288,9 +288,7 @@ class _Recorder:
             self.node.destroy_subscription(subscription)
         self._subscriptions.clear()
         try:
-            self._writer.close()
-            if self._mcap is not None:  # as the replay writes mcap: with every CRC
-                add_mcap_crcs(self._mcap)
+            close_writer(self._writer, self._path, self._storage)  # as the replay's: CRCs
         except self._write_errors as err:
             self.error = self.error or BagError(f'the bag cannot be closed: {err}')
 

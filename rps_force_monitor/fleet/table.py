@@ -314,7 +314,7 @@ def seconds(ns: int) -> Decimal:
 def _exact_text(value: Any) -> str:
     """Return a Decimal's exact text for JSON (read back by the column's type)."""
     if isinstance(value, Decimal):
-        return format(value, 'f')
+        return _cell(value)
     raise TypeError(f'{type(value).__name__} is not a column type')
 
 

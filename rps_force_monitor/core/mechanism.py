@@ -116,9 +116,9 @@ class Mechanism:
         :class:`~rps_force_monitor.errors.InputError` for bad arguments,
         :class:`~rps_force_monitor.errors.ForwardKinematicsError` when no pose
         closes, :class:`~rps_force_monitor.errors.BeyondStrokeError` for a length
-        outside ``leg_length_range`` (lengths that close no pose are unreachable
-        first), :class:`~rps_force_monitor.errors.SingularPoseError` above
-        ``condition_number_limit``.
+        outside ``leg_length_range`` (checked before forward kinematics: 1e9 m is
+        beyond the stroke, not unreachable),
+        :class:`~rps_force_monitor.errors.SingularPoseError` above ``condition_number_limit``.
         """
         frame, moving = self._single_inputs(lengths, platform_wrench, body_wrenches,
                                             platform_wrench_frame, leg_rates, leg_accelerations)

@@ -107,21 +107,22 @@ def solve_sample(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArr
     ``memory``); ``wrench`` (6,) the platform wrench in frame ``frame`` (an index of
     PLATFORM_WRENCH_FRAMES); ``bodies`` (7, 6) the body wrenches; with ``moving``,
     ``rates`` and ``accelerations`` (3,) of the legs add the inertia terms. The
-    checks come in the order the statuses are reported: non-finite input,
-    forward kinematics, the stroke (not for FIXED leg angles), the condition number.
+    checks come in the order the statuses are reported: non-finite input, the stroke
+    (not for FIXED leg angles: a length far outside it, 1e9 m or -0.1 m, is beyond the
+    stroke rather than unreachable), forward kinematics, the condition number.
     ``out`` is written in full for a solved or singular sample only. ``scratch`` is
     :func:`new_scratch`'s.
     """
     if not (all_finite(lengths) and all_finite(wrench) and all_finite(bodies)
             and (not moving or (all_finite(rates) and all_finite(accelerations)))):
         return _NON_FINITE
+    for k in range(3):  # given leg angles are a pose given, as it is
+        if mode != FIXED and not g[SHORTEST] <= lengths[k] <= g[LONGEST]:
+            return _BEYOND_STROKE
     fk_work, state, rotation, platform, links, motion, matrix, inverse, vectors = scratch
     fk_status = forward_kinematics(g, lengths, mode, memory, count, state, fk_work)
     if fk_status != _FK_OK:
         return _OTHER_MODE if fk_status == _FK_OTHER_MODE else _UNREACHABLE
-    for k in range(3):  # given leg angles are a pose given, as it is
-        if mode != FIXED and not g[SHORTEST] <= lengths[k] <= g[LONGEST]:
-            return _BEYOND_STROKE
     rotation_of(state, rotation)
     applied_loads(g, state, rotation, wrench, frame, bodies, platform, links)
     if moving:  # d'Alembert: the inertia wrenches are loads like any other

@@ -171,7 +171,7 @@ def peak_fraction_of(loads: dict[str, float] | list[float] | FloatArray,
 
 
 def _number(x: float) -> str:
-    return f'{x:.6g}'
+    return f'{x + 0.0:.6g}'  # + 0.0: never '-0'
 
 
 class MonitorDiagnostics:

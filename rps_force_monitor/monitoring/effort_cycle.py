@@ -161,22 +161,22 @@ class EffortCycle:
                   ('contacts', str(len(self.contact.contacts))),
                   ('cycles_unobservable', str(self.unobservable))]
         if last is not None and last.residual is not None:
-            values += [(f'limb{i + 1}_effort_residual', f'{last.residual[i]:.6g}')
+            values += [(f'limb{i + 1}_effort_residual', f'{last.residual[i] + 0.0:.6g}')
                        for i in range(3)]
         contact = self.contact.current or (
             self.contact.contacts[-1] if self.contact.contacts else None)
         if contact is not None:
             values += [('contact_onset_stamp_ns', str(contact.start_ns)),
                        ('contact_actuator', f'limb{contact.actuator + 1}'),
-                       ('contact_peak_force', f'{contact.peak_force:.6g}'),
+                       ('contact_peak_force', f'{contact.peak_force + 0.0:.6g}'),
                        ('contact_peak_direction',
-                        ' '.join(f'{x:.6g}' for x in contact.peak_direction))]
+                        ' '.join(f'{x + 0.0:.6g}' for x in contact.peak_direction))]
         level, message = Level.OK, ('no contact' if self.contact.current is None else
                                     f'contact since stamp {self.contact.current.start_ns} ns, '
                                     f'peak {self.contact.current.peak_force:.1f} N')
         if self.consistency.enabled:
             values.append(('consistency_largest_residual',
-                           ' '.join(f'{x:.6g}' for x in self.consistency.largest)))
+                           ' '.join(f'{x + 0.0:.6g}' for x in self.consistency.largest)))
             self.consistency.largest[:] = 0.0
             if self.consistency.flagged:
                 names = ', '.join(config.actuator_joints[k] for k in self.consistency.flagged)

@@ -347,5 +347,6 @@ def marker_array(types: MessageTypes, stamp: int, frame_id: str,
                      action=_MARKER_ADD, pose=identity, scale=_vector(types, m.scale),
                      color=types.ColorRGBA(r=m.colour[0], g=m.colour[1], b=m.colour[2],
                                            a=m.colour[3]),
-                     points=[types.Point(x=x, y=y, z=z) for x, y, z in m.points])
+                     points=[types.Point(x=x + 0.0, y=y + 0.0, z=z + 0.0)  # no -0.0
+                             for x, y, z in m.points])
         for m in contents])

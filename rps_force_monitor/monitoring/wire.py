@@ -252,12 +252,12 @@ def fill_words(source: npt.NDArray[np.float64], source_words: npt.NDArray[np.uin
     One call: at 1 kHz, what NumPy's and struct's calls of the same cost.
     """
     source_words[0] = np.uint64((sec & 0xFFFFFFFF) | (nanosec << 32))
-    for j in range(3):
-        source[1 + j] = positions[j]
+    for j in range(3):  # + 0.0 turns -0.0 into 0.0: no output carries a negative zero
+        source[1 + j] = positions[j] + 0.0
         if measured:
-            source[4 + j] = velocities[j]
+            source[4 + j] = velocities[j] + 0.0
     for k in range(_NUMBERS_START, _WORDS):
-        source[k] = row[_ROW_START + k - _NUMBERS_START]
+        source[k] = row[_ROW_START + k - _NUMBERS_START] + 0.0
     for i in range(sources.shape[0]):
         buffer[destinations[i]] = source_words[sources[i]]
 
@@ -597,8 +597,8 @@ class OutputWire:
             source = np.zeros((size, _WORDS), dtype='<f8')
             words = source.view('<u8')
             words[:, _STAMP] = stamps[part]
-            source[:, 1:1 + joints.shape[1]] = joints[part]
-            source[:, _NUMBERS] = numbers[part, _ROW_NUMBERS]
+            source[:, 1:1 + joints.shape[1]] = joints[part] + 0.0  # no -0.0
+            source[:, _NUMBERS] = numbers[part, _ROW_NUMBERS] + 0.0
             chunk = np.repeat(batch.row[np.newaxis], size, axis=0)
             for start, at, length in batch.blocks:
                 chunk[:, at:at + length] = words[:, start:start + length]
@@ -723,7 +723,8 @@ class TfWire:
         view = self._view
         for at in self._stamps:
             view[at:at + 8] = stamp
-        self._buffer[self._numbers] = np.ascontiguousarray(values, dtype='<f8').view('<u8').ravel()
+        numbers = np.ascontiguousarray(values, dtype='<f8') + 0.0  # no -0.0
+        self._buffer[self._numbers] = numbers.view('<u8').ravel()
         return bytes(view[_HEADER:_HEADER + self._size])
 
     def encode_batch(self, stamp_ns: npt.ArrayLike, values: npt.ArrayLike) -> list[bytes]:
@@ -736,7 +737,7 @@ class TfWire:
         stamps = _stamp_words(stamp_ns)
         count = len(stamps)
         children = len(self._children)
-        numbers = _rows(count, 'values', values, (children, 7)).reshape(count, 7 * children)
+        numbers = _rows(count, 'values', values, (children, 7)).reshape(count, 7 * children) + 0.0
         chunk = np.repeat(self._blank[np.newaxis], count, axis=0)
         halves = chunk.view('<u4')
         for at in self._stamps:  # 4-aligned: sec and nanosec as two 32-bit columns
@@ -779,7 +780,7 @@ class LoadWire:
 
     def encode(self, fraction: float, error_fraction: float) -> tuple[bytes, bytes]:
         """Return the bytes of ``overload`` and ``peak_load_fraction``, as load_messages builds."""
-        fraction = float(fraction)
+        fraction = float(fraction) + 0.0
         at = self._at
         return (self._flags[fraction > error_fraction],
                 self._fraction[:at] + struct.pack('<d', fraction) + self._fraction[at + 8:])
@@ -787,7 +788,7 @@ class LoadWire:
     def encode_batch(self, fractions: npt.ArrayLike,
                      error_fraction: float) -> tuple[list[bytes], list[bytes]]:
         """Return the ``overload`` and the ``peak_load_fraction`` bytes of a chunk of fractions."""
-        values = np.ascontiguousarray(fractions, dtype='<f8').reshape(-1)
+        values = np.ascontiguousarray(fractions, dtype='<f8').reshape(-1) + 0.0
         flags = self._flags
         overload = [flags[over] for over in (values > float(error_fraction)).tolist()]
         chunk = np.repeat(np.frombuffer(self._fraction, dtype=np.uint8)[np.newaxis],
@@ -839,7 +840,7 @@ class _NumbersTemplate:
             out[self._stamp:self._stamp + 8] = _TIME.pack(sec, nanosec)
         except struct.error:
             raise _out_of_range(stamp_ns) from None
-        self._numbers.pack_into(out, self._first, *(float(x) for x in values))
+        self._numbers.pack_into(out, self._first, *(float(x) + 0.0 for x in values))
         return bytes(out)
 
 

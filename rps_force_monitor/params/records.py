@@ -259,7 +259,7 @@ class MonitorConfig:
         kwargs: dict[str, Any] = {}
         for key, raw in changes.items():
             spec = MONITOR_PARAMETERS.get(key)
-            if spec is None or spec.read_only:
+            if spec is None or not spec.live:
                 what = 'is not known' if spec_of(key) is None else 'is read-only'
                 raise ConfigError(f'parameter {key!r} {what}: only the ratings, fractions, '
                                   'timeouts, filters, bias, markers and /tf settings can be '

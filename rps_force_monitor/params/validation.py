@@ -160,18 +160,30 @@ def coerce(spec: ParameterSpec, raw: Any, key: str | None = None) -> Any:
     return values
 
 
+def check_value(spec: ParameterSpec, raw: Any, key: str | None = None) -> Any:
+    """Coerce one value and check its range, alone (the relations between keys are not)."""
+    value = coerce(spec, raw, key)
+    if spec.kind in ('double', 'integer'):
+        _check_range(spec, value, raw, key)
+    elif spec.kind == 'double_array':
+        for item in value:
+            _check_range(spec, item, raw, key)
+    return value
+
+
 def _flatten(value: Any) -> list[float]:
     if isinstance(value, (list, tuple)):
         return [x for item in value for x in _flatten(item)]
     return [value]
 
 
-def _check_range(spec: ParameterSpec, item: Any, whole: Any) -> None:
+def _check_range(spec: ParameterSpec, item: Any, whole: Any, key: str | None = None) -> None:
+    key = key or spec.name
     if not isinstance(item, (int, float)) or isinstance(item, bool):
-        raise ConfigError(f'parameter {spec.name!r} = {whole!r}: expected a number')
+        raise ConfigError(f'parameter {key!r} = {whole!r}: expected a number')
     if not math.isfinite(item):
-        raise ConfigError(f'parameter {spec.name!r} = {whole!r}: must be finite')
+        raise ConfigError(f'parameter {key!r} = {whole!r}: must be finite')
     below = item <= spec.minimum if spec.exclusive_minimum else item < spec.minimum
     if below or item > spec.maximum:
-        raise ConfigError(f'parameter {spec.name!r} = {whole!r}: allowed range is '
+        raise ConfigError(f'parameter {key!r} = {whole!r}: allowed range is '
                           f'{spec.interval()}')

@@ -14,7 +14,7 @@ answers without starting ROS.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 import dataclasses
 import math
 import textwrap
@@ -178,9 +178,14 @@ def explain_rcl_failure(arguments: NodeArguments) -> str | None:
 
 
 def check_parameters(arguments: NodeArguments,
-                     files: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> None:
+                     files: Mapping[str, Mapping[str, Mapping[str, Any]]], *,
+                     set_keys: Collection[str] = ()) -> None:
     """
     Check every parameter value where it is given, as the node will receive it.
+
+    ``set_keys`` are the keys set on the node since it started: what the command line
+    gave for them no longer applies, so it is not checked (a value the node refused at
+    start-up, mended in the unconfigured state).
 
     Raises :class:`~rps_force_monitor.errors.ConfigError` for a section named after
     the executable or for another namespace, a key no part of the node reads, a value
@@ -204,6 +209,7 @@ def check_parameters(arguments: NodeArguments,
                 continue
             entries = [(entry, {key: value}, f'-p {item}')]
         for entry, params, where in entries:
+            params = {key: value for key, value in params.items() if key not in set_keys}
             check_parameter_types(params, where)
             for key, value in params.items():
                 given.setdefault((entry, key), []).append((value, where))
@@ -309,9 +315,11 @@ def _epilog() -> str:
             'default) the node configures and activates itself at start-up, and exits with '
             'status 1 if that fails.', 88, initial_indent='  ', subsequent_indent='  '),
         '',
-        'parameters (type, default, range): read at configure; those marked "set while '
-        'running"',
-        'can also be changed while the node runs (ros2 param set), the others are read-only:',
+        *textwrap.wrap(
+            'parameters (type, default, range): read at configure. Those marked "set while '
+            'running" can be changed in any state (ros2 param set); those marked "set while '
+            'unconfigured" only before configure or after cleanup, for the next configure '
+            '(a failed configure is mended by setting them, then configuring again):', 90),
         *_parameter_lines(MECHANISM_PARAMETERS.values()),
         *_parameter_lines(MONITOR_PARAMETERS.values()),
         *_parameter_lines(sensor_frame_parameters('<name>').values(),
@@ -345,8 +353,9 @@ def _parameter_lines(specs: Iterable[ParameterSpec], required: str = 'required'
             counts = [str(n) for n in spec.lengths]
             facts.append((' or '.join(counts) if len(counts) < 3 else
                           f'{", ".join(counts[:-1])} or {counts[-1]}') + ' values')
-        if not spec.read_only and spec.name in PARAMETERS:
-            facts.append('set while running')
+        if spec.name in PARAMETERS:
+            facts.append('set while running' if spec.live else
+                         'read at start-up' if spec.read_only else 'set while unconfigured')
         lines.append(textwrap.fill(f'{spec.name}  {", ".join(facts)}', 90, initial_indent='  ',
                                    subsequent_indent=' ' * 6))
         lines.append(textwrap.fill(spec.description, 90, initial_indent=' ' * 6,

@@ -54,14 +54,14 @@ from rps_force_monitor.monitoring.wire import TemplateError
 from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
 from rps_force_monitor.params.share import paper_params_file
 from rps_force_monitor.params.tables import MONITOR_PARAMETERS, NODE_NAME
-from rps_force_monitor.params.validation import coerce
+from rps_force_monitor.params.validation import check_value, coerce, spec_of
 from rps_force_monitor.ros import services
 from rps_force_monitor.ros.arguments import (
     check_parameters, explain_rcl_failure, help_text, NodeArguments, read_arguments,
     read_params_files, yaml_text)
 from rps_force_monitor.ros.efforts import run_cross_check, run_effort_cycle
 from rps_force_monitor.ros.outputs import NodeOutputs, OutputWires, RCLPY_TYPES
-from rps_force_monitor.ros.parameters import NodeParameters
+from rps_force_monitor.ros.parameters import changes_of, NodeParameters
 from rps_force_monitor.ros.spinning import spin_until, stops_quietly
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -148,27 +148,42 @@ class ForceMonitorNode(LifecycleNode):
 
     def validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """
-        Accept or refuse parameters set while running, all or none (on-set callback).
+        Accept or refuse parameters being set, all or none (on-set callback).
 
-        rclpy has already refused read-only keys and values outside a descriptor's range.
-        Configured, the changes must make a valid configuration with the others
-        (:meth:`MonitorConfig.retuned`: the ConfigError is the reason); unconfigured, the
-        next configuration checks them. Keys of no table (``qos_overrides.*``,
-        ``use_sim_time``) are left to rclpy.
+        rclpy has already refused a value of another type than the parameter's and one
+        outside a descriptor's closed range. Unconfigured, every parameter of the tables
+        may be set, each value checked alone (the next configure checks them together).
+        Configured (inactive or active), only the live ones may, and the changes must
+        make a valid configuration with the others (:meth:`MonitorConfig.retuned`); the
+        rest are refused, with the way to change them. Keys of no table
+        (``qos_overrides.*``, ``use_sim_time``) are left to rclpy.
         """
-        changes = NodeParameters.changes(parameters)
-        if changes and self.config is not None:
-            try:
+        changes = changes_of(parameters)
+        try:
+            if self.config is None:
+                for name, value in changes.items():
+                    spec = spec_of(name)
+                    if spec is not None and value is not None:  # None: declared, no value
+                        check_value(spec, value, name)
+                return SetParametersResult(successful=True)
+            fixed = [name for name in changes if name not in MONITOR_PARAMETERS
+                     or not MONITOR_PARAMETERS[name].live]
+            if fixed:
+                state = 'active' if self._active else 'inactive'
+                return SetParametersResult(successful=False, reason=(
+                    f'parameter {fixed[0]!r} can be set only while the node is unconfigured '
+                    f'(it is {state}): deactivate and clean up, set it, then configure'))
+            if changes:
                 self.config.retuned(changes)
-            except ConfigError as err:
-                return SetParametersResult(successful=False, reason=str(err))
+        except ConfigError as err:
+            return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 
     def apply_parameters(self, parameters: list[Parameter]) -> None:
         """Take parameters that were set, into everything that depends on them (post-set)."""
-        changes = NodeParameters.changes(parameters)
-        for name in changes:
-            self.parameters.refused_overrides.pop(name, None)
+        changes = self.parameters.mended(parameters)
+        if 'sensor_frame_names' in changes:  # unconfigured: its frames' keys can be set next
+            self.parameters.declare_sensor_frames()
         if not changes or self.config is None:
             return
         self._take_held_wrenches()  # with the settings they came under
@@ -254,7 +269,7 @@ class ForceMonitorNode(LifecycleNode):
     def _configure(self) -> None:
         """Check every parameter, then build the monitor; raise on the first problem."""
         if self._arguments is not None:
-            check_parameters(self._arguments, self._files)
+            check_parameters(self._arguments, self._files, set_keys=self.parameters.set_keys)
         params = self.parameters.values()
         mechanism_config = MechanismConfig.from_params(params)
         config = MonitorConfig.from_params(params)

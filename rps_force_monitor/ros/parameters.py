@@ -12,23 +12,21 @@ from __future__ import annotations
 
 import array
 import math
-import sys
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import InvalidParameterValueException
+from rclpy.exceptions import InvalidParameterValueException, ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, ReliabilityPolicy
 from rps_force_monitor.errors import ConfigError
 from rps_force_monitor.params.tables import (
-    MECHANISM_PARAMETERS, MONITOR_PARAMETERS, ParameterSpec, sensor_frame_parameters)
+    MECHANISM_PARAMETERS, MONITOR_PARAMETERS, ParameterSpec, ROS_PARAMETERS,
+    sensor_frame_parameters)
+from rps_force_monitor.params.validation import spec_of
 from rps_force_monitor.ros.arguments import QOS_POLICIES
 
-__all__ = ['NodeParameters', 'descriptor_range', 'parameter_value']
-
-_DOUBLE_MAX = sys.float_info.max
-_INT64 = (-(1 << 63), (1 << 63) - 1)
+__all__ = ['NodeParameters', 'changes_of', 'descriptor_range', 'parameter_value', 'typed_value']
 
 
 def _range_text(spec: ParameterSpec) -> str:
@@ -44,32 +42,67 @@ def descriptor_range(spec: ParameterSpec) -> dict[str, Any]:
     """
     Return the descriptor fields that give a numeric parameter's range to ROS tools.
 
-    rcl's ranges are closed and finite, so an exclusive minimum becomes the next double
-    above it, and an infinite side the largest finite double (which makes rclpy refuse
-    inf and NaN, as the tables do). rclpy checks a range only for a value of the
-    range's own type (a double against ``floating_point_range``), and admits a double
-    within 1e-6 (relative) of a bound: the tables' check, on every value, is the exact
-    one, and ``additional_constraints`` states the exact interval. For a double array
-    the range is each value's (rclpy does not check arrays).
+    rcl's ranges are closed: an exclusive minimum is given as the minimum itself, stated
+    open in ``additional_constraints`` and refused by the node's own check (the tables'),
+    which is the exact one (rclpy admits a double within 1e-6, relative, of a bound). A
+    parameter any finite value suits has no range. For a double array the range is each
+    value's (rclpy does not check arrays).
     """
-    if spec.kind in ('double', 'double_array'):
-        low = (-_DOUBLE_MAX if spec.minimum == -math.inf else
-               math.nextafter(spec.minimum, math.inf) if spec.exclusive_minimum
-               else float(spec.minimum))
-        high = _DOUBLE_MAX if spec.maximum == math.inf else float(spec.maximum)
-        return {'floating_point_range': [FloatingPointRange(from_value=low, to_value=high,
-                                                            step=0.0)]}
+    if spec.kind not in ('double', 'double_array', 'integer') or (
+            spec.minimum == -math.inf and spec.maximum == math.inf):
+        return {}
+    if not (math.isfinite(spec.minimum) and math.isfinite(spec.maximum)):
+        raise ValueError(f'parameter {spec.name!r}: a range needs two finite bounds, '
+                         f'not {spec.interval()}')
     if spec.kind == 'integer':
-        low = _INT64[0] if spec.minimum == -math.inf else int(spec.minimum) + int(
-            spec.exclusive_minimum)
-        high = _INT64[1] if spec.maximum == math.inf else int(spec.maximum)
-        return {'integer_range': [IntegerRange(from_value=low, to_value=high, step=1)]}
-    return {}
+        return {'integer_range': [IntegerRange(from_value=int(spec.minimum),
+                                               to_value=int(spec.maximum), step=1)]}
+    return {'floating_point_range': [FloatingPointRange(
+        from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]}
 
 
 def parameter_value(value: Any) -> Any:
     """Return a parameter's value as the tables take it: arrays as lists."""
     return list(value) if isinstance(value, (array.array, tuple)) else value
+
+
+_TYPES = {'double': Parameter.Type.DOUBLE, 'integer': Parameter.Type.INTEGER,
+          'bool': Parameter.Type.BOOL, 'string': Parameter.Type.STRING,
+          'double_array': Parameter.Type.DOUBLE_ARRAY,
+          'string_array': Parameter.Type.STRING_ARRAY}
+
+
+def typed_value(spec: ParameterSpec, value: Any) -> Any:
+    """
+    Return ``value`` as the spec's ROS type, or None when it is not of that type.
+
+    A parameters file writes ``2`` for a double and ``[0, 240, 120]`` for a double
+    array, which rcl reads as integers, and one number for an array of one: each is the
+    value it means, not a change of the parameter's type. None and an empty list are
+    themselves (rcl reads ``[]`` as no value at all).
+    """
+    def number(x: Any) -> bool:
+        return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+    if value is None:
+        return None
+    if spec.kind == 'double':
+        return float(value) if number(value) else None
+    if spec.kind == 'integer':
+        return value if number(value) and isinstance(value, int) else None
+    if spec.kind == 'bool':
+        return value if isinstance(value, bool) else None
+    if spec.kind == 'string':
+        return value if isinstance(value, str) else None
+    items = parameter_value(value)
+    if spec.kind == 'double_array':
+        items = [items] if number(items) else items
+        if isinstance(items, list) and all(number(x) for x in items):
+            return [float(x) for x in items]
+        return None
+    if isinstance(items, list) and all(isinstance(x, str) for x in items):
+        return items
+    return None
 
 
 class NodeParameters:
@@ -84,39 +117,77 @@ class NodeParameters:
     def __init__(self, node: Node) -> None:
         self.node = node
         self.refused_overrides: dict[str, Any] = {}
-        self.declared = self._declare()
+        # Keys set since start-up: the command line's values of these no longer apply.
+        self.set_keys: set[str] = set()
+        self.declared: list[str] = []
+        self._declare()
 
     def _declare(self) -> list[str]:
         """Declare every parameter with its description, range and mutability; return names."""
-        def declare(name: str, spec: ParameterSpec) -> None:
-            default = spec.default if spec.default not in (None, []) else None
-            descriptor = ParameterDescriptor(
-                description=spec.description + (' Required.' if spec.default is None else ''),
-                additional_constraints=_range_text(spec), read_only=spec.read_only,
-                dynamic_typing=True,  # types are checked by the shared validation
-                **descriptor_range(spec))
-            try:
-                self.node.declare_parameter(name, default, descriptor)
-            except InvalidParameterValueException:  # out of the descriptor's range
-                self.refused_overrides[name] = self.overrides()[name].value
-                self.node.declare_parameter(name, default, descriptor, ignore_override=True)
-            names.append(name)
-
-        names: list[str] = []
+        self.declared = []
         for name, spec in {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items():
-            declare(name, spec)
+            self.declare(name, spec)
+        self.declare_sensor_frames()
+        return self.declared
+
+    def declare(self, name: str, spec: ParameterSpec) -> None:
+        """
+        Declare one parameter, statically typed, with the override given or its default.
+
+        An override of another type that means the same value (``2`` for a double) is
+        taken as that value; one that does not, or lies outside the descriptor's range,
+        is kept in ``refused_overrides`` for the configuration to name, and the default
+        declared. An empty array is declared typed (rclpy would make ``[]`` a byte
+        array), and a required parameter without a value declared uninitialised.
+        """
+        descriptor = ParameterDescriptor(
+            description=spec.description + (' Required.' if spec.default is None else ''),
+            additional_constraints=_range_text(spec), read_only=spec.read_only,
+            dynamic_typing=False, **descriptor_range(spec))
+        override = self.overrides().get(name)
+        given = None if override is None else override.value
+        value = typed_value(spec, spec.default)
+        if given is not None:
+            value = typed_value(spec, given)
+            if value is None:
+                self.refused_overrides[name] = given
+                value = typed_value(spec, spec.default)
+        elif override is not None and spec.kind.endswith('_array'):
+            value = []  # `key: []` in a parameters file, which rcl reads as no value
+        try:
+            self._declare_typed(name, spec, value, descriptor)
+        except InvalidParameterValueException:  # out of the descriptor's range
+            self.refused_overrides[name] = given
+            self._declare_typed(name, spec, typed_value(spec, spec.default), descriptor)
+        self.declared.append(name)
+
+    def _declare_typed(self, name: str, spec: ParameterSpec, value: Any,
+                       descriptor: ParameterDescriptor) -> None:
+        if value is not None and value != []:
+            self.node.declare_parameter(name, value, descriptor, ignore_override=True)
+            return
+        self.node.declare_parameter(name, _TYPES[spec.kind], descriptor, ignore_override=True)
+        if value == []:
+            self.node.set_parameters([Parameter(name, _TYPES[spec.kind], [])])
+
+    def declare_sensor_frames(self) -> None:
+        """Declare the two parameters of each sensor frame listed and not yet declared."""
         frames = self.value('sensor_frame_names')
-        if isinstance(frames, list) and all(isinstance(frame, str) for frame in frames):
-            for frame in frames:
-                for name, spec in sensor_frame_parameters(frame).items():
-                    declare(name, spec)
-        return names
+        if not isinstance(frames, list) or not all(isinstance(frame, str) for frame in frames):
+            return
+        for frame in frames:
+            for name, spec in sensor_frame_parameters(frame).items():
+                if not self.node.has_parameter(name):
+                    self.declare(name, spec)
 
     def value(self, name: str) -> Any:
         """Return a declared parameter's value as given (an override rclpy refused included)."""
         if name in self.refused_overrides:
             return self.refused_overrides[name]
-        return parameter_value(self.node.get_parameter(name).value)
+        try:
+            return parameter_value(self.node.get_parameter(name).value)
+        except ParameterUninitializedException:  # required, and not given
+            return None
 
     def values(self) -> dict[str, Any]:
         """Return every parameter value the node was given, for the shared validation."""
@@ -172,8 +243,21 @@ class NodeParameters:
                     raise ConfigError(f'parameter {name!r} = {value!r}: expected one of '
                                       f'{", ".join(choices[policy])}')
 
-    @staticmethod
-    def changes(parameters: list[Parameter]) -> dict[str, Any]:
-        """Return the parameters of MONITOR_PARAMETERS among ``parameters``, as values."""
-        return {p.name: parameter_value(p.value) for p in parameters
-                if p.name in MONITOR_PARAMETERS}
+    def mended(self, parameters: list[Parameter]) -> dict[str, Any]:
+        """
+        Take parameters that were set: return those of the tables, as values.
+
+        A value set replaces an override that was refused, and its key is no longer
+        checked where the command line gave it (:attr:`set_keys`).
+        """
+        changes = changes_of(parameters)
+        for name in changes:
+            self.refused_overrides.pop(name, None)
+            self.set_keys.add(name)
+        return changes
+
+
+def changes_of(parameters: list[Parameter]) -> dict[str, Any]:
+    """Return the parameters of the tables (and of the sensor frames) among ``parameters``."""
+    return {p.name: parameter_value(p.value) for p in parameters
+            if spec_of(p.name) is not None and p.name not in ROS_PARAMETERS}

@@ -7,8 +7,8 @@ import dataclasses
 from helpers import random_dofs, singular_tilt
 import numpy as np
 import pytest
-from rps_force_monitor import ForwardKinematicsError, Mechanism, SampleStatus, SingularPoseError
-from rps_force_monitor import UnreachableLengthsError
+from rps_force_monitor import BeyondStrokeError, ForwardKinematicsError, Mechanism, SampleStatus
+from rps_force_monitor import SingularPoseError, UnreachableLengthsError
 from scipy.spatial.transform import Rotation
 
 
@@ -69,7 +69,7 @@ def test_warm_start_follows_a_smooth_path(paper):
                                atol=1e-12)
 
 
-@pytest.mark.parametrize('lengths', [(0.1, 0.6, 0.6), (0.05, 0.05, 0.05), (2.0, 0.3, 0.3)])
+@pytest.mark.parametrize('lengths', [(0.1, 0.6, 0.6), (0.05, 0.05, 0.05), (0.6, 0.05, 0.3)])
 def test_unreachable_lengths_are_refused_clearly(paper, lengths):
     with pytest.raises(UnreachableLengthsError, match='not reachable'):
         paper.solve(lengths)
@@ -79,10 +79,13 @@ def test_unreachable_lengths_are_refused_clearly(paper, lengths):
     assert np.isnan(batch.actuator_forces[0]).all() and np.isnan(batch.revolute[0]).all()
 
 
-@pytest.mark.parametrize('lengths', [(0.0, 0.36, 0.36), (-0.3, 0.36, 0.36)])
-def test_non_positive_lengths_are_unreachable(paper, lengths):
+def test_a_zero_length_is_unreachable_a_negative_or_huge_one_beyond_the_stroke(paper):
     with pytest.raises(UnreachableLengthsError, match='finite and > 0'):
-        paper.solve(lengths)
+        paper.solve((0.0, 0.36, 0.36))  # within [0, l_s + l_t]: the kinematics refuse it
+    # The stroke is checked first: no length outside it reaches the kinematics.
+    for lengths in ((-0.3, 0.36, 0.36), (1e9, 0.36, 0.36), (0.36, 2.0, 0.36)):
+        with pytest.raises(BeyondStrokeError, match=r'outside leg_length_range \[0, 0\.6\] m'):
+            paper.solve(lengths)
 
 
 def test_failed_warm_start_does_not_poison_the_next_cycle(paper):

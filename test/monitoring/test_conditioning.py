@@ -149,7 +149,7 @@ def test_a_zeroed_constant_reading_solves_as_no_platform_wrench():
 
 def test_only_settings_that_leave_the_mechanism_and_the_layout_alone_can_be_retuned():
     config = _config()
-    live = {name for name, spec in MONITOR_PARAMETERS.items() if not spec.read_only}
+    live = {name for name, spec in MONITOR_PARAMETERS.items() if spec.live}
     assert {'actuator_force_rating', 'load_warn_fraction', 'wrench_bias',
             'wrench_filter_time_constant', 'tf_period', 'diagnostics_period'} <= live
     assert not live & {'actuator_joints', 'frame_prefix', 'base_frame', 'inertia_enabled',

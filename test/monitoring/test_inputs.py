@@ -200,15 +200,16 @@ def test_leg_rates_are_backward_differences_through_the_low_pass():
 
 
 @pytest.mark.parametrize('stamp', [-5 * 10**18 // 2, 0, 1_718_000_000 * 10**9])
-def test_a_timeout_of_centuries_keeps_every_wrench_fresh(stamp):
-    """``wrench_timeout`` has no maximum: 1e10 s (past int64 in ns) still means fresh."""
-    config = MonitorConfig(wrench_timeout=1e10)
+def test_the_longest_timeout_keeps_a_wrench_fresh_at_any_stamp(stamp):
+    """``wrench_timeout`` at its maximum, 3600 s: a wrench 3599 s older is fresh at any stamp."""
+    config = MonitorConfig(wrench_timeout=3600.0)
+    old = stamp - 3599 * 10**9
     one = MonitorCycle(Mechanism(PAPER), config)
-    one.on_wrench(WrenchInput(stamp - 10**15, 'platform', (0.0, 0.0, -5.0), (0.0, 0.0, 0.0)))
+    one.on_wrench(WrenchInput(old, 'platform', (0.0, 0.0, -5.0), (0.0, 0.0, 0.0)))
     prepared = one.prepare(JointStateInput(stamp, JOINTS, (0.35, 0.35, 0.35)))
     assert isinstance(prepared, Prepared) and prepared.platform_wrench == (0, 0, -5.0, 0, 0, 0)
     bulk = MonitorCycle(Mechanism(PAPER), config)
-    events = np.array([[inputs.WRENCH, stamp - 10**15, bulk.frame_code('platform')],
+    events = np.array([[inputs.WRENCH, old, bulk.frame_code('platform')],
                        [inputs.JOINTS, stamp, inputs.PREPARED]], dtype=np.int64)
     values = np.array([[0.0, 0.0, -5.0, 0.0, 0.0, 0.0], [0.35, 0.35, 0.35, 0.0, 0.0, 0.0]])
     verdicts, _ = bulk.prepare_events(events, values)
@@ -216,7 +217,7 @@ def test_a_timeout_of_centuries_keeps_every_wrench_fresh(stamp):
 
 
 def _with_far_lengths(messages, seed):
-    """Make some joint_states unreachable (a leg far too long) or beyond :data:`STROKE`."""
+    """Make some joint_states beyond :data:`STROKE`: a leg far too long, or just too long."""
     rng = np.random.default_rng(seed)
     changed = []
     for message in messages:
@@ -266,8 +267,10 @@ def test_the_live_cycle_equals_on_wrench_then_prepare_then_solve(settings):
             load_magnitudes(expected.solution)).tobytes()
     assert [live.on_wrench(m) for m in held] == problems  # held at the end: taken alone
     assert solved > 500
-    assert {Refusal.UNREACHABLE, Refusal.BEYOND_STROKE, Refusal.MISSING_JOINT,
-            Refusal.NON_FINITE_INPUT} <= reasons
+    # A leg far too long is beyond the stroke (checked before the kinematics); within
+    # this stroke every three lengths close a pose, so none is unreachable.
+    assert {Refusal.BEYOND_STROKE, Refusal.MISSING_JOINT, Refusal.NON_FINITE_INPUT} <= reasons
+    assert Refusal.UNREACHABLE not in reasons
     assert live.time_jumps == steps.time_jumps > 0
     assert live.held_wrench == steps.held_wrench
     assert live.wrench_conditioner._readings == steps.wrench_conditioner._readings

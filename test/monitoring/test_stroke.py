@@ -80,15 +80,22 @@ def test_solve_refuses_lengths_beyond_the_stroke(mechanism):
 
 def test_batch_marks_beyond_stroke_samples(mechanism):
     beyond, good = _beyond(mechanism), _good(mechanism)
-    batch = mechanism.solve_batch([good, beyond, (0.1, 0.6, 0.6), (5.0, 5.0, 5.0), good], LOAD)
+    batch = mechanism.solve_batch([good, beyond, (0.1, 0.5, 0.5), (5.0, 5.0, 5.0), good,
+                                   (1e9, 0.4, 0.4), (-0.1, 0.4, 0.4)], LOAD)
+    # The stroke is checked before the kinematics: lengths far outside it (1e9 m, -0.1 m)
+    # are beyond the stroke, not unreachable; within it, lengths that close no pose are.
     assert batch.status.tolist() == [SampleStatus.OK, SampleStatus.BEYOND_STROKE,
                                      SampleStatus.UNREACHABLE, SampleStatus.BEYOND_STROKE,
-                                     SampleStatus.OK]
-    assert batch.ok.tolist() == [True, False, False, False, True]
+                                     SampleStatus.OK, SampleStatus.BEYOND_STROKE,
+                                     SampleStatus.BEYOND_STROKE]
+    assert batch.ok.tolist() == [True, False, False, False, True, False, False]
     for field in ('actuator_forces', 'spherical', 'prismatic', 'revolute', 'position',
                   'condition_number', 'residual'):
         values = getattr(batch, field)
-        assert np.isnan(values[[1, 3]]).all() and np.isfinite(values[[0, 4]]).all(), field
+        assert np.isnan(values[[1, 3, 5, 6]]).all() and np.isfinite(values[[0, 4]]).all(), field
+    for lengths in ((1e9, 0.4, 0.4), (-0.1, 0.4, 0.4)):
+        with pytest.raises(BeyondStrokeError, match='is outside leg_length_range'):
+            mechanism.solve(lengths, LOAD)
     np.testing.assert_allclose(batch.actuator_forces[0],
                                mechanism.solve(good, LOAD).actuator_forces, rtol=0, atol=1e-12)
 

@@ -19,9 +19,11 @@ from rps_force_monitor.bag.storage import (
 from rps_force_monitor.core import results
 from rps_force_monitor.core.results import ROW, Solution
 from rps_force_monitor.monitoring.cycle import Solved
+from rps_force_monitor.monitoring.diagnostics import _number
 from rps_force_monitor.monitoring.frames import FrameTransform, transform_frames
 from rps_force_monitor.monitoring.messages import (
-    cycle_outputs, load_messages, output_messages, OUTPUT_TOPICS, REACTION_TOPICS, tf_message)
+    cycle_outputs, load_messages, marker_array, MarkerContent, output_messages, OUTPUT_TOPICS,
+    REACTION_TOPICS, tf_message)
 from rps_force_monitor.monitoring.wire import ALL_OUTPUTS, LoadWire, OutputWire, TfWire
 
 JOINTS = ('leg_a', 'leg_b', 'leg_c')
@@ -37,6 +39,17 @@ def _numbers(rng, shape):
     picks = rng.random(flat.size) < 0.1
     flat[picks] = rng.choice(specials, int(picks.sum()))
     return values
+
+
+def _has_negative_zero(data):
+    """Whether a float64 of a message (8-aligned after the 4-byte CDR header) is -0.0."""
+    words = np.frombuffer(data, dtype='<u8', count=(len(data) - 4) // 8, offset=4)
+    return bool(np.any(words == np.uint64(1 << 63)))
+
+
+def _negative_zeros(values):
+    values = np.asarray(values)
+    return int(np.count_nonzero((values == 0.0) & np.signbit(values)))
 
 
 def _stamps(rng, count):
@@ -80,9 +93,16 @@ def test_a_chunk_is_the_cycles_bytes_and_the_serialisers(prefix, moving):
         mine = [(topic, messages[k]) for topic, messages in encoded]
         assert all(type(data) is bytes for _, data in mine)
         assert mine == wire.encode(solved), k
-        messages = output_messages(types, cycle_outputs(solved, JOINTS, prefix,
+        # The serialiser's bytes of the same numbers with -0.0 written as 0.0: no output
+        # carries a negative zero.
+        unsigned = _solved(stamps[k], positions[k] + 0.0, None if velocities is None
+                           else velocities[k] + 0.0, rows[k] + 0.0)
+        messages = output_messages(types, cycle_outputs(unsigned, JOINTS, prefix,
                                                         base_frame='world'))
         assert [data for _, data in mine] == [serialise(msg) for _, msg in messages], k
+    assert _negative_zeros(rows) > 0  # the chunk had some to write
+    for _, messages in encoded:
+        assert not any(_has_negative_zero(data) for data in messages)
 
 
 def test_wanted_topics_only():
@@ -149,7 +169,7 @@ def test_tf_chunks_are_the_cycles_bytes_and_the_serialisers(prefix):
     assert len(encoded) == 60
     for k in range(60):
         transforms = [FrameTransform(parent, child, tuple(row[:3]), tuple(row[3:]))
-                      for child, row in zip(children, values[k].tolist())]
+                      for child, row in zip(children, (values[k] + 0.0).tolist())]
         assert type(encoded[k]) is bytes
         assert encoded[k] == wire.encode(int(stamps[k]), values[k]), k
         assert encoded[k] == serialise(tf_message(types, int(stamps[k]), transforms)), k
@@ -165,8 +185,21 @@ def test_load_chunks_are_the_cycles_bytes_and_the_serialisers():
     for k, fraction in enumerate(fractions.tolist()):
         assert (overload[k], peak[k]) == wire.encode(fraction, 0.8), k
         assert [overload[k], peak[k]] == [serialise(m) for _, m in load_messages(
-            types, fraction, 0.8)], k
+            types, fraction + 0.0, 0.8)], k
     assert sum(o == wire.encode(1.0, 0.0)[0] for o in overload) == int((fractions > 0.8).sum())
+
+
+def test_markers_and_diagnostic_values_carry_no_negative_zero():
+    types = message_types()
+    points = ((-0.0, 0.0, 0.5), (0.25, -0.0, -0.0))
+    msg = marker_array(types, 5 * SECOND, 'base', [
+        MarkerContent('limb1_spherical', 0, 'arrow', points, (0.01, 0.02, 0.0),
+                      (1.0, 0.0, 0.0, 1.0))])
+    assert [(p.x, p.y, p.z) for p in msg.markers[0].points] == [(0.0, 0.0, 0.5),
+                                                                (0.25, 0.0, 0.0)]
+    assert not any(np.signbit([p.x, p.y, p.z]).any() for p in msg.markers[0].points)
+    assert not _has_negative_zero(serialise(msg))
+    assert (_number(-0.0), _number(-1.5)) == ('0', '-1.5')
 
 
 def test_empty_chunks_have_no_messages():

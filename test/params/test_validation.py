@@ -42,12 +42,12 @@ def test_bad_arguments_name_the_problem(paper, call, message):
 
 
 @pytest.mark.parametrize(('change', 'message'), [
-    ({'base_radius': -0.4}, r"'base_radius' = -0.4: allowed range is \(0, inf\)"),
-    ({'platform_radius': 0.0}, r"'platform_radius' = 0.0: allowed range is \(0, inf\)"),
+    ({'base_radius': -0.4}, r"'base_radius' = -0.4: allowed range is \(0, 100\]"),
+    ({'platform_radius': 0.0}, r"'platform_radius' = 0.0: allowed range is \(0, 100\]"),
     ({'link_t_length': float('nan')}, "'link_t_length' = nan: must be finite"),
-    ({'platform_mass': -1.0}, r"'platform_mass' = -1.0: allowed range is \[0, inf\)"),
+    ({'platform_mass': -1.0}, r"'platform_mass' = -1.0: allowed range is \[0, 100000\]"),
     ({'link_s_mass': [1.0, 2.0]}, "'link_s_mass' = .*expected 1 or 3 values, got 2"),
-    ({'link_t_mass': [1.0, -2.0, 1.0]}, r"'link_t_mass' = .*allowed range is \[0, inf\)"),
+    ({'link_t_mass': [1.0, -2.0, 1.0]}, r"'link_t_mass' = .*allowed range is \[0, 100000\]"),
     ({'limb_angles_deg': [0.0, 120.0, 200.0]}, "'limb_angles_deg' = .*120 deg apart"),
     ({'limb_angles_deg': [0.0, 120.0]}, "'limb_angles_deg' = .*expected 3 values"),
     ({'gravity': 'down'}, "'gravity' = 'down': expected a list of numbers"),
@@ -64,7 +64,7 @@ def test_bad_arguments_name_the_problem(paper, call, message):
     ({'link_s_inertia': [0.1] * 7}, "'link_s_inertia' = .*expected 6 or 18 values"),
     ({'platform_radiu': 0.3}, "'platform_radiu' is not known: did you mean 'platform_radius'"),
     ({'leg_length_range': [-0.1, 0.5]},
-     r"'leg_length_range' = .*-0.1, 0.5.*: allowed range is \[0, inf\)"),
+     r"'leg_length_range' = .*-0.1, 0.5.*: allowed range is \[0, 200\]"),
     ({'leg_length_range': [0.5, 0.2]},
      r"'leg_length_range' = \[0.5, 0.2\]: the maximum must exceed the minimum"),
     ({'leg_length_range': [0.3, 0.3]}, "'leg_length_range' = .*maximum must exceed the minimum"),

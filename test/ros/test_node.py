@@ -205,7 +205,7 @@ def test_every_bad_input_is_reported_and_survived(monitor, params_file):
     probe.spin_until(lambda: False, 0.02)
     bad_cycle(t + 200 * MS, good - 0.3)  # the held wrench is now 195 ms old: stale
     good_cycle(t + 201 * MS)
-    bad_cycle(t + 202 * MS, [-0.2, 0.3, 0.3])  # unreachable
+    bad_cycle(t + 202 * MS, [-0.2, 0.2, 0.2])  # (0.1, 0.5, 0.5): unreachable, within the stroke
     good_cycle(t + 203 * MS, send_wrench=False)
     singular = reference.inverse_kinematics(0.35, 0.0, singular_tilt(reference)).lengths[0]
     bad_cycle(t + 204 * MS, singular - 0.3)
@@ -356,7 +356,7 @@ def test_use_sim_time_follows_clock(monitor):
 @pytest.mark.parametrize(('text', 'code', 'message'), [
     ('/**:\n  ros__parameters:\n    base_radius: -0.4\n    platform_radius: 0.3\n'
      '    link_s_length: 0.3\n    link_t_length: 0.3\n', 1,
-     "ERROR: parameter 'base_radius' = -0.4: allowed range is (0, inf)"),
+     "ERROR: parameter 'base_radius' = -0.4: allowed range is (0, 100]"),
     ('/**:\n  ros__parameters:\n    platform_radius: 0.3\n', 1,
      'ERROR: missing required parameter(s): base_radius, link_s_length, link_t_length'),
     ('/**:\n  ros__parameters:\n    base_radius: 0.4\n    platform_radiu: 0.3\n'
@@ -364,7 +364,7 @@ def test_use_sim_time_follows_clock(monitor):
      "ERROR: parameter 'platform_radiu' is not known: did you mean 'platform_radius'?"),
     ('/**:\n  ros__parameters:\n    base_radius: 0.4\n    platform_radius: 0.3\n'
      '    link_s_length: 0.3\n    link_t_length: 0.3\n    wrench_timeout: -1.0\n', 1,
-     "ERROR: parameter 'wrench_timeout' = -1.0: allowed range is [0, inf)"),
+     "ERROR: parameter 'wrench_timeout' = -1.0: allowed range is [0, 3600]"),
     ('/**:\n  ros__parameters:\n    base_radius: [0.4\n', 2, 'ERROR: failed to initialize rcl'),
 ])
 def test_bad_parameters_file_exits_with_its_reason(tmp_path, text, code, message):

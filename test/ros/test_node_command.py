@@ -253,8 +253,8 @@ def test_help_lists_usage_topics_and_parameters(flag):
         block = _parameter_block(text, name)
         assert ' '.join(spec.description.split()) in block, name
         assert spec.kind in block, name
-    assert 'double, required, range (0, inf)' in _parameter_block(text, 'base_radius')
-    assert 'double, default 0.05, range [0, inf)' in _parameter_block(text, 'wrench_timeout')
+    assert 'double, required, range (0, 100]' in _parameter_block(text, 'base_radius')
+    assert 'double, default 0.05, range [0, 3600]' in _parameter_block(text, 'wrench_timeout')
     assert 'integer, default 50, range [1, 1000]' in _parameter_block(text, 'fk_max_iterations')
     assert 'bool, default false' in _parameter_block(text, 'publish_markers')
     assert ('string_array, default [limb1_prismatic, limb2_prismatic, limb3_prismatic], '
@@ -262,7 +262,10 @@ def test_help_lists_usage_topics_and_parameters(flag):
     assert 'sensor_frames.<name>.translation' in text
     # Which parameters can be set while running, the services and the lifecycle.
     for name, spec in {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items():
-        assert ('set while running' in _parameter_block(text, name)) == (not spec.read_only), name
+        block = _parameter_block(text, name)
+        assert ('set while running' in block) == spec.live, name
+        assert ('set while unconfigured' in block) == (not spec.live and not spec.read_only), name
+    assert 'read at start-up' in _parameter_block(text, 'autostart')
     assert 'read once at start-up' not in text
     lines = [line.strip() for line in text.splitlines()]
     assert '~/reset' in lines and '~/zero_wrench' in lines

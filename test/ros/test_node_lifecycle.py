@@ -186,7 +186,7 @@ def test_a_failed_configure_answers_failure_and_leaves_the_node_unconfigured(tmp
         assert probe.lifecycle_state() == 'unconfigured'
         assert not probe.change_state('configure')
         assert probe.lifecycle_state() == 'unconfigured'
-        reason = "parameter 'base_radius' = -0.4: allowed range is (0, inf)"
+        reason = "parameter 'base_radius' = -0.4: allowed range is (0, 100]"
 
         def reported():
             status = latest_status(probe, ': lifecycle')
@@ -201,6 +201,13 @@ def test_a_failed_configure_answers_failure_and_leaves_the_node_unconfigured(tmp
         assert process.process.poll() is None
         assert not probe.change_state('configure')
         assert probe.lifecycle_state() == 'unconfigured'
+        # Mended in place, without a restart: the value set over the parameter service
+        # replaces the file's, and configure builds the monitor.
+        (result,) = probe.set_monitor_parameters({'base_radius': 0.4})
+        assert result.successful, result.reason
+        assert probe.change_state('configure')
+        assert probe.lifecycle_state() == 'inactive'
+        assert probe.monitor_parameters(['base_radius']) == {'base_radius': 0.4}
     finally:
         probe.close()
         code, _, err = process.stop()

@@ -165,20 +165,25 @@ def test_refused_parameters_change_nothing(live, reference):
     (result,) = _set(probe, {'load_error_fraction': 0.5})
     assert result == (False, "parameter 'load_error_fraction' = 0.5: must not be below "
                              "'load_warn_fraction' = 0.8")
-    (result,) = _set(probe, {'hardware_id': 5})
-    assert result == (False, "parameter 'hardware_id' = 5: expected a string")
-    # A read-only key: rclpy refuses it.
+    # A key set only while unconfigured: the node's callback refuses it, saying how.
     (result,) = _set(probe, {'base_radius': 0.5})
-    assert not result[0] and 'read-only' in result[1] and 'base_radius' in result[1]
+    assert result == (False, "parameter 'base_radius' can be set only while the node is "
+                             'unconfigured (it is active): deactivate and clean up, set it, '
+                             'then configure')
+    # Of another type than the parameter's: rclpy refuses it, and the type stays.
+    (result,) = _set(probe, {'wrench_timeout': 1})
+    assert result == (False, "Wrong parameter type, expected 'Type.DOUBLE' got 'Type.INTEGER'")
+    (result,) = _set(probe, {'hardware_id': 5})
+    assert result == (False, "Wrong parameter type, expected 'Type.STRING' got 'Type.INTEGER'")
     # All or none: one bad value refuses the good one beside it.
     (result,) = _set(probe, {'actuator_force_rating': 1.0, 'load_error_fraction': 0.5},
                      atomically=True)
     assert not result[0] and "'load_error_fraction' = 0.5" in result[1]
 
     assert probe.monitor_parameters(['load_error_fraction', 'hardware_id', 'base_radius',
-                                     'actuator_force_rating']) == {
+                                     'actuator_force_rating', 'wrench_timeout']) == {
         'load_error_fraction': 1.0, 'hardware_id': '3rps', 'base_radius': 0.4,
-        'actuator_force_rating': rating}
+        'actuator_force_rating': rating, 'wrench_timeout': 0.05}
     # The outputs say the same: the geometry of 0.4 m, a 70 % peak that is no overload
     # (it would be at an error fraction of 0.5 or a rating of 1 N).
     outputs, loads = _cycle(probe, lengths, wrench)

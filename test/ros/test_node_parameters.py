@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
-import sys
 
 import pytest
+from rcl_interfaces.msg import ParameterType
 import rclpy
 from rclpy.context import Context
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rps_force_monitor import ConfigError
 from rps_force_monitor.params.tables import MECHANISM_PARAMETERS, MONITOR_PARAMETERS
@@ -30,7 +31,14 @@ def _node(context, **values):
     return ForceMonitorNode(parameter_overrides=overrides, context=context)
 
 
-def test_every_parameter_is_declared_with_description_and_range(context):
+_ROS_TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
+              'integer': ParameterType.PARAMETER_INTEGER,
+              'bool': ParameterType.PARAMETER_BOOL, 'string': ParameterType.PARAMETER_STRING,
+              'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+              'string_array': ParameterType.PARAMETER_STRING_ARRAY}
+
+
+def test_every_parameter_is_declared_typed_with_description_and_range(context):
     node = _node(context)
     try:
         names = list(MECHANISM_PARAMETERS) + list(MONITOR_PARAMETERS)
@@ -38,12 +46,19 @@ def test_every_parameter_is_declared_with_description_and_range(context):
         specs = {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}
         for name, descriptor in zip(names, descriptors):
             assert descriptor.description, name
-            assert descriptor.read_only == specs[name].read_only, name
+            # Statically typed, of the table's type; only autostart is read-only, the
+            # rest is the node's own callback's to refuse (by lifecycle state).
+            assert not descriptor.dynamic_typing, name
+            assert descriptor.type == _ROS_TYPES[specs[name].kind], name
+            assert descriptor.read_only == (name == 'autostart'), name
+            # Every parameter has a value of its type: an empty array is an array.
+            assert node.get_parameter(name).type_.value == _ROS_TYPES[specs[name].kind], name
+        assert node.get_parameter('leg_length_range').value == []
         base = node.describe_parameters(['base_radius'])[0]
-        assert 'range (0, inf)' in base.additional_constraints
+        assert 'range (0, 100]' in base.additional_constraints
         assert 'Required' in base.description
         timeout = node.describe_parameters(['wrench_timeout'])[0]
-        assert 'range [0, inf)' in timeout.additional_constraints
+        assert 'range [0, 3600]' in timeout.additional_constraints
         assert node.get_parameter('actuator_joints').value == [
             'limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic']
         assert node.config.wrench_timeout == 0.05
@@ -52,12 +67,31 @@ def test_every_parameter_is_declared_with_description_and_range(context):
         node.destroy_node()
 
 
-def test_only_the_tables_live_parameters_can_be_set_while_running(context):
+def test_a_value_of_another_type_is_refused_and_the_type_stays(context):
+    """No dynamic typing: an integer for a double is refused by rclpy, never a type change."""
+    node = _node(context, platform_mass=2, limb_angles_deg=[0, 240, 120])
+    try:
+        # Given as a parameters file writes them, integers that mean doubles are doubles.
+        assert node.get_parameter('platform_mass').type_ == Parameter.Type.DOUBLE
+        assert node.get_parameter('platform_mass').value == 2.0
+        assert node.get_parameter('limb_angles_deg').type_ == Parameter.Type.DOUBLE_ARRAY
+        for name, value in (('wrench_timeout', 1), ('zero_wrench_samples', 2.5),
+                            ('hardware_id', 5), ('publish_markers', 'yes')):
+            before = node.get_parameter(name)
+            result = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not result.successful and 'Wrong parameter type' in result.reason, name
+            after = node.get_parameter(name)
+            assert (after.type_, after.value) == (before.type_, before.value), name
+    finally:
+        node.destroy_node()
+
+
+def test_only_the_tables_live_parameters_can_be_set_while_configured(context):
     node = _node(context)
     try:
         live = {name for name, spec in {**MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items()
-                if not spec.read_only}
-        # The geometry, the masses, the layout and the frames stay read-only.
+                if spec.live}
+        # The geometry, the masses, the layout and the frames only while unconfigured.
         assert not live & set(MECHANISM_PARAMETERS)
         assert {'actuator_joints', 'sensor_frame_names', 'frame_prefix', 'inertia_enabled',
                 'base_frame', 'platform_frame', 'autostart'}.isdisjoint(live)
@@ -65,7 +99,10 @@ def test_only_the_tables_live_parameters_can_be_set_while_running(context):
                 'diagnostics_period', 'wrench_bias', 'wrench_bias_frame',
                 'publish_markers'} <= live
         result = node.set_parameters([Parameter('base_radius', value=0.5)])[0]
-        assert not result.successful and 'read-only' in result.reason
+        assert not result.successful
+        assert result.reason == ("parameter 'base_radius' can be set only while the node is "
+                                 'unconfigured (it is active): deactivate and clean up, set '
+                                 'it, then configure')
         assert node.get_parameter('base_radius').value == 0.4
         result = node.set_parameters([Parameter('wrench_timeout', value=0.2)])[0]
         assert result.successful, result.reason
@@ -74,11 +111,59 @@ def test_only_the_tables_live_parameters_can_be_set_while_running(context):
         node.destroy_node()
 
 
+def test_cleanup_set_the_geometry_configure_builds_the_new_mechanism(context):
+    node = _node(context)
+    try:
+        assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        result = node.set_parameters([Parameter('platform_radius', value=0.2)])[0]
+        assert not result.successful and '(it is inactive)' in result.reason
+        assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        # Unconfigured: each value is checked alone, as the tables check it (0 is within
+        # the descriptor's closed range, and excluded by the table's).
+        result = node.set_parameters([Parameter('platform_radius', value=0.0)])[0]
+        assert not result.successful
+        assert result.reason == "parameter 'platform_radius' = 0.0: allowed range is (0, 100]"
+        results = node.set_parameters([
+            Parameter('platform_radius', value=0.2), Parameter('platform_mass', value=3.0),
+            Parameter('sensor_frame_names', value=['ft'])])
+        assert all(r.successful for r in results), [r.reason for r in results]
+        # A sensor frame listed while unconfigured has its keys declared, to be set next.
+        assert node.get_parameter('sensor_frames.ft.rotation_xyzw').value == [
+            0.0, 0.0, 0.0, 1.0]
+        assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+        assert "'sensor_frames.ft.translation'" in node.failure_text()
+        result = node.set_parameters([
+            Parameter('sensor_frames.ft.translation', value=[0.0, 0.0, 0.05])])[0]
+        assert result.successful, result.reason
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert node.mechanism.config.platform_radius == 0.2
+        assert node.mechanism.config.platform_mass == 3.0
+        assert node.config.sensor_frames['ft'].translation == (0.0, 0.0, 0.05)
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    finally:
+        node.destroy_node()
+
+
+def test_a_failed_configure_is_mended_in_place(context):
+    """A bad value given at start-up fails configure; set right, configure succeeds."""
+    overrides = [Parameter(k, value=v) for k, v in {
+        **GEOMETRY, 'base_radius': -0.4, 'autostart': False}.items()]
+    node = ForceMonitorNode(parameter_overrides=overrides, context=context)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+        assert "'base_radius' = -0.4: allowed range is (0, 100]" in node.failure_text()
+        assert node.set_parameters([Parameter('base_radius', value=0.4)])[0].successful
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert node.mechanism.config.base_radius == 0.4
+    finally:
+        node.destroy_node()
+
+
 def test_the_efforts_parameters_are_retuned_live_and_their_topics_follow(context):
     node = _node(context, consistency_threshold=0.0)
     try:
         result = node.set_parameters([Parameter('wrench_source', value='efforts')])[0]
-        assert not result.successful and 'read-only' in result.reason
+        assert not result.successful and 'only while the node is unconfigured' in result.reason
         assert set(node.outputs.efforts.by_topic) == set()  # sensor, no cross-check
         results = node.set_parameters([
             Parameter('consistency_threshold', value=5.0),
@@ -105,11 +190,6 @@ def test_the_efforts_parameters_are_retuned_live_and_their_topics_follow(context
         node.destroy_node()
 
 
-def _interval(spec):
-    """Return (low, high, low excluded) of a spec, in plain numbers."""
-    return spec.minimum, spec.maximum, spec.exclusive_minimum
-
-
 @pytest.mark.parametrize('name', [name for name, spec in {
     **MECHANISM_PARAMETERS, **MONITOR_PARAMETERS}.items()
     if spec.kind in ('double', 'double_array', 'integer')])
@@ -119,27 +199,25 @@ def test_every_numeric_range_is_in_the_descriptor_for_tools(context, name):
     node = _node(context, autostart=False)  # the descriptors need no configuration
     try:
         descriptor = node.describe_parameters([name])[0]
-        low, high, excluded = _interval(spec)
+        text = descriptor.additional_constraints
+        if spec.minimum == -math.inf and spec.maximum == math.inf:
+            assert text == 'any finite value'
+            assert not descriptor.floating_point_range and not descriptor.integer_range
+            return
+        # Closed and finite, as rcl's ranges are, with the table's own bounds: an
+        # excluded minimum is stated open in the text and refused by the node's check.
+        assert text.startswith(f'range {spec.interval()}')
+        assert math.isfinite(spec.minimum) and math.isfinite(spec.maximum)
         if spec.kind == 'integer':
             assert not descriptor.floating_point_range
             (bounds,) = descriptor.integer_range
-            assert (bounds.from_value, bounds.to_value, bounds.step) == (low, high, 1)
+            assert (bounds.from_value, bounds.to_value, bounds.step) == (
+                spec.minimum, spec.maximum, 1)
             return
         assert not descriptor.integer_range
         (bounds,) = descriptor.floating_point_range
-        assert bounds.step == 0.0
-        # Closed and finite, as rcl's ranges are: the next double above an excluded
-        # minimum, the largest double for an infinite side.
-        want_low = (-sys.float_info.max if low == -math.inf else
-                    math.nextafter(low, math.inf) if excluded else low)
-        want_high = sys.float_info.max if high == math.inf else high
-        assert (bounds.from_value, bounds.to_value) == (want_low, want_high)
-        assert math.isfinite(bounds.from_value) and math.isfinite(bounds.to_value)
-        text = descriptor.additional_constraints
-        if low == -math.inf and high == math.inf:
-            assert text == 'any finite value'
-        else:
-            assert text.startswith(f'range {spec.interval()}')
+        assert (bounds.from_value, bounds.to_value, bounds.step) == (
+            spec.minimum, spec.maximum, 0.0)
     finally:
         node.destroy_node()
 
@@ -147,22 +225,19 @@ def test_every_numeric_range_is_in_the_descriptor_for_tools(context, name):
 @pytest.mark.parametrize(('name', 'value', 'by'), [
     ('diagnostics_period', 0.001, 'rclpy'),      # below [0.01, 3600]
     ('diagnostics_period', 7200.0, 'rclpy'),     # above it
-    ('wrench_timeout', math.inf, 'rclpy'),       # [0, inf): inf is not a finite value
+    ('wrench_timeout', math.inf, 'rclpy'),       # [0, 3600]
     ('wrench_timeout', math.nan, 'rclpy'),
-    ('marker_scale', 0.0, 'rclpy'),              # (0, inf): the minimum excluded
+    ('marker_scale', 0.0, 'tables'),             # (0, 100]: the minimum excluded
     ('zero_wrench_samples', 0, 'rclpy'),         # [1, 100000]
     ('condition_number_warn', -1.0, 'rclpy'),
     # Within rclpy's 1e-6 relative tolerance of a bound, or of another type than the range:
     # the tables' check refuses it, with the key and the exact interval.
     ('diagnostics_period', 0.00999999999, 'tables'),
-    ('wrench_timeout', -1, 'tables'),            # an integer: rclpy checks no double range
-    ('zero_wrench_samples', 2.5, 'tables'),
+    ('wrench_timeout', 5000.0, 'rclpy'),
     ('load_warn_fraction', 5.0, 'tables'),       # above load_error_fraction (1.0)
     # The efforts' parameters, settable while running (the same checks).
     ('observer_gain', -1.0, 'rclpy'),            # [0, 1e5]
-    # (1, inf): 1.0 is within rclpy's tolerance of the bound nudged above 1, so the
-    # tables' check refuses it.
-    ('estimate_condition_limit', 1.0, 'tables'),
+    ('estimate_condition_limit', 1.0, 'tables'),  # (1, 1e16]: the minimum excluded
     ('friction_velocity_deadband', 2.0, 'rclpy'),  # [0, 1]
     ('contact_threshold', [0.0], 'tables'),      # (0, inf), each value: rclpy checks no array
     ('contact_release', [30.0], 'tables'),       # above contact_threshold (20)

@@ -64,12 +64,14 @@ def set_stamp(msg: Any, ns: int) -> None:
 class MonitorProcess:
     """``rps-force-monitor`` started as a user would, in a namespace of its own."""
 
-    def __init__(self, params_file: Path | str, namespace: str, *extra_args: str,
+    def __init__(self, params_file: Path | str | None, namespace: str, *extra_args: str,
                  command: list[str] | None = None, env: dict[str, str] | None = None) -> None:
+        """Start it with ``params_file`` in ``namespace``; None: ``command`` is the whole argv."""
         self.namespace = namespace
-        argv = (command or [installed_command('rps-force-monitor')]) + [
-            '--ros-args', '--params-file', str(params_file), '-r', f'__ns:={namespace}',
-            *extra_args]
+        argv = command or [installed_command('rps-force-monitor')]
+        if params_file is not None:
+            argv = argv + ['--ros-args', '--params-file', str(params_file), '-r',
+                           f'__ns:={namespace}', *extra_args]
         self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                         text=True, env=env)
 

@@ -368,14 +368,19 @@ class MonitorDiagnostics:
                    for p in WrenchProblem]
         values += [('wrench_bias', ' '.join(_number(x) for x in self.config.wrench_bias)),
                    ('wrench_bias_frame', self.config.wrench_bias_frame)]
-        if age > self.config.input_timeout:
-            level, message = Level.STALE, (
-                'no joint_states received' if self._last_joint_ns is None
-                else f'no joint_states for {age:.2f} s')
-        elif refused or sum(self._wrench_problems.values()):
+        stale = age > self.config.input_timeout
+        silent = ('no joint_states received' if self._last_joint_ns is None
+                  else f'no joint_states for {age:.2f} s')
+        if refused or sum(self._wrench_problems.values()):
+            # A burst of bad input, then silence: its WARN is this period's report, with
+            # the silence said beside it; the next period's is STALE. So the reasons are
+            # published once, whatever followed them.
             reasons = [f'{n} {r.value}' for r, n in self._refused.items() if r in _INPUT_REFUSALS]
             reasons += [f'{n} wrench {p.value}' for p, n in self._wrench_problems.items()]
-            level, message = Level.WARN, 'refused input: ' + ', '.join(reasons)
+            level, message = Level.WARN, 'refused input: ' + ', '.join(reasons) + (
+                f'; {silent}' if stale else '')
+        elif stale:
+            level, message = Level.STALE, silent
         else:
             level, message = Level.OK, f'{self._solved} cycles solved'
         return self._status(level, 'inputs', message, values)

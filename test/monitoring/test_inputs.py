@@ -39,7 +39,7 @@ from rps_force_monitor.monitoring import inputs, node_cycle
 from rps_force_monitor.monitoring.cycle import (
     JointStateInput, MonitorCycle, Prepared, Refusal, Refused, Solved, WrenchInput,
     WrenchProblem)
-from rps_force_monitor.monitoring.diagnostics import load_magnitudes, MonitorDiagnostics
+from rps_force_monitor.monitoring.diagnostics import Level, load_magnitudes, MonitorDiagnostics
 from rps_force_monitor.monitoring.messages import time_of
 from rps_force_monitor.monitoring.wire import ALL_OUTPUTS, OutputWire
 from rps_force_monitor.params.records import MonitorConfig, SensorFrame
@@ -376,3 +376,21 @@ def test_the_node_cycle_compiles_once_before_any_message():
         node_cycle.run_node_cycle(cycle, wire, diagnostics, [_message(types, wrench)],
                                   _message(types, joints), ALL_OUTPUTS, k)
     assert before == len(node_cycle.node_cycle.signatures) == 1
+
+
+def test_a_burst_of_bad_input_then_silence_is_reported_once_as_a_warning():
+    """The period's WARN names the refusals even when the inputs went silent after them."""
+    config = _config()
+    diagnostics = MonitorDiagnostics(config, name='/test', condition_number_limit=1e6,
+                                     start_ns=0)
+    for k in range(5):  # a short burst of bad input, then nothing
+        diagnostics.count_refused(Refusal.NON_FINITE_INPUT, 10_000_000 + k * 1_000_000)
+    later = 10_000_000 + int((config.input_timeout + 0.5) * 1e9)
+    (inputs_status,) = [r for r in diagnostics.report(later) if r.name.endswith(': inputs')]
+    assert inputs_status.level == Level.WARN
+    assert inputs_status.message == 'refused input: 5 non_finite_input; no joint_states for 1.00 s'
+    # Its reasons published, the next period's report says what is true now: silence.
+    (inputs_status,) = [r for r in diagnostics.report(later + 10**9)
+                        if r.name.endswith(': inputs')]
+    assert inputs_status.level == Level.STALE
+    assert inputs_status.message == 'no joint_states for 2.00 s'

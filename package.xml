@@ -16,7 +16,7 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- From pip only, as setup.py declares them (README, "Installing it elsewhere"):
-       rosbags (>=0.11,<0.12) and apsw, with which rps-force-replay reads and writes bags,
+       rosbags (>=0.11,<0.12), apsw and lz4, with which rps-force-replay reads and writes bags,
        have no rosdep key that pins what the package needs; numba must be >=0.60, newer
        than some distributions' python3-numba; rainflow (>=3.2,<4, the tests' reference
        for the fatigue counts) is in setup.py's test extra and has no rosdep key. -->
@@ -43,6 +43,13 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-scipy</test_depend>
   <test_depend>python3-mypy</test_depend>
+  <test_depend>python3-packaging</test_depend>
+  <test_depend>python3-colcon-common-extensions</test_depend>
+  <!-- From pip only, with no rosdep key: each test that needs one of these skips without
+       it, saying which (test/helpers.py PIP_ONLY): rainflow (the fatigue counts'
+       reference), mcap and mcap-ros2-support (Foxglove's readers of the output bags),
+       pyarrow (fleet.parquet), zstandard (mcap's zstd); pin (Pinocchio, the dynamics
+       reference) and ray (the fleet's Ray workers) are skipped likewise. -->
 
   <export>
     <build_type>ament_python</build_type>

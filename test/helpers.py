@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from importlib.metadata import distribution
 from pathlib import Path
 import shutil
+import subprocess
 import sys
 from typing import Any
+import venv
 
 import numpy as np
+import pytest
 from rps_force_monitor import MechanismConfig
 from rps_force_monitor.core.decoupled import main_pair_matrix
 from rps_force_monitor.core.kinematics import complete_leg_state, STATE_ROWS
@@ -144,3 +148,65 @@ def texts_outside(figure: Any) -> list[str]:
                 or box.y1 > canvas.y1 + 1):
             out.append(text.get_text())
     return out or [f'the drawing reaches {tight} inches, the canvas {width} x {height}']
+
+
+# What the tests import that pip has and rosdep has no key for (package.xml names them in
+# a comment): a test that needs one skips without it, so that `colcon test` with only
+# package.xml's dependencies installed runs the rest (module -> its pip distribution).
+PIP_ONLY = {'rainflow': 'rainflow', 'mcap': 'mcap', 'mcap_ros2': 'mcap-ros2-support',
+            'pyarrow': 'pyarrow', 'zstandard': 'zstandard'}
+
+
+def pip_only(module: str) -> Any:
+    """Import a module of :data:`PIP_ONLY` (``mcap.reader``), or skip the test saying why."""
+    top = module.split('.')[0]
+    return pytest.importorskip(module, reason=f'{top} is not installed: pip install '
+                               f'{PIP_ONLY[top]} (no rosdep key; package.xml names it)')
+
+
+def required_distributions(names: list[str], extras: dict[str, str] | None = None) -> set[str]:
+    """
+    Return the distributions ``names`` need, themselves among them, as pip would install them.
+
+    ``extras`` maps a distribution (normalised: ``ros_jazzy_rclpy``) to the one extra it is
+    installed with; every other requirement is followed without extras.
+    """
+    from packaging.requirements import Requirement
+    extras = extras or {}
+    seen: set[str] = set()
+    todo = list(names)
+    while todo:
+        dist = distribution(todo.pop())
+        key = dist.metadata['Name'].lower().replace('-', '_')
+        if key in seen:
+            continue
+        seen.add(key)
+        for text in dist.requires or []:
+            requirement = Requirement(text)
+            if requirement.marker is None or requirement.marker.evaluate(
+                    {'extra': extras.get(key, '')}):
+                todo.append(requirement.name)
+    return seen
+
+
+def linked_environment(root: Path, distributions: set[str]) -> Path:
+    """
+    Make a virtual environment at ``root`` holding exactly ``distributions``; return its Python.
+
+    Each is linked from the project's own environment rather than downloaded again:
+    its top-level files and folders, and its metadata. Data files outside site-packages
+    are left out.
+    """
+    venv.create(root, with_pip=False)
+    python = root / 'bin' / 'python'
+    site = Path(subprocess.run([python, '-c', 'import site; print(site.getsitepackages()[0])'],
+                               capture_output=True, text=True, check=True).stdout.strip())
+    for name in distributions:
+        dist = distribution(name)
+        for top in {f.parts[0] for f in dist.files or []}:
+            source = Path(dist.locate_file(top))
+            if top == '..':  # data files: share/rps_force_monitor, share/ament_index
+                continue
+            if source.exists() and not (site / top).exists():
+                (site / top).symlink_to(source)
+    return python

@@ -8,7 +8,7 @@ import re
 import shutil
 import subprocess
 
-from helpers import installed_command
+from helpers import installed_command, linked_environment, required_distributions
 import numpy as np
 import pytest
 from ros_helpers import MonitorProcess, Probe, unique_namespace
@@ -115,3 +115,82 @@ def test_colcon_test_tests_the_installed_package(workspace):
     tests, errors, failures = map(int, re.search(
         r'(\d+) tests, (\d+) errors?, (\d+) failures?', result.stdout).groups())
     assert tests >= 10 and errors == 0 and failures == 0, result.stdout
+
+
+# package.xml's rosdep keys that are not ROS packages, as the pip distributions that
+# provide them; a ROS package is the distribution that provides its Python module here.
+_PIP_OF_ROSDEP = {'python3-numpy': 'numpy', 'python3-numba': 'numba', 'python3-yaml': 'PyYAML',
+                  'python3-matplotlib': 'matplotlib', 'python3-pytest': 'pytest',
+                  'python3-scipy': 'scipy', 'python3-mypy': 'mypy',
+                  'python3-packaging': 'packaging',
+                  'python3-colcon-common-extensions': 'colcon-common-extensions'}
+# What package.xml's comment names as pip-only exec dependencies (no rosdep key).
+_PIP_ONLY_EXEC = ('rosbags', 'apsw', 'lz4')
+# ROS packages PyPI has no wheel of: the launch file's, and tf2_msgs (which the suite builds
+# into the project's environment when it can: then it is linked like the rest).
+_NOT_ON_PYPI = {'launch', 'launch_ros', 'tf2_msgs'}
+
+
+def _package_xml_distributions():
+    """Return the distributions package.xml's dependencies are here, and its comments' text."""
+    from importlib.metadata import packages_distributions
+    import xml.etree.ElementTree as ElementTree
+    tree = ElementTree.parse(ROOT / 'package.xml')
+    keys = [e.text for e in tree.getroot() if e.tag.endswith('depend')]
+    provided = packages_distributions()
+    names, missing = [], []
+    for key in keys:
+        if key in _PIP_OF_ROSDEP:
+            names.append(_PIP_OF_ROSDEP[key])
+        elif key in provided:
+            names.append(provided[key][0])
+        else:
+            missing.append(key)
+    text = (ROOT / 'package.xml').read_text(encoding='utf-8')
+    return names, set(missing), text
+
+
+def test_colcon_test_runs_with_package_xml_dependencies_only(tmp_path):
+    """
+    An environment of package.xml's dependencies alone: colcon test collects the whole suite.
+
+    As ``rosdep install`` then ``colcon test`` would on a ROS machine: the distributions
+    package.xml names (and what they require; rclpy with its DDS), the pip-only ones its
+    comment names, setuptools to build, linked from the project's environment. Nothing
+    else: rainflow, mcap, pyarrow and the rest of setup.py's test extra are not there,
+    and the tests that need them skip, saying so.
+    """
+    names, missing, text = _package_xml_distributions()
+    assert {'launch', 'launch_ros'} <= missing <= _NOT_ON_PYPI
+    assert all(name in text for name in _PIP_ONLY_EXEC)
+    python = linked_environment(tmp_path / 'venv', required_distributions(
+        [*names, *_PIP_ONLY_EXEC, 'setuptools'], extras={'ros_jazzy_rclpy': 'fastrtps'}))
+    absent = subprocess.run([python, '-c', 'import rainflow'], capture_output=True)
+    assert absent.returncode == 1  # the test extra is not there
+    ws = tmp_path / 'ws'
+    shutil.copytree(ROOT, ws / 'src' / 'rps_force_monitor', ignore=_SKIP)
+    colcon = [str(python), '-c', 'import sys; from colcon_core.command import main; '
+              'sys.exit(main())']
+    env = {**os.environ, 'PATH': f'{python.parent}:{os.environ["PATH"]}'}
+    env.pop('PYTHONPATH', None)
+    build = subprocess.run([*colcon, 'build', '--event-handlers', 'console_direct-'], cwd=ws,
+                           capture_output=True, text=True, timeout=300, env=env)
+    assert build.returncode == 0, build.stdout + build.stderr
+
+    def colcon_test(*pytest_args):
+        quoted = ' '.join(f'"{a}"' for a in colcon)
+        return subprocess.run(
+            ['bash', '-c', f'. "{ws}/install/setup.sh" && {quoted} test --packages-select '
+             'rps_force_monitor --event-handlers console_direct+ --pytest-args '
+             + ' '.join(pytest_args)], cwd=ws, capture_output=True, text=True, timeout=600,
+            env=env)
+    collected = colcon_test('--collect-only', '-q')
+    assert collected.returncode == 0, collected.stdout[-3000:] + collected.stderr[-3000:]
+    assert 'error' not in collected.stdout.lower().split('collected')[-1], collected.stdout[-3000:]
+    count = int(re.search(r'(\d+) tests? collected', collected.stdout).group(1))
+    assert count > 700, collected.stdout[-2000:]
+    # Run: the table of the paper passes, the fatigue tests skip naming rainflow.
+    run = colcon_test('-rs', 'test/core/test_table1.py', 'test/monitoring/test_fatigue.py')
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    assert 'rainflow is not installed: pip install rainflow' in run.stdout, run.stdout[-3000:]
+    assert re.search(r'\d+ passed, 1 skipped', run.stdout), run.stdout[-2000:]

@@ -20,6 +20,7 @@ import dataclasses
 import gc
 import os
 import re
+import signal
 import sys
 import tempfile
 import time
@@ -523,12 +524,24 @@ def main(args: list[str] | None = None) -> int:
     if arguments.show_help:
         print(help_text(), end='')
         return 0
+    # rclpy's signal handler shuts the context down, then calls the handler it found:
+    # Python's own for SIGINT raises KeyboardInterrupt wherever the interpreter is, in a
+    # callback's publish too, which the executor logs as FATAL. One that only records
+    # the signal leaves the stop to the shut-down context, which ends the spin; a signal
+    # before rclpy's handler is in place is the record's to tell.
+    signals: list[int] = []
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda number, frame: signals.append(number))
     try:
         _init_quietly(argv)
     except (RCLError, UnknownROSArgsError) as err:
         reason = explain_rcl_failure(arguments) or _rcl_reason(err)
         print(f'ERROR: failed to initialize rcl: {reason}', file=sys.stderr)
         return 2
+    if signals:  # before rclpy's handler: nothing started yet
+        rclpy.try_shutdown()
+        print('rps-force-monitor: stopped while starting', file=sys.stderr)
+        return 0
     try:
         files = read_params_files(arguments)
     except ConfigError as err:  # rcl read it a moment ago, this reader cannot

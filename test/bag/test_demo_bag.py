@@ -13,7 +13,7 @@ import math
 import subprocess
 
 from bag_helpers import read_bag, stamp_of
-from helpers import installed_command
+from helpers import installed_command, pip_only
 import numpy as np
 from rps_force_monitor import Mechanism
 from rps_force_monitor.params.share import share_directory
@@ -66,7 +66,7 @@ def test_the_demo_bag_is_the_scripted_machine_and_replays_whole(tmp_path):
 
 def test_the_demo_bag_is_zstd_mcap_by_default_and_lz4_or_plain_on_request(tmp_path):
     """Chunks compressed as asked, each with its CRC, read by the mcap library: one bag."""
-    from mcap.reader import make_reader
+    make_reader = pip_only('mcap.reader').make_reader
     got = {}
     for compression in (None, 'lz4', 'none'):
         bag = tmp_path / str(compression)

@@ -13,13 +13,14 @@ import subprocess
 
 from bag_helpers import joint_state, MS, T0, wrench, write_bag
 from fatigue_helpers import api_histories
-from helpers import installed_command
+from helpers import installed_command, pip_only
 import numpy as np
 import pytest
-import rainflow
 from rps_force_monitor.bag.replay import replay
 from rps_force_monitor.monitoring.fatigue import SIGNALS
 from rps_force_monitor.params.file import read_params_file
+
+rainflow = pip_only('rainflow')
 
 
 def _messages(mechanism, n=600, seed=11):

@@ -15,7 +15,7 @@ import subprocess
 
 from bag_helpers import (
     joint_state, MS, read_bag, REPLAY_PARAMS as PARAMS, stamp_of, T0, wrench, write_bag)
-from helpers import installed_command, singular_tilt
+from helpers import installed_command, pip_only, singular_tilt
 import numpy as np
 import pytest
 from rps_force_monitor import Mechanism
@@ -142,8 +142,8 @@ def test_replay_output_storage_can_be_chosen(tmp_path, params_file, mechanism):
 
 def test_output_mcap_is_a_standard_bag(tmp_path, params_file, mechanism):
     """An independent reader (mcap + mcap-ros2-support) decodes every output."""
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
+    make_reader = pip_only('mcap.reader').make_reader
+    DecoderFactory = pip_only('mcap_ros2.decoder').DecoderFactory
 
     messages, expected = _scenario(mechanism, n=60)
     source = write_bag(tmp_path / 'in', messages, storage='mcap')
@@ -167,7 +167,7 @@ def test_output_mcap_is_a_standard_bag(tmp_path, params_file, mechanism):
 
 def _mcap_messages(bag):
     """Return an mcap bag's messages and its chunks' compressions, by the mcap library."""
-    from mcap.reader import make_reader
+    make_reader = pip_only('mcap.reader').make_reader
     (mcap_file,) = bag.glob('*.mcap')
     with mcap_file.open('rb') as stream:
         reader = make_reader(stream, validate_crcs=True)

@@ -19,7 +19,7 @@ import subprocess
 import zlib
 
 from bag_helpers import damage, joint_state, MS, storage_file, T0, wrench, write_bag
-from helpers import installed_command, params_yaml
+from helpers import installed_command, params_yaml, pip_only
 import numpy as np
 import pytest
 from rps_force_monitor.cli.replay import main
@@ -128,7 +128,7 @@ def test_damaged_text_in_a_bag_is_one_error_line(bags, storage, target):
 
 def _chunk_payloads(path):
     """Return (start, end) of the message records in every chunk, by the mcap library."""
-    from mcap.reader import make_reader
+    make_reader = pip_only('mcap.reader').make_reader
     with path.open('rb') as stream:
         summary = make_reader(stream).get_summary()
     # A chunk record: opcode and length (9 bytes), three uint64, a uint32 CRC, the
@@ -167,9 +167,11 @@ def test_a_damaged_mcap_with_chunk_crcs_is_always_an_error(bags):
 def test_the_output_mcap_carries_crcs_an_independent_reader_checks(bags, compression):
     """Check that the replay's mcap has every CRC, each right (rosbags writes 0, "none")."""
     import lz4.frame
-    from mcap.records import Chunk, DataEnd, Footer
-    import zstandard  # the mcap library's zstd
-    from mcap.stream_reader import CRCValidationError, StreamReader
+    records = pip_only('mcap.records')
+    Chunk, DataEnd, Footer = records.Chunk, records.DataEnd, records.Footer
+    zstandard = pip_only('zstandard')  # the mcap library's zstd
+    stream_reader = pip_only('mcap.stream_reader')
+    CRCValidationError, StreamReader = stream_reader.CRCValidationError, stream_reader.StreamReader
     zstd = pytest.importorskip('backports.zstd')  # rosbags' zstd before Python 3.14
     folder, paths = bags
     out = folder / 'crc_out'

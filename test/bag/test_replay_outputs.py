@@ -16,7 +16,7 @@ import subprocess
 
 from bag_helpers import (
     joint_state, MS, read_bag, REPLAY_PARAMS, stamp_of, T, T0, wrench, write_bag)
-from helpers import installed_command
+from helpers import installed_command, pip_only
 import numpy as np
 import pytest
 from rps_force_monitor import Mechanism
@@ -87,8 +87,8 @@ def _fraction(solution):
 
 
 def _read_mcap(bag):
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
+    make_reader = pip_only('mcap.reader').make_reader
+    DecoderFactory = pip_only('mcap_ros2.decoder').DecoderFactory
 
     (mcap_file,) = bag.glob('*.mcap')
     out: dict[str, list] = {}

@@ -18,7 +18,7 @@ import zlib
 
 from bag_helpers import (
     joint_state, output_values, read_bag, stamp_of, STORE, T, wrench, write_bag)
-from helpers import installed_command, params_yaml
+from helpers import installed_command, params_yaml, pip_only
 import numpy as np
 import pytest
 from ros_helpers import MonitorProcess, OUTPUTS, Probe, unique_namespace
@@ -311,8 +311,8 @@ def test_record_stops_on_a_signal_with_its_bag_closed_and_kept(tmp_path, signum,
     assert {p.suffix for p in output.iterdir()} == {'.yaml', data_suffix}
     if storage == 'mcap':  # closed with every chunk's CRC, which the mcap library checks
         import lz4.frame
-        from mcap.records import Chunk
-        from mcap.stream_reader import StreamReader
+        Chunk = pip_only('mcap.records').Chunk
+        StreamReader = pip_only('mcap.stream_reader').StreamReader
         with (output / f'{output.name}.mcap').open('rb') as stream:
             chunks = [r for r in StreamReader(stream, emit_chunks=True, validate_crcs=True).records
                       if isinstance(r, Chunk)]

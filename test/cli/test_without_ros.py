@@ -10,14 +10,12 @@ blocked or faked: rclpy and the message packages are simply not there.
 
 from __future__ import annotations
 
-from importlib.metadata import distribution
 import os
 from pathlib import Path
 import subprocess
 import sys
-import venv
 
-from packaging.requirements import Requirement
+from helpers import linked_environment, required_distributions
 import pytest
 import rps_force_monitor.entry as entry
 
@@ -28,39 +26,11 @@ COMMANDS = {'rps-force-monitor': 'monitor', 'rps-force-demo': 'demo', 'rps-bag-p
             'rps-force-solve': 'solve'}
 
 
-def _required(name: str) -> set[str]:
-    """Return the distributions ``name`` needs without extras, itself among them."""
-    seen: set[str] = set()
-    todo = [name]
-    while todo:
-        dist = distribution(todo.pop())
-        key = dist.metadata['Name'].lower().replace('-', '_')
-        if key in seen:
-            continue
-        seen.add(key)
-        for text in dist.requires or []:
-            requirement = Requirement(text)
-            if requirement.marker is None or requirement.marker.evaluate({'extra': ''}):
-                todo.append(requirement.name)
-    return seen
-
-
 @pytest.fixture(scope='module')
 def bare(tmp_path_factory) -> Path:
     """Return the Python of an environment with the package and its requirements only."""
     root = tmp_path_factory.mktemp('without_ros')
-    venv.create(root / 'venv', with_pip=False)
-    python = root / 'venv' / 'bin' / 'python'
-    site = Path(subprocess.run([python, '-c', 'import site; print(site.getsitepackages()[0])'],
-                               capture_output=True, text=True, check=True).stdout.strip())
-    for name in _required('rps_force_monitor'):
-        dist = distribution(name)
-        for top in {f.parts[0] for f in dist.files or []}:
-            source = Path(dist.locate_file(top))
-            if top == '..':  # data files: share/rps_force_monitor, share/ament_index
-                continue
-            if source.exists() and not (site / top).exists():
-                (site / top).symlink_to(source)
+    python = linked_environment(root / 'venv', required_distributions(['rps_force_monitor']))
     share = Path(sys.prefix) / 'share' / 'rps_force_monitor'
     (root / 'venv' / 'share').mkdir(exist_ok=True)
     (root / 'venv' / 'share' / 'rps_force_monitor').symlink_to(share)

@@ -17,7 +17,7 @@ import sys
 
 from bag_helpers import damage, read_bag, storage_file, WRENCH, wrench, write_bag
 from fleet_helpers import assert_row, expected_row, scenario
-from helpers import installed_command
+from helpers import installed_command, pip_only
 import pytest
 from rps_force_monitor.fleet.table import COLUMNS, read_csv, read_journal
 from rps_force_monitor.params.file import read_params_file
@@ -65,7 +65,7 @@ def test_local_workers_give_the_table_of_replaying_each_bag(tmp_path, fleet, par
     assert 'bags 3: ok 2, refusals 1, error 0' in run.stdout and 'worst: machine' in run.stdout
     assert 'fleet: 3/3 bags' in run.stderr and 'cycles/s' in run.stderr
     # The parquet file is the same table.
-    import pyarrow.parquet as pq
+    pq = pip_only('pyarrow.parquet')
     table = pq.read_table(out / 'fleet.parquet')
     assert table.column_names == [name for name, _ in COLUMNS]
     assert {r['bag']: r for r in table.to_pylist()} == rows
@@ -199,7 +199,7 @@ def test_a_rerun_skips_the_bags_done_and_replays_what_changed(tmp_path, fleet, p
     rows = _rows(out)
     hashes = {row['options_hash'] for row in rows.values()}
     assert len(hashes) == 1 and hashes != {first[str(fleet['robot0'].resolve())]['options_hash']}
-    from mcap.reader import make_reader
+    make_reader = pip_only('mcap.reader').make_reader
     for row in rows.values():  # each output an mcap of lz4 chunks
         (mcap_file,) = Path(row['output']).glob('*.mcap')
         with mcap_file.open('rb') as stream:

@@ -16,14 +16,15 @@ import subprocess
 from bag_helpers import write_bag
 from fatigue_helpers import api_histories
 from fleet_helpers import scenario
-from helpers import installed_command
+from helpers import installed_command, pip_only
 import pytest
-import rainflow
 from rosbags.rosbag2 import Reader
 from rps_force_monitor.bag.replay import replay
 from rps_force_monitor.fleet.table import machine_columns, read_csv
 from rps_force_monitor.monitoring.fatigue import SIGNALS
 from rps_force_monitor.params.file import read_params_file
+
+rainflow = pip_only('rainflow')
 
 CURVES = """\
 revolute_torque: {s_ref: 4.0, m: 4}
@@ -61,7 +62,7 @@ def test_machine_totals_add_the_bags_damage_sums_and_give_miner_sums(
     machines = {row['machine']: row for row in read_csv(out / 'machines.csv')}
     assert sorted(machines) == ['robotA', 'robotB']
     assert list(machines['robotA']) == [name for name, _ in machine_columns(exponents)]
-    import pyarrow.parquet as pq
+    pq = pip_only('pyarrow.parquet')
     assert pq.read_table(out / 'machines.parquet').num_rows == 2
     mine = {'robotA': [('robotA', 'shift1'), ('robotA', 'shift2')],
             'robotB': [('robotB', 'shift1')]}

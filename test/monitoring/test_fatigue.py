@@ -11,13 +11,15 @@ from __future__ import annotations
 from collections import Counter
 import math
 
+from helpers import pip_only
 import numpy as np
 import pytest
-import rainflow
 from rps_force_monitor.monitoring.fatigue import (
     equivalent_load, FatigueCounter, KINDS, miner_sum, N_REF, RainflowStream, SIGNALS,
     SnCurve, sum_fatigue, TurningPoints)
 from rps_force_monitor.monitoring.rainflow import count_cycles, reversals
+
+rainflow = pip_only('rainflow')
 
 # ASTM E1049-85, 5.4.4 and its figure: the load history and its rainflow counts.
 ASTM_HISTORY = [-2, 1, -3, 5, -1, 3, -4, 4, -2]

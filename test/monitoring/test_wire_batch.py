@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from helpers import pip_only
 import numpy as np
 import pytest
 from rps_force_monitor.bag.storage import (
@@ -210,8 +211,8 @@ def test_empty_chunks_have_no_messages():
 
 
 def _read_mcap(bag: Path) -> dict[str, list]:
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
+    make_reader = pip_only('mcap.reader').make_reader
+    DecoderFactory = pip_only('mcap_ros2.decoder').DecoderFactory
 
     (mcap_file,) = bag.glob('*.mcap')
     out: dict[str, list] = {}

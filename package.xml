@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>rps_force_monitor</name>
-  <version>0.5.0</version>
+  <version>0.6.0</version>
   <description>
     Runtime force monitoring of a 3-RPS parallel mechanism: actuator forces and the reaction
     wrench of every revolute, prismatic and spherical joint, by the screw-theory

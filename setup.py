@@ -15,7 +15,7 @@ FLEET = ['ray[default]>=2.9,<3', 'pyarrow>=14', 'matplotlib>=3.7']
 
 setup(
     name=package_name,
-    version='0.5.0',
+    version='0.6.0',
     packages=find_packages(include=[package_name, package_name + '.*']),
     package_data={package_name: ['py.typed']},
     data_files=[

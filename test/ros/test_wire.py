@@ -53,6 +53,16 @@ def _random_cycle(rng, velocities):
                   solution=solution)
 
 
+def _unsigned(solved):
+    """The same cycle with -0.0 written as 0.0, as every output writes it."""
+    return Solved(stamp_ns=solved.stamp_ns,
+                  positions=tuple(x + 0.0 for x in solved.positions),
+                  velocities=None if solved.velocities is None else tuple(
+                      x + 0.0 for x in solved.velocities),
+                  solution=Solution(lengths=solved.solution.lengths,
+                                    row=solved.solution.row + 0.0))
+
+
 @pytest.mark.parametrize('prefix', ['', 'robot1/', 'werkzelle_\u00fc/'])
 def test_bytes_equal_the_serialisers_of_the_message_objects(prefix):
     wire = _wire(prefix)
@@ -62,7 +72,7 @@ def test_bytes_equal_the_serialisers_of_the_message_objects(prefix):
         solved = _random_cycle(rng, velocities=k % 3 != 0)
         encoded = wire.encode(solved)
         assert [OUTPUT_TOPICS[i] for i, _ in encoded] == list(OUTPUT_TOPICS)
-        outputs = cycle_outputs(solved, JOINTS, prefix)
+        outputs = cycle_outputs(_unsigned(solved), JOINTS, prefix)
         rclpy_messages = output_messages(RCLPY_TYPES, outputs)
         bag_messages = output_messages(bag_types, outputs)
         for (_, data), (topic, msg), (_, bag_msg) in zip(encoded, rclpy_messages, bag_messages):
@@ -106,9 +116,9 @@ def test_the_efforts_bytes_equal_the_serialisers_of_the_message_objects():
         assert [topic for topic, _ in encoded] == list(EFFORT_TOPICS)
         for (topic, data), (_, msg), (_, bag_msg) in zip(
                 encoded, effort_messages(RCLPY_TYPES, stamp, JOINTS, 'robot1/platform',
-                                         residual, wrench, contact),
-                effort_messages(bag_types, stamp, JOINTS, 'robot1/platform', residual, wrench,
-                                contact)):
+                                         residual + 0.0, wrench + 0.0, contact),
+                effort_messages(bag_types, stamp, JOINTS, 'robot1/platform', residual + 0.0,
+                                wrench + 0.0, contact)):
             assert data == bytes(store.serialize_cdr(bag_msg, bag_msg.__msgtype__)), topic
             assert deserialize_message(data, type(msg)) == msg, topic
     # Each left out when the cycle has none of it.
@@ -255,7 +265,8 @@ def test_bytes_equal_what_publishing_the_message_objects_sends():
         for k in range(20):
             velocities = k % 2 == 0
             solved = _random_cycle(rng, velocities)
-            messages = output_messages(RCLPY_TYPES, cycle_outputs(solved, JOINTS, 'cell/'))
+            messages = output_messages(RCLPY_TYPES, cycle_outputs(_unsigned(solved), JOINTS,
+                                                                  'cell/'))
             for (_, data), (topic, msg) in zip(wire.encode(solved), messages):
                 publishers[f'objects_{int(velocities)}/{topic}'].publish(msg)
                 sends[f'wire_{int(velocities)}/{topic}'](data)

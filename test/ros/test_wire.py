@@ -54,7 +54,7 @@ def _random_cycle(rng, velocities):
 
 
 def _unsigned(solved):
-    """The same cycle with -0.0 written as 0.0, as every output writes it."""
+    """Return the same cycle with -0.0 written as 0.0, as every output writes it."""
     return Solved(stamp_ns=solved.stamp_ns,
                   positions=tuple(x + 0.0 for x in solved.positions),
                   velocities=None if solved.velocities is None else tuple(

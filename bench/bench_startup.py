@@ -11,6 +11,9 @@ child process is started:
    before the node, publishes ``platform_wrench`` (frame ``platform``, force z -50 N)
    and ``joint_states`` (the three actuated joints at ``--position`` m) with the
    sensor-data QoS at ``--rate`` Hz, and subscribes to ``actuator_forces`` (reliable);
+   With ``--colcon``, the same node from a colcon install of this source tree, started
+   with the cache the first warmed: the first start after ``colcon build``, warm because
+   the kernels' cache is keyed by the sources, not by where they lie;
 2. ``rps-force-solve`` for one pose (``--lengths``, the probe's pose and wrench), from
    start to exit;
 3. ``python -c "import rps_force_monitor"``, from start to exit, for reference.
@@ -177,11 +180,24 @@ def _cache_keys(cache: Path) -> list[str]:
     return sorted(p.name for p in cache.iterdir() if p.is_dir()) if cache.is_dir() else []
 
 
-def run_node(args: argparse.Namespace, cache: Path, namespace: str) -> dict[str, Any]:
-    """Start the node with a probe already publishing; time its log line and first output."""
+def run_node(args: argparse.Namespace, cache: Path, namespace: str,
+             install: Path | None = None) -> dict[str, Any]:
+    """
+    Start the node with a probe already publishing; time its log line and first output.
+
+    ``install``: a colcon workspace's install folder, whose ``force_monitor`` is started
+    (with that install's package first on the Python path) instead of this environment's.
+    """
     from rps_force_monitor.params.share import share_directory
 
     env = _env(args, cache)
+    command = [str(Path(sys.executable).parent / 'rps-force-monitor')]
+    if install is not None:
+        prefix = install / 'rps_force_monitor'
+        site = next((prefix / 'lib').glob('python3*/site-packages'))
+        env['PYTHONPATH'] = f'{site}:{env.get("PYTHONPATH", "")}'.rstrip(':')
+        env['AMENT_PREFIX_PATH'] = str(prefix)
+        command = [str(prefix / 'lib' / 'rps_force_monitor' / 'force_monitor')]
     before = _cache_files(cache)
     probe_process = subprocess.Popen(
         [sys.executable, __file__, '--role', 'probe', '--namespace', namespace,
@@ -194,8 +210,7 @@ def run_node(args: argparse.Namespace, cache: Path, namespace: str) -> dict[str,
         _next_line(probe_out, 60, probe_process, 'the probe')  # 'ready': publishing
         config = share_directory() / 'config' / 'paper_3rps.yaml'
         start = time.monotonic()
-        node = subprocess.Popen([str(Path(sys.executable).parent / 'rps-force-monitor'),
-                                 '--ros-args', '--params-file', str(config),
+        node = subprocess.Popen([*command, '--ros-args', '--params-file', str(config),
                                  '-r', f'__ns:={namespace}'],
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                 text=True)
@@ -281,6 +296,9 @@ def one_repeat(args: argparse.Namespace, k: int, root: Path) -> dict[str, dict[s
     namespace = f'/bench_startup_{os.getpid()}_{k}'
     runs['node cold'] = run_node(args, caches['node'], namespace + '_cold')
     runs['node warm'] = run_node(args, caches['node'], namespace + '_warm')
+    if args.colcon is not None:  # another install of the same sources, the cache it finds
+        runs['colcon warm'] = run_node(args, caches['node'], namespace + '_colcon',
+                                       install=args.colcon)
     runs['import warm'] = run_command(args, caches['node'], imports)
     for name, folder in caches.items():
         keys = _cache_keys(folder)
@@ -288,6 +306,17 @@ def one_repeat(args: argparse.Namespace, k: int, root: Path) -> dict[str, dict[s
             if run.startswith(name):
                 runs[run]['cache_keys'] = keys
     return runs
+
+
+def _colcon_install(workspace: Path) -> Path:
+    """Build this source tree in a new colcon workspace; return its install folder."""
+    source = Path(__file__).resolve().parents[1]
+    shutil.copytree(source, workspace / 'src' / 'rps_force_monitor', ignore=shutil.ignore_patterns(
+        '.venv', '.git', 'build', 'install', 'log', '__pycache__', '*.egg-info'))
+    print('building a colcon workspace ...', file=sys.stderr, flush=True)
+    subprocess.run([str(Path(sys.executable).parent / 'colcon'), 'build', '--event-handlers',
+                    'console_direct-'], cwd=workspace, check=True, stdout=subprocess.DEVNULL)
+    return workspace / 'install'
 
 
 def _median(values: list[float | None]) -> float | None:
@@ -311,6 +340,12 @@ def main() -> None:
     parser.add_argument('--domain-id', type=int, default=63, help='ROS_DOMAIN_ID of children')
     parser.add_argument('--keep-cache', action='store_true',
                         help='leave the temporary cache folders in place (their path is printed)')
+    parser.add_argument('--colcon', nargs='?', type=Path, const=Path(), default=None,
+                        metavar='WORKSPACE',
+                        help='also start the node from a colcon install of this source tree '
+                             '(built into a temporary workspace, or the install/ of '
+                             'WORKSPACE if given) with the cache the node of this environment '
+                             'warmed: the first start after colcon build')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.add_argument('--role', choices=('probe',), help=argparse.SUPPRESS)
     parser.add_argument('--namespace', default=f'/bench_startup_{os.getpid()}',
@@ -320,6 +355,10 @@ def main() -> None:
         return probe(args)
 
     root = Path(tempfile.mkdtemp(prefix='rps_bench_startup_'))
+    if args.colcon == Path():
+        args.colcon = _colcon_install(root / 'colcon_ws')
+    elif args.colcon is not None:
+        args.colcon = args.colcon / 'install'
     try:
         repeats = [one_repeat(args, k, root) for k in range(args.repeat)]
     finally:
@@ -331,6 +370,10 @@ def main() -> None:
 
     rows = [('node: start -> "monitoring" log line', med('node cold', 'log_line_s'),
              med('node warm', 'log_line_s')),
+            *([('colcon install, first start -> log line', None,
+                med('colcon warm', 'log_line_s')),
+               ('colcon install, first start -> first output', None,
+                med('colcon warm', 'first_output_s'))] if args.colcon is not None else []),
             ('node: start -> first actuator_forces', med('node cold', 'first_output_s'),
              med('node warm', 'first_output_s')),
             ('node: CPU s used by first output', med('node cold', 'node_cpu_s_at_first_output'),
@@ -346,6 +389,7 @@ def main() -> None:
             if values.get('exit_status') not in (0, None):
                 notes.append(f'{tag}: exit status {values["exit_status"]}')
             if run.endswith('warm') and run != 'import warm' and values['kernels_compiled']:
+                # The colcon install's too: it shares the cache of the same sources.
                 notes.append(f'{tag}: compiled {values["kernels_compiled"]} kernel files, '
                              'so it was not warm')
             if len(values.get('cache_keys', [])) > 1:

@@ -37,7 +37,8 @@ def scenario(mechanism: Mechanism, n: int, seed: int, *, bad=(), namespace: str 
         load = rng.normal(0, [20, 20, 40, 2, 2, 2]) * (1 + 0.4 * seed)
         messages.append((f'{namespace}/platform_wrench', stamp - MS // 5,
                          wrench(stamp - MS // 5, load)))
-        positions = [-0.5, 0.3, 0.3] if k in bad else poses.lengths[k] - 0.3
+        # (0.1, 0.5, 0.5) m: within the stroke, closing no pose
+        positions = [-0.2, 0.2, 0.2] if k in bad else poses.lengths[k] - 0.3
         messages.append((f'{namespace}/joint_states', stamp + MS // 10,
                          joint_state(stamp, positions)))
     return messages

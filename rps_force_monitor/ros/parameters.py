@@ -11,6 +11,7 @@ A new parameter is a row of those tables, not a change of the node.
 from __future__ import annotations
 
 import array
+import dataclasses
 import math
 from typing import Any
 
@@ -23,7 +24,7 @@ from rps_force_monitor.errors import ConfigError
 from rps_force_monitor.params.tables import (
     MECHANISM_PARAMETERS, MONITOR_PARAMETERS, ParameterSpec, ROS_PARAMETERS,
     sensor_frame_parameters)
-from rps_force_monitor.params.validation import spec_of
+from rps_force_monitor.params.validation import coerce, spec_of
 from rps_force_monitor.ros.arguments import QOS_POLICIES
 
 __all__ = ['NodeParameters', 'changes_of', 'descriptor_range', 'parameter_value', 'typed_value']
@@ -78,31 +79,15 @@ def typed_value(spec: ParameterSpec, value: Any) -> Any:
 
     A parameters file writes ``2`` for a double and ``[0, 240, 120]`` for a double
     array, which rcl reads as integers, and one number for an array of one: each is the
-    value it means, not a change of the parameter's type. None and an empty list are
-    themselves (rcl reads ``[]`` as no value at all).
+    value it means (the tables' :func:`coerce`, whatever its length), not a change of the
+    parameter's type. None is itself.
     """
-    def number(x: Any) -> bool:
-        return isinstance(x, (int, float)) and not isinstance(x, bool)
-
     if value is None:
         return None
-    if spec.kind == 'double':
-        return float(value) if number(value) else None
-    if spec.kind == 'integer':
-        return value if number(value) and isinstance(value, int) else None
-    if spec.kind == 'bool':
-        return value if isinstance(value, bool) else None
-    if spec.kind == 'string':
-        return value if isinstance(value, str) else None
-    items = parameter_value(value)
-    if spec.kind == 'double_array':
-        items = [items] if number(items) else items
-        if isinstance(items, list) and all(number(x) for x in items):
-            return [float(x) for x in items]
+    try:
+        return coerce(dataclasses.replace(spec, lengths=()), parameter_value(value))
+    except ConfigError:
         return None
-    if isinstance(items, list) and all(isinstance(x, str) for x in items):
-        return items
-    return None
 
 
 class NodeParameters:

@@ -46,7 +46,7 @@ def _scenario(mechanism, n=240, seed=3):
         elif k == 60:
             positions = singular - 0.3
         elif k == 70:
-            positions = [-0.5, 0.3, 0.3]
+            positions = [-0.2, 0.2, 0.2]  # (0.1, 0.5, 0.5) m: within the stroke, no pose
         messages.append(('/joint_states', stamp + MS // 10, joint_state(stamp, positions)))
         expected.append(None if k in (50, 60, 70) else (stamp, poses.lengths[k], load))
     return messages, expected

@@ -31,7 +31,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import get_typestore, Stores
 
 from rps_force_monitor.bag.mcap_codecs import (
-    COMPRESSIONS, COMPRESSORS, DECOMPRESSORS, ZstdError)
+    compress_in_background, COMPRESSIONS, COMPRESSORS, DECOMPRESSORS, ZstdError)
 from rps_force_monitor.bag.salvage import (
     MAGIC as _MCAP_MAGIC, salvaged_reader, SalvagedMcap, SalvagedSqlite)
 from rps_force_monitor.errors import RpsForceMonitorError
@@ -359,7 +359,7 @@ def open_writer(path: Path, storage: str, compression: str) -> Writer:
         # attributes of rosbags 0.11's McapWriter, is set here.
         chunks = writer.storage
         chunks.compression = compression  # type: ignore[union-attr]
-        chunks.compressor = COMPRESSORS[compression]  # type: ignore[union-attr]
+        compress_in_background(chunks, COMPRESSORS[compression])
     return writer
 
 

@@ -166,21 +166,27 @@ def test_output_mcap_is_a_standard_bag(tmp_path, params_file, mechanism):
 
 
 def _mcap_messages(bag):
-    """Return an mcap bag's messages and its chunks' compressions, by the mcap library."""
+    """Return an mcap bag's messages and its chunks' compressions in order (the mcap library)."""
     make_reader = pip_only('mcap.reader').make_reader
     (mcap_file,) = bag.glob('*.mcap')
     with mcap_file.open('rb') as stream:
         reader = make_reader(stream, validate_crcs=True)
         messages = [(channel.topic, message.log_time, message.data)
                     for _, channel, message in reader.iter_messages()]
-        compressions = {c.compression for c in reader.get_summary().chunk_indexes}
+        indexes = sorted(reader.get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+        compressions = [c.compression for c in indexes]
     return messages, compressions
 
 
 def test_compressed_outputs_hold_the_uncompressed_messages(tmp_path, params_file, mechanism):
-    """Chunks of zstd (the default for mcap) and lz4, read back by the mcap library: the same."""
+    """
+    Chunks of zstd (the default for mcap) and lz4, read back by the mcap library: the same.
+
+    Enough cycles for several chunks of about 1 MiB: each is compressed on a thread of its
+    own while the next fills, and written in order.
+    """
     from rps_force_monitor.cli.replay import main
-    messages, _ = _scenario(mechanism, n=400)
+    messages, _ = _scenario(mechanism, n=1500)
     source = write_bag(tmp_path / 'in', messages, storage='mcap')
     got, sizes = {}, {}
     for compression in (None, 'zstd', 'lz4', 'none'):
@@ -191,9 +197,9 @@ def test_compressed_outputs_hold_the_uncompressed_messages(tmp_path, params_file
         got[compression] = _mcap_messages(out)
         sizes[compression] = next(out.glob('*.mcap')).stat().st_size
     plain, chunks = got['none']
-    assert chunks == {''} and len(plain) > 400 * 10
-    assert got[None] == (plain, {'zstd'}) and got['zstd'] == (plain, {'zstd'})
-    assert got['lz4'] == (plain, {'lz4'})
+    assert len(chunks) >= 3 and set(chunks) == {''} and len(plain) > 1500 * 10
+    assert got[None] == got['zstd'] == (plain, ['zstd'] * len(chunks))
+    assert got['lz4'] == (plain, ['lz4'] * len(chunks))
     assert sizes['zstd'] < sizes['lz4'] < sizes['none']  # a figure, not a limit: bench/
     # sqlite3 has no chunks: a compression asked for one is refused before any work.
     err = io.StringIO()

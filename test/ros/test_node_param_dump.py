@@ -40,6 +40,19 @@ def _insert(tree, key, value):
         tree[key] = value
 
 
+def _dump_of_monitor(params, namespace):
+    """Start the monitor with ``params``; return its dump and values, after a clean stop."""
+    process = MonitorProcess(params, namespace)
+    probe = Probe(namespace)
+    try:
+        dumped = _dump(probe)
+    finally:
+        probe.close()
+        code, _, err = process.stop()
+    assert code == 0 and 'ERROR' not in err, err
+    return dumped
+
+
 def _dump(probe):
     """Return the node's parameters as ``ros2 param dump`` prints them, and as values."""
     names = sorted(probe.call(ListParameters, 'list_parameters', ListParameters.Request(),
@@ -63,14 +76,7 @@ def test_a_dump_of_the_running_node_loads_back_unchanged(tmp_path):
     given = tmp_path / 'given.yaml'
     given.write_text(params_yaml(**GIVEN))
     namespace = unique_namespace('dump')
-    process = MonitorProcess(given, namespace)
-    probe = Probe(namespace)
-    try:
-        text, first = _dump(probe)
-    finally:
-        probe.close()
-        code, _, err = process.stop()
-    assert code == 0, err
+    text, first = _dump_of_monitor(given, namespace)
     # Every parameter has a value of its type: nothing is written as null.
     assert None not in first.values(), [k for k, v in first.items() if v is None]
     assert first['leg_length_range'] == [] and first['link_s_mass_centre'] == []
@@ -80,15 +86,7 @@ def test_a_dump_of_the_running_node_loads_back_unchanged(tmp_path):
     dump.write_text(text)
 
     # Into the node: it starts from its own dump, and dumps the same again.
-    process = MonitorProcess(dump, namespace)
-    probe = Probe(namespace)
-    try:
-        again, second = _dump(probe)
-    finally:
-        probe.close()
-        code, _, err = process.stop()
-    assert code == 0, err
-    assert 'ERROR' not in err, err
+    again, second = _dump_of_monitor(dump, namespace)
     assert second == first
     assert again == text
 

@@ -22,6 +22,11 @@ from rps_force_monitor.params.share import share_directory  # noqa: E402
 # any test imports rclpy; the processes the tests start inherit it.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
+if os.environ.get('PYTEST_XDIST_WORKER', '').startswith('gw'):
+    # A DDS domain of its own for each parallel worker (pytest-xdist's gw0, gw1, ...): its
+    # nodes and probes never discover another worker's, nor fill its participant ids.
+    _worker = int(os.environ['PYTEST_XDIST_WORKER'][2:])
+    os.environ['ROS_DOMAIN_ID'] = str(10 + (int(os.environ['ROS_DOMAIN_ID']) - 9 + _worker) % 90)
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:

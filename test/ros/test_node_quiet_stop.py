@@ -30,7 +30,10 @@ NOISY = ('[WARN]', '[ERROR]', '[FATAL]', 'Failed to publish', 'Traceback', 'Exce
 def setup(tmp_path_factory):
     folder = tmp_path_factory.mktemp('quiet')
     params = folder / 'monitor.yaml'
-    params.write_text(params_yaml(diagnostics_period=0.1, publish_markers=True))
+    # No wrench is required: on a loaded host the best-effort inputs drop some, and the
+    # refusals that would follow are WARN lines of the traffic, not of the stop.
+    params.write_text(params_yaml(diagnostics_period=0.1, publish_markers=True,
+                                  platform_wrench_required=False))
     mechanism = Mechanism.from_params_file(params)
     k = np.arange(CYCLES)
     lengths = mechanism.inverse_kinematics(0.4 + 0.02 * np.sin(k * 1e-3), k * 1e-3,

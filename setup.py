@@ -39,8 +39,9 @@ setup(
         # fleet.png. Ray 2.x has cp311 wheels.
         'fleet': FLEET,
         # rainflow: the fatigue counts' reference (monitoring/rainflow.py is compiled).
-        'test': ['pytest>=7', 'pytest-xdist>=3', 'scipy>=1.10', 'mypy>=1.8', 'colcon-common-extensions',
-                 'rainflow>=3.2,<4',
+        # pytest-xdist: ./scripts/test runs the suite with a worker per core.
+        'test': ['pytest>=7', 'pytest-xdist>=3', 'scipy>=1.10', 'mypy>=1.8',
+                 'colcon-common-extensions', 'rainflow>=3.2,<4',
                  'matplotlib>=3.7', 'mcap>=1.1', 'mcap-ros2-support>=0.5',
                  'pin>=3'] + LINT + FLEET,  # pin: Pinocchio, the dynamics reference
     },

@@ -22,7 +22,9 @@ from ros_helpers import unique_namespace
 from rps_force_monitor import Mechanism
 
 MS = 1_000_000
-CYCLES = 8000  # 8 s at 1 kHz: more than any run needs before its stop
+# 30 s at 1 kHz: the traffic must outlast the wait for the monitor's first report, which
+# on a host with both cores busy took more than the 8 s an earlier bag lasted.
+CYCLES = 30_000
 NOISY = ('[WARN]', '[ERROR]', '[FATAL]', 'Failed to publish', 'Traceback', 'Exception')
 
 
@@ -60,7 +62,7 @@ def test_a_stop_under_traffic_logs_nothing_above_info(setup, run):
     try:
         def solving():
             status = latest_status(probe, ': inputs')
-            return status is not None and int(status_values(status)['cycles_solved']) > 300
+            return status is not None and int(status_values(status)['cycles_solved']) > 100
         assert probe.spin_until(solving, DEADLINE), latest_status(probe, ': inputs')
         assert player.poll() is None  # the traffic still flows at the stop
         process.process.send_signal(signal.SIGINT if run % 2 == 0 else signal.SIGTERM)

@@ -55,9 +55,14 @@ step() {  # step NAME COMMAND...: run it into the log; on failure keep the log, 
 }
 start=$SECONDS
 echo "building tf2_msgs into $VENV (PyPI has none; once: the build wheels, then about 20 s)" >&2
-step 'installing the build wheels (pip)' "$PYTHON" -m pip install --quiet \
-    --disable-pip-version-check --upgrade-strategy only-if-needed \
-    -r "$ROOT/tools/tf2_msgs/requirements.txt"
+if [ -x "$VENV/bin/uv" ]; then  # scripts/venv.sh put it there: seconds, not pip's ten
+    step 'installing the build wheels (uv)' "$VENV/bin/uv" pip install --quiet \
+        --python "$PYTHON" -r "$ROOT/tools/tf2_msgs/requirements.txt"
+else
+    step 'installing the build wheels (pip)' "$PYTHON" -m pip install --quiet \
+        --disable-pip-version-check --upgrade-strategy only-if-needed \
+        -r "$ROOT/tools/tf2_msgs/requirements.txt"
+fi
 wheels=$((SECONDS - start))
 export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 step 'cmake configure' cmake -S "$ROOT/tools/tf2_msgs" -B "$WORK/build" \

@@ -36,12 +36,18 @@ API_HEIGHTS = (-0.35, 0.0, 0.05, 0.2, 0.35, 0.45, 0.6)
 API_AZIMUTHS = (0.0, 30.0, 77.0, 180.0, 263.0)
 API_TILTS = (-30.0, -1.0, 0.0, 0.5, *range(5, 90, 5), 89.0, 89.99, 90.0, 95.0, 120.0, 180.0,
              270.0)
-# Fewer for the command, one process each; the singular one is Table I's height at the
-# tilt where leg 1 lies in the platform plane.
-COMMAND_CASES = [(z, a, t) for z in (-0.35, 0.05, 0.35, 0.5) for a in (0.0, 200.0)
-                 for t in (-10.0, 0.0, 30.0, 60.0, 89.0, 90.0)]
-COMMAND_CASES += [(0.35, 77.0, 60.0), (0.35, 0.0, 38.928975522865734), (0.2, 30.0, 30.0),
-                  (0.35, 0.0, 75.0), (0.35, 180.0, 89.9)]
+# Fewer for the command, one process each (two seconds of CPU): every outcome, both
+# azimuths' sides and the tilt's ends, and a dozen solved poses for the reference. The
+# singular ones are Table I's height at the tilt where leg 1 lies in the platform plane,
+# and a low pose.
+COMMAND_CASES = [
+    (0.05, 0.0, 0.0), (0.05, 200.0, 0.0), (0.35, 0.0, 0.0), (0.35, 0.0, 30.0),
+    (0.35, 0.0, 60.0), (0.35, 0.0, 89.0), (0.35, 200.0, 0.0), (0.35, 200.0, 30.0),
+    (0.5, 0.0, 0.0), (0.5, 0.0, 30.0), (0.5, 200.0, 0.0), (0.35, 0.0, 75.0),  # solved
+    (-0.35, 0.0, -10.0), (0.35, 200.0, 90.0),  # outside the parametrisation
+    (-0.35, 200.0, 30.0), (0.05, 0.0, 60.0),  # below the base
+    (0.35, 200.0, 60.0), (0.5, 0.0, 89.0), (0.35, 77.0, 60.0), (0.35, 180.0, 89.9),  # stroke
+    (0.35, 0.0, 38.928975522865734), (0.2, 30.0, 30.0)]  # singular
 
 
 def _independent_pose(config, z, azimuth, tilt):

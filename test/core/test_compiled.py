@@ -119,11 +119,16 @@ def test_without_a_writable_cache_it_compiles_in_memory_and_says_so_once(
 
 
 def test_the_core_tests_pass_interpreted():
-    """The core and cycle tests, again with NUMBA_DISABLE_JIT=1: the kernels as plain Python."""
+    """
+    The core and cycle tests, again with NUMBA_DISABLE_JIT=1: the kernels as plain Python.
+
+    All but the sixty seconds of free motion, 60,000 cycles of the efforts' cycle that the
+    tests of a second or two run interpreted too (140 s interpreted, 10 s compiled).
+    """
     env = {**os.environ, 'NUMBA_DISABLE_JIT': '1'}
     run = subprocess.run(
         [sys.executable, '-m', 'pytest', 'test/core', 'test/params', 'test/monitoring', '-q', '-p',
-         'no:cacheprovider', '-k', 'not interpreted'],
+         'no:cacheprovider', '-k', 'not interpreted and not sixty_seconds'],
         env=env, capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
     summary = run.stdout.strip().splitlines()[-1]

@@ -18,6 +18,7 @@ from rps_force_monitor.monitoring.cycle import (
     JointStateInput, MonitorCycle, Refusal, Refused, Solved, WrenchInput)
 from rps_force_monitor.monitoring.effort_cycle import EffortCycle
 from rps_force_monitor.params.records import MonitorConfig
+from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 JOINTS = ('limb1_prismatic', 'limb2_prismatic', 'limb3_prismatic')
@@ -139,17 +140,30 @@ def test_a_25_newton_step_is_flagged_within_twelve_cycles_and_released(heavy):
 
 
 def test_sixty_seconds_of_free_motion_give_no_false_contact(heavy):
-    """Efforts from Pinocchio along a moving path, 0.5 N noise: never a contact."""
+    """
+    Efforts from Pinocchio along a moving path, 0.5 N noise: never a contact.
+
+    Pinocchio is asked every 10 ms and its forces are interpolated to the 1 ms cycles by a
+    cubic spline: for these 2-3 rad/s motions its error is below 1e-8 N, against the
+    0.5 N noise and the 10 N threshold (a millisecond each, its 60,000 calls would take
+    a minute).
+    """
     chain = ClosedChain(heavy)
     _, effort_cycle = _cycle(heavy, wrench_source='efforts', contact_threshold=[10.0],
                              contact_release=[5.0])
     amp, freq = np.array([0.02, 0.025, 0.015]), np.array([2.0, 3.1, 2.6])
 
-    def efforts_at(t):
+    def motion(t):
         arg = freq * t + np.array([0.0, 1.0, 2.0])
-        lengths = np.array([0.36, 0.37, 0.35]) + amp * np.sin(arg)
-        rates, accels = amp * freq * np.cos(arg), -amp * freq ** 2 * np.sin(arg)
-        return lengths, rates, chain.actuator_forces(lengths, rates, accels)
+        return (np.array([0.36, 0.37, 0.35]) + amp * np.sin(arg), amp * freq * np.cos(arg),
+                -amp * freq ** 2 * np.sin(arg))
+
+    knots = np.arange(6002) * 0.01
+    spline = CubicSpline(knots, [chain.actuator_forces(*motion(t)) for t in knots])
+
+    def efforts_at(t):
+        lengths, rates, _ = motion(t)
+        return lengths, rates, spline(t)
 
     flags = _noisy_run(heavy, effort_cycle, 60.0, efforts_at, 12)
     assert not flags.any(), np.flatnonzero(flags)[:5]

@@ -38,9 +38,10 @@ import warnings
 
 import numba
 from numba.core import caching as numba_caching, event as numba_event
+import numpy as np
 
-__all__ = ['CACHE_ENVIRONMENT', 'JIT_ENABLED', 'CacheWarning', 'cache_directory', 'kernel',
-           'on_first_compile', 'parallel_kernel', 'parallel_range']
+__all__ = ['CACHE_ENVIRONMENT', 'JIT_ENABLED', 'CacheWarning', 'as_bool', 'as_int64',
+           'cache_directory', 'kernel', 'on_first_compile', 'parallel_kernel', 'parallel_range']
 
 F = TypeVar('F', bound=Callable[..., Any])
 
@@ -48,6 +49,12 @@ CACHE_ENVIRONMENT = 'RPS_FORCE_MONITOR_CACHE'
 JIT_ENABLED = not numba.config.DISABLE_JIT  # type: ignore[attr-defined]
 # Iterations a parallel kernel spreads over its threads (plain range when interpreted).
 parallel_range = numba.prange
+# Numba types an int or bool constant that one kernel passes another as a literal of its
+# own, Literal[int](1), and compiles the callee and its whole tree once more for it,
+# beside the int64 every other caller passes: seconds of a cold start each. A kernel
+# passes as_int64(CONSTANT) or as_bool(False) instead, typed as a variable's.
+as_int64: Callable[[int], int] = np.int64  # type: ignore[assignment]
+as_bool: Callable[[bool], bool] = np.bool_  # type: ignore[assignment]
 
 
 class CacheWarning(UserWarning):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from rps_force_monitor.core.compiled import kernel
+from rps_force_monitor.core.compiled import as_int64, kernel
 from rps_force_monitor.core.leg_dynamics import (
     inertia_forces, PLATFORM_FRAME, solve_at, static_pose, wrench_map_at)
 from rps_force_monitor.core.observer import (
@@ -137,7 +137,7 @@ def effort_step(g: FloatArray, mode: int, memory: FloatArray, count: int, work: 
     if status == _SINGULAR:  # the residual holds; no estimate near a singularity
         return status
     wrench_map = work[_WRENCH_MAP:_WRENCH_MAP + 18].reshape(3, 6)
-    wrench_map_at(g, scratch, wrench_map, 0)
+    wrench_map_at(g, scratch, wrench_map, as_int64(0))
     condition = solve_contact(wrench_map, residual,
                               work[WORK_BASIS:WORK_BASIS + 18].reshape(6, 3),
                               settings[SETTING_LIMIT],
@@ -150,6 +150,6 @@ def effort_step(g: FloatArray, mode: int, memory: FloatArray, count: int, work: 
         return UNOBSERVABLE
     for i in range(3):
         results[RESULT_LENGTHS + i] = work[WORK_LENGTHS + i]
-    return solve_at(g, row, results[RESULT_WRENCH:RESULT_WRENCH + 6], PLATFORM_FRAME, rates,
-                    accelerations, settings[SETTING_MOVING] != 0.0,
+    return solve_at(g, row, results[RESULT_WRENCH:RESULT_WRENCH + 6], as_int64(PLATFORM_FRAME),
+                    rates, accelerations, settings[SETTING_MOVING] != 0.0,
                     results[RESULT_ROW:RESULT_ROW + ROW], scratch)

@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rps_force_monitor.core.compiled import kernel
+from rps_force_monitor.core.compiled import as_bool, as_int64, kernel
 from rps_force_monitor.core.decoupled import (
     actuator_forces_given_inverse, reactions_given_inverse)
 from rps_force_monitor.core.geometry import CONDITION_LIMIT, PLATFORM_RADIUS
@@ -115,8 +115,8 @@ def static_pose(g: FloatArray, lengths: FloatArray, mode: int, memory: FloatArra
     :func:`solve_at`.
     """
     zero3 = np.zeros(3)
-    return solve_sample(g, lengths, mode, memory, count, np.zeros(6), 0, np.zeros((7, 6)),
-                        zero3, zero3, False, row, scratch)
+    return solve_sample(g, lengths, mode, memory, count, np.zeros(6), as_int64(0),
+                        np.zeros((7, 6)), zero3, zero3, as_bool(False), row, scratch)
 
 
 @kernel

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from rps_force_monitor.core.compiled import kernel, parallel_kernel, parallel_range
+from rps_force_monitor.core.compiled import as_int64, kernel, parallel_kernel, parallel_range
 from rps_force_monitor.core.decoupled import solve_reactions, SOLVE_VECTORS
 from rps_force_monitor.core.geometry import CONDITION_LIMIT, LONGEST, SHORTEST
 from rps_force_monitor.core.kinematics import (
@@ -186,9 +186,10 @@ def solve_samples(g: FloatArray, lengths: FloatArray, leg_angles: FloatArray,
             if fixed:
                 for j in range(3):
                     memory[0, j] = leg_angles[i, j]
-            code = solve_sample(g, lengths[i], mode, memory, 0, wrenches[i * each_wrench],
-                                frame, bodies[i * each_body], rates[i * each_rate],
-                                accelerations[i * each_acceleration], moving, out[i], scratch)
+            code = solve_sample(g, lengths[i], mode, memory, as_int64(0),
+                                wrenches[i * each_wrench], frame, bodies[i * each_body],
+                                rates[i * each_rate], accelerations[i * each_acceleration],
+                                moving, out[i], scratch)
             status[i] = code
             if code != _OK and code != _SINGULAR:
                 out[i, :] = math.nan

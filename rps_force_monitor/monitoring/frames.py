@@ -150,14 +150,17 @@ def _transforms(radial: FloatArray, base_joints: FloatArray, lengths: FloatArray
     u_i (psi_i - 90 deg), w >= 0.
     """
     angles = results.LEG_ANGLES.start
+    position, orientation = results.POSITION.start, results.ORIENTATION.start
     cos_a, sin_a = np.empty(3), np.empty(3)
     for i in range(3):  # about z, taking (x, y, z) to (u, n, z)
         half_a = 0.5 * (math.atan2(radial[i, 1], radial[i, 0]) - 0.5 * math.pi)
         cos_a[i], sin_a[i] = math.cos(half_a), math.sin(half_a)
     for k in range(rows.shape[0]):
         row, values = rows[k], out[k]
-        values[0, :3] = row[results.POSITION]
-        values[0, 3:] = row[results.ORIENTATION]
+        for j in range(3):  # element by element: a slice copy compiles a shape check's message
+            values[0, j] = row[position + j]
+        for j in range(4):
+            values[0, 3 + j] = row[orientation + j]
         for i in range(3):
             psi = row[angles + i]
             c, s = math.cos(psi), math.sin(psi)

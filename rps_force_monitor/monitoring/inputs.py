@@ -115,7 +115,8 @@ def _wrench_event(stamp: int, code: int, values: FloatArray, settings: FloatArra
         state[_FILTERED] = 1
         state[_FILTERED_FRAME] = code
         state[_FILTERED_STAMP] = stamp
-        memory[_FILTER_OUT:_FILTER_OUT + 6] = x
+        for j in range(6):  # element by element: a slice copy compiles a shape check's message
+            memory[_FILTER_OUT + j] = x[j]
     row = frames[code]
     held = memory[_HELD_WRENCH:_HELD_WRENCH + 6]
     if row[1] != 0.0:  # a sensor on the platform: f_P = R f_S, m_P = R m_S + t x f_P
@@ -127,7 +128,8 @@ def _wrench_event(stamp: int, code: int, values: FloatArray, settings: FloatArra
         held[4] += t2 * held[0] - t0 * held[2]
         held[5] += t0 * held[1] - t1 * held[0]
     else:
-        held[:] = x
+        for j in range(6):
+            held[j] = x[j]
     state[_HELD] = 1
     state[_HELD_STAMP] = stamp
     state[_HELD_FRAME] = int(row[0])
@@ -154,8 +156,8 @@ def _leg_rates(stamp: int, lengths: FloatArray, velocities: FloatArray, measured
             rates[i] = velocities[i] if measured else 0.0
             accelerations[i] = 0.0
     elif stamp <= state[_RATED_STAMP]:
-        out[0:3] = rates
-        out[3:6] = accelerations
+        for i in range(3):
+            out[i], out[3 + i] = rates[i], accelerations[i]
         return
     else:
         dt = (stamp - state[_RATED_STAMP]) * 1e-9
@@ -166,9 +168,9 @@ def _leg_rates(stamp: int, lengths: FloatArray, velocities: FloatArray, measured
             rates[i] = rate
     state[_RATED] = 1
     state[_RATED_STAMP] = stamp
-    previous[:] = lengths
-    out[0:3] = rates
-    out[3:6] = accelerations
+    for i in range(3):
+        previous[i] = lengths[i]
+        out[i], out[3 + i] = rates[i], accelerations[i]
 
 
 @kernel
@@ -213,7 +215,8 @@ def _joint_event(kind: int, stamp: int, code: int, values: FloatArray, settings:
             return
         out[3:9] = 0.0
     else:
-        out[3:9] = memory[_HELD_WRENCH:_HELD_WRENCH + 6]
+        for j in range(6):
+            out[3 + j] = memory[_HELD_WRENCH + j]
         verdict[1] = state[_HELD_FRAME]
     verdict[0] = PREPARED
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from rps_force_monitor.core.compiled import kernel
+from rps_force_monitor.core.compiled import as_int64, kernel
 from rps_force_monitor.core.kinematics import WARM
 from rps_force_monitor.core.results import ROW, SampleStatus
 from rps_force_monitor.core.sample import (
@@ -89,7 +89,7 @@ def live_cycle(events: np.ndarray, values: FloatArray, held: int, kind: int, sta
         solve_inputs[j] = numbers[j]
     for j in range(9, 15):
         solve_inputs[j] = numbers[j] if moving else 0.0
-    status = solve_sample(g, solve_inputs[IN_LENGTHS], WARM, warm, count,
+    status = solve_sample(g, solve_inputs[IN_LENGTHS], as_int64(WARM), warm, count,
                           solve_inputs[IN_WRENCH], solver_frames[verdicts[last, 1]],
                           solve_inputs[IN_BODIES].reshape(7, 6), solve_inputs[IN_RATES],
                           solve_inputs[IN_ACCELERATIONS], moving, row, new_scratch())

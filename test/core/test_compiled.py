@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import ast
+import inspect
 import json
 import os
 from pathlib import Path
 import pickle
 import subprocess
 import sys
+import textwrap
 
+from numba.core.dispatcher import Dispatcher
 import numpy as np
 import pytest
 
@@ -95,6 +99,74 @@ def test_every_call_of_the_api_reuses_one_compilation(heavy, paper):
     paper.solve_poses(poses)
     assert len(solve_one.signatures) == 1, solve_one.signatures
     assert len(solve_samples.signatures) == 1, solve_samples.signatures
+
+
+def _kernel_trees(module):
+    """(name, syntax tree) of each kernel defined in ``module``."""
+    for name, value in vars(module).items():
+        if isinstance(value, Dispatcher) and value.py_func.__module__ == module.__name__:
+            yield name, ast.parse(textwrap.dedent(inspect.getsource(value.py_func)))
+
+
+def _constant_arguments(module):
+    """(kernel, callee, argument) wherever a kernel of ``module`` passes another a constant."""
+    found = []
+    for name, tree in _kernel_trees(module):
+        for call in ast.walk(tree):
+            if not (isinstance(call, ast.Call) and isinstance(call.func, ast.Name)
+                    and isinstance(module.__dict__.get(call.func.id), Dispatcher)):
+                continue
+            for argument in call.args:
+                constant = (argument.value if isinstance(argument, ast.Constant) else
+                            module.__dict__.get(argument.id, None)
+                            if isinstance(argument, ast.Name) else None)
+                if isinstance(constant, (bool, int)):  # IntEnum members too
+                    found.append((name, call.func.id, ast.unparse(argument)))
+    return found
+
+
+def _slice_copies(module):
+    """(kernel, line) wherever a kernel of ``module`` copies into a slice what is not a number."""
+    return [(name, ast.unparse(node)) for name, tree in _kernel_trees(module)
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Assign)  # a number (0.0, math.inf) fills without a check
+            and not isinstance(node.value, (ast.Constant, ast.Attribute))
+            and any(isinstance(target, ast.Subscript) and any(
+                isinstance(part, ast.Slice) for part in ast.walk(target.slice))
+                for target in node.targets)]
+
+
+def _package_modules():
+    import rps_force_monitor.warm  # noqa: F401 (imports every module with kernels)
+    return [m for n, m in sorted(sys.modules.items()) if n.startswith('rps_force_monitor.')]
+
+
+@pytest.mark.skipif(not compiled.JIT_ENABLED, reason='reads the compiled kernels')
+def test_no_kernel_copies_an_array_into_a_slice():
+    """
+    A slice copy checks the shapes and compiles the message it would raise.
+
+    Its formatting (repr, str, concatenation of Numba's strings) took about 4 s of the
+    node's cold start; the kernels copy element by element instead.
+    """
+    found = [f for module in _package_modules() for f in _slice_copies(module)]
+    assert not found, found
+
+
+@pytest.mark.skipif(not compiled.JIT_ENABLED, reason='reads the compiled kernels')
+def test_no_kernel_passes_another_a_constant():
+    """
+    Numba types an int or bool constant as a literal of its own.
+
+    A kernel that passes one to another kernel compiles that callee, and its whole tree,
+    once more for it, beside the int64 every other caller passes: seconds of the cold
+    start each. The callers pass ``as_int64(...)`` or ``as_bool(...)`` instead.
+    """
+    modules = _package_modules()
+    kernels = [v for m in modules for v in vars(m).values() if isinstance(v, Dispatcher)]
+    assert len(kernels) > 40
+    found = [f for module in modules for f in _constant_arguments(module)]
+    assert not found, found
 
 
 @pytest.mark.skipif(not compiled.JIT_ENABLED, reason='the cache of compiled kernels')

@@ -36,7 +36,7 @@ from rps_force_monitor.cli.arguments import UsageError
 
 __all__ = ['StagedOutput', 'Terminated', 'check_apart', 'check_output', 'commit_all',
            'absorb_signal', 'load_kernels', 'place_staged', 'raise_if_stopped',
-           'remove_stale_partials',
+           'remove_stale_partials', 'staging_folder',
            'report_terminated', 'run_stopping_on_signals', 'signals_held', 'stop_handled',
            'stop_on_signals']
 
@@ -225,7 +225,7 @@ class StagedOutput:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self._staging = path.parent / f'.{path.name}.partial-{os.getpid()}'
+        self._staging = staging_folder(path, os.getpid())
         self.temporary = self._staging / path.name
         self._handed_over = False
 
@@ -262,6 +262,11 @@ class StagedOutput:
     def discard(self) -> None:
         """Remove the staging folder and whatever was written in it."""
         shutil.rmtree(self._staging, ignore_errors=True)
+
+
+def staging_folder(path: Path, pid: int) -> Path:
+    """Return the folder in which process ``pid`` stages ``path`` (:class:`StagedOutput`)."""
+    return path.parent / f'.{path.name}.partial-{pid}'
 
 
 def place_staged(temporary: Path, path: Path) -> None:

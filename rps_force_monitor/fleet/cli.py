@@ -27,7 +27,8 @@ from rps_force_monitor.bag.storage import storage_of, STORAGES
 from rps_force_monitor.cli.arguments import (
     add_compression, add_params_files, ArgumentParser, params_files, positive_number,
     UsageError)
-from rps_force_monitor.cli.outputs import stop_handled, stop_on_signals, Terminated
+from rps_force_monitor.cli.outputs import (
+    signals_held, stop_handled, stop_on_signals, Terminated)
 from rps_force_monitor.cli.progress import announce_compiling
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.fleet.bags import BagFile, find_bags
@@ -238,11 +239,12 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
             last[0] = time.monotonic()
 
     def on_row(row: Row) -> None:
-        append_journal(output, row, options.wohler_exponents)  # first: see place_output
-        placed = place_output(row)
-        if placed is not row:
-            append_journal(output, placed, options.wohler_exponents)
-            row = placed
+        with signals_held():  # a stop waits for the bag journaled to be placed too
+            append_journal(output, row, options.wohler_exponents)  # first: see place_output
+            placed = place_output(row)
+            if placed is not row:
+                append_journal(output, placed, options.wohler_exponents)
+                row = placed
         rows[row['bag']] = row
         progress.add(row)
         rebuild()

@@ -17,18 +17,21 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 import concurrent.futures as cf
+import contextlib
 import logging
 import math
 import multiprocessing
 import os
+from pathlib import Path
+import shutil
 import signal
 import time
 from typing import Any, IO
 
-from rps_force_monitor.cli.outputs import Terminated
+from rps_force_monitor.cli.outputs import staging_folder, Terminated
 from rps_force_monitor.cli.progress import duration
 from rps_force_monitor.fleet.table import Row, STATUS_ERROR
-from rps_force_monitor.fleet.task import BagTask, run_bag, worker_init
+from rps_force_monitor.fleet.task import BagTask, run_bag, STAGED, worker_init
 
 __all__ = ['Progress', 'run_local', 'run_ray']
 
@@ -79,13 +82,18 @@ def run_local(tasks: Sequence[BagTask], jobs: int, on_row: OnRow,
                         retried.add(task.bag)
                     pending[pool.submit(run_bag, task)] = task
     except Terminated:
-        _stop_pool(pool)
+        _stop_pool(pool, tasks)
         raise
     pool.shutdown(wait=True)
 
 
-def _stop_pool(pool: cf.ProcessPoolExecutor) -> None:
-    """Stop the workers: each discards its unfinished output; wait for them to end."""
+def _stop_pool(pool: cf.ProcessPoolExecutor, tasks: Sequence[BagTask]) -> None:
+    """
+    Stop the workers: each discards its unfinished output; wait for them to end.
+
+    A bag a worker finished just before the stop, handed over but never placed (its row
+    still in the pipe), is removed too once its worker has ended: nothing will place it.
+    """
     processes = dict(getattr(pool, '_processes', None) or {})
     for process in processes.values():
         if process.is_alive() and process.pid is not None:
@@ -99,6 +107,11 @@ def _stop_pool(pool: cf.ProcessPoolExecutor) -> None:
         process.join(max(0.0, deadline - time.monotonic()))
         if process.is_alive():
             process.kill()
+            process.join()
+    for task in tasks:
+        if task.output is not None:
+            for pid in processes:
+                shutil.rmtree(staging_folder(Path(task.output), pid), ignore_errors=True)
 
 
 def run_ray(tasks: Sequence[BagTask], address: str, on_row: OnRow,
@@ -143,7 +156,12 @@ def run_ray(tasks: Sequence[BagTask], address: str, on_row: OnRow,
     except Terminated:
         for ref in pending:  # not forced: each task discards the output it was writing
             ray.cancel(ref)
-        ray.wait(list(pending), num_returns=len(pending), timeout=30)
+        done, _ = ray.wait(list(pending), num_returns=len(pending), timeout=30)
+        for ref in done:  # finished before the stop, handed over, never to be placed
+            with contextlib.suppress(Exception):  # cancelled, or its worker died
+                staged = ray.get(ref, timeout=0).get(STAGED)
+                if staged:
+                    shutil.rmtree(Path(staged).parent, ignore_errors=True)
         raise
     finally:
         if started:

@@ -376,6 +376,39 @@ def test_ctrl_c_on_the_process_group_ends_workers_quietly_with_one_summary(
     _check_the_rerun_resumes(tmp_path, params_file, kept)
 
 
+def _hand_over(output):
+    """Stage a finished bag under this worker's pid and hand it over: a worker's last step."""
+    from rps_force_monitor.cli.outputs import StagedOutput
+    staged = StagedOutput(Path(output)).__enter__()
+    staged.temporary.mkdir()
+    (staged.temporary / 'metadata.yaml').write_text('finished\n')
+    return staged.hand_over()
+
+
+def test_a_stop_removes_the_bag_a_worker_handed_over_and_the_driver_never_read(tmp_path):
+    """
+    Force the race the process group's SIGINT met under load.
+
+    A worker finished its bag and handed it over just before the stop, and its row never
+    reached the driver.
+    """
+    import concurrent.futures as cf
+    import multiprocessing
+    from rps_force_monitor.fleet.runner import _stop_pool
+    from rps_force_monitor.fleet.task import BagTask
+
+    output = tmp_path / 'bags' / 'robot0' / 'shift0'
+    output.parent.mkdir(parents=True)
+    task = BagTask(bag=str(tmp_path / 'shift0'), output=str(output), options=None,
+                   size_bytes=0, mtime_ns=0, options_hash='')
+    pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context('fork'))
+    handed = Path(pool.submit(_hand_over, output).result(timeout=60))
+    assert handed.exists() and '.partial-' in handed.parent.name
+    _stop_pool(pool, [task])  # the row is read, but as if it were not: nothing placed it
+    assert not handed.parent.exists()
+    assert not output.exists() and list(output.parent.iterdir()) == []
+
+
 @pytest.mark.parametrize('rated', [True, False])
 def test_the_fleet_picture_labels_every_row_and_keeps_its_text_in_the_frame(rated):
     from helpers import texts_outside

@@ -56,7 +56,7 @@ step() {  # step NAME COMMAND...: run it into the log; on failure keep the log, 
 start=$SECONDS
 echo "building tf2_msgs into $VENV (PyPI has none; once: the build wheels, then about 20 s)" >&2
 if [ -x "$VENV/bin/uv" ]; then  # scripts/venv.sh put it there: seconds, not pip's ten
-    step 'installing the build wheels (uv)' "$VENV/bin/uv" pip install --quiet \
+    step 'installing the build wheels (uv)' "$VENV/bin/uv" pip install --quiet --compile-bytecode \
         --python "$PYTHON" -r "$ROOT/tools/tf2_msgs/requirements.txt"
 else
     step 'installing the build wheels (pip)' "$PYTHON" -m pip install --quiet \

@@ -26,21 +26,24 @@ ensure_tf2_msgs() {  # build tf2_msgs into the environment unless it imports (/t
 }
 _uv() {  # the environment's uv, installed into it once from PyPI; false where it cannot be
     # uv installs the same wheels as pip from the same index, in seconds where pip takes
-    # minutes. RPS_INSTALLER=pip keeps to pip.
+    # minutes. RPS_INSTALLER=pip keeps to pip. --compile-bytecode, as pip does: where
+    # PYTHONDONTWRITEBYTECODE is set, nothing else would, and every command would compile
+    # Numba's and NumPy's sources at every start (2.5 s a start instead of 1).
     [ "${RPS_INSTALLER:-uv}" = uv ] || return 1
     [ -x "$VENV/bin/uv" ] || _pip install uv || return 1
     [ -x "$VENV/bin/uv" ]
 }
 _install() {  # _install REQUIREMENT...: into $VENV, what is missing, quietly
     if _uv; then
-        "$VENV/bin/uv" pip install --quiet --python "$VENV/bin/python" "$@"
+        "$VENV/bin/uv" pip install --quiet --compile-bytecode --python "$VENV/bin/python" "$@"
     else
         _pip install --upgrade-strategy only-if-needed "$@"
     fi
 }
 _reinstall() {  # _reinstall PROJECT_FOLDER: build it afresh and install it without its deps
     if _uv; then  # refreshed: uv would reuse its wheel of an unchanged setup.py
-        "$VENV/bin/uv" pip install --quiet --python "$VENV/bin/python" --no-deps --reinstall \
+        "$VENV/bin/uv" pip install --quiet --compile-bytecode --python "$VENV/bin/python" \
+            --no-deps --reinstall \
             --refresh-package rps-force-monitor "$1"
     else
         _pip install --no-deps --force-reinstall "$1"

@@ -137,8 +137,12 @@ def _slice_copies(module):
 
 
 def _package_modules():
+    """Return the package's modules; fail unless more than 40 kernels are among them."""
     import rps_force_monitor.warm  # noqa: F401 (imports every module with kernels)
-    return [m for n, m in sorted(sys.modules.items()) if n.startswith('rps_force_monitor.')]
+    modules = [m for n, m in sorted(sys.modules.items()) if n.startswith('rps_force_monitor.')]
+    kernels = [v for m in modules for v in vars(m).values() if isinstance(v, Dispatcher)]
+    assert len(kernels) > 40  # else the source checks below would read nothing
+    return modules
 
 
 @pytest.mark.skipif(not compiled.JIT_ENABLED, reason='reads the compiled kernels')
@@ -162,10 +166,7 @@ def test_no_kernel_passes_another_a_constant():
     once more for it, beside the int64 every other caller passes: seconds of the cold
     start each. The callers pass ``as_int64(...)`` or ``as_bool(...)`` instead.
     """
-    modules = _package_modules()
-    kernels = [v for m in modules for v in vars(m).values() if isinstance(v, Dispatcher)]
-    assert len(kernels) > 40
-    found = [f for module in modules for f in _constant_arguments(module)]
+    found = [f for module in _package_modules() for f in _constant_arguments(module)]
     assert not found, found
 
 

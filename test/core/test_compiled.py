@@ -170,25 +170,45 @@ def test_no_kernel_passes_another_a_constant():
     assert not found, found
 
 
+# ASTM E1049-85's load history (5.4.4), counted by the compiled rainflow kernel.
+COUNT_ASTM = """
+import json
+import numpy as np
+from rps_force_monitor.core import compiled
+from rps_force_monitor.monitoring.rainflow import count_cycles
+
+series = np.array([-2.0, 1, -3, 5, -1, 3, -4, 4, -2])
+n = len(series)
+ranges, counts = np.empty(n), np.empty(n)
+found = count_cycles(series, ranges, counts, np.empty(n, dtype=np.int64),
+                     np.empty(n, dtype=np.int64))
+print(compiled.cache_directory())
+print(json.dumps([ranges[:found].tolist(), counts[:found].tolist()]))
+"""
+
+
 @pytest.mark.skipif(not compiled.JIT_ENABLED, reason='the cache of compiled kernels')
-def test_without_a_writable_cache_it_compiles_in_memory_and_says_so_once(
-        paper, tmp_path, paper_params_file):
+def test_without_a_writable_cache_it_compiles_in_memory_and_says_so_once(tmp_path):
+    """
+    The rainflow counter, compiled in memory, counts ASTM E1049-85's history as the standard.
+
+    Any kernel shows the cache's absence; this one compiles in a second where the solver
+    takes ten or more.
+    """
     # Nobody, root included, can make a folder under /proc: an unwritable cache.
     env = {**os.environ, compiled.CACHE_ENVIRONMENT: '/proc/rps_force_monitor_cache'}
-    script = ('from rps_force_monitor import Mechanism; import sys; '
-              'from rps_force_monitor.core import compiled; '
-              'm = Mechanism.from_params_file(sys.argv[1]); '
-              'print(compiled.cache_directory()); '
-              'print(m.solve([0.5, 0.45, 0.4], [1, 2, -30, 0.1, 0.2, 0.3]).row.tolist())')
-    run = subprocess.run([sys.executable, '-c', script, str(paper_params_file)], env=env,
-                         capture_output=True, text=True, timeout=900, cwd=tmp_path)
+    run = subprocess.run([sys.executable, '-c', COUNT_ASTM], env=env, capture_output=True,
+                         text=True, timeout=900, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
-    cached, row = run.stdout.splitlines()
+    cached, counted = run.stdout.splitlines()
     assert cached == 'None'
     assert run.stderr.count('cannot cache its compiled kernels') == 1, run.stderr
     assert '/proc/rps_force_monitor_cache' in run.stderr
-    expected = paper.solve([0.5, 0.45, 0.4], [1, 2, -30, 0.1, 0.2, 0.3]).row
-    np.testing.assert_array_equal(np.array(json.loads(row)), expected)
+    ranges, counts = json.loads(counted)
+    by_range: dict[float, float] = {}
+    for value, count in zip(ranges, counts):
+        by_range[value] = by_range.get(value, 0.0) + count
+    assert by_range == {3: 0.5, 4: 1.5, 6: 0.5, 8: 1.0, 9: 0.5}  # the standard's table
 
 
 def test_the_core_tests_pass_interpreted():

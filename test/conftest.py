@@ -38,6 +38,28 @@ def pytest_sessionstart(session: pytest.Session) -> None:
             'run ./scripts/test, or colcon test in a workspace where it is built')
 
 
+# The longest test files, longest first, from `./scripts/test --durations=0`. In parallel
+# each file runs on one worker (--dist loadfile) in the order collected
+# (--no-loadscope-reorder): these start first, so that the run ends on short files, not
+# on one worker finishing a long one while the other has nothing left.
+LONGEST_FIRST = (
+    'fleet/test_fleet.py', 'bridge/test_bag_tools.py', 'bag/test_replay_safety.py',
+    'ros/test_node_quiet_stop.py', 'test_colcon.py', 'test_readme.py', 'cli/test_warm.py',
+    'ros/test_node.py', 'ros/test_node_command.py', 'test_lint.py', 'core/test_compiled.py',
+    'cli/test_identify_command.py', 'cli/test_solve_command.py',
+    'analysis/test_identification.py', 'cli/test_pose_command.py', 'bag/test_replay.py',
+    'ros/test_demo.py', 'cli/test_start_signals.py')
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Put the files of :data:`LONGEST_FIRST` first, in its order; the rest as collected."""
+    rank = {SOURCE_TREE / 'test' / name: k for k, name in enumerate(LONGEST_FIRST)}
+    missing = [str(path) for path in rank if not path.is_file()]
+    if missing:
+        raise pytest.UsageError(f'LONGEST_FIRST names no test file: {missing}')
+    items.sort(key=lambda item: rank.get(item.path, len(rank)))
+
+
 @pytest.fixture(scope='session')
 def paper_params_file() -> Path:
     path = share_directory() / 'config' / 'paper_3rps.yaml'

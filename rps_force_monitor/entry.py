@@ -16,11 +16,13 @@ status.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 import importlib
+import importlib.abc
+import importlib.machinery
 import signal
 import sys
-from types import FrameType
+from types import FrameType, ModuleType
 
 __all__ = ['demo', 'fleet', 'identify', 'map_', 'monitor', 'play', 'record', 'replay', 'solve']
 
@@ -54,6 +56,35 @@ def _needs_ros(prog: str, err: ImportError, without_ros: Callable[[], int | None
     return EXIT_NO_ROS
 
 
+class _HideSciPy(importlib.abc.MetaPathFinder):
+    """A finder that makes SciPy look absent, while it is on ``sys.meta_path``."""
+
+    def find_spec(self, fullname: str, path: Sequence[str] | None,
+                  target: ModuleType | None = None) -> importlib.machinery.ModuleSpec | None:
+        if fullname.split('.')[0] == 'scipy':
+            raise ModuleNotFoundError(f'no module named {fullname!r} (hidden)', name=fullname)
+        return None
+
+
+def _load_numba_array_functions() -> None:
+    """
+    Import Numba's NumPy array functions with SciPy out of sight: 0.2 s of every start.
+
+    Numba imports them when it first loads or compiles a kernel, and they import
+    ``scipy.linalg`` where SciPy is installed only to learn whether ``np.dot`` and its
+    kin may call BLAS. No kernel of this package uses them, and no command uses SciPy;
+    a kernel that used them later would still find it (Numba asks again then).
+    """
+    if 'numba.np.arraymath' in sys.modules or 'scipy.linalg' in sys.modules:
+        return
+    hide = _HideSciPy()
+    sys.meta_path.insert(0, hide)
+    try:
+        importlib.import_module('numba.np.arraymath')
+    finally:
+        sys.meta_path.remove(hide)
+
+
 def _run(prog: str, module: str, function: str = 'main',
          without_ros: Callable[[], int | None] | None = None) -> int:
     """
@@ -71,6 +102,7 @@ def _run(prog: str, module: str, function: str = 'main',
 
     previous = {s: signal.signal(s, record) for s in _SIGNALS}
     try:
+        _load_numba_array_functions()
         main: Callable[[], int] = getattr(importlib.import_module(module), function)
     except KeyboardInterrupt:  # a handler of the imported code's own, or none
         received.append(signal.SIGINT)

@@ -6,6 +6,7 @@ import json
 import math
 import os
 import subprocess
+import sys
 
 from helpers import (
     installed_command, params_yaml, TABLE1_LINK_T1_WRENCH, TABLE1_PLATFORM_WRENCH)
@@ -142,3 +143,29 @@ def test_a_closed_pipe_is_no_traceback(paper_params_file, output):
         os.close(write_end)
     assert run.stderr == '', run.stderr
     assert run.returncode == 141  # 128 + SIGPIPE, as the shell reports a reader gone
+
+
+# The real entry point in a fresh interpreter, then what it imported.
+ENTRY_THEN_MODULES = """
+import json, sys
+from rps_force_monitor import entry
+sys.argv[0] = 'rps-force-solve'
+status = entry.solve()
+loaded = sorted(name for name in sys.modules if name.split('.')[0] == 'scipy')
+import scipy.linalg  # noqa: F401 (hidden only while Numba looked)
+print(json.dumps({'status': status, 'loaded': loaded}), file=sys.stderr)
+"""
+
+
+def test_a_start_imports_no_scipy_where_it_is_installed(paper_params_file, paper):
+    """Numba's BLAS probe would import scipy.linalg, 0.2 s of each start: it sees none."""
+    pytest.importorskip('scipy')
+    run = subprocess.run(
+        [sys.executable, '-c', ENTRY_THEN_MODULES, '--params-file', str(paper_params_file),
+         '--lengths', '0.5', '0.45', '0.4', '--platform-wrench', '1', '2', '-30', '0.1',
+         '0.2', '0.3', '--json'], capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stderr.splitlines()[-1]) == {'status': 0, 'loaded': []}
+    expected = paper.solve([0.5, 0.45, 0.4], [1, 2, -30, 0.1, 0.2, 0.3]).actuator_forces
+    got = json.loads(run.stdout)['actuator_forces']
+    assert [got[f'limb{i}_prismatic'] for i in (1, 2, 3)] == expected.tolist()

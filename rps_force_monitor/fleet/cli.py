@@ -239,14 +239,16 @@ def _run(args: Any, work: _Plan, options: FleetOptions, monitor: MonitorConfig, 
             last[0] = time.monotonic()
 
     def on_row(row: Row) -> None:
-        with signals_held():  # a stop waits for the bag journaled to be placed too
+        # Journaled, placed and counted as one step for a signal: the stop's table and
+        # its line hold every bag the journal holds (the signal is raised as the block ends).
+        with signals_held():
             append_journal(output, row, options.wohler_exponents)  # first: see place_output
             placed = place_output(row)
             if placed is not row:
                 append_journal(output, placed, options.wohler_exponents)
                 row = placed
-        rows[row['bag']] = row
-        progress.add(row)
+            rows[row['bag']] = row
+            progress.add(row)
         rebuild()
 
     started = time.monotonic()

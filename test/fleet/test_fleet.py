@@ -409,6 +409,51 @@ def test_a_stop_removes_the_bag_a_worker_handed_over_and_the_driver_never_read(t
     assert not output.exists() and list(output.parent.iterdir()) == []
 
 
+# The fleet, its SIGINT sent inside the driver's step that journals its first row.
+SIGNAL_AT_THE_FIRST_JOURNAL_ROW = """
+import os, signal, sys
+from rps_force_monitor.fleet import cli
+
+journal = cli.append_journal
+
+
+def append_then_signal(*args):
+    journal(*args)
+    os.kill(os.getpid(), signal.SIGINT)
+
+
+cli.append_journal = append_then_signal
+sys.argv[0] = 'rps-force-fleet'
+sys.exit(cli.main())
+"""
+
+
+def test_a_stop_while_a_row_is_journaled_keeps_it_in_the_table_and_the_line(
+        tmp_path, mechanism, params_file):
+    """
+    Force the race the process group's SIGINT met under load: a row journaled, then the stop.
+
+    The table and the stop's line left that bag out, and the rerun skipped one bag more
+    than the line said were kept.
+    """
+    for k in range(2):
+        write_bag(tmp_path / 'archive' / f'robot{k}' / 'shift0', scenario(mechanism, 200, k))
+    out = tmp_path / 'out'
+    run = subprocess.run(
+        [sys.executable, '-c', SIGNAL_AT_THE_FIRST_JOURNAL_ROW, str(tmp_path / 'archive'),
+         '--output', str(out), '--params-file', str(params_file), '--jobs', '1'],
+        capture_output=True, text=True, timeout=300, check=False)
+    assert run.returncode == 130, run.stderr
+    (line,) = [x for x in run.stderr.splitlines() if 'stopped by' in x]
+    assert line.startswith('rps-force-fleet: stopped by SIGINT; 1 of 2 bags done'), line
+    journaled = {row['bag'] for row in read_journal(out).values()}
+    assert set(_rows(out)) == journaled and len(journaled) == 1
+    rerun = _fleet(tmp_path / 'archive', '--output', out, '--params-file', params_file,
+                   '--jobs', '1', check_status=0)
+    assert '1 of 2 bags already done' in rerun.stderr, rerun.stderr
+    assert len(_rows(out)) == 2
+
+
 @pytest.mark.parametrize('rated', [True, False])
 def test_the_fleet_picture_labels_every_row_and_keeps_its_text_in_the_frame(rated):
     from helpers import texts_outside

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 import dataclasses
 import math
 from pathlib import Path
@@ -137,6 +137,12 @@ class SensorFrame:
     rotation_xyzw: tuple[float, float, float, float]
 
 
+def fixed_while_configured(names: Iterable[str]) -> list[str]:
+    """Return those of ``names`` that cannot change while the node is configured."""
+    return [name for name in names
+            if name not in MONITOR_PARAMETERS or not MONITOR_PARAMETERS[name].live]
+
+
 @dataclasses.dataclass(frozen=True)
 class MonitorConfig:
     """
@@ -256,15 +262,15 @@ class MonitorConfig:
         (the error fraction not below the warn fraction, say). Raises
         :class:`~rps_force_monitor.errors.ConfigError` naming the first bad key.
         """
+        fixed = fixed_while_configured(changes)
+        if fixed:
+            what = 'is not known' if spec_of(fixed[0]) is None else 'is read-only'
+            raise ConfigError(f'parameter {fixed[0]!r} {what}: only the ratings, fractions, '
+                              'timeouts, filters, bias, markers and /tf settings can be '
+                              'set while the node runs')
         kwargs: dict[str, Any] = {}
         for key, raw in changes.items():
-            spec = MONITOR_PARAMETERS.get(key)
-            if spec is None or not spec.live:
-                what = 'is not known' if spec_of(key) is None else 'is read-only'
-                raise ConfigError(f'parameter {key!r} {what}: only the ratings, fractions, '
-                                  'timeouts, filters, bias, markers and /tf settings can be '
-                                  'set while the node runs')
-            value = coerce(spec, raw, key)
+            value = coerce(MONITOR_PARAMETERS[key], raw, key)
             kwargs[key] = tuple(value) if isinstance(value, list) else value
         return dataclasses.replace(self, **kwargs)
 

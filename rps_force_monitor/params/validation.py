@@ -114,11 +114,7 @@ def check_fields(record: Any, table: Mapping[str, ParameterSpec]) -> None:
     """Range-check every numeric field of a configuration record against its spec."""
     for spec in table.values():
         value = getattr(record, spec.name)
-        if spec.kind in ('double', 'integer'):
-            _check_range(spec, value, value)
-        elif spec.kind == 'double_array':
-            for item in _flatten(value):
-                _check_range(spec, item, value)
+        _check_numbers(spec, value, value)
 
 
 def coerce(spec: ParameterSpec, raw: Any, key: str | None = None) -> Any:
@@ -163,12 +159,17 @@ def coerce(spec: ParameterSpec, raw: Any, key: str | None = None) -> Any:
 def check_value(spec: ParameterSpec, raw: Any, key: str | None = None) -> Any:
     """Coerce one value and check its range, alone (the relations between keys are not)."""
     value = coerce(spec, raw, key)
-    if spec.kind in ('double', 'integer'):
-        _check_range(spec, value, raw, key)
-    elif spec.kind == 'double_array':
-        for item in value:
-            _check_range(spec, item, raw, key)
+    _check_numbers(spec, value, raw, key)
     return value
+
+
+def _check_numbers(spec: ParameterSpec, value: Any, whole: Any, key: str | None = None) -> None:
+    """Range-check a number, or each number of an array (nested or not), against its spec."""
+    if spec.kind in ('double', 'integer'):
+        _check_range(spec, value, whole, key)
+    elif spec.kind == 'double_array':
+        for item in _flatten(value):
+            _check_range(spec, item, whole, key)
 
 
 def _flatten(value: Any) -> list[float]:

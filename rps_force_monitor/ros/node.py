@@ -52,7 +52,8 @@ from rps_force_monitor.monitoring.messages import diagnostics_message, wrench_in
 from rps_force_monitor.monitoring.node_cycle import run_node_cycle, warm_up_monitor
 from rps_force_monitor.monitoring.records import Refused, WrenchProblem
 from rps_force_monitor.monitoring.wire import TemplateError
-from rps_force_monitor.params.records import MechanismConfig, MonitorConfig
+from rps_force_monitor.params.records import (
+    fixed_while_configured, MechanismConfig, MonitorConfig)
 from rps_force_monitor.params.share import paper_params_file
 from rps_force_monitor.params.tables import MONITOR_PARAMETERS, NODE_NAME
 from rps_force_monitor.params.validation import check_value, coerce, spec_of
@@ -167,8 +168,7 @@ class ForceMonitorNode(LifecycleNode):
                     if spec is not None and value is not None:  # None: declared, no value
                         check_value(spec, value, name)
                 return SetParametersResult(successful=True)
-            fixed = [name for name in changes if name not in MONITOR_PARAMETERS
-                     or not MONITOR_PARAMETERS[name].live]
+            fixed = fixed_while_configured(changes)
             if fixed:
                 state = 'active' if self._active else 'inactive'
                 return SetParametersResult(successful=False, reason=(
@@ -279,7 +279,7 @@ class ForceMonitorNode(LifecycleNode):
         mechanism = Mechanism(mechanism_config)
         # Compile (or load from the cache) before subscribing: no cycle pays for it, and no
         # input queues up behind it.
-        ready = warm_up_monitor(mechanism, batch=False)
+        ready = warm_up_monitor(mechanism, api=False)
         if config.wrench_source == 'efforts':
             ready += effort_kernels.warm_up(mechanism)
         cache = cache_directory()

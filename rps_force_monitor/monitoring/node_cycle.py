@@ -117,13 +117,14 @@ def warm_up(g: FloatArray) -> float:
     return time.perf_counter() - start
 
 
-def warm_up_monitor(mechanism: Mechanism, *, batch: bool = True) -> float:
+def warm_up_monitor(mechanism: Mechanism, *, api: bool = True) -> float:
     """
     Compile every kernel a monitor runs, or load them from the cache; return the seconds.
 
-    The mechanism's (:meth:`Mechanism.warm_up`; ``batch`` as there), the input
-    step's (:func:`~rps_force_monitor.monitoring.inputs.warm_up`), the live cycle's
-    (:func:`~rps_force_monitor.monitoring.live.warm_up`) and the node's (:func:`warm_up`).
+    The input step's (:func:`~rps_force_monitor.monitoring.inputs.warm_up`), the live
+    cycle's (:func:`~rps_force_monitor.monitoring.live.warm_up`) and the node's
+    (:func:`warm_up`); with ``api`` the mechanism's own too (:meth:`Mechanism.warm_up`),
+    which the replay's cycle calls and the node's never does.
     """
-    return (mechanism.warm_up(batch=batch) + inputs.warm_up()
+    return ((mechanism.warm_up() if api else 0.0) + inputs.warm_up()
             + live.warm_up(mechanism.geometry.kernel) + warm_up(mechanism.geometry.kernel))

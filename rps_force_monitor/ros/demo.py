@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     # Compile the kernels into their cache now (the first run after an install takes tens
     # of seconds), so that the monitor starts from the cache within the wait below.
     print('rps-force-demo: preparing the compiled kernels', flush=True)
-    seconds = warm_up_monitor(mechanism, batch=False)
+    seconds = warm_up_monitor(mechanism, api=False)
     if seconds > 2.0:
         print(f'rps-force-demo: compiled them in {seconds:.0f} s, once for this install',
               flush=True)

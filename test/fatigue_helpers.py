@@ -7,6 +7,10 @@ from rps_force_monitor import Mechanism
 from rps_force_monitor.errors import RpsForceMonitorError
 from rps_force_monitor.monitoring.fatigue import SIGNALS
 
+# ASTM E1049-85, 5.4.4 and its figure: the load history and its rainflow counts.
+ASTM_HISTORY = [-2, 1, -3, 5, -1, 3, -4, 4, -2]
+ASTM_COUNTS = {3: 0.5, 4: 1.5, 6: 0.5, 8: 1.0, 9: 0.5}
+
 _OFFSET = {'force': 0, 'torque': 3}
 _AXIS = {'u': 0, 'v': 1, 'w': 2}
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+from collections import Counter
 import inspect
 import json
 import os
@@ -12,6 +13,7 @@ import subprocess
 import sys
 import textwrap
 
+from fatigue_helpers import ASTM_COUNTS, ASTM_HISTORY
 from numba.core.dispatcher import Dispatcher
 import numpy as np
 import pytest
@@ -170,14 +172,14 @@ def test_no_kernel_passes_another_a_constant():
     assert not found, found
 
 
-# ASTM E1049-85's load history (5.4.4), counted by the compiled rainflow kernel.
-COUNT_ASTM = """
-import json
+# A load history (JSON, the first argument), counted by the compiled rainflow kernel.
+COUNT_CYCLES = """
+import json, sys
 import numpy as np
 from rps_force_monitor.core import compiled
 from rps_force_monitor.monitoring.rainflow import count_cycles
 
-series = np.array([-2.0, 1, -3, 5, -1, 3, -4, 4, -2])
+series = np.array(json.loads(sys.argv[1]), dtype=float)
 n = len(series)
 ranges, counts = np.empty(n), np.empty(n)
 found = count_cycles(series, ranges, counts, np.empty(n, dtype=np.int64),
@@ -197,18 +199,17 @@ def test_without_a_writable_cache_it_compiles_in_memory_and_says_so_once(tmp_pat
     """
     # Nobody, root included, can make a folder under /proc: an unwritable cache.
     env = {**os.environ, compiled.CACHE_ENVIRONMENT: '/proc/rps_force_monitor_cache'}
-    run = subprocess.run([sys.executable, '-c', COUNT_ASTM], env=env, capture_output=True,
-                         text=True, timeout=900, cwd=tmp_path)
+    run = subprocess.run([sys.executable, '-c', COUNT_CYCLES, json.dumps(ASTM_HISTORY)],
+                         env=env, capture_output=True, text=True, timeout=900, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     cached, counted = run.stdout.splitlines()
     assert cached == 'None'
     assert run.stderr.count('cannot cache its compiled kernels') == 1, run.stderr
     assert '/proc/rps_force_monitor_cache' in run.stderr
-    ranges, counts = json.loads(counted)
-    by_range: dict[float, float] = {}
-    for value, count in zip(ranges, counts):
-        by_range[value] = by_range.get(value, 0.0) + count
-    assert by_range == {3: 0.5, 4: 1.5, 6: 0.5, 8: 1.0, 9: 0.5}  # the standard's table
+    by_range: Counter[float] = Counter()
+    for value, count in zip(*json.loads(counted)):
+        by_range[value] += count
+    assert by_range == ASTM_COUNTS  # the standard's table
 
 
 def test_the_core_tests_pass_interpreted():

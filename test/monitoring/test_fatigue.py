@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import Counter
 import math
 
+from fatigue_helpers import ASTM_COUNTS, ASTM_HISTORY
 from helpers import pip_only
 import numpy as np
 import pytest
@@ -20,10 +21,6 @@ from rps_force_monitor.monitoring.fatigue import (
 from rps_force_monitor.monitoring.rainflow import count_cycles, reversals
 
 rainflow = pip_only('rainflow')
-
-# ASTM E1049-85, 5.4.4 and its figure: the load history and its rainflow counts.
-ASTM_HISTORY = [-2, 1, -3, 5, -1, 3, -4, 4, -2]
-ASTM_COUNTS = {3: 0.5, 4: 1.5, 6: 0.5, 8: 1.0, 9: 0.5}
 
 
 def _streamed(history, chunk_sizes, compact_at=2, exponents=(3.0, 5.0)):
